@@ -1,0 +1,50 @@
+cmake_minimum_required(VERSION 3.25)
+project(rar-eval VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+option(RAR_BUILD_TESTS "Build the GoogleTest suites" ON)
+set(RAR_SANITIZE "" CACHE STRING "Sanitizers for the untrusted-input stages, e.g. address,undefined")
+
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(fmt REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(Threads REQUIRED)
+
+# Every stage is one static library: rar_<stage>, sources in src/<stage>, public header in
+# include/rar/<stage>.hpp. rar_stage(NAME SOURCES ... DEPS ...)
+function(rar_stage name)
+  cmake_parse_arguments(S "" "" "SOURCES;DEPS" ${ARGN})
+  add_library(rar_${name} STATIC ${S_SOURCES})
+  target_include_directories(rar_${name} PUBLIC ${PROJECT_SOURCE_DIR}/include
+                                         PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(rar_${name} PUBLIC ${S_DEPS})
+  target_compile_options(rar_${name} PRIVATE -Wall -Wextra)
+  if(RAR_SANITIZE)
+    target_compile_options(rar_${name} PUBLIC -fsanitize=${RAR_SANITIZE} -fno-omit-frame-pointer)
+    target_link_options(rar_${name} PUBLIC -fsanitize=${RAR_SANITIZE})
+  endif()
+endfunction()
+
+# Stages, in data-flow order. A stage directory joins the build when it exists, so stages
+# can be developed side by side.
+set(RAR_STAGES common dataset metrics assets retrieval vlm parse methods predictors report
+               runner sim)
+foreach(stage IN LISTS RAR_STAGES)
+  if(EXISTS ${PROJECT_SOURCE_DIR}/src/${stage}/CMakeLists.txt)
+    add_subdirectory(src/${stage})
+  endif()
+endforeach()
+add_subdirectory(src/cli)
+
+if(RAR_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

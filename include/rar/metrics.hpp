@@ -1,0 +1,83 @@
+// Scoring predicted connection sets against the ground truth, as the paper does (macro
+// average over items) plus what it lacks: micro totals, the Matthews correlation over all
+// n(n-1)/2 candidate pairs, and breakdowns by category and part-count bucket.
+//
+// Empty-set conventions (docs/METRICS.md):
+//   precision = 0 when nothing is predicted; recall = 0 when nothing is true (never
+//   happens on IKEA-Manual, every item has >= 1 connection); F1 = 0 when P + R = 0;
+//   exact = predicted set equals the true set; MCC = 0 when any marginal is empty.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "rar/dataset.hpp"
+
+namespace rar {
+
+// A prediction as read or parsed, before it is checked against an item.
+struct RawPrediction {
+  std::string item;                       // "Category/name"
+  std::vector<std::pair<long, long>> pairs;  // as given: may be out of range, loops, dupes
+};
+
+// A prediction checked against its item: edges normalized and unique, the rest counted.
+struct Prediction {
+  std::string item;
+  EdgeSet edges;
+  int out_of_range = 0;  // pairs naming a part id outside [0, n)
+  int self_loops = 0;    // pairs (i, i)
+  int duplicates = 0;    // pairs given more than once, in either order
+};
+
+// Validates raw pairs against n parts; never throws.
+Prediction validate_prediction(const RawPrediction& raw, int parts_ct);
+
+struct ItemScore {
+  std::string item;
+  std::string category;
+  int parts_ct = 0;
+  long tp = 0, fp = 0, fn = 0, tn = 0;  // over the n(n-1)/2 candidate pairs
+  double precision = 0, recall = 0, f1 = 0, mcc = 0;
+  bool exact = false;
+  bool missing = false;  // no prediction was given: scored as empty
+};
+
+ItemScore score_item(const Item& item, const EdgeSet& predicted);
+
+// Macro means over items, micro totals, and how many items they cover.
+struct Aggregate {
+  int items = 0;
+  double precision = 0, recall = 0, f1 = 0, exact = 0, mcc = 0;  // macro; exact is a share
+  long tp = 0, fp = 0, fn = 0;                                   // micro totals
+  long predicted() const { return tp + fp; }
+  long truth() const { return tp + fn; }
+};
+
+Aggregate aggregate(const std::vector<ItemScore>& scores);
+
+// A method's scores over a dataset with the paper's breakdowns.
+struct Scoreboard {
+  std::string method;
+  std::vector<ItemScore> items;  // dataset order
+  Aggregate overall;
+  std::map<std::string, Aggregate> by_category;
+  std::map<std::string, Aggregate> by_bucket;  // keys from part_bucket_names()
+  std::vector<std::string> missing_items;      // scored as empty predictions
+  int out_of_range = 0, self_loops = 0, duplicates = 0;  // summed over items
+};
+
+// Scores `predictions` (keyed by item id) on `items`; items with no prediction count as
+// empty predictions and are listed in missing_items.
+Scoreboard score_method(const std::string& method, const std::vector<const Item*>& items,
+                        const std::map<std::string, Prediction>& predictions);
+
+// Reads a predictions JSONL file: one {"item": "Category/name", "connections": [...]} per
+// line, connections as [[i, j], ...] or [{"part1": i, "part2": j}, ...]. Throws DataError
+// naming the file, line and field on a malformed line. A later line for the same item
+// replaces an earlier one.
+std::vector<RawPrediction> read_predictions(const std::filesystem::path& path);
+
+}  // namespace rar

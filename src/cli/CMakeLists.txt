@@ -1,0 +1,11 @@
+file(GLOB RAR_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_executable(rar-eval ${RAR_CLI_SOURCES})
+target_include_directories(rar-eval PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(rar-eval PRIVATE CLI11::CLI11 spdlog::spdlog)
+# Each stage that exists is linked; a subcommand file uses only the stages it needs.
+foreach(stage IN LISTS RAR_STAGES)
+  if(TARGET rar_${stage})
+    target_link_libraries(rar-eval PRIVATE rar_${stage})
+  endif()
+endforeach()
+target_compile_options(rar-eval PRIVATE -Wall -Wextra)

@@ -1,0 +1,64 @@
+// rar-eval: the command-line entry. Parses global flags, lets each subcommand file add its
+// own, and turns exceptions into the exit codes of DESIGN.md.
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <cstdlib>
+#include <exception>
+#include <iostream>
+
+#include "cli/commands.hpp"
+#include "rar/dataset.hpp"
+
+namespace rar::cli {
+
+std::filesystem::path data_dir(const GlobalOptions& g) {
+  return g.data.empty() ? rar::default_data_dir() : g.data;
+}
+
+}  // namespace rar::cli
+
+int main(int argc, char** argv) {
+  using namespace rar::cli;
+  CLI::App app{
+      "rar-eval: evaluation harness for Retrieval-Augmented Robotics on IKEA-Manual.\n"
+      "Predicts which furniture parts connect (from VLMs fed retrieved manuals, or offline\n"
+      "predictors), scores them like the paper, and replays plans on a simulated Jetbot.",
+      "rar-eval"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("rar-eval 0.1.0"));
+
+  GlobalOptions g;
+  app.add_option("--data", g.data,
+                 "Dataset root in the official IKEA-Manual layout (default: $RAR_DATA, else "
+                 "./rar-data from tools/fetch-data.sh)")
+      ->type_name("DIR");
+  app.add_option("--work", g.work, "Work dir for derived assets (content-addressed)")
+      ->capture_default_str()
+      ->type_name("DIR");
+  app.add_flag("-q,--quiet", g.quiet, "Only warnings and errors on stderr");
+  app.add_flag("-v,--verbose", g.verbose, "Debug logging on stderr");
+
+  add_dataset_commands(app, g);
+  add_score_command(app, g);
+
+  app.parse_complete_callback([&g] {
+    spdlog::set_level(g.verbose ? spdlog::level::debug
+                                : g.quiet ? spdlog::level::warn : spdlog::level::info);
+  });
+  auto logger = spdlog::stderr_color_mt("rar");
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern("%^%l%$: %v");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kOk : kUsage;
+  } catch (const rar::DataError& e) {
+    spdlog::error("{}", e.what());
+    return kData;
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    return kRuntime;
+  }
+  return kOk;
+}

@@ -1,0 +1,22 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# rar_test(NAME SOURCES ... DEPS ...): one GoogleTest executable registered with ctest.
+# Tests find the CLI through RAR_EVAL_BIN and the project through RAR_SOURCE_DIR.
+function(rar_test name)
+  cmake_parse_arguments(T "" "" "SOURCES;DEPS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(${name} PRIVATE ${T_DEPS} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE RAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                             RAR_EVAL_BIN="$<TARGET_FILE:rar-eval>")
+  add_dependencies(${name} rar-eval)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+endfunction()
+
+# Each stage keeps its suites in tests/<stage>/CMakeLists.txt.
+foreach(stage IN LISTS RAR_STAGES ITEMS cli)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${stage}/CMakeLists.txt)
+    add_subdirectory(${stage})
+  endif()
+endforeach()
