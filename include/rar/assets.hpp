@@ -1,0 +1,153 @@
+// Derived pictures of an item, as the VLM sees them: manual pages (poppler) and a labelled
+// parts-overview image (assimp meshes rendered offscreen with OSMesa, labelled with OpenCV).
+//
+// Everything is written under a work dir and addressed by the content hash of its inputs
+// plus the parameters that shape it, so a changed PDF, mesh or flag never reuses a stale
+// file and a second run with the same inputs renders nothing:
+//   <work>/pages/<sha256(pdf)[:16]>-<dpi>dpi-<format>/page-NNN.{png,jpg,txt} + manifest.json
+//   <work>/overviews/<sha256(mesh hashes + options)[:16]>.png
+//
+// Errors in one item's files (an unreadable, encrypted or truncated PDF; a missing or
+// corrupt mesh) are reported in that item's result and never stop the other items.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "rar/dataset.hpp"
+
+namespace cv {
+class Mat;  // OpenCV; include <opencv2/core.hpp> to use OffscreenContext::read_bgr
+}
+
+namespace rar {
+
+// ---------------------------------------------------------------------------------------
+// Manual pages
+
+enum class ImageFormat { png, jpeg };
+const char* image_format_name(ImageFormat f);          // "png" / "jpeg"
+ImageFormat parse_image_format(const std::string& s);  // throws std::invalid_argument
+
+struct PageRenderOptions {
+  int dpi = 100;
+  ImageFormat format = ImageFormat::png;
+  int jpeg_quality = 90;  // used when format == jpeg
+  unsigned workers = 0;   // threads rendering pages; 0 = hardware concurrency
+};
+
+// One rendered page of an item's manuals.
+struct ManualPage {
+  int index = 0;                    // 0-based across all of the item's manuals, in order
+  std::filesystem::path pdf;        // the manual it comes from (0.pdf, 1.pdf, ...)
+  int manual = 0;                   // which manual: 0 for 0.pdf, 1 for 1.pdf
+  int page_in_pdf = 0;              // 0-based page number inside that PDF
+  std::filesystem::path image;      // the rendered page (PNG or JPEG)
+  std::filesystem::path text_file;  // the page's text beside the image (UTF-8)
+  std::string text;                 // the same text, as poppler extracts it
+  int width = 0, height = 0;        // image size in pixels
+};
+
+struct ManualPages {
+  std::string item;                 // "Category/name"
+  std::vector<ManualPage> pages;    // every page of every readable manual, in order
+  std::vector<std::string> errors;  // one per unreadable manual: names file and item
+  int rendered = 0;                 // pages rendered by this call
+  int cached = 0;                   // pages found in the work dir
+  bool ok() const { return errors.empty() && !pages.empty(); }
+  // The first page of 0.pdf, or nullptr when 0.pdf could not be read.
+  const ManualPage* cover() const;
+};
+
+// Renders (or finds in the cache) every page of every manual of each item. All pages of
+// all items share one bounded pool of options.workers threads. Never throws for bad input
+// files: those are reported in the item's `errors`, and its other manuals still render.
+// Throws std::runtime_error only when the work dir cannot be written.
+std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& items,
+                                             const std::filesystem::path& work_dir,
+                                             const PageRenderOptions& options = {});
+ManualPages render_manual_pages(const Item& item, const std::filesystem::path& work_dir,
+                                const PageRenderOptions& options = {});
+
+// Number of pages poppler reads in a PDF; throws std::runtime_error naming the file when
+// it cannot be opened (missing, not a PDF, truncated, encrypted).
+int pdf_page_count(const std::filesystem::path& pdf);
+
+// ---------------------------------------------------------------------------------------
+// Parts overview
+//
+// One tile per part in a grid that adapts to n (ceil(sqrt(n)) columns). Each part is drawn
+// from the same fixed three-quarter view (azimuth 35 deg, elevation 25 deg, in the item's
+// shared frame) and FITTED to fill its own tile, so small parts stay legible; relative size
+// is kept by a size bar under each drawing whose length is the part's largest extent over
+// the item's largest part extent, with that extent in cm. Shading is Lambert (one key
+// light + ambient, flat face normals) with black silhouette and crease outlines. Under
+// each tile the label "part_i". A missing or unreadable mesh gives a hatched tile labelled
+// "part_i: mesh missing" and a warning. Same inputs and options give identical PNG bytes
+// on the same machine (deterministic software rasterizer, no timestamps in the PNG).
+
+struct OverviewOptions {
+  int tile_px = 256;     // drawing area per part (square), in output pixels
+  int supersample = 2;   // render at tile_px * supersample, then area-downscale
+  bool size_bar = true;  // relative-size bar + extent in cm under each drawing
+};
+
+// Where each part's tile lies in the overview image (for tests and for anyone cropping).
+struct OverviewLayout {
+  int columns = 0, rows = 0;
+  int width = 0, height = 0;  // whole image
+  struct Tile {
+    int x = 0, y = 0;              // top-left of the tile in the image
+    int draw_size = 0;             // square drawing area at (x, y)
+    int label_y = 0, label_h = 0;  // the label strip below the drawing (incl. size bar)
+  };
+  std::vector<Tile> tiles;  // index = part id
+};
+OverviewLayout overview_layout(int parts_ct, const OverviewOptions& options = {});
+
+struct PartsOverview {
+  std::string item;
+  std::filesystem::path image;         // PNG in the work dir; empty when none could be written
+  std::vector<std::string> warnings;   // one per placeholder tile, naming item, part, file
+  std::vector<int> placeholder_parts;  // part ids drawn as "mesh missing"
+  bool cached = false;                 // found in the work dir, nothing rendered
+};
+
+// Renders (or finds in the cache) the labelled overview of one item. Throws
+// std::runtime_error only when the work dir cannot be written or no GL context exists.
+PartsOverview render_parts_overview(const Item& item, const std::filesystem::path& work_dir,
+                                    const OverviewOptions& options = {});
+
+// ---------------------------------------------------------------------------------------
+// Offscreen OpenGL
+//
+// A W x H RGBA software OpenGL context (OSMesa: no display, no GPU) with a 24-bit depth
+// buffer. It offers the compatibility profile, so classic fixed-function GL 1.x works.
+// A context is current on one thread at a time; make_current() binds it to the calling
+// thread. Include <GL/gl.h> in the .cpp that issues GL calls.
+class OffscreenContext {
+ public:
+  // Throws std::runtime_error when OSMesa cannot create the context.
+  OffscreenContext(int width, int height);
+  ~OffscreenContext();
+  OffscreenContext(const OffscreenContext&) = delete;
+  OffscreenContext& operator=(const OffscreenContext&) = delete;
+
+  int width() const;
+  int height() const;
+  void make_current();  // throws std::runtime_error on failure
+
+  // The framebuffer after glFinish(), top row first (GL's rows are flipped here).
+  std::vector<std::uint8_t> read_rgba() const;  // width * height * 4 bytes
+  cv::Mat read_bgr() const;                     // CV_8UC3, for OpenCV processing
+  std::string read_png() const;                 // PNG file bytes
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rar
