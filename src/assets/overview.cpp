@@ -1,0 +1,404 @@
+// Parts overview: each part drawn with fixed-function OpenGL into an OSMesa buffer, then
+// composed into a labelled grid with OpenCV.
+//
+// Choices (docs/ASSETS.md): every part is seen from the same three-quarter view of the
+// item's shared frame (Y up, front towards +Z, as the Blender exports stand), so a leg looks
+// like a leg in every tile; each part is fitted to its own tile so that small parts
+// (dowels, brackets) stay legible, and a size bar restores the relative sizes.
+#include <GL/osmesa.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <map>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+#include <unordered_map>
+
+#include "rar/assets.hpp"
+#include "rar/mesh.hpp"
+#include "rar/util.hpp"
+
+namespace fs = std::filesystem;
+
+namespace rar {
+
+namespace {
+
+// Bumped whenever the picture changes for the same inputs, so old overviews are not reused.
+constexpr int kOverviewVersion = 1;
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kAzimuthDeg = 35.0;    // camera turned from the front (+Z) towards +X
+constexpr double kElevationDeg = 25.0;  // and raised above the horizon
+constexpr double kCreaseDeg = 35.0;     // edges sharper than this are outlined
+constexpr int kLabelStrip = 46;         // px under each drawing: label + size bar
+constexpr int kGap = 10;                // px between tiles and around the grid
+
+const cv::Scalar kBackground(255, 255, 255);
+const cv::Scalar kInk(20, 20, 20);
+
+using V3 = std::array<double, 3>;
+
+V3 sub(const V3& a, const V3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+V3 cross(const V3& a, const V3& b) {
+  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+double dot(const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+V3 normalized(const V3& v) {
+  const double l = std::sqrt(dot(v, v));
+  return l > 0 ? V3{v[0] / l, v[1] / l, v[2] / l} : V3{0, 0, 1};
+}
+
+// World -> eye rotation of the fixed view: turn the item by -azimuth about Y, then tilt it
+// by +elevation about X, so the camera on +Z looks down at its front-right corner.
+V3 to_eye(const V3& p) {
+  const double a = -kAzimuthDeg * kPi / 180, e = kElevationDeg * kPi / 180;
+  const double x1 = std::cos(a) * p[0] + std::sin(a) * p[2];
+  const double z1 = -std::sin(a) * p[0] + std::cos(a) * p[2];
+  const double y2 = std::cos(e) * p[1] - std::sin(e) * z1;
+  const double z2 = std::sin(e) * p[1] + std::cos(e) * z1;
+  return {x1, y2, z2};
+}
+
+// A part ready to draw: eye-space positions, one flat normal per triangle, outline edges.
+struct DrawablePart {
+  std::vector<float> fill_xyz, fill_normals;  // 3 vertices per triangle, unshared
+  std::vector<float> line_xyz;                // 2 vertices per outline edge
+  double min_x = 0, max_x = 0, min_y = 0, max_y = 0, min_z = 0, max_z = 0;
+  double extent_m = 0;  // largest side of the world-space box
+};
+
+DrawablePart prepare_part(const TriangleMesh& mesh) {
+  DrawablePart d;
+  const Vec3 size = mesh.bounds.size();
+  d.extent_m = std::max({size[0], size[1], size[2]});
+
+  // Weld by position: OBJ exports split vertices at UV and normal seams, which would turn
+  // every seam into a false outline.
+  const double quantum = std::max(d.extent_m, 1e-9) * 1e-6;
+  std::map<std::array<long long, 3>, int> weld;
+  std::vector<int> welded(mesh.vertices.size());
+  std::vector<V3> eye;
+  for (std::size_t i = 0; i < mesh.vertices.size(); ++i) {
+    const Vec3& v = mesh.vertices[i];
+    const std::array<long long, 3> key = {
+        std::llround(v[0] / quantum), std::llround(v[1] / quantum), std::llround(v[2] / quantum)};
+    auto [it, inserted] = weld.try_emplace(key, static_cast<int>(eye.size()));
+    if (inserted) eye.push_back(to_eye({v[0], v[1], v[2]}));
+    welded[i] = it->second;
+  }
+  d.min_x = d.min_y = d.min_z = 1e300;
+  d.max_x = d.max_y = d.max_z = -1e300;
+  for (const V3& p : eye) {
+    d.min_x = std::min(d.min_x, p[0]), d.max_x = std::max(d.max_x, p[0]);
+    d.min_y = std::min(d.min_y, p[1]), d.max_y = std::max(d.max_y, p[1]);
+    d.min_z = std::min(d.min_z, p[2]), d.max_z = std::max(d.max_z, p[2]);
+  }
+
+  // Faces with their winding normal; degenerate ones are dropped.
+  struct Face {
+    std::array<int, 3> v;
+    V3 n;
+  };
+  std::vector<Face> faces;
+  faces.reserve(mesh.triangles.size());
+  for (const auto& t : mesh.triangles) {
+    const std::array<int, 3> v = {welded[t[0]], welded[t[1]], welded[t[2]]};
+    if (v[0] == v[1] || v[1] == v[2] || v[0] == v[2]) continue;
+    const V3 n = cross(sub(eye[v[1]], eye[v[0]]), sub(eye[v[2]], eye[v[0]]));
+    if (dot(n, n) <= 0) continue;
+    faces.push_back({v, normalized(n)});
+  }
+
+  // Fill: the normal that faces the camera (meshes are not reliably wound).
+  d.fill_xyz.reserve(faces.size() * 9);
+  d.fill_normals.reserve(faces.size() * 9);
+  for (const Face& f : faces) {
+    const V3 n = f.n[2] < 0 ? V3{-f.n[0], -f.n[1], -f.n[2]} : f.n;
+    for (int k = 0; k < 3; ++k) {
+      for (int c = 0; c < 3; ++c) {
+        d.fill_xyz.push_back(static_cast<float>(eye[f.v[k]][c]));
+        d.fill_normals.push_back(static_cast<float>(n[c]));
+      }
+    }
+  }
+
+  // Outline: open boundaries, creases, and silhouettes (one face towards the camera, the
+  // other away). Edges are keyed by their ordered vertex pair.
+  std::unordered_map<long long, std::vector<int>> edge_faces;
+  edge_faces.reserve(faces.size() * 2);
+  for (std::size_t fi = 0; fi < faces.size(); ++fi) {
+    for (int k = 0; k < 3; ++k) {
+      const int a = faces[fi].v[k], b = faces[fi].v[(k + 1) % 3];
+      const long long key = static_cast<long long>(std::min(a, b)) << 32 | std::max(a, b);
+      edge_faces[key].push_back(static_cast<int>(fi));
+    }
+  }
+  const double crease_cos = std::cos(kCreaseDeg * kPi / 180);
+  std::vector<long long> outline;
+  for (const auto& [key, fs_] : edge_faces) {
+    bool draw = fs_.size() != 2;
+    if (!draw) {
+      const V3& n1 = faces[fs_[0]].n;
+      const V3& n2 = faces[fs_[1]].n;
+      draw = std::abs(dot(n1, n2)) < crease_cos || (n1[2] > 0) != (n2[2] > 0);
+    }
+    if (draw) outline.push_back(key);
+  }
+  std::sort(outline.begin(), outline.end());  // deterministic draw order
+  d.line_xyz.reserve(outline.size() * 6);
+  for (long long key : outline) {
+    for (int idx : {static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff)})
+      for (int c = 0; c < 3; ++c) d.line_xyz.push_back(static_cast<float>(eye[idx][c]));
+  }
+  return d;
+}
+
+// Draws one part fitted to the square context and returns it as BGR.
+cv::Mat draw_part(OffscreenContext& gl, const DrawablePart& d, float line_width) {
+  gl.make_current();
+  glViewport(0, 0, gl.width(), gl.height());
+  glClearColor(1, 1, 1, 1);
+  glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+
+  // Square orthographic box around the part, with a margin so outlines are not clipped.
+  const double cx = (d.min_x + d.max_x) / 2, cy = (d.min_y + d.max_y) / 2;
+  const double half = std::max({d.max_x - d.min_x, d.max_y - d.min_y, 1e-9}) / 2 * 1.08;
+  const double depth = std::max(d.max_z - d.min_z, 1e-9);
+  glMatrixMode(GL_PROJECTION);
+  glLoadIdentity();
+  glOrtho(cx - half, cx + half, cy - half, cy + half, -(d.max_z + depth), -(d.min_z - depth));
+  glMatrixMode(GL_MODELVIEW);
+  glLoadIdentity();
+
+  // Lambert: a key light from the upper left front plus ambient, in eye space.
+  const GLfloat light_dir[] = {-0.45f, 0.65f, 0.62f, 0.0f};
+  const GLfloat diffuse[] = {0.72f, 0.72f, 0.72f, 1.0f};
+  const GLfloat ambient[] = {0.34f, 0.34f, 0.34f, 1.0f};
+  const GLfloat black[] = {0, 0, 0, 1};
+  glLightfv(GL_LIGHT0, GL_POSITION, light_dir);
+  glLightfv(GL_LIGHT0, GL_DIFFUSE, diffuse);
+  glLightfv(GL_LIGHT0, GL_SPECULAR, black);
+  glLightModelfv(GL_LIGHT_MODEL_AMBIENT, ambient);
+  glEnable(GL_LIGHT0);
+  glEnable(GL_LIGHTING);
+  glEnable(GL_COLOR_MATERIAL);
+  glColorMaterial(GL_FRONT_AND_BACK, GL_AMBIENT_AND_DIFFUSE);
+  glShadeModel(GL_FLAT);
+  glEnable(GL_DEPTH_TEST);
+  glDisable(GL_CULL_FACE);
+
+  // Fill pushed back a little so outlines on its surface win the depth test.
+  glEnable(GL_POLYGON_OFFSET_FILL);
+  glPolygonOffset(1.0f, 1.0f);
+  glColor3f(0.80f, 0.84f, 0.90f);
+  glEnableClientState(GL_VERTEX_ARRAY);
+  glEnableClientState(GL_NORMAL_ARRAY);
+  glVertexPointer(3, GL_FLOAT, 0, d.fill_xyz.data());
+  glNormalPointer(GL_FLOAT, 0, d.fill_normals.data());
+  glDrawArrays(GL_TRIANGLES, 0, static_cast<GLsizei>(d.fill_xyz.size() / 3));
+  glDisableClientState(GL_NORMAL_ARRAY);
+  glDisable(GL_POLYGON_OFFSET_FILL);
+
+  glDisable(GL_LIGHTING);
+  glColor3f(0.08f, 0.08f, 0.08f);
+  glLineWidth(line_width);
+  glVertexPointer(3, GL_FLOAT, 0, d.line_xyz.data());
+  glDrawArrays(GL_LINES, 0, static_cast<GLsizei>(d.line_xyz.size() / 3));
+  glDisableClientState(GL_VERTEX_ARRAY);
+  return gl.read_bgr();
+}
+
+void put_centered(cv::Mat& img, const std::string& text, int cx, int baseline_y, double scale,
+                  int thickness, const cv::Scalar& color) {
+  int base = 0;
+  const cv::Size sz = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, thickness, &base);
+  cv::putText(img, text, {cx - sz.width / 2, baseline_y}, cv::FONT_HERSHEY_SIMPLEX, scale, color,
+              thickness, cv::LINE_AA);
+}
+
+// Largest font scale (<= max_scale) at which text fits in width px.
+double fit_scale(const std::string& text, int width, double max_scale, int thickness) {
+  double s = max_scale;
+  while (s > 0.3) {
+    int base = 0;
+    if (cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, s, thickness, &base).width <= width) break;
+    s -= 0.05;
+  }
+  return s;
+}
+
+void draw_placeholder(cv::Mat& canvas, const OverviewLayout::Tile& t) {
+  const cv::Rect r(t.x, t.y, t.draw_size, t.draw_size);
+  cv::Mat roi = canvas(r);
+  roi.setTo(cv::Scalar(235, 235, 235));
+  for (int k = -t.draw_size; k < t.draw_size; k += 16)
+    cv::line(roi, {k, t.draw_size}, {k + t.draw_size, 0}, cv::Scalar(205, 205, 205), 2);
+  cv::rectangle(roi, {0, 0}, {t.draw_size - 1, t.draw_size - 1}, cv::Scalar(150, 150, 150), 2);
+  put_centered(roi, "mesh missing", t.draw_size / 2, t.draw_size / 2 + 8,
+               fit_scale("mesh missing", t.draw_size - 20, 0.9, 2), 2, cv::Scalar(60, 60, 160));
+}
+
+std::string cm_text(double metres) {
+  char buf[32];
+  const double cm = metres * 100;
+  std::snprintf(buf, sizeof buf, cm < 10 ? "%.1f cm" : "%.0f cm", cm);
+  return buf;
+}
+
+void draw_label(cv::Mat& canvas, const OverviewLayout::Tile& t, int part, bool placeholder,
+                double extent_m, double max_extent_m, bool size_bar) {
+  const std::string label = "part_" + std::to_string(part) + (placeholder ? ": mesh missing" : "");
+  const int cx = t.x + t.draw_size / 2;
+  put_centered(canvas, label, cx, t.label_y + 24, fit_scale(label, t.draw_size, 0.85, 2), 2,
+               placeholder ? cv::Scalar(40, 40, 170) : kInk);
+  if (!size_bar || placeholder || max_extent_m <= 0) return;
+  // Bar at most 60% of the tile wide, leaving room for the length text beside it.
+  const int max_bar = t.draw_size * 6 / 10;
+  const int bar = std::max(2, static_cast<int>(std::lround(max_bar * extent_m / max_extent_m)));
+  const int y = t.label_y + 36;
+  const int x0 = t.x + 4;
+  cv::rectangle(canvas, {x0, y - 3}, {x0 + max_bar, y + 3}, cv::Scalar(225, 225, 225), cv::FILLED);
+  cv::rectangle(canvas, {x0, y - 3}, {x0 + bar, y + 3}, cv::Scalar(90, 90, 90), cv::FILLED);
+  cv::putText(canvas, cm_text(extent_m), {x0 + max_bar + 8, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
+              cv::Scalar(70, 70, 70), 1, cv::LINE_AA);
+}
+
+std::string overview_key(const Item& item, const OverviewOptions& o,
+                         std::vector<std::string>* mesh_hashes) {
+  std::string key = "overview v" + std::to_string(kOverviewVersion) +
+                    " tile=" + std::to_string(o.tile_px) + " ss=" + std::to_string(o.supersample) +
+                    " bar=" + std::to_string(o.size_bar) + " n=" + std::to_string(item.parts_ct);
+  for (int i = 0; i < item.parts_ct; ++i) {
+    std::string h = "missing";
+    const fs::path p =
+        i < static_cast<int>(item.assets.meshes.size()) ? item.assets.meshes[i] : fs::path();
+    if (!p.empty()) {
+      try {
+        h = sha256_file(p);
+      } catch (const std::exception&) {
+        h = "unreadable";
+      }
+    }
+    key += " " + h;
+    mesh_hashes->push_back(h);
+  }
+  return sha256_hex(key);
+}
+
+}  // namespace
+
+OverviewLayout overview_layout(int parts_ct, const OverviewOptions& o) {
+  OverviewLayout l;
+  const int n = std::max(parts_ct, 1);
+  l.columns = static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n))));
+  l.rows = (n + l.columns - 1) / l.columns;
+  const int tile_h = o.tile_px + kLabelStrip;
+  l.width = kGap + l.columns * (o.tile_px + kGap);
+  l.height = kGap + l.rows * (tile_h + kGap);
+  for (int i = 0; i < parts_ct; ++i) {
+    OverviewLayout::Tile t;
+    t.x = kGap + (i % l.columns) * (o.tile_px + kGap);
+    t.y = kGap + (i / l.columns) * (tile_h + kGap);
+    t.draw_size = o.tile_px;
+    t.label_y = t.y + o.tile_px;
+    t.label_h = kLabelStrip;
+    l.tiles.push_back(t);
+  }
+  return l;
+}
+
+PartsOverview render_parts_overview(const Item& item, const fs::path& work_dir,
+                                    const OverviewOptions& options) {
+  if (options.tile_px < 64 || options.tile_px > 2048 || options.supersample < 1 ||
+      options.supersample > 4)
+    throw std::invalid_argument("overview: tile_px must be in [64, 2048], supersample in [1, 4]");
+  PartsOverview out;
+  out.item = item.id();
+  std::vector<std::string> hashes;
+  const std::string key = overview_key(item, options, &hashes);
+  out.image = work_dir / "overviews" / (key.substr(0, 16) + ".png");
+
+  for (int i = 0; i < item.parts_ct; ++i) {
+    if (hashes[i] == "missing" || hashes[i] == "unreadable") out.placeholder_parts.push_back(i);
+  }
+  std::error_code ec;
+  if (fs::exists(out.image, ec)) {
+    // The key names the exact inputs, so only the warnings need recomputing; a mesh that
+    // read but did not parse is recorded beside the image.
+    out.cached = true;
+    const fs::path note = fs::path(out.image).replace_extension(".placeholders");
+    if (fs::exists(note, ec)) {
+      out.placeholder_parts.clear();
+      std::istringstream in(read_file(note));
+      for (int p; in >> p;) out.placeholder_parts.push_back(p);
+    }
+    for (int p : out.placeholder_parts)
+      out.warnings.push_back(item.id() + ": part_" + std::to_string(p) +
+                             ": mesh missing or unreadable; drawn as a placeholder tile");
+    return out;
+  }
+
+  const OverviewLayout layout = overview_layout(item.parts_ct, options);
+  cv::Mat canvas(layout.height, layout.width, CV_8UC3, kBackground);
+
+  // Load every mesh first: the size bars need the item's largest part.
+  std::vector<std::optional<DrawablePart>> parts(item.parts_ct);
+  out.placeholder_parts.clear();
+  double max_extent = 0;
+  for (int i = 0; i < item.parts_ct; ++i) {
+    const fs::path p =
+        i < static_cast<int>(item.assets.meshes.size()) ? item.assets.meshes[i] : fs::path();
+    if (p.empty()) {
+      out.warnings.push_back(item.id() + ": part_" + std::to_string(i) +
+                             ": mesh file missing; drawn as a placeholder tile");
+      out.placeholder_parts.push_back(i);
+      continue;
+    }
+    try {
+      parts[i] = prepare_part(load_mesh(p));
+      if (parts[i]->fill_xyz.empty()) throw std::runtime_error(p.string() + ": no triangles");
+      max_extent = std::max(max_extent, parts[i]->extent_m);
+    } catch (const std::exception& e) {
+      parts[i].reset();
+      out.warnings.push_back(item.id() + ": part_" + std::to_string(i) + ": " + e.what() +
+                             "; drawn as a placeholder tile");
+      out.placeholder_parts.push_back(i);
+    }
+  }
+
+  const int ss = options.supersample;
+  OffscreenContext gl(options.tile_px * ss, options.tile_px * ss);
+  for (int i = 0; i < item.parts_ct; ++i) {
+    const auto& t = layout.tiles[i];
+    if (parts[i]) {
+      cv::Mat big = draw_part(gl, *parts[i], 1.6f * static_cast<float>(ss));
+      cv::Mat small;
+      cv::resize(big, small, {t.draw_size, t.draw_size}, 0, 0, cv::INTER_AREA);
+      small.copyTo(canvas(cv::Rect(t.x, t.y, t.draw_size, t.draw_size)));
+      cv::rectangle(canvas, {t.x, t.y}, {t.x + t.draw_size - 1, t.y + t.draw_size - 1},
+                    cv::Scalar(215, 215, 215), 1);
+    } else {
+      draw_placeholder(canvas, t);
+    }
+    draw_label(canvas, t, i, !parts[i], parts[i] ? parts[i]->extent_m : 0, max_extent,
+               options.size_bar);
+  }
+
+  std::vector<uchar> png;
+  if (!cv::imencode(".png", canvas, png))
+    throw std::runtime_error(item.id() + ": OpenCV cannot encode the overview PNG");
+  std::string note;
+  for (int p : out.placeholder_parts) note += std::to_string(p) + "\n";
+  write_file_atomic(fs::path(out.image).replace_extension(".placeholders"), note);
+  write_file_atomic(out.image, std::string(png.begin(), png.end()));
+  return out;
+}
+
+}  // namespace rar
