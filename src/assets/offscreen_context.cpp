@@ -25,18 +25,22 @@ OffscreenContext::OffscreenContext(int width, int height) : impl_(std::make_uniq
       OSMESA_FORMAT, OSMESA_RGBA, OSMESA_DEPTH_BITS, 24, OSMESA_PROFILE, OSMESA_COMPAT_PROFILE, 0};
   impl_->ctx = OSMesaCreateContextAttribs(attribs, nullptr);
   if (!impl_->ctx) throw std::runtime_error("OSMesa cannot create an RGBA context");
-  impl_->width = width;
-  impl_->height = height;
-  impl_->buffer.assign(static_cast<std::size_t>(width) * height * 4, 0);
-  make_current();
+  // Ask the driver for its limit on a 1x1 buffer before allocating the real one.
+  std::uint8_t probe[4];
   GLint max_dims[2] = {0, 0};
-  glGetIntegerv(GL_MAX_VIEWPORT_DIMS, max_dims);
+  if (OSMesaMakeCurrent(impl_->ctx, probe, GL_UNSIGNED_BYTE, 1, 1))
+    glGetIntegerv(GL_MAX_VIEWPORT_DIMS, max_dims);
   if (width > max_dims[0] || height > max_dims[1]) {
+    OSMesaMakeCurrent(nullptr, nullptr, 0, 0, 0);
     OSMesaDestroyContext(impl_->ctx);
     throw std::runtime_error("OffscreenContext: " + std::to_string(width) + "x" +
                              std::to_string(height) + " exceeds OSMesa's maximum " +
                              std::to_string(max_dims[0]) + "x" + std::to_string(max_dims[1]));
   }
+  impl_->width = width;
+  impl_->height = height;
+  impl_->buffer.assign(static_cast<std::size_t>(width) * height * 4, 0);
+  make_current();
   glViewport(0, 0, width, height);
 }
 

@@ -299,6 +299,11 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
       job->item = it;
       job->manual = static_cast<int>(k);
       job->pdf = item.assets.manuals[k];
+      std::error_code ec;
+      if (!fs::is_regular_file(job->pdf, ec)) {
+        results[it].errors.push_back(describe(*job, item.id(), "file not found"));
+        continue;
+      }
       try {
         job->sha256 = sha256_file(job->pdf);
       } catch (const std::exception& e) {
