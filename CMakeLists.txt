@@ -26,7 +26,7 @@ function(rar_stage name)
   target_include_directories(rar_${name} PUBLIC ${PROJECT_SOURCE_DIR}/include
                                          PRIVATE ${PROJECT_SOURCE_DIR}/src)
   target_link_libraries(rar_${name} PUBLIC ${S_DEPS})
-  target_compile_options(rar_${name} PRIVATE -Wall -Wextra)
+  target_compile_options(rar_${name} PRIVATE -Wall -Wextra -Wno-missing-field-initializers)
   if(RAR_SANITIZE)
     target_compile_options(rar_${name} PUBLIC -fsanitize=${RAR_SANITIZE} -fno-omit-frame-pointer)
     target_link_options(rar_${name} PUBLIC -fsanitize=${RAR_SANITIZE})

@@ -37,8 +37,8 @@ class DataError : public std::runtime_error {
 // One annotated assembly step of the official file (absent from the copy in ../shared).
 // Sub-assemblies are comma-joined part ids ("0,1,2"); they are kept as parsed id lists.
 struct Step {
-  int page_id = 0;                                       // 1-based page of the manual
-  std::vector<std::vector<int>> parts;                   // sub-assemblies taking part
+  int page_id = 0;                      // 1-based page of the manual
+  std::vector<std::vector<int>> parts;  // sub-assemblies taking part
   std::vector<std::pair<std::vector<int>, std::vector<int>>> connections;  // joined pairs
 };
 
@@ -51,9 +51,9 @@ struct AssemblyNode {
 
 // Which files of an item exist on disk.
 struct AssetStatus {
-  std::vector<std::filesystem::path> meshes;       // size parts_ct; empty path = missing
-  std::vector<int> missing_parts;                  // part ids whose OBJ is absent
-  std::vector<std::filesystem::path> manuals;      // 0.pdf, 1.pdf, ... in page order
+  std::vector<std::filesystem::path> meshes;   // size parts_ct; empty path = missing
+  std::vector<int> missing_parts;              // part ids whose OBJ is absent
+  std::vector<std::filesystem::path> manuals;  // 0.pdf, 1.pdf, ... in page order
   bool complete() const { return missing_parts.empty() && !manuals.empty(); }
 };
 
@@ -74,8 +74,8 @@ struct Item {
 };
 
 // Part-count buckets of the paper's Table 4.
-std::string part_bucket(int parts_ct);                 // "1-5", "6-10", "11-15", "16+"
-const std::vector<std::string>& part_bucket_names();   // in table order
+std::string part_bucket(int parts_ct);                // "1-5", "6-10", "11-15", "16+"
+const std::vector<std::string>& part_bucket_names();  // in table order
 
 class Dataset {
  public:

@@ -19,7 +19,7 @@ namespace rar {
 
 // A prediction as read or parsed, before it is checked against an item.
 struct RawPrediction {
-  std::string item;                       // "Category/name"
+  std::string item;                          // "Category/name"
   std::vector<std::pair<long, long>> pairs;  // as given: may be out of range, loops, dupes
 };
 
@@ -64,8 +64,8 @@ struct Scoreboard {
   std::vector<ItemScore> items;  // dataset order
   Aggregate overall;
   std::map<std::string, Aggregate> by_category;
-  std::map<std::string, Aggregate> by_bucket;  // keys from part_bucket_names()
-  std::vector<std::string> missing_items;      // scored as empty predictions
+  std::map<std::string, Aggregate> by_bucket;            // keys from part_bucket_names()
+  std::vector<std::string> missing_items;                // scored as empty predictions
   int out_of_range = 0, self_loops = 0, duplicates = 0;  // summed over items
 };
 

@@ -44,13 +44,16 @@ int main(int argc, char** argv) {
 
   app.parse_complete_callback([&g] {
     spdlog::set_level(g.verbose ? spdlog::level::debug
-                                : g.quiet ? spdlog::level::warn : spdlog::level::info);
+                      : g.quiet ? spdlog::level::warn
+                                : spdlog::level::info);
   });
   auto logger = spdlog::stderr_color_mt("rar");
   spdlog::set_default_logger(logger);
   spdlog::set_pattern("%^%l%$: %v");
   try {
     app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    return e.get_exit_code();  // a subcommand chose its exit code and already said why
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? kOk : kUsage;
   } catch (const rar::DataError& e) {

@@ -89,8 +89,7 @@ void append_line_durable(const std::filesystem::path& path, std::string_view lin
   ::close(fd);
 }
 
-void parallel_for(std::size_t n, unsigned workers,
-                  const std::function<void(std::size_t)>& body) {
+void parallel_for(std::size_t n, unsigned workers, const std::function<void(std::size_t)>& body) {
   if (workers == 0) workers = std::max(1u, std::thread::hardware_concurrency());
   workers = static_cast<unsigned>(std::min<std::size_t>(workers, n));
   if (workers <= 1) {

@@ -1,0 +1,133 @@
+// rar-eval dataset stats | validate
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <atomic>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+
+#include "cli/commands.hpp"
+#include "rar/dataset.hpp"
+#include "rar/mesh.hpp"
+#include "rar/report.hpp"
+#include "rar/util.hpp"
+
+namespace rar::cli {
+namespace {
+
+struct StatsOptions {
+  std::string format = "md";
+};
+
+void run_stats(const GlobalOptions& g, const StatsOptions& o) {
+  TableFormat format = parse_table_format(o.format);
+  Dataset ds = Dataset::load(data_dir(g));
+  if (format == TableFormat::kJson) {
+    std::cout << dataset_stats_json(ds).dump(2) << "\n";
+  } else {
+    std::cout << render_tables(dataset_tables(ds), format);
+  }
+}
+
+struct ValidateOptions {
+  bool strict = false;
+  unsigned jobs = 0;
+};
+
+// A PDF starts with "%PDF-" and ends (modulo trailing whitespace) near "%%EOF"; the assets
+// stage opens it for real.
+std::string check_pdf(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  if (!in) return "cannot be opened";
+  char head[5] = {};
+  in.read(head, 5);
+  if (in.gcount() < 5 || std::string(head, 5) != "%PDF-") return "not a PDF (no %PDF- header)";
+  in.seekg(0, std::ios::end);
+  auto size = static_cast<long>(in.tellg());
+  long tail = std::min<long>(size, 2048);
+  in.seekg(size - tail);
+  std::string end(static_cast<std::size_t>(tail), '\0');
+  in.read(end.data(), tail);
+  if (end.find("%%EOF") == std::string::npos) return "truncated (no %%EOF marker)";
+  return {};
+}
+
+int run_validate(const GlobalOptions& g, const ValidateOptions& o) {
+  Dataset ds = Dataset::load(data_dir(g));
+  struct Job {
+    const Item* item;
+    int part;  // -1 for a manual
+    std::filesystem::path path;
+  };
+  std::vector<Job> jobs;
+  std::vector<std::string> missing;
+  for (const auto& it : ds.items()) {
+    for (int i = 0; i < it.parts_ct; ++i) {
+      if (it.assets.meshes[i].empty())
+        missing.push_back(
+            fmt::format("{}: part {} mesh missing (parts/{}/{:02d}.obj)", it.id(), i, it.id(), i));
+      else
+        jobs.push_back({&it, i, it.assets.meshes[i]});
+    }
+    if (it.assets.manuals.empty())
+      missing.push_back(fmt::format("{}: no manual (pdfs/{}/0.pdf)", it.id(), it.id()));
+    for (const auto& m : it.assets.manuals) jobs.push_back({&it, -1, m});
+  }
+  std::vector<std::string> problems(jobs.size());
+  parallel_for(jobs.size(), o.jobs, [&](std::size_t k) {
+    const Job& j = jobs[k];
+    if (j.part < 0) {
+      if (auto why = check_pdf(j.path); !why.empty())
+        problems[k] = fmt::format("{}: manual {}: {}", j.item->id(), j.path.string(), why);
+      return;
+    }
+    try {
+      TriangleMesh m = load_mesh(j.path);
+      if (m.vertices.size() < 3)
+        problems[k] = fmt::format("{}: part {}: fewer than 3 vertices", j.item->id(), j.part);
+    } catch (const std::exception& e) {
+      problems[k] = fmt::format("{}: part {}: {}", j.item->id(), j.part, e.what());
+    }
+  });
+  int bad = 0;
+  for (const auto& p : problems)
+    if (!p.empty()) std::cout << "error: " << p << "\n", ++bad;
+  for (const auto& m : missing) std::cout << "missing: " << m << "\n";
+  std::cout << fmt::format("validate: {} items, {} files checked, {} unreadable, {} missing\n",
+                           ds.items().size(), jobs.size(), bad, missing.size());
+  if (bad > 0 || (o.strict && !missing.empty())) return kData;
+  return kOk;
+}
+
+}  // namespace
+
+void add_dataset_commands(CLI::App& app, GlobalOptions& g) {
+  auto* ds = app.add_subcommand("dataset", "Inspect the dataset: statistics and file checks");
+  ds->require_subcommand(1);
+
+  auto stats_opts = std::make_shared<StatsOptions>();
+  auto* stats =
+      ds->add_subcommand("stats",
+                         "Print the paper's dataset tables computed from the data (items, parts, "
+                         "connections, per category, per part-count bucket)");
+  stats->add_option("--format", stats_opts->format, "md, csv or json")
+      ->check(CLI::IsMember({"md", "csv", "json"}))
+      ->capture_default_str();
+  stats->callback([&g, stats_opts] { run_stats(g, *stats_opts); });
+
+  auto val_opts = std::make_shared<ValidateOptions>();
+  auto* val = ds->add_subcommand(
+      "validate",
+      "Open and parse every item's meshes and check its manuals; list what is missing. "
+      "Exit 3 when a present file is unreadable (or, with --strict, when any is missing)");
+  val->add_flag("--strict", val_opts->strict, "Missing files are errors too");
+  val->add_option("-j,--jobs", val_opts->jobs, "Worker threads (0 = all cores)")
+      ->capture_default_str();
+  val->callback([&g, val_opts] {
+    int rc = run_validate(g, *val_opts);
+    if (rc != kOk) throw CLI::RuntimeError(rc);
+  });
+}
+
+}  // namespace rar::cli

@@ -1,0 +1,124 @@
+// rar-eval score: score prediction files (and the trivial floors) against the ground truth.
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+#include "cli/commands.hpp"
+#include "rar/dataset.hpp"
+#include "rar/metrics.hpp"
+#include "rar/predictors.hpp"
+#include "rar/report.hpp"
+#include "rar/util.hpp"
+
+namespace rar::cli {
+namespace {
+
+struct ScoreOptions {
+  std::vector<std::string> predictions;  // [NAME=]FILE
+  std::string items = "all";
+  std::string floors = "complete,chain,star";
+  std::string format = "md";
+  std::filesystem::path out;
+};
+
+std::vector<std::string> split(const std::string& s) {
+  std::vector<std::string> out;
+  std::size_t pos = 0;
+  while (pos <= s.size()) {
+    auto comma = s.find(',', pos);
+    std::string tok = s.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+    if (!tok.empty() && tok != "none") out.push_back(tok);
+    if (comma == std::string::npos) break;
+    pos = comma + 1;
+  }
+  return out;
+}
+
+Scoreboard score_file(const std::string& spec, const Dataset& ds,
+                      const std::vector<const Item*>& items) {
+  auto eq = spec.find('=');
+  std::filesystem::path file = eq == std::string::npos ? spec : spec.substr(eq + 1);
+  std::string name = eq == std::string::npos ? file.stem().string() : spec.substr(0, eq);
+  std::map<std::string, Prediction> preds;
+  for (const auto& raw : read_predictions(file)) {
+    const Item* item = ds.find(raw.item);
+    if (!item) {
+      spdlog::warn("{}: item '{}' is not in the dataset; ignored", file.string(), raw.item);
+      continue;
+    }
+    Prediction p = validate_prediction(raw, item->parts_ct);
+    if (p.out_of_range + p.self_loops + p.duplicates > 0)
+      spdlog::warn("{}: {}: {} out-of-range, {} self-loop, {} duplicate pairs dropped",
+                   file.string(), raw.item, p.out_of_range, p.self_loops, p.duplicates);
+    preds[raw.item] = std::move(p);
+  }
+  Scoreboard b = score_method(name, items, preds);
+  if (!b.missing_items.empty())
+    spdlog::warn("{}: {} items have no prediction and are scored as empty", file.string(),
+                 b.missing_items.size());
+  return b;
+}
+
+Scoreboard score_predictor(const std::string& name, const Dataset& ds,
+                           const std::vector<const Item*>& items) {
+  auto predictor = make_predictor(name);
+  std::map<std::string, Prediction> preds;
+  for (const Item* item : items)
+    preds[item->id()] = Prediction{item->id(), predictor->predict(*item, ds)};
+  return score_method(name, items, preds);
+}
+
+void run_score(const GlobalOptions& g, const ScoreOptions& o) {
+  TableFormat format = parse_table_format(o.format);
+  Dataset ds = Dataset::load(data_dir(g));
+  auto items = ds.select(o.items);
+  std::vector<Scoreboard> methods, floors;
+  for (const auto& spec : o.predictions) methods.push_back(score_file(spec, ds, items));
+  for (const auto& name : split(o.floors)) {
+    if (!is_predictor(name))
+      throw CLI::ValidationError("--floors", "unknown predictor '" + name + "'");
+    floors.push_back(score_predictor(name, ds, items));
+  }
+  auto tables = results_tables(methods, floors);
+  std::vector<Scoreboard> all = methods;
+  all.insert(all.end(), floors.begin(), floors.end());
+  if (!o.out.empty()) {
+    write_file_atomic(o.out / "tables.md", render_tables(tables, TableFormat::kMarkdown));
+    write_file_atomic(o.out / "tables.csv", render_tables(tables, TableFormat::kCsv));
+    write_file_atomic(o.out / "scores.json", scoreboards_json(all).dump(2) + "\n");
+    spdlog::info("wrote {}/tables.md, tables.csv, scores.json", o.out.string());
+  }
+  if (format == TableFormat::kJson)
+    std::cout << scoreboards_json(all).dump(2) << "\n";
+  else
+    std::cout << render_tables(tables, format);
+}
+
+}  // namespace
+
+void add_score_command(CLI::App& app, GlobalOptions& g) {
+  auto o = std::make_shared<ScoreOptions>();
+  auto* cmd = app.add_subcommand(
+      "score",
+      "Score predictions against the ground truth with the paper's metrics (macro P/R/F1, exact "
+      "match) plus MCC, by part count, by category and error analysis, beside the trivial floors.\n"
+      "A predictions file is JSONL: {\"item\": \"Category/name\", \"connections\": [[i, j], ...]} "
+      "per line ({\"part1\": i, \"part2\": j} objects are accepted too). Items without a line "
+      "score as empty predictions.");
+  cmd->add_option("-p,--predictions", o->predictions,
+                  "Predictions JSONL, as FILE or NAME=FILE (repeatable); none = floors only")
+      ->type_name("[NAME=]FILE");
+  cmd->add_option("--items", o->items, "Comma-separated Category/name ids or categories, or all")
+      ->capture_default_str();
+  cmd->add_option("--floors", o->floors, "Trivial predictors to score beside (or none)")
+      ->capture_default_str();
+  cmd->add_option("--format", o->format, "md, csv or json")
+      ->check(CLI::IsMember({"md", "csv", "json"}))
+      ->capture_default_str();
+  cmd->add_option("--out", o->out, "Also write tables.md, tables.csv and scores.json here")
+      ->type_name("DIR");
+  cmd->callback([&g, o] { run_score(g, *o); });
+}
+
+}  // namespace rar::cli

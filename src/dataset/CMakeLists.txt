@@ -1,0 +1,1 @@
+rar_stage(dataset SOURCES dataset.cpp DEPS nlohmann_json::nlohmann_json)

@@ -1,0 +1,80 @@
+#include "rar/predictors.hpp"
+
+#include <algorithm>
+#include <functional>
+#include <map>
+#include <stdexcept>
+
+namespace rar {
+
+EdgeSet complete_graph(int n) {
+  EdgeSet e;
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j) e.emplace_back(i, j);
+  return e;
+}
+
+EdgeSet chain_graph(int n) {
+  EdgeSet e;
+  for (int i = 0; i + 1 < n; ++i) e.emplace_back(i, i + 1);
+  return e;
+}
+
+EdgeSet star_graph(int n) {
+  EdgeSet e;
+  for (int i = 1; i < n; ++i) e.emplace_back(0, i);
+  return e;
+}
+
+namespace {
+
+// A predictor that depends only on the part count.
+class GraphPredictor : public Predictor {
+ public:
+  GraphPredictor(std::string name, EdgeSet (*graph)(int)) : name_(std::move(name)), graph_(graph) {}
+  std::string name() const override { return name_; }
+  EdgeSet predict(const Item& target, const Dataset&) const override {
+    return graph_(target.parts_ct);
+  }
+
+ private:
+  std::string name_;
+  EdgeSet (*graph_)(int);
+};
+
+using Factory = std::function<std::unique_ptr<Predictor>()>;
+
+const std::vector<std::pair<std::string, Factory>>& registry() {
+  static const std::vector<std::pair<std::string, Factory>> r{
+      {"complete", [] { return std::make_unique<GraphPredictor>("complete", complete_graph); }},
+      {"chain", [] { return std::make_unique<GraphPredictor>("chain", chain_graph); }},
+      {"star", [] { return std::make_unique<GraphPredictor>("star", star_graph); }},
+  };
+  return r;
+}
+
+}  // namespace
+
+const std::vector<std::string>& predictor_names() {
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> n;
+    for (const auto& [name, f] : registry()) n.push_back(name);
+    return n;
+  }();
+  return names;
+}
+
+bool is_predictor(const std::string& name) {
+  const auto& n = predictor_names();
+  return std::find(n.begin(), n.end(), name) != n.end();
+}
+
+std::unique_ptr<Predictor> make_predictor(const std::string& name) {
+  for (const auto& [n, f] : registry())
+    if (n == name) return f();
+  std::string valid;
+  for (const auto& n : predictor_names()) valid += (valid.empty() ? "" : ", ") + n;
+  throw std::invalid_argument("unknown predictor '" + name + "' (valid: " + valid + ")");
+}
+
+}  // namespace rar

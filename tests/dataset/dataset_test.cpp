@@ -1,0 +1,3 @@
+#include "rar/dataset.hpp"
+#include <gtest/gtest.h>
+TEST(Dataset, Builds) { SUCCEED(); }
