@@ -1,2 +1,2 @@
-rar_test(assets_test SOURCES test_pages.cpp test_offscreen.cpp
+rar_test(assets_test SOURCES test_pages.cpp test_overview.cpp test_offscreen.cpp
          DEPS rar_assets rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs)

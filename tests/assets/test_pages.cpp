@@ -16,13 +16,13 @@ namespace rar {
 namespace {
 
 namespace fs = std::filesystem;
-using test::layout_item;
-using test::run_command;
-using test::ScratchDir;
+using test::command_stdout;
+using test::real_item;
 using test::shell_quote;
+using test::TempDir;
 
 int pdfinfo_pages(const fs::path& pdf) {
-  const std::string out = run_command("pdfinfo " + shell_quote(pdf));
+  const std::string out = command_stdout("pdfinfo " + shell_quote(pdf));
   std::smatch m;
   static const std::regex pages_re(R"(Pages:\s+(\d+))");
   if (!std::regex_search(out, m, pages_re)) {
@@ -60,11 +60,11 @@ std::string locked_pdf() {
 }
 
 TEST(ManualPages, PageCountsAndOrderMatchPdfinfo) {
-  RAR_REQUIRE_DATA(root);
-  ScratchDir work("counts");
+  RAR_REQUIRE_REAL_DATA(root);
+  TempDir work;
   // fanbyn has two manuals (0.pdf, 1.pdf): page order must run across both.
-  const Item fanbyn = layout_item(root, "Chair", "fanbyn", 0);
-  const Item klappsta = layout_item(root, "Chair", "klappsta", 0);
+  const Item& fanbyn = real_item(root, "Chair/fanbyn");
+  const Item& klappsta = real_item(root, "Chair/klappsta");
   ASSERT_EQ(fanbyn.assets.manuals.size(), 2u);
   const auto results = render_manual_pages({&fanbyn, &klappsta}, work.path());
   ASSERT_EQ(results.size(), 2u);
@@ -99,17 +99,17 @@ TEST(ManualPages, PageCountsAndOrderMatchPdfinfo) {
 }
 
 TEST(ManualPages, RenderedPageMatchesPdftoppm) {
-  RAR_REQUIRE_DATA(root);
-  ScratchDir work("pdftoppm");
-  const Item item = layout_item(root, "Chair", "klappsta", 0);
+  RAR_REQUIRE_REAL_DATA(root);
+  TempDir work;
+  const Item& item = real_item(root, "Chair/klappsta");
   const ManualPages r = render_manual_pages(item, work.path());
   ASSERT_TRUE(r.ok());
   for (int page : {0, 2}) {  // the cover and an instruction page
     SCOPED_TRACE("page " + std::to_string(page + 1));
     const std::string n = std::to_string(page + 1);
     const fs::path prefix = work.path() / ("ref-" + n);
-    run_command("pdftoppm -r 100 -png -singlefile -f " + n + " -l " + n + " " +
-                shell_quote(item.assets.manuals[0]) + " " + shell_quote(prefix));
+    command_stdout("pdftoppm -r 100 -png -singlefile -f " + n + " -l " + n + " " +
+                   shell_quote(item.assets.manuals[0]) + " " + shell_quote(prefix));
     const cv::Mat ref = cv::imread(prefix.string() + ".png", cv::IMREAD_COLOR);
     const cv::Mat ours = cv::imread(r.pages[page].image.string(), cv::IMREAD_COLOR);
     ASSERT_FALSE(ref.empty());
@@ -135,9 +135,9 @@ TEST(ManualPages, RenderedPageMatchesPdftoppm) {
 }
 
 TEST(ManualPages, SecondRunIsServedFromTheCache) {
-  RAR_REQUIRE_DATA(root);
-  ScratchDir work("cache");
-  const Item item = layout_item(root, "Chair", "klappsta", 0);
+  RAR_REQUIRE_REAL_DATA(root);
+  TempDir work;
+  const Item& item = real_item(root, "Chair/klappsta");
   const ManualPages first = render_manual_pages(item, work.path());
   ASSERT_TRUE(first.ok());
   EXPECT_GT(first.rendered, 0);
@@ -168,10 +168,10 @@ TEST(ManualPages, SecondRunIsServedFromTheCache) {
 }
 
 TEST(ManualPages, BadPdfsAreReportedPerItemAndTheRestRenders) {
-  RAR_REQUIRE_DATA(root);
-  ScratchDir work("bad");
-  ScratchDir inputs("bad-inputs");
-  const Item good = layout_item(root, "Chair", "klappsta", 0);
+  RAR_REQUIRE_REAL_DATA(root);
+  TempDir work;
+  TempDir inputs;
+  const Item& good = real_item(root, "Chair/klappsta");
   const std::string real = read_file(good.assets.manuals[0]);
 
   auto make_item = [&](const std::string& name, const std::string& bytes) {
