@@ -13,6 +13,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -37,6 +38,9 @@ struct PageRenderOptions {
   ImageFormat format = ImageFormat::png;
   int jpeg_quality = 90;  // used when format == jpeg
   unsigned workers = 0;   // threads rendering pages; 0 = hardware concurrency
+  // Called after each page rendered by this call with (pages done, pages to render), from
+  // the worker threads, one call at a time. For progress display only.
+  std::function<void(int, int)> on_page;
 };
 
 // One rendered page of an item's manuals.

@@ -11,14 +11,13 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <map>
+#include <cstdint>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <optional>
 #include <sstream>
 #include <stdexcept>
-#include <unordered_map>
 
 #include "rar/assets.hpp"
 #include "rar/mesh.hpp"
@@ -31,7 +30,7 @@ namespace rar {
 namespace {
 
 // Bumped whenever the picture changes for the same inputs, so old overviews are not reused.
-constexpr int kOverviewVersion = 1;
+constexpr int kOverviewVersion = 2;
 
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kAzimuthDeg = 35.0;    // camera turned from the front (+Z) towards +X
@@ -66,10 +65,11 @@ V3 to_eye(const V3& p) {
   return {x1, y2, z2};
 }
 
-// A part ready to draw: eye-space positions, one flat normal per triangle, outline edges.
+// A part ready to draw: eye-space triangles (3 unshared vertices each) with one flat
+// normal per triangle, turned towards the camera because the meshes are not reliably wound.
 struct DrawablePart {
-  std::vector<float> fill_xyz, fill_normals;  // 3 vertices per triangle, unshared
-  std::vector<float> line_xyz;                // 2 vertices per outline edge
+  std::vector<float> xyz, normals;
+  std::vector<std::uint8_t> normal_rgb;  // the normal encoded as a colour, for outlines
   double min_x = 0, max_x = 0, min_y = 0, max_y = 0, min_z = 0, max_z = 0;
   double extent_m = 0;  // largest side of the world-space box
 };
@@ -78,141 +78,160 @@ DrawablePart prepare_part(const TriangleMesh& mesh) {
   DrawablePart d;
   const Vec3 size = mesh.bounds.size();
   d.extent_m = std::max({size[0], size[1], size[2]});
-
-  // Weld by position: OBJ exports split vertices at UV and normal seams, which would turn
-  // every seam into a false outline.
-  const double quantum = std::max(d.extent_m, 1e-9) * 1e-6;
-  std::map<std::array<long long, 3>, int> weld;
-  std::vector<int> welded(mesh.vertices.size());
   std::vector<V3> eye;
-  for (std::size_t i = 0; i < mesh.vertices.size(); ++i) {
-    const Vec3& v = mesh.vertices[i];
-    const std::array<long long, 3> key = {
-        std::llround(v[0] / quantum), std::llround(v[1] / quantum), std::llround(v[2] / quantum)};
-    auto [it, inserted] = weld.try_emplace(key, static_cast<int>(eye.size()));
-    if (inserted) eye.push_back(to_eye({v[0], v[1], v[2]}));
-    welded[i] = it->second;
-  }
+  eye.reserve(mesh.vertices.size());
   d.min_x = d.min_y = d.min_z = 1e300;
   d.max_x = d.max_y = d.max_z = -1e300;
-  for (const V3& p : eye) {
+  for (const Vec3& v : mesh.vertices) {
+    const V3 p = to_eye({v[0], v[1], v[2]});
+    eye.push_back(p);
     d.min_x = std::min(d.min_x, p[0]), d.max_x = std::max(d.max_x, p[0]);
     d.min_y = std::min(d.min_y, p[1]), d.max_y = std::max(d.max_y, p[1]);
     d.min_z = std::min(d.min_z, p[2]), d.max_z = std::max(d.max_z, p[2]);
   }
-
-  // Faces with their winding normal; degenerate ones are dropped.
-  struct Face {
-    std::array<int, 3> v;
-    V3 n;
-  };
-  std::vector<Face> faces;
-  faces.reserve(mesh.triangles.size());
+  d.xyz.reserve(mesh.triangles.size() * 9);
+  d.normals.reserve(mesh.triangles.size() * 9);
+  d.normal_rgb.reserve(mesh.triangles.size() * 9);
   for (const auto& t : mesh.triangles) {
-    const std::array<int, 3> v = {welded[t[0]], welded[t[1]], welded[t[2]]};
-    if (v[0] == v[1] || v[1] == v[2] || v[0] == v[2]) continue;
-    const V3 n = cross(sub(eye[v[1]], eye[v[0]]), sub(eye[v[2]], eye[v[0]]));
-    if (dot(n, n) <= 0) continue;
-    faces.push_back({v, normalized(n)});
-  }
-
-  // Fill: the normal that faces the camera (meshes are not reliably wound).
-  d.fill_xyz.reserve(faces.size() * 9);
-  d.fill_normals.reserve(faces.size() * 9);
-  for (const Face& f : faces) {
-    const V3 n = f.n[2] < 0 ? V3{-f.n[0], -f.n[1], -f.n[2]} : f.n;
+    V3 n = cross(sub(eye[t[1]], eye[t[0]]), sub(eye[t[2]], eye[t[0]]));
+    if (dot(n, n) <= 0) continue;  // degenerate
+    n = normalized(n);
+    if (n[2] < 0) n = {-n[0], -n[1], -n[2]};
     for (int k = 0; k < 3; ++k) {
       for (int c = 0; c < 3; ++c) {
-        d.fill_xyz.push_back(static_cast<float>(eye[f.v[k]][c]));
-        d.fill_normals.push_back(static_cast<float>(n[c]));
+        d.xyz.push_back(static_cast<float>(eye[t[k]][c]));
+        d.normals.push_back(static_cast<float>(n[c]));
+        d.normal_rgb.push_back(static_cast<std::uint8_t>(std::lround((n[c] + 1) * 127.5)));
       }
     }
-  }
-
-  // Outline: open boundaries, creases, and silhouettes (one face towards the camera, the
-  // other away). Edges are keyed by their ordered vertex pair.
-  std::unordered_map<long long, std::vector<int>> edge_faces;
-  edge_faces.reserve(faces.size() * 2);
-  for (std::size_t fi = 0; fi < faces.size(); ++fi) {
-    for (int k = 0; k < 3; ++k) {
-      const int a = faces[fi].v[k], b = faces[fi].v[(k + 1) % 3];
-      const long long key = static_cast<long long>(std::min(a, b)) << 32 | std::max(a, b);
-      edge_faces[key].push_back(static_cast<int>(fi));
-    }
-  }
-  const double crease_cos = std::cos(kCreaseDeg * kPi / 180);
-  std::vector<long long> outline;
-  for (const auto& [key, fs_] : edge_faces) {
-    bool draw = fs_.size() != 2;
-    if (!draw) {
-      const V3& n1 = faces[fs_[0]].n;
-      const V3& n2 = faces[fs_[1]].n;
-      draw = std::abs(dot(n1, n2)) < crease_cos || (n1[2] > 0) != (n2[2] > 0);
-    }
-    if (draw) outline.push_back(key);
-  }
-  std::sort(outline.begin(), outline.end());  // deterministic draw order
-  d.line_xyz.reserve(outline.size() * 6);
-  for (long long key : outline) {
-    for (int idx : {static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff)})
-      for (int c = 0; c < 3; ++c) d.line_xyz.push_back(static_cast<float>(eye[idx][c]));
   }
   return d;
 }
 
-// Draws one part fitted to the square context and returns it as BGR.
-cv::Mat draw_part(OffscreenContext& gl, const DrawablePart& d, float line_width) {
+// Fixed-function state shared by both passes: square orthographic box around the part
+// (with a margin so outlines are not clipped), depth test, no culling, no dithering.
+void set_view(OffscreenContext& gl, const DrawablePart& d, double* depth_range) {
   gl.make_current();
   glViewport(0, 0, gl.width(), gl.height());
   glClearColor(1, 1, 1, 1);
   glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-
-  // Square orthographic box around the part, with a margin so outlines are not clipped.
   const double cx = (d.min_x + d.max_x) / 2, cy = (d.min_y + d.max_y) / 2;
   const double half = std::max({d.max_x - d.min_x, d.max_y - d.min_y, 1e-9}) / 2 * 1.08;
   const double depth = std::max(d.max_z - d.min_z, 1e-9);
+  const double near_plane = -(d.max_z + depth), far_plane = -(d.min_z - depth);
+  *depth_range = far_plane - near_plane;
   glMatrixMode(GL_PROJECTION);
   glLoadIdentity();
-  glOrtho(cx - half, cx + half, cy - half, cy + half, -(d.max_z + depth), -(d.min_z - depth));
+  glOrtho(cx - half, cx + half, cy - half, cy + half, near_plane, far_plane);
   glMatrixMode(GL_MODELVIEW);
   glLoadIdentity();
+  glEnable(GL_DEPTH_TEST);
+  glDisable(GL_CULL_FACE);
+  glDisable(GL_DITHER);
+  glShadeModel(GL_FLAT);
+}
 
-  // Lambert: a key light from the upper left front plus ambient, in eye space.
-  const GLfloat light_dir[] = {-0.45f, 0.65f, 0.62f, 0.0f};
-  const GLfloat diffuse[] = {0.72f, 0.72f, 0.72f, 1.0f};
-  const GLfloat ambient[] = {0.34f, 0.34f, 0.34f, 1.0f};
+void draw_triangles(const DrawablePart& d, bool lit) {
+  glEnableClientState(GL_VERTEX_ARRAY);
+  glVertexPointer(3, GL_FLOAT, 0, d.xyz.data());
+  if (lit) {
+    glEnableClientState(GL_NORMAL_ARRAY);
+    glNormalPointer(GL_FLOAT, 0, d.normals.data());
+  } else {
+    glEnableClientState(GL_COLOR_ARRAY);
+    glColorPointer(3, GL_UNSIGNED_BYTE, 0, d.normal_rgb.data());
+  }
+  glDrawArrays(GL_TRIANGLES, 0, static_cast<GLsizei>(d.xyz.size() / 3));
+  glDisableClientState(GL_VERTEX_ARRAY);
+  glDisableClientState(GL_NORMAL_ARRAY);
+  glDisableClientState(GL_COLOR_ARRAY);
+}
+
+// Lambert shading: a key light from the upper left front, a weaker fill from the right so
+// that no face of a board goes black, and ambient; all in eye space.
+cv::Mat shaded_pass(OffscreenContext& gl, const DrawablePart& d, cv::Mat* depth) {
+  double range = 0;
+  set_view(gl, d, &range);
+  const GLfloat key_dir[] = {-0.45f, 0.75f, 0.50f, 0.0f};
+  const GLfloat key[] = {0.55f, 0.55f, 0.55f, 1.0f};
+  const GLfloat fill_dir[] = {0.85f, 0.05f, 0.55f, 0.0f};
+  const GLfloat fill[] = {0.28f, 0.28f, 0.28f, 1.0f};
+  const GLfloat ambient[] = {0.38f, 0.38f, 0.38f, 1.0f};
   const GLfloat black[] = {0, 0, 0, 1};
-  glLightfv(GL_LIGHT0, GL_POSITION, light_dir);
-  glLightfv(GL_LIGHT0, GL_DIFFUSE, diffuse);
+  glLightfv(GL_LIGHT0, GL_POSITION, key_dir);
+  glLightfv(GL_LIGHT0, GL_DIFFUSE, key);
   glLightfv(GL_LIGHT0, GL_SPECULAR, black);
+  glLightfv(GL_LIGHT1, GL_POSITION, fill_dir);
+  glLightfv(GL_LIGHT1, GL_DIFFUSE, fill);
+  glLightfv(GL_LIGHT1, GL_SPECULAR, black);
   glLightModelfv(GL_LIGHT_MODEL_AMBIENT, ambient);
   glEnable(GL_LIGHT0);
+  glEnable(GL_LIGHT1);
   glEnable(GL_LIGHTING);
   glEnable(GL_COLOR_MATERIAL);
   glColorMaterial(GL_FRONT_AND_BACK, GL_AMBIENT_AND_DIFFUSE);
-  glShadeModel(GL_FLAT);
-  glEnable(GL_DEPTH_TEST);
-  glDisable(GL_CULL_FACE);
-
-  // Fill pushed back a little so outlines on its surface win the depth test.
-  glEnable(GL_POLYGON_OFFSET_FILL);
-  glPolygonOffset(1.0f, 1.0f);
-  glColor3f(0.80f, 0.84f, 0.90f);
-  glEnableClientState(GL_VERTEX_ARRAY);
-  glEnableClientState(GL_NORMAL_ARRAY);
-  glVertexPointer(3, GL_FLOAT, 0, d.fill_xyz.data());
-  glNormalPointer(GL_FLOAT, 0, d.fill_normals.data());
-  glDrawArrays(GL_TRIANGLES, 0, static_cast<GLsizei>(d.fill_xyz.size() / 3));
-  glDisableClientState(GL_NORMAL_ARRAY);
-  glDisable(GL_POLYGON_OFFSET_FILL);
-
+  glColor3f(0.82f, 0.86f, 0.92f);
+  draw_triangles(d, true);
   glDisable(GL_LIGHTING);
-  glColor3f(0.08f, 0.08f, 0.08f);
-  glLineWidth(line_width);
-  glVertexPointer(3, GL_FLOAT, 0, d.line_xyz.data());
-  glDrawArrays(GL_LINES, 0, static_cast<GLsizei>(d.line_xyz.size() / 3));
-  glDisableClientState(GL_VERTEX_ARRAY);
+  glFinish();
+  depth->create(gl.height(), gl.width(), CV_32F);
+  glPixelStorei(GL_PACK_ALIGNMENT, 1);
+  glReadPixels(0, 0, gl.width(), gl.height(), GL_DEPTH_COMPONENT, GL_FLOAT, depth->data);
+  cv::flip(*depth, *depth, 0);  // GL rows run bottom-up
+  *depth *= range;              // window depth [0, 1] -> eye-space distance
   return gl.read_bgr();
+}
+
+// Outline mask from the pixels, so that it does not depend on how the mesh is stitched
+// (the SketchUp exports have T-junctions and split seams): a pixel is an outline where
+// the face normal turns by more than kCreaseDeg, the depth jumps (an edge in front of a
+// farther surface), or the part meets the background.
+cv::Mat outline_mask(OffscreenContext& gl, const DrawablePart& d, const cv::Mat& depth,
+                     double pixel_m) {
+  double range = 0;
+  set_view(gl, d, &range);
+  draw_triangles(d, false);
+  cv::Mat normals;
+  gl.read_bgr().convertTo(normals, CV_32FC3, 2.0 / 255.0, -1.0);
+  const cv::Mat background = depth >= range * 0.999999;
+  const float crease_cos = static_cast<float>(std::cos(kCreaseDeg * kPi / 180));
+  const float depth_jump = static_cast<float>(4 * pixel_m);
+  cv::Mat mask(depth.size(), CV_8U, cv::Scalar(0));
+  const int rows = depth.rows, cols = depth.cols;
+  for (int y = 0; y < rows; ++y) {
+    const auto* n0 = normals.ptr<cv::Vec3f>(y);
+    const auto* n1 = normals.ptr<cv::Vec3f>(std::min(y + 1, rows - 1));
+    const float* z0 = depth.ptr<float>(y);
+    const float* z1 = depth.ptr<float>(std::min(y + 1, rows - 1));
+    const uchar* b0 = background.ptr<uchar>(y);
+    const uchar* b1 = background.ptr<uchar>(std::min(y + 1, rows - 1));
+    uchar* m = mask.ptr<uchar>(y);
+    for (int x = 0; x < cols; ++x) {
+      const int xr = std::min(x + 1, cols - 1);
+      auto edge = [&](const cv::Vec3f& na, float za, uchar ba, const cv::Vec3f& nb, float zb,
+                      uchar bb) {
+        if (ba || bb) return ba != bb;
+        return na.dot(nb) < crease_cos || std::abs(za - zb) > depth_jump;
+      };
+      if (edge(n0[x], z0[x], b0[x], n0[xr], z0[xr], b0[xr]) ||
+          edge(n0[x], z0[x], b0[x], n1[x], z1[x], b1[x]))
+        m[x] = 255;
+    }
+  }
+  return mask;
+}
+
+// Draws one part fitted to the square context: shaded, outlines inked, returned as BGR.
+cv::Mat draw_part(OffscreenContext& gl, const DrawablePart& d) {
+  cv::Mat depth;
+  cv::Mat shaded = shaded_pass(gl, d, &depth);
+  const double half = std::max({d.max_x - d.min_x, d.max_y - d.min_y, 1e-9}) / 2 * 1.08;
+  const cv::Mat mask = outline_mask(gl, d, depth, 2 * half / gl.width());
+  // Two pixels wide at the render size: about one after the area downscale.
+  cv::Mat thick;
+  cv::dilate(mask, thick, cv::getStructuringElement(cv::MORPH_RECT, {2, 2}));
+  shaded.setTo(cv::Scalar(30, 30, 30), thick);
+  return shaded;
 }
 
 void put_centered(cv::Mat& img, const std::string& text, int cx, int baseline_y, double scale,
@@ -363,7 +382,7 @@ PartsOverview render_parts_overview(const Item& item, const fs::path& work_dir,
     }
     try {
       parts[i] = prepare_part(load_mesh(p));
-      if (parts[i]->fill_xyz.empty()) throw std::runtime_error(p.string() + ": no triangles");
+      if (parts[i]->xyz.empty()) throw std::runtime_error(p.string() + ": no triangles");
       max_extent = std::max(max_extent, parts[i]->extent_m);
     } catch (const std::exception& e) {
       parts[i].reset();
@@ -378,7 +397,7 @@ PartsOverview render_parts_overview(const Item& item, const fs::path& work_dir,
   for (int i = 0; i < item.parts_ct; ++i) {
     const auto& t = layout.tiles[i];
     if (parts[i]) {
-      cv::Mat big = draw_part(gl, *parts[i], 1.6f * static_cast<float>(ss));
+      cv::Mat big = draw_part(gl, *parts[i]);
       cv::Mat small;
       cv::resize(big, small, {t.draw_size, t.draw_size}, 0, 0, cv::INTER_AREA);
       small.copyTo(canvas(cv::Rect(t.x, t.y, t.draw_size, t.draw_size)));

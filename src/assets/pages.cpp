@@ -228,8 +228,13 @@ struct PageTask {
 };
 
 // Each worker keeps the document it used last; tasks come manual by manual.
+struct Progress {
+  std::mutex mutex;
+  int done = 0;
+};
+
 void run_worker(const std::vector<PageTask>& tasks, std::atomic<std::size_t>& next,
-                const PageRenderOptions& o) {
+                const PageRenderOptions& o, Progress& progress) {
   const ManualJob* open_job = nullptr;
   std::unique_ptr<poppler::document> doc;
   std::string messages;
@@ -248,6 +253,10 @@ void run_worker(const std::vector<PageTask>& tasks, std::atomic<std::size_t>& ne
     } catch (const std::exception& e) {
       std::lock_guard<std::mutex> lock(job.error_mutex);
       if (job.error.empty()) job.error = e.what();
+    }
+    if (o.on_page) {
+      std::lock_guard<std::mutex> lock(progress.mutex);
+      o.on_page(++progress.done, static_cast<int>(tasks.size()));
     }
   }
   t_poppler_messages = nullptr;
@@ -332,7 +341,9 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
     unsigned workers = options.workers ? options.workers : std::thread::hardware_concurrency();
     workers = std::max(1u, std::min<unsigned>(workers, static_cast<unsigned>(tasks.size())));
     std::atomic<std::size_t> next{0};
-    parallel_for(workers, workers, [&](std::size_t) { run_worker(tasks, next, options); });
+    Progress progress;
+    parallel_for(workers, workers,
+                 [&](std::size_t) { run_worker(tasks, next, options, progress); });
   }
 
   // Collect in item and manual order; a manual with any failed page is reported whole.
