@@ -30,7 +30,7 @@ namespace rar {
 namespace {
 
 // Bumped whenever the picture changes for the same inputs, so old overviews are not reused.
-constexpr int kOverviewVersion = 2;
+constexpr int kOverviewVersion = 3;
 
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kAzimuthDeg = 35.0;    // camera turned from the front (+Z) towards +X
@@ -38,6 +38,7 @@ constexpr double kElevationDeg = 25.0;  // and raised above the horizon
 constexpr double kCreaseDeg = 35.0;     // edges sharper than this are outlined
 constexpr int kLabelStrip = 46;         // px under each drawing: label + size bar
 constexpr int kGap = 10;                // px between tiles and around the grid
+constexpr int kMinOutlinePixels = 12;   // outline fragments smaller than this are specks
 
 const cv::Scalar kBackground(255, 255, 255);
 const cv::Scalar kInk(20, 20, 20);
@@ -226,7 +227,18 @@ cv::Mat draw_part(OffscreenContext& gl, const DrawablePart& d) {
   cv::Mat depth;
   cv::Mat shaded = shaded_pass(gl, d, &depth);
   const double half = std::max({d.max_x - d.min_x, d.max_y - d.min_y, 1e-9}) / 2 * 1.08;
-  const cv::Mat mask = outline_mask(gl, d, depth, 2 * half / gl.width());
+  cv::Mat mask = outline_mask(gl, d, depth, 2 * half / gl.width());
+  // Densely tessellated tubes give isolated crease pixels (sliver triangles with noisy
+  // normals) that read as dirt; real outlines are long connected runs, so specks go.
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 8, CV_32S);
+  std::vector<uchar> keep(static_cast<std::size_t>(n), 0);
+  for (int i = 1; i < n; ++i) keep[i] = stats.at<int>(i, cv::CC_STAT_AREA) >= kMinOutlinePixels;
+  for (int y = 0; y < mask.rows; ++y) {
+    const int* l = labels.ptr<int>(y);
+    uchar* m = mask.ptr<uchar>(y);
+    for (int x = 0; x < mask.cols; ++x) m[x] = keep[l[x]] ? 255 : 0;
+  }
   // Two pixels wide at the render size: about one after the area downscale.
   cv::Mat thick;
   cv::dilate(mask, thick, cv::getStructuringElement(cv::MORPH_RECT, {2, 2}));
