@@ -13,6 +13,7 @@
 
 #include <atomic>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -123,6 +124,7 @@ struct ManualJob {
   std::mutex error_mutex;
   std::string error;  // first failure while rendering
   bool cached = false;
+  const ManualJob* same_as = nullptr;  // an identical PDF queued earlier in this call
 };
 
 fs::path cache_dir(const fs::path& work, const std::string& sha, const PageRenderOptions& o) {
@@ -296,6 +298,7 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
   std::vector<ManualPages> results(items.size());
   std::vector<std::unique_ptr<ManualJob>> jobs;
   std::vector<PageTask> tasks;
+  std::map<fs::path, const ManualJob*> queued;  // cache dir -> the job rendering it
 
   // Plan: hash every manual, take complete cache entries, queue the rest page by page.
   for (std::size_t it = 0; it < items.size(); ++it) {
@@ -320,7 +323,10 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
         continue;
       }
       job->dir = cache_dir(work_dir, job->sha256, options);
-      if (load_manifest(*job)) {
+      // The same bytes under two items (the corpus has such copies) render once.
+      if (auto q = queued.find(job->dir); q != queued.end()) {
+        job->same_as = q->second;
+      } else if (load_manifest(*job)) {
         job->cached = true;
       } else {
         OpenedPdf opened = open_pdf(job->pdf);
@@ -331,6 +337,7 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
         job->pages = opened.doc->pages();
         job->rendered.resize(static_cast<std::size_t>(job->pages));
         for (int p = 0; p < job->pages; ++p) tasks.push_back({job.get(), p});
+        queued.emplace(job->dir, job.get());
       }
       jobs.push_back(std::move(job));
     }
@@ -349,6 +356,16 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
   // Collect in item and manual order; a manual with any failed page is reported whole.
   for (auto& job : jobs) {
     ManualPages& r = results[job->item];
+    if (job->same_as) {
+      job->error = job->same_as->error;
+      job->pages = job->same_as->pages;
+      job->rendered = job->same_as->rendered;
+      for (auto& page : job->rendered) {
+        page.pdf = job->pdf;
+        page.manual = job->manual;
+      }
+      job->cached = true;  // served from files this call rendered for the twin
+    }
     if (!job->error.empty()) {
       r.errors.push_back(describe(*job, r.item, job->error));
       continue;

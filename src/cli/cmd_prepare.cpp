@@ -98,13 +98,16 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
     std::mutex progress_mutex;
     ProgressLine progress("overviews", g.quiet);
     const auto t0 = std::chrono::steady_clock::now();
+    std::vector<double> item_seconds(items.size(), 0);
     parallel_for(items.size(), o.jobs, [&](std::size_t i) {
+      const auto t_item = std::chrono::steady_clock::now();
       try {
         overviews[i] = render_parts_overview(*items[i], g.work, oo);
       } catch (const std::exception& e) {
         failures[i] = items[i]->id() + ": overview: " + e.what();
         ++failed;
       }
+      item_seconds[i] = seconds_since(t_item);
       std::lock_guard<std::mutex> lock(progress_mutex);
       progress.update(++done, static_cast<int>(items.size()), failed);
     });
@@ -118,7 +121,8 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
       for (const auto& w : overviews[i].warnings) spdlog::warn("{}", w);
       (overviews[i].cached ? cached : rendered) += 1;
       placeholders += static_cast<int>(overviews[i].placeholder_parts.size());
-      spdlog::debug("{}: overview {}", items[i]->id(), overviews[i].image.string());
+      spdlog::debug("{}: overview {} ({:.3f} s{})", items[i]->id(), overviews[i].image.string(),
+                    item_seconds[i], overviews[i].cached ? ", cached" : "");
     }
     failed_items += failed;
     report.push_back(fmt::format(

@@ -167,6 +167,28 @@ TEST(ManualPages, SecondRunIsServedFromTheCache) {
   EXPECT_NEAR(third.pages[0].width * 2, first.pages[0].width, 2);
 }
 
+TEST(ManualPages, IdenticalPdfsOfTwoItemsRenderOnce) {
+  RAR_REQUIRE_REAL_DATA(root);
+  TempDir work;
+  // The corpus ships the same 1.pdf for Chair/sjalland and Table/sjalland.
+  const Item& chair = real_item(root, "Chair/sjalland");
+  const Item& table = real_item(root, "Table/sjalland");
+  ASSERT_EQ(chair.assets.manuals.size(), 2u);
+  ASSERT_EQ(sha256_file(chair.assets.manuals[1]), sha256_file(table.assets.manuals[1]));
+  const auto r = render_manual_pages({&chair, &table}, work.path());
+  ASSERT_TRUE(r[0].ok());
+  ASSERT_TRUE(r[1].ok());
+  const int shared = pdfinfo_pages(chair.assets.manuals[1]);
+  EXPECT_EQ(r[1].cached, shared);
+  EXPECT_EQ(r[1].rendered, pdfinfo_pages(table.assets.manuals[0]));
+  const ManualPage& a = r[0].pages[r[0].pages.size() - 1];
+  const ManualPage& b = r[1].pages[r[1].pages.size() - 1];
+  EXPECT_EQ(a.image, b.image);
+  EXPECT_EQ(b.pdf, table.assets.manuals[1]);
+  EXPECT_EQ(b.manual, 1);
+  EXPECT_EQ(b.page_in_pdf, shared - 1);
+}
+
 TEST(ManualPages, BadPdfsAreReportedPerItemAndTheRestRenders) {
   RAR_REQUIRE_REAL_DATA(root);
   TempDir work;

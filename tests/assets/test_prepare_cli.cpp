@@ -1,0 +1,86 @@
+// rar-eval prepare end to end, on a two-item dataset: one real item, one with a truncated
+// manual and a missing mesh.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include "assets_support.hpp"
+#include "rar/util.hpp"
+
+namespace rar {
+namespace {
+
+namespace fs = std::filesystem;
+using test::rar_eval;
+using test::shell_quote;
+using test::TempDir;
+
+// <dir>/main_data.json with Chair/klappsta as in the real data and Chair/klappsta_bad,
+// its copy with a truncated 0.pdf and part 3 missing.
+void make_small_dataset(const fs::path& real, const fs::path& dir) {
+  const auto all = nlohmann::json::parse(read_file(real / "main_data.json"));
+  nlohmann::json items = nlohmann::json::array();
+  for (const auto& it : all)
+    if (it.at("category") == "Chair" && it.at("name") == "klappsta") items.push_back(it);
+  ASSERT_EQ(items.size(), 1u);
+  nlohmann::json bad = items[0];
+  bad["name"] = "klappsta_bad";
+  items.push_back(bad);
+  write_file_atomic(dir / "main_data.json", items.dump());
+
+  const int parts = items[0].at("parts_ct").get<int>();
+  for (const std::string name : {"klappsta", "klappsta_bad"}) {
+    fs::create_directories(dir / "parts" / "Chair" / name);
+    fs::create_directories(dir / "pdfs" / "Chair" / name);
+    for (int i = 0; i < parts; ++i) {
+      if (name == "klappsta_bad" && i == 3) continue;
+      char file[16];
+      std::snprintf(file, sizeof file, "%02d.obj", i);
+      fs::create_symlink(real / "parts" / "Chair" / "klappsta" / file,
+                         dir / "parts" / "Chair" / name / file);
+    }
+  }
+  const fs::path pdf = real / "pdfs" / "Chair" / "klappsta" / "0.pdf";
+  fs::create_symlink(pdf, dir / "pdfs" / "Chair" / "klappsta" / "0.pdf");
+  const std::string bytes = read_file(pdf);
+  write_file_atomic(dir / "pdfs" / "Chair" / "klappsta_bad" / "0.pdf",
+                    bytes.substr(0, bytes.size() * 2 / 3));
+}
+
+TEST(PrepareCommand, RendersEverythingReportsTheBrokenItemAndCachesTheRest) {
+  RAR_REQUIRE_REAL_DATA(real);
+  TempDir data, work;
+  make_small_dataset(real, data.path());
+  const std::string args =
+      "--data " + shell_quote(data.path()) + " --work " + shell_quote(work.path()) + " prepare";
+
+  const auto first = rar_eval(args + " --jobs 2");
+  EXPECT_EQ(first.exit_code, 3) << first.out;  // a data error, after writing the rest
+  EXPECT_NE(first.out.find("Chair/klappsta_bad: manual"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("truncated"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("Chair/klappsta_bad: part_3"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("4 pages (4 rendered, 0 cached)"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("2 items (2 rendered, 0 cached), 1 placeholder tiles"),
+            std::string::npos)
+      << first.out;
+  int pngs = 0;
+  for (const auto& e : fs::recursive_directory_iterator(work.path()))
+    pngs += e.path().extension() == ".png";
+  EXPECT_EQ(pngs, 4 + 2);  // klappsta's 4 pages, two overviews
+
+  const auto second = rar_eval(args);
+  EXPECT_EQ(second.exit_code, 3) << second.out;
+  EXPECT_NE(second.out.find("4 pages (0 rendered, 4 cached)"), std::string::npos) << second.out;
+  EXPECT_NE(second.out.find("2 items (0 rendered, 2 cached)"), std::string::npos) << second.out;
+
+  const auto good = rar_eval(args + " --items Chair/klappsta --no-overviews --format jpeg");
+  EXPECT_EQ(good.exit_code, 0) << good.out;
+  EXPECT_NE(good.out.find("4 pages (4 rendered, 0 cached) at 100 dpi jpeg"), std::string::npos)
+      << good.out;
+
+  EXPECT_EQ(rar_eval(args + " --format gif").exit_code, 2);
+  EXPECT_EQ(rar_eval(args + " --items Chair/nonexistent").exit_code, 3);
+}
+
+}  // namespace
+}  // namespace rar
