@@ -1,10 +1,11 @@
-// rar-eval prepare end to end, on a two-item dataset: one real item, one with a truncated
-// manual and a missing mesh.
+// rar-eval prepare end to end, on a two-item dataset: one real item (Chair/skogsta, the
+// smallest), and its copy with a truncated manual and a missing mesh.
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
 
 #include "assets_support.hpp"
+#include "rar/assets.hpp"
 #include "rar/util.hpp"
 
 namespace rar {
@@ -12,38 +13,39 @@ namespace {
 
 namespace fs = std::filesystem;
 using test::rar_eval;
+using test::real_item;
 using test::shell_quote;
 using test::TempDir;
 
-// <dir>/main_data.json with Chair/klappsta as in the real data and Chair/klappsta_bad,
-// its copy with a truncated 0.pdf and part 3 missing.
+// <dir>/main_data.json with Chair/skogsta as in the real data and Chair/skogsta_bad,
+// its copy with a truncated 0.pdf and the last part's mesh missing.
 void make_small_dataset(const fs::path& real, const fs::path& dir) {
   const auto all = nlohmann::json::parse(read_file(real / "main_data.json"));
   nlohmann::json items = nlohmann::json::array();
   for (const auto& it : all)
-    if (it.at("category") == "Chair" && it.at("name") == "klappsta") items.push_back(it);
+    if (it.at("category") == "Chair" && it.at("name") == "skogsta") items.push_back(it);
   ASSERT_EQ(items.size(), 1u);
   nlohmann::json bad = items[0];
-  bad["name"] = "klappsta_bad";
+  bad["name"] = "skogsta_bad";
   items.push_back(bad);
   write_file_atomic(dir / "main_data.json", items.dump());
 
   const int parts = items[0].at("parts_ct").get<int>();
-  for (const std::string name : {"klappsta", "klappsta_bad"}) {
+  for (const std::string name : {"skogsta", "skogsta_bad"}) {
     fs::create_directories(dir / "parts" / "Chair" / name);
     fs::create_directories(dir / "pdfs" / "Chair" / name);
     for (int i = 0; i < parts; ++i) {
-      if (name == "klappsta_bad" && i == 3) continue;
+      if (name == "skogsta_bad" && i == parts - 1) continue;
       char file[16];
       std::snprintf(file, sizeof file, "%02d.obj", i);
-      fs::create_symlink(real / "parts" / "Chair" / "klappsta" / file,
+      fs::create_symlink(real / "parts" / "Chair" / "skogsta" / file,
                          dir / "parts" / "Chair" / name / file);
     }
   }
-  const fs::path pdf = real / "pdfs" / "Chair" / "klappsta" / "0.pdf";
-  fs::create_symlink(pdf, dir / "pdfs" / "Chair" / "klappsta" / "0.pdf");
+  const fs::path pdf = real / "pdfs" / "Chair" / "skogsta" / "0.pdf";
+  fs::create_symlink(pdf, dir / "pdfs" / "Chair" / "skogsta" / "0.pdf");
   const std::string bytes = read_file(pdf);
-  write_file_atomic(dir / "pdfs" / "Chair" / "klappsta_bad" / "0.pdf",
+  write_file_atomic(dir / "pdfs" / "Chair" / "skogsta_bad" / "0.pdf",
                     bytes.substr(0, bytes.size() * 2 / 3));
 }
 
@@ -51,31 +53,39 @@ TEST(PrepareCommand, RendersEverythingReportsTheBrokenItemAndCachesTheRest) {
   RAR_REQUIRE_REAL_DATA(real);
   TempDir data, work;
   make_small_dataset(real, data.path());
+  const int pages = pdf_page_count(real / "pdfs" / "Chair" / "skogsta" / "0.pdf");
+  const std::string p = std::to_string(pages);
+  const int last_part = real_item(real, "Chair/skogsta").parts_ct - 1;
   const std::string args =
       "--data " + shell_quote(data.path()) + " --work " + shell_quote(work.path()) + " prepare";
 
   const auto first = rar_eval(args + " --jobs 2");
   EXPECT_EQ(first.exit_code, 3) << first.out;  // a data error, after writing the rest
-  EXPECT_NE(first.out.find("Chair/klappsta_bad: manual"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("Chair/skogsta_bad: manual"), std::string::npos) << first.out;
   EXPECT_NE(first.out.find("truncated"), std::string::npos) << first.out;
-  EXPECT_NE(first.out.find("Chair/klappsta_bad: part_3"), std::string::npos) << first.out;
-  EXPECT_NE(first.out.find("4 pages (4 rendered, 0 cached)"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("Chair/skogsta_bad: part_" + std::to_string(last_part)),
+            std::string::npos)
+      << first.out;
+  EXPECT_NE(first.out.find(p + " pages (" + p + " rendered, 0 cached)"), std::string::npos)
+      << first.out;
   EXPECT_NE(first.out.find("2 items (2 rendered, 0 cached), 1 placeholder tiles"),
             std::string::npos)
       << first.out;
   int pngs = 0;
   for (const auto& e : fs::recursive_directory_iterator(work.path()))
     pngs += e.path().extension() == ".png";
-  EXPECT_EQ(pngs, 4 + 2);  // klappsta's 4 pages, two overviews
+  EXPECT_EQ(pngs, pages + 2);  // skogsta's pages, two overviews
 
   const auto second = rar_eval(args);
   EXPECT_EQ(second.exit_code, 3) << second.out;
-  EXPECT_NE(second.out.find("4 pages (0 rendered, 4 cached)"), std::string::npos) << second.out;
+  EXPECT_NE(second.out.find(p + " pages (0 rendered, " + p + " cached)"), std::string::npos)
+      << second.out;
   EXPECT_NE(second.out.find("2 items (0 rendered, 2 cached)"), std::string::npos) << second.out;
 
-  const auto good = rar_eval(args + " --items Chair/klappsta --no-overviews --format jpeg");
+  const auto good = rar_eval(args + " --items Chair/skogsta --no-overviews --format jpeg");
   EXPECT_EQ(good.exit_code, 0) << good.out;
-  EXPECT_NE(good.out.find("4 pages (4 rendered, 0 cached) at 100 dpi jpeg"), std::string::npos)
+  EXPECT_NE(good.out.find(p + " pages (" + p + " rendered, 0 cached) at 100 dpi jpeg"),
+            std::string::npos)
       << good.out;
 
   EXPECT_EQ(rar_eval(args + " --format gif").exit_code, 2);
