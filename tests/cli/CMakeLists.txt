@@ -1,0 +1,1 @@
+rar_test(cli_foundation_test SOURCES foundation_test.cpp DEPS nlohmann_json::nlohmann_json)
