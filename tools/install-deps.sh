@@ -6,6 +6,8 @@ set -euo pipefail
 PACKAGES=(
   # toolchain
   build-essential cmake ninja-build pkg-config git ca-certificates xz-utils clang-format
+  # hardening: libFuzzer and the sanitizer runtimes (tools/fuzz.sh)
+  clang libclang-rt-14-dev
   # foundation: flags, JSON, logging, tests
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev
   libtomlplusplus-dev libssl-dev

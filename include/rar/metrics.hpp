@@ -80,4 +80,7 @@ Scoreboard score_method(const std::string& method, const std::vector<const Item*
 // replaces an earlier one.
 std::vector<RawPrediction> read_predictions(const std::filesystem::path& path);
 
+// The same on text already in memory; `source` names it in errors.
+std::vector<RawPrediction> parse_predictions(const std::string& text, const std::string& source);
+
 }  // namespace rar

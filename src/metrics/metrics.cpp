@@ -137,6 +137,10 @@ std::vector<RawPrediction> read_predictions(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw DataError(fmt::format("{}: cannot open predictions file", path.string()));
   std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  return parse_predictions(text, path.string());
+}
+
+std::vector<RawPrediction> parse_predictions(const std::string& text, const std::string& source) {
   std::vector<RawPrediction> out;
   std::map<std::string, std::size_t> slot;
   std::size_t pos = 0, line_no = 0;
@@ -147,7 +151,7 @@ std::vector<RawPrediction> read_predictions(const std::filesystem::path& path) {
     pos = last_unterminated ? text.size() : nl + 1;
     ++line_no;
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    const std::string where = fmt::format("{}:{}", path.string(), line_no);
+    const std::string where = fmt::format("{}:{}", source, line_no);
     json j = json::parse(line, nullptr, /*allow_exceptions=*/false);
     if (j.is_discarded()) {
       // A crash mid-write leaves a torn, unterminated last line: skip it, keep the rest.

@@ -1,1 +1,1 @@
-rar_test(dataset_test SOURCES dataset_test.cpp DEPS rar_dataset rar_mesh)
+rar_test(dataset_test NO_CLI SOURCES dataset_test.cpp DEPS rar_dataset rar_mesh)

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The test command of the README: sets up (tools/setup.sh), runs the suites of the stages
+# that parse untrusted input under AddressSanitizer + UndefinedBehaviorSanitizer, then the
+# whole ctest suite. CI runs it with CI=true (.ci/run).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+./tools/setup.sh
+
+# Sanitizer build: only the suites of the untrusted-input stages (dataset loader,
+# predictions/results reader, model-output parser, HTTP client, config reader), so that it
+# fits CI's time on two cores. See docs/RELIABILITY.md.
+SANITIZED_SUITES=(dataset_test metrics_test)
+for t in parse_test vlm_test runner_config_test; do
+  grep -rqs "rar_test($t NO_CLI " tests/ && SANITIZED_SUITES+=("$t")
+done
+if [ ! -f build-asan/build.ninja ]; then
+  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=Debug -DRAR_SANITIZE=address,undefined >/dev/null
+fi
+cmake --build build-asan -j"$(nproc)" --target "${SANITIZED_SUITES[@]}"
+export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+for t in "${SANITIZED_SUITES[@]}"; do
+  bin=$(find build-asan/tests -type f -name "$t" | head -n1)
+  echo "sanitized: $t"
+  "$bin" --gtest_brief=1
+done
+unset ASAN_OPTIONS UBSAN_OPTIONS
+
+ctest --test-dir build --output-on-failure -j2
