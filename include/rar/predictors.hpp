@@ -6,11 +6,14 @@
 // (issue 7 adds geometric and shape-prior here.)
 #pragma once
 
+#include <filesystem>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "rar/dataset.hpp"
+#include "rar/metrics.hpp"
 
 namespace rar {
 
@@ -34,5 +37,93 @@ std::unique_ptr<Predictor> make_predictor(const std::string& name);
 EdgeSet complete_graph(int parts_ct);
 EdgeSet chain_graph(int parts_ct);
 EdgeSet star_graph(int parts_ct);
+
+}  // namespace rar
+
+// ---------------------------------------------------------------------------------------
+// Mesh-based predictors (issue 7): "geometric" and "shape-prior". docs/METRICS.md has the
+// method, the threshold sweep and what the two score on the real data.
+// ---------------------------------------------------------------------------------------
+namespace rar {
+
+// Minimum distances between the surfaces of every pair of an item's parts, in the assembled
+// pose the meshes are stored in. Exact (Bullet GJK on triangle pairs found by a Bullet AABB
+// tree) up to `cap`; a pair farther apart than cap, or with a part whose mesh is missing,
+// has distance +inf.
+struct PairDistances {
+  std::string item;
+  int parts_ct = 0;
+  double diagonal = 0;  // bounding-box diagonal of all present parts, metres
+  double cap = 0;       // metres; = cap_fraction * diagonal
+  std::vector<int> missing_parts;  // no mesh: such a part is in no contact
+  std::vector<double> distance;    // row-major parts_ct x parts_ct, symmetric, metres
+
+  static constexpr double kFar = std::numeric_limits<double>::infinity();
+  double at(int i, int j) const { return distance[static_cast<std::size_t>(i) * parts_ct + j]; }
+  // The pair's distance as a fraction of the item diagonal (+inf when beyond the cap).
+  double fraction(int i, int j) const { return at(i, j) / diagonal; }
+};
+
+struct ContactOptions {
+  double cap_fraction = 0.05;       // distances are exact up to this fraction of the diagonal
+  std::filesystem::path cache_dir;  // when set, results are cached here keyed by mesh hashes
+  unsigned workers = 0;             // threads for the pair loop (0 = hardware concurrency)
+};
+
+// Loads the item's meshes and measures every pair. Throws std::runtime_error naming the
+// item and the file when a mesh that exists cannot be read.
+PairDistances compute_pair_distances(const Item& item, const ContactOptions& options = {});
+
+// The pairs in contact at `fraction` of the item diagonal: distance <= fraction * diagonal.
+// The sets are nested: a larger fraction never drops a pair.
+EdgeSet contacts_within(const PairDistances& distances, double fraction);
+
+// The thresholds (fractions of the item diagonal) the sweep reports, ascending; all are
+// <= ContactOptions{}.cap_fraction.
+const std::vector<double>& geometric_sweep_fractions();
+
+// The geometric predictor's threshold: the sweep point with the best macro F1 on all 102
+// items (`rar-eval predictors sweep`), chosen once. The predictor sees the assembled poses,
+// which no VLM condition gets: it is a reference for the dataset, not a rival method.
+inline constexpr double kGeometricThreshold = 0.002;
+
+struct SweepPoint {
+  double fraction = 0;
+  Scoreboard score;
+};
+
+// Scores contacts_within(d, f) for every fraction f on the items `distances` covers (one
+// entry per item, in the order of `items`).
+std::vector<SweepPoint> sweep_thresholds(const std::vector<const Item*>& items,
+                                         const std::vector<PairDistances>& distances,
+                                         const std::vector<double>& fractions);
+
+// A pair on which geometry and annotation disagree at a threshold: a ground-truth
+// connection whose parts are farther apart than it (a hidden fastener, a missing mesh or
+// an annotation error), or a pair within it that the annotation does not connect.
+struct ContactDisagreement {
+  Edge pair;
+  bool in_truth = false;
+  double fraction = 0;  // the pair's distance / item diagonal (+inf: beyond cap or missing)
+};
+
+// Far ground-truth pairs (farthest first), then close non-truth pairs (closest first).
+std::vector<ContactDisagreement> contact_disagreements(const Item& item,
+                                                       const PairDistances& distances,
+                                                       double fraction);
+
+std::unique_ptr<Predictor> make_geometric_predictor(double fraction = kGeometricThreshold,
+                                                    const ContactOptions& options = {});
+
+struct ShapePriorOptions {
+  double l2 = 1.0;                  // ridge penalty on the standardized weights
+  std::filesystem::path cache_dir;  // when set, per-item shape features are cached here
+  unsigned workers = 0;             // threads for loading meshes
+};
+
+// Logistic regression over part-pair shape features (never positions), trained on every
+// item but the target; its probability threshold is the one with the best macro F1 on those
+// training items.
+std::unique_ptr<Predictor> make_shape_prior_predictor(const ShapePriorOptions& options = {});
 
 }  // namespace rar

@@ -1,0 +1,245 @@
+// The geometric contact predictor: pairs of parts whose surfaces, in the assembled pose the
+// meshes are stored in, come within a fraction of the item's size. The geometry itself is in
+// surface_distance.cpp (Bullet); this file loads meshes, caches and thresholds.
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+
+#include "predictors/surface_distance.hpp"
+#include "rar/mesh.hpp"
+#include "rar/predictors.hpp"
+#include "rar/util.hpp"
+
+namespace rar {
+namespace {
+
+// Bump when the distance computation changes, so that cached results are not reused.
+constexpr const char* kContactsFormat = "rar-contacts";
+constexpr int kContactsVersion = 1;
+
+bool is_missing(const Item& item, int part) {
+  return part >= static_cast<int>(item.assets.meshes.size()) ||
+         item.assets.meshes[part].empty() ||
+         std::find(item.assets.missing_parts.begin(), item.assets.missing_parts.end(), part) !=
+             item.assets.missing_parts.end();
+}
+
+// The cache key covers every input of the result: mesh contents, the cap and the version.
+std::string cache_key(const Item& item, double cap_fraction) {
+  std::string text = std::string(kContactsFormat) + " v" + std::to_string(kContactsVersion) +
+                     "\ncap_fraction " + nlohmann::json(cap_fraction).dump() + "\n";
+  for (int p = 0; p < item.parts_ct; ++p)
+    text += is_missing(item, p) ? std::string("missing\n")
+                                : sha256_file(item.assets.meshes[p]) + "\n";
+  return sha256_hex(text);
+}
+
+nlohmann::json to_json(const PairDistances& d) {
+  nlohmann::json pairs = nlohmann::json::array();
+  for (int i = 0; i < d.parts_ct; ++i)
+    for (int j = i + 1; j < d.parts_ct; ++j)
+      if (std::isfinite(d.at(i, j))) pairs.push_back({i, j, d.at(i, j)});
+  return {{"format", kContactsFormat}, {"version", kContactsVersion},
+          {"item", d.item},            {"parts_ct", d.parts_ct},
+          {"diagonal", d.diagonal},    {"cap", d.cap},
+          {"missing_parts", d.missing_parts}, {"pairs", pairs}};
+}
+
+PairDistances from_json(const nlohmann::json& j) {
+  if (j.at("format") != kContactsFormat || j.at("version") != kContactsVersion)
+    throw std::runtime_error("not a rar-contacts v1 file");
+  PairDistances d;
+  d.item = j.at("item").get<std::string>();
+  d.parts_ct = j.at("parts_ct").get<int>();
+  d.diagonal = j.at("diagonal").get<double>();
+  d.cap = j.at("cap").get<double>();
+  d.missing_parts = j.at("missing_parts").get<std::vector<int>>();
+  d.distance.assign(static_cast<std::size_t>(d.parts_ct) * d.parts_ct, PairDistances::kFar);
+  for (const auto& p : j.at("pairs")) {
+    const int a = p.at(0).get<int>(), b = p.at(1).get<int>();
+    if (a < 0 || b < 0 || a >= d.parts_ct || b >= d.parts_ct)
+      throw std::runtime_error("pair out of range");
+    d.distance[a * d.parts_ct + b] = d.distance[b * d.parts_ct + a] = p.at(2).get<double>();
+  }
+  return d;
+}
+
+PairDistances measure(const Item& item, const ContactOptions& options) {
+  const int n = item.parts_ct;
+  PairDistances d;
+  d.item = item.id();
+  d.parts_ct = n;
+  d.distance.assign(static_cast<std::size_t>(n) * n, PairDistances::kFar);
+
+  std::vector<TriangleMesh> meshes(n);
+  for (int p = 0; p < n; ++p)
+    if (is_missing(item, p)) d.missing_parts.push_back(p);
+  parallel_for(n, options.workers, [&](std::size_t p) {
+    if (is_missing(item, static_cast<int>(p))) return;
+    try {
+      meshes[p] = load_mesh(item.assets.meshes[p]);
+    } catch (const std::exception& e) {
+      throw std::runtime_error(item.id() + ": part " + std::to_string(p) + ": " + e.what());
+    }
+  });
+
+  Bounds all;
+  bool any = false;
+  for (int p = 0; p < n; ++p) {
+    if (is_missing(item, p)) continue;
+    for (int k = 0; k < 3; ++k) {
+      all.min[k] = any ? std::min(all.min[k], meshes[p].bounds.min[k]) : meshes[p].bounds.min[k];
+      all.max[k] = any ? std::max(all.max[k], meshes[p].bounds.max[k]) : meshes[p].bounds.max[k];
+    }
+    any = true;
+  }
+  const Vec3 size = all.size();
+  d.diagonal = std::sqrt(size[0] * size[0] + size[1] * size[1] + size[2] * size[2]);
+  d.cap = options.cap_fraction * d.diagonal;
+  if (!any) return d;
+
+  const Vec3 origin = all.center();
+  std::vector<std::unique_ptr<geometry::SurfaceTree>> trees(n);
+  parallel_for(n, options.workers, [&](std::size_t p) {
+    if (is_missing(item, static_cast<int>(p))) return;
+    trees[p] = std::make_unique<geometry::SurfaceTree>(meshes[p], origin);
+    meshes[p] = TriangleMesh{};  // the tree holds its own copy; free memory early
+  });
+
+  std::vector<Edge> pairs;
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j)
+      if (trees[i] && trees[j]) pairs.emplace_back(i, j);
+  parallel_for(pairs.size(), options.workers, [&](std::size_t k) {
+    const auto [i, j] = pairs[k];
+    const double dist = geometry::surface_distance(*trees[i], *trees[j], d.cap);
+    d.distance[i * n + j] = d.distance[j * n + i] = dist;
+  });
+  return d;
+}
+
+}  // namespace
+
+PairDistances compute_pair_distances(const Item& item, const ContactOptions& options) {
+  if (options.cache_dir.empty()) return measure(item, options);
+  const std::filesystem::path file =
+      options.cache_dir / "contacts" / (cache_key(item, options.cap_fraction) + ".json");
+  std::error_code ec;
+  if (std::filesystem::exists(file, ec)) {
+    try {
+      PairDistances d = from_json(nlohmann::json::parse(read_file(file)));
+      if (d.parts_ct == item.parts_ct) {
+        d.item = item.id();  // the same meshes may serve an item under another name
+        return d;
+      }
+    } catch (const std::exception& e) {
+      spdlog::warn("{}: ignoring unreadable contact cache {}: {}", item.id(), file.string(),
+                   e.what());
+    }
+  }
+  PairDistances d = measure(item, options);
+  write_file_atomic(file, to_json(d).dump() + "\n");
+  return d;
+}
+
+EdgeSet contacts_within(const PairDistances& d, double fraction) {
+  EdgeSet edges;
+  const double limit = fraction * d.diagonal;
+  for (int i = 0; i < d.parts_ct; ++i)
+    for (int j = i + 1; j < d.parts_ct; ++j)
+      if (d.at(i, j) <= limit) edges.emplace_back(i, j);
+  return edges;
+}
+
+const std::vector<double>& geometric_sweep_fractions() {
+  static const std::vector<double> fractions{0,     0.0005, 0.001, 0.002, 0.003, 0.005,
+                                             0.0075, 0.01,  0.015, 0.02,  0.03,  0.05};
+  return fractions;
+}
+
+std::vector<SweepPoint> sweep_thresholds(const std::vector<const Item*>& items,
+                                         const std::vector<PairDistances>& distances,
+                                         const std::vector<double>& fractions) {
+  if (items.size() != distances.size())
+    throw std::invalid_argument("sweep_thresholds: one PairDistances per item is needed");
+  std::vector<SweepPoint> curve;
+  for (double f : fractions) {
+    std::map<std::string, Prediction> predictions;
+    for (std::size_t k = 0; k < items.size(); ++k) {
+      Prediction p;
+      p.item = items[k]->id();
+      p.edges = contacts_within(distances[k], f);
+      predictions.emplace(p.item, std::move(p));
+    }
+    curve.push_back({f, score_method("geometric", items, predictions)});
+  }
+  return curve;
+}
+
+std::vector<ContactDisagreement> contact_disagreements(const Item& item,
+                                                       const PairDistances& d,
+                                                       double fraction) {
+  std::vector<ContactDisagreement> far_truth, close_other;
+  const EdgeSet predicted = contacts_within(d, fraction);
+  for (const Edge& e : item.connections)
+    if (!std::binary_search(predicted.begin(), predicted.end(), e))
+      far_truth.push_back({e, true, d.fraction(e.first, e.second)});
+  for (const Edge& e : predicted)
+    if (!std::binary_search(item.connections.begin(), item.connections.end(), e))
+      close_other.push_back({e, false, d.fraction(e.first, e.second)});
+  std::stable_sort(far_truth.begin(), far_truth.end(),
+                   [](const auto& x, const auto& y) { return x.fraction > y.fraction; });
+  std::stable_sort(close_other.begin(), close_other.end(),
+                   [](const auto& x, const auto& y) { return x.fraction < y.fraction; });
+  far_truth.insert(far_truth.end(), close_other.begin(), close_other.end());
+  return far_truth;
+}
+
+namespace {
+
+// Measures each item once per predictor object: the runner calls predict() per item, and a
+// report may ask for the same item again.
+class GeometricPredictor : public Predictor {
+ public:
+  GeometricPredictor(double fraction, ContactOptions options)
+      : fraction_(fraction), options_(std::move(options)) {}
+  std::string name() const override { return "geometric"; }
+  EdgeSet predict(const Item& target, const Dataset&) const override {
+    return contacts_within(distances(target), fraction_);
+  }
+
+ private:
+  const PairDistances& distances(const Item& item) const {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      auto it = memo_.find(item.id());
+      if (it != memo_.end()) return it->second;
+    }
+    PairDistances d = compute_pair_distances(item, options_);
+    std::lock_guard<std::mutex> lock(mutex_);
+    return memo_.emplace(item.id(), std::move(d)).first->second;
+  }
+
+  double fraction_;
+  ContactOptions options_;
+  mutable std::mutex mutex_;
+  mutable std::map<std::string, PairDistances> memo_;
+};
+
+}  // namespace
+
+std::unique_ptr<Predictor> make_geometric_predictor(double fraction,
+                                                    const ContactOptions& options) {
+  if (!(fraction >= 0) || fraction > options.cap_fraction)
+    throw std::invalid_argument("geometric threshold " + std::to_string(fraction) +
+                                " must lie in [0, cap_fraction = " +
+                                std::to_string(options.cap_fraction) + "]");
+  return std::make_unique<GeometricPredictor>(fraction, options);
+}
+
+}  // namespace rar
