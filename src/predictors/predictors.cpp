@@ -49,6 +49,9 @@ const std::vector<std::pair<std::string, Factory>>& registry() {
       {"complete", [] { return std::make_unique<GraphPredictor>("complete", complete_graph); }},
       {"chain", [] { return std::make_unique<GraphPredictor>("chain", chain_graph); }},
       {"star", [] { return std::make_unique<GraphPredictor>("star", star_graph); }},
+      // Mesh-based (geometric.cpp, shape_prior.cpp); defaults, no disk cache.
+      {"geometric", [] { return make_geometric_predictor(); }},
+      {"shape-prior", [] { return make_shape_prior_predictor(); }},
   };
   return r;
 }

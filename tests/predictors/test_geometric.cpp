@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "mesh_fixture.hpp"
+#include "support.hpp"
 #include "predictors/surface_distance.hpp"
 #include "rar/mesh.hpp"
 #include "rar/predictors.hpp"
@@ -13,6 +14,7 @@ namespace rar {
 namespace {
 
 using test::box_obj;
+using test::Point;
 
 // Six parts, metres:
 //   0: cube [0, .1]^3
@@ -43,7 +45,7 @@ class GeometricTest : public ::testing::Test {
     dataset_ = test::write_dataset(dir_.path() / "data", {six_parts()});
     item_ = &dataset_.items().at(0);
   }
-  test::TempDir dir_{"geometric"};
+  test::TempDir dir_;
   Dataset dataset_;
   const Item* item_ = nullptr;
 };
@@ -205,7 +207,7 @@ TEST_F(GeometricTest, PredictorIsRegisteredAndUsesItsThreshold) {
 TEST(SurfaceDistance, AgreesWithBruteForceOnATiltedPair) {
   // Two boxes, one turned 20 degrees about z, 3 cm apart at their nearest corner-to-face.
   // The tree search must find the same minimum as trying every triangle pair.
-  test::TempDir dir("surface");
+  test::TempDir dir;
   test::write_text(dir.path() / "a.obj", box_obj({0, 0, 0}, {.2, .1, .05}));
   test::write_text(dir.path() / "b.obj", box_obj({.25, 0, 0}, {.45, .1, .05}, 0.35));
   const TriangleMesh a = load_mesh(dir.path() / "a.obj"), b = load_mesh(dir.path() / "b.obj");

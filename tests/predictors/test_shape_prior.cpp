@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "mesh_fixture.hpp"
+#include "support.hpp"
 #include "predictors/shape_prior.hpp"
 #include "rar/mesh.hpp"
 #include "rar/predictors.hpp"
@@ -21,7 +22,7 @@ TriangleMesh load_obj_text(const test::TempDir& dir, const std::string& name,
 }
 
 TEST(ShapeFeatures, ExtentsFollowThePartNotItsPose) {
-  test::TempDir dir("shape");
+  test::TempDir dir;
   const auto plain = shape_prior::describe_part(
       load_obj_text(dir, "a.obj", box_obj({0, 0, 0}, {.1, .3, .2})));
   const auto turned = shape_prior::describe_part(
@@ -40,7 +41,7 @@ TEST(ShapeFeatures, ExtentsFollowThePartNotItsPose) {
 }
 
 TEST(ShapeFeatures, PairFeaturesAreSymmetricAndIgnorePlacement) {
-  test::TempDir dir("pair");
+  test::TempDir dir;
   auto part = [&](const std::string& name, const std::string& obj) {
     return shape_prior::describe_part(load_obj_text(dir, name, obj));
   };
@@ -127,7 +128,7 @@ std::vector<test::FixtureItem> tables(Teach teach) {
 const Item& target_of(const Dataset& ds) { return *ds.find("Table/target"); }
 
 TEST(ShapePrior, LearnsARoleFromTheOtherItems) {
-  test::TempDir dir("prior");
+  test::TempDir dir;
   const Dataset top = test::write_dataset(dir.path() / "top", tables(Teach::TopToLegs));
   const Dataset brace = test::write_dataset(dir.path() / "brace", tables(Teach::LegsToBrace));
   const auto p = make_predictor("shape-prior");
@@ -137,7 +138,7 @@ TEST(ShapePrior, LearnsARoleFromTheOtherItems) {
 }
 
 TEST(ShapePrior, NeverSeesTheTargetsTruth) {
-  test::TempDir dir("loo");
+  test::TempDir dir;
   auto items = tables(Teach::TopToLegs);
   const Dataset honest = test::write_dataset(dir.path() / "honest", items);
   // The target's annotation turned upside down: legs to brace, and the legs to each other.
@@ -167,7 +168,7 @@ TEST(ShapePrior, NeverSeesTheTargetsTruth) {
 }
 
 TEST(ShapePrior, PartsWithoutMeshArePredictedInNoPair) {
-  test::TempDir dir("prior-missing");
+  test::TempDir dir;
   auto items = tables(Teach::TopToLegs);
   items.back().parts[2].obj.clear();
   const Dataset ds = test::write_dataset(dir.path() / "data", items);
@@ -177,7 +178,7 @@ TEST(ShapePrior, PartsWithoutMeshArePredictedInNoPair) {
 }
 
 TEST(ShapePrior, FeatureCacheGivesTheSameAnswer) {
-  test::TempDir dir("prior-cache");
+  test::TempDir dir;
   const Dataset ds = test::write_dataset(dir.path() / "data", tables(Teach::TopToLegs));
   ShapePriorOptions opt;
   opt.cache_dir = dir.path() / "work";
