@@ -44,6 +44,52 @@ Mat3 principal_axes(Mat3 a) {
   return v;
 }
 
+double dot3(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+// The direction, within the plane spanned by unit vectors u and v, of the smallest-area
+// rectangle around the points (projected on that plane). One side of that rectangle lies
+// on an edge of the convex hull, so trying every hull edge is exact.
+Vec3 min_area_direction(const std::vector<Vec3>& points, const Vec3& u, const Vec3& v) {
+  using P = std::pair<double, double>;
+  std::vector<P> q;
+  q.reserve(points.size());
+  for (const Vec3& p : points) q.emplace_back(dot3(p, u), dot3(p, v));
+  std::sort(q.begin(), q.end());
+  q.erase(std::unique(q.begin(), q.end()), q.end());
+  if (q.size() < 3) return u;
+  auto turn = [](const P& o, const P& a, const P& b) {
+    return (a.first - o.first) * (b.second - o.second) - (a.second - o.second) * (b.first - o.first);
+  };
+  std::vector<P> hull(2 * q.size());  // Andrew's monotone chain
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < q.size(); ++i) {
+    while (k >= 2 && turn(hull[k - 2], hull[k - 1], q[i]) <= 0) --k;
+    hull[k++] = q[i];
+  }
+  for (std::size_t i = q.size() - 1, lower = k + 1; i-- > 0;) {
+    while (k >= lower && turn(hull[k - 2], hull[k - 1], q[i]) <= 0) --k;
+    hull[k++] = q[i];
+  }
+  hull.resize(k - 1);
+  double best_area = INFINITY, best_c = 1, best_s = 0;
+  for (std::size_t i = 0; i < hull.size(); ++i) {
+    const P& a = hull[i];
+    const P& b = hull[(i + 1) % hull.size()];
+    const double len = std::hypot(b.first - a.first, b.second - a.second);
+    if (len == 0) continue;
+    const double c = (b.first - a.first) / len, s = (b.second - a.second) / len;
+    double lo0 = INFINITY, hi0 = -INFINITY, lo1 = INFINITY, hi1 = -INFINITY;
+    for (const P& h : hull) {
+      const double x = c * h.first + s * h.second, y = -s * h.first + c * h.second;
+      lo0 = std::min(lo0, x), hi0 = std::max(hi0, x), lo1 = std::min(lo1, y), hi1 = std::max(hi1, y);
+    }
+    const double area = (hi0 - lo0) * (hi1 - lo1);
+    if (area < best_area) best_area = area, best_c = c, best_s = s;
+  }
+  return {best_c * u[0] + best_s * v[0], best_c * u[1] + best_s * v[1],
+          best_c * u[2] + best_s * v[2]};
+}
+
 bool close(double x, double y, double rel) {
   return std::abs(x - y) <= rel * std::max(std::abs(x), std::abs(y));
 }
@@ -78,19 +124,41 @@ PartShape describe_part(const TriangleMesh& mesh) {
         second[i][j] += area / 12 * (a[i] * a[j] + b[i] * b[j] + c[i] * c[j] + 9 * g[i] * g[j]);
     }
   }
-  Mat3 axes{};
-  for (int i = 0; i < 3; ++i) axes[i][i] = 1;
+  std::array<Vec3, 3> axes{Vec3{1, 0, 0}, Vec3{0, 1, 0}, Vec3{0, 0, 1}};
   if (total > 0) {
     Mat3 cov{};
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         cov[i][j] = second[i][j] / total - (first[i] / total) * (first[j] / total);
-    axes = principal_axes(cov);
+    const Mat3 v = principal_axes(cov);
+    std::array<std::pair<double, Vec3>, 3> by_spread;
+    for (int k = 0; k < 3; ++k) {
+      const Vec3 axis{v[0][k], v[1][k], v[2][k]};
+      by_spread[k] = {dot3(axis, {cov[0][0] * axis[0] + cov[0][1] * axis[1] + cov[0][2] * axis[2],
+                                  cov[1][0] * axis[0] + cov[1][1] * axis[1] + cov[1][2] * axis[2],
+                                  cov[2][0] * axis[0] + cov[2][1] * axis[1] + cov[2][2] * axis[2]}),
+                      axis};
+    }
+    std::sort(by_spread.begin(), by_spread.end(),
+              [](const auto& a, const auto& b) { return a.first > b.first; });
+    for (int k = 0; k < 3; ++k) axes[k] = by_spread[k].second;
+    // Where two spreads (nearly) tie, as for a square leg or a round one, the principal axes
+    // in their plane are arbitrary and so would be the extents; there the box is turned to
+    // the smallest-area rectangle instead, which depends on the shape alone.
+    for (int k = 0; k < 2; ++k)
+      if (close(by_spread[k].first, by_spread[k + 1].first, 0.05)) {
+        const Vec3 u = min_area_direction(mesh.vertices, axes[k], axes[k + 1]);
+        const Vec3 other = axes[k == 0 ? 2 : 0];  // the axis off the plane
+        axes[k] = u;
+        axes[k + 1] = {other[1] * u[2] - other[2] * u[1], other[2] * u[0] - other[0] * u[2],
+                       other[0] * u[1] - other[1] * u[0]};
+        break;
+      }
   }
   for (int k = 0; k < 3; ++k) {
     double lo = INFINITY, hi = -INFINITY;
     for (const Vec3& v : mesh.vertices) {
-      const double x = v[0] * axes[0][k] + v[1] * axes[1][k] + v[2] * axes[2][k];
+      const double x = dot3(v, axes[k]);
       lo = std::min(lo, x);
       hi = std::max(hi, x);
     }

@@ -53,8 +53,8 @@ class GeometricTest : public ::testing::Test {
 TEST_F(GeometricTest, MeasuresKnownDistancesExactly) {
   const PairDistances d = compute_pair_distances(*item_);
   ASSERT_EQ(d.parts_ct, 6);
-  EXPECT_NEAR(d.diagonal, kDiagonal, 1e-9);
-  EXPECT_NEAR(d.cap, 0.05 * kDiagonal, 1e-12);
+  EXPECT_NEAR(d.diagonal, kDiagonal, 1e-6);  // assimp reads single precision
+  EXPECT_DOUBLE_EQ(d.cap, 0.05 * d.diagonal);
   EXPECT_EQ(d.at(0, 1), 0.0) << "faces in contact";
   EXPECT_EQ(d.at(0, 4), 0.0) << "a rod through a box";
   EXPECT_NEAR(d.at(2, 3), 0.005, 1e-6) << "face to face";
