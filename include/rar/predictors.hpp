@@ -85,7 +85,7 @@ const std::vector<double>& geometric_sweep_fractions();
 // The geometric predictor's threshold: the sweep point with the best macro F1 on all 102
 // items (`rar-eval predictors sweep`), chosen once. The predictor sees the assembled poses,
 // which no VLM condition gets: it is a reference for the dataset, not a rival method.
-inline constexpr double kGeometricThreshold = 0.002;
+inline constexpr double kGeometricThreshold = 0.001;
 
 struct SweepPoint {
   double fraction = 0;

@@ -157,8 +157,9 @@ EdgeSet contacts_within(const PairDistances& d, double fraction) {
 }
 
 const std::vector<double>& geometric_sweep_fractions() {
-  static const std::vector<double> fractions{0,     0.0005, 0.001, 0.002, 0.003, 0.005,
-                                             0.0075, 0.01,  0.015, 0.02,  0.03,  0.05};
+  static const std::vector<double> fractions{0,     0.00025, 0.0005, 0.00075, 0.001,
+                                             0.0015, 0.002,   0.003,  0.005,   0.0075,
+                                             0.01,   0.015,   0.02,   0.03,    0.05};
   return fractions;
 }
 
