@@ -1,0 +1,37 @@
+# retrieval: BM25 over item documents, CLIP tokenizer (ICU + zlib), embedders (CLIP through
+# libtorch; a weights-free thumbnail) and a FAISS exact index of cover-page embeddings.
+find_package(ICU REQUIRED COMPONENTS uc)
+find_package(ZLIB REQUIRED)
+find_package(OpenMP REQUIRED)  # faiss-config names OpenMP::OpenMP_CXX but does not find it
+find_package(faiss REQUIRED)
+find_package(Torch REQUIRED)
+
+# Debian ships OpenCV's per-module -dev packages without OpenCVConfig.cmake or a .pc file
+# unless the libopencv-dev meta package is installed, so the modules are found directly
+# (same imported targets as the assets stage; whichever stage comes first defines them).
+find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
+foreach(module core imgproc imgcodecs)
+  find_library(OPENCV_${module}_LIBRARY opencv_${module} REQUIRED)
+  if(NOT TARGET rar_opencv_${module})
+    add_library(rar_opencv_${module} UNKNOWN IMPORTED GLOBAL)
+    set_target_properties(rar_opencv_${module} PROPERTIES
+      IMPORTED_LOCATION ${OPENCV_${module}_LIBRARY}
+      INTERFACE_INCLUDE_DIRECTORIES ${OPENCV_INCLUDE_DIR})
+  endif()
+endforeach()
+
+set(RAR_RETRIEVAL_DEPS rar_common)
+if(TARGET rar_dataset)
+  list(APPEND RAR_RETRIEVAL_DEPS rar_dataset)
+endif()
+rar_stage(retrieval
+  SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder_torch.cpp
+          faiss_retriever.cpp retriever.cpp
+  DEPS ${RAR_RETRIEVAL_DEPS})
+# Heavy dependencies stay private: only clip_embedder_torch.cpp includes torch headers,
+# only faiss_retriever.cpp includes FAISS.
+target_link_libraries(rar_retrieval PRIVATE ${TORCH_LIBRARIES} faiss ICU::uc ZLIB::ZLIB
+                      rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs
+                      nlohmann_json::nlohmann_json spdlog::spdlog)
+target_compile_definitions(rar_retrieval PRIVATE
+  RAR_PROMPTS_DIR="${PROJECT_SOURCE_DIR}/prompts")
