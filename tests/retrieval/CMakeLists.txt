@@ -1,0 +1,4 @@
+rar_test(retrieval_bm25_test SOURCES bm25_test.cpp DEPS rar_retrieval rar_dataset)
+rar_test(retrieval_clip_tokenizer_test SOURCES clip_tokenizer_test.cpp DEPS rar_retrieval)
+rar_test(retrieval_faiss_test SOURCES faiss_test.cpp
+         DEPS rar_retrieval rar_common rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs)

@@ -1,0 +1,174 @@
+// Similar-item retrieval over FAISS, driven by the weights-free thumbnail embedder on
+// synthetic images whose nearest neighbours are known by construction.
+#include <gtest/gtest.h>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "rar/dataset.hpp"
+#include "rar/retrieval.hpp"
+#include "rar/util.hpp"
+#include "support.hpp"
+
+namespace rar {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A 200 x 280 grey page with a filled rectangle; moving the rectangle a little gives a
+// near neighbour, moving it far gives a distant one.
+fs::path page(const fs::path& dir, const std::string& file, int x, int y, int w = 60, int h = 80) {
+  cv::Mat img(280, 200, CV_8UC3, cv::Scalar(255, 255, 255));
+  cv::rectangle(img, cv::Rect(x, y, w, h), cv::Scalar(0, 0, 0), cv::FILLED);
+  const fs::path p = dir / file;
+  EXPECT_TRUE(cv::imwrite(p.string(), img));
+  return p;
+}
+
+ItemDocument doc(const std::string& category, const std::string& name, fs::path cover,
+                 int pages = 3) {
+  ItemDocument d;
+  d.id = category + "/" + name;
+  d.category = category;
+  d.name = name;
+  d.page_count = pages;
+  d.cover_image = std::move(cover);
+  return d;
+}
+
+std::vector<std::string> ids(const std::vector<RetrievedItem>& hits) {
+  std::vector<std::string> out;
+  for (const auto& h : hits) out.push_back(h.id);
+  return out;
+}
+
+class FaissThumbnail : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const fs::path& d = tmp.path();
+    // Chair: c_target at (20,20); c_near slightly moved; c_far at the opposite corner.
+    corpus = {doc("Chair", "c_target", page(d, "t.png", 20, 20)),
+              doc("Chair", "c_near", page(d, "n.png", 26, 24)),
+              doc("Chair", "c_far", page(d, "f.png", 120, 180)),
+              // Table: one identical to the target's cover, one far.
+              doc("Table", "t_same", page(d, "s.png", 20, 20)),
+              doc("Table", "t_far", page(d, "g.png", 110, 170, 80, 100))};
+    target = corpus[0];
+    target.overview_image = page(d, "overview.png", 20, 20);  // looks like its own cover
+    options.method = "thumbnail";
+    options.query = RagQuery::overview;
+  }
+  test::TempDir tmp;
+  Corpus corpus;
+  ItemDocument target;
+  RetrievalOptions options;
+};
+
+TEST_F(FaissThumbnail, WithinCategoryExcludesTheTargetAndStopsAtTheCategorySize) {
+  auto r = make_retriever(corpus, options);
+  const auto hits = r->retrieve(target, 10);  // k larger than the other chairs
+  EXPECT_EQ(ids(hits), (std::vector<std::string>{"Chair/c_near", "Chair/c_far"}));
+  ASSERT_EQ(hits.size(), 2u);
+  EXPECT_LT(hits[0].distance, hits[1].distance);
+  EXPECT_NEAR(hits[0].score, 1.0 - hits[0].distance / 2, 1e-9);
+  EXPECT_EQ(hits[0].pages, (std::vector<int>{0, 1, 2}));
+  EXPECT_EQ(ids(r->retrieve(target, 1)), std::vector<std::string>{"Chair/c_near"});
+  EXPECT_TRUE(r->retrieve(target, 0).empty());
+}
+
+TEST_F(FaissThumbnail, CrossCategoryFindsTheIdenticalCoverButNeverTheTarget) {
+  options.filter = CategoryFilter::cross;
+  options.pages = PageScope::cover;
+  const auto hits = make_retriever(corpus, options)->retrieve(target, 3);
+  EXPECT_EQ(ids(hits), (std::vector<std::string>{"Table/t_same", "Chair/c_near", "Chair/c_far"}));
+  EXPECT_NEAR(hits.at(0).distance, 0.0, 1e-6);
+  EXPECT_EQ(hits[0].pages, std::vector<int>{0});
+}
+
+TEST_F(FaissThumbnail, TiesAreOrderedByIdWhateverTheCorpusOrder) {
+  // Two more chairs with covers identical to each other: equal distances.
+  corpus.push_back(doc("Chair", "c_twin_b", page(tmp.path(), "tb.png", 60, 60)));
+  corpus.push_back(doc("Chair", "c_twin_a", page(tmp.path(), "ta.png", 60, 60)));
+  ItemDocument q = target;
+  q.overview_image = page(tmp.path(), "q.png", 60, 60);
+  const auto forward = make_retriever(corpus, options)->retrieve(q, 2);
+  std::reverse(corpus.begin(), corpus.end());
+  const auto backward = make_retriever(corpus, options)->retrieve(q, 2);
+  EXPECT_EQ(ids(forward), (std::vector<std::string>{"Chair/c_twin_a", "Chair/c_twin_b"}));
+  EXPECT_EQ(ids(backward), ids(forward));
+  EXPECT_EQ(forward[0].distance, forward[1].distance);
+}
+
+TEST_F(FaissThumbnail, IndexIsSavedAndRebuiltOnlyWhenACoverChanges) {
+  options.work_dir = tmp.path() / "work";
+  auto listing = [&] {
+    std::map<std::string, fs::file_time_type> files;
+    for (const auto& e : fs::directory_iterator(options.work_dir / "retrieval"))
+      if (e.path().extension() == ".faiss") files[e.path().filename()] = e.last_write_time();
+    return files;
+  };
+  const auto first = ids(make_retriever(corpus, options)->retrieve(target, 2));
+  const auto once = listing();
+  ASSERT_EQ(once.size(), 1u);
+  EXPECT_TRUE(fs::exists(options.work_dir / "retrieval" / (once.begin()->first + ".json")));
+  EXPECT_EQ(ids(make_retriever(corpus, options)->retrieve(target, 2)), first);
+  EXPECT_EQ(listing(), once);  // loaded, not rewritten
+  // Move c_far's rectangle right next to the target: a new index, a new answer.
+  page(tmp.path(), "f.png", 21, 21);
+  const auto changed = ids(make_retriever(corpus, options)->retrieve(target, 2));
+  EXPECT_EQ(listing().size(), 2u);
+  EXPECT_EQ(changed, (std::vector<std::string>{"Chair/c_far", "Chair/c_near"}));
+}
+
+TEST_F(FaissThumbnail, ErrorsForWhatTheQueryLacks) {
+  ItemDocument no_overview = target;
+  no_overview.overview_image.clear();
+  auto r = make_retriever(corpus, options);
+  try {
+    r->retrieve(no_overview, 3);
+    FAIL();
+  } catch (const DataError& e) {
+    EXPECT_NE(std::string(e.what()).find("Chair/c_target"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("overview_image"), std::string::npos);
+  }
+  options.query = RagQuery::text;
+  options.query_template = "A {category} assembly manual cover page";
+  EXPECT_THROW(make_retriever(corpus, options), std::invalid_argument);  // no text encoder
+  options.method = "nope";
+  EXPECT_THROW(make_retriever(corpus, options), std::invalid_argument);
+}
+
+TEST_F(FaissThumbnail, ItemsWithoutACoverAreLeftOutNotFatal) {
+  corpus.push_back(doc("Chair", "c_nocover", tmp.path() / "missing.png"));
+  const auto hits = make_retriever(corpus, options)->retrieve(target, 10);
+  EXPECT_EQ(ids(hits), (std::vector<std::string>{"Chair/c_near", "Chair/c_far"}));
+}
+
+TEST(Thumbnail, IsMeanCentredGreyAndNamedAsNotClip) {
+  test::TempDir tmp;
+  const fs::path p = page(tmp.path(), "p.png", 0, 0, 100, 280);  // left half black
+  auto e = make_thumbnail_embedder(4);
+  EXPECT_EQ(e->name(), "thumbnail");
+  EXPECT_FALSE(e->supports_text());
+  const auto v = e->embed_images({p}).at(0);
+  ASSERT_EQ(v.size(), 16u);
+  EXPECT_NEAR(v[0], -0.5, 1e-6);  // black minus the mean grey 0.5
+  EXPECT_NEAR(v[3], 0.5, 1e-6);
+  EXPECT_THROW(e->embed_images({tmp.path() / "none.png"}), DataError);
+}
+
+TEST(QueryTemplate, FillsCategoryAndName) {
+  ItemDocument d;
+  d.category = "Chair";
+  d.name = "applaro";
+  EXPECT_EQ(fill_query_template("A {category} assembly manual cover page\n", d),
+            "A Chair assembly manual cover page");
+  EXPECT_EQ(fill_query_template("{name} of {category} {x}", d), "applaro of Chair {x}");
+  // The shipped template is the paper's query.
+  EXPECT_EQ(fill_query_template(read_file(default_clip_query_template_path()), d),
+            "A Chair assembly manual cover page");
+}
+
+}  // namespace
+}  // namespace rar
