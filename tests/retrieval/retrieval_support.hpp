@@ -26,9 +26,13 @@ inline std::filesystem::path clip_vocab_for_tests() {
     GTEST_SKIP() << "CLIP vocabulary not found (set RAR_CLIP_VOCAB)";                        \
   }
 
-// Debian's python3-torch lives in /usr/bin/python3 (not a virtualenv's python).
+// Debian's python3-torch lives in /usr/bin/python3 (not a virtualenv's python). Only
+// looked up, not imported: importing torch takes seconds.
 inline bool have_python_torch() {
-  return run_command("/usr/bin/python3 -c 'import torch, numpy'").exit_code == 0;
+  return run_command(
+             "/usr/bin/python3 -c 'import importlib.util as u, sys; "
+             "sys.exit(not (u.find_spec(\"torch\") and u.find_spec(\"numpy\")))'")
+             .exit_code == 0;
 }
 
 #define RAR_REQUIRE_PYTHON_TORCH()                                                             \
