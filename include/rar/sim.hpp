@@ -1,0 +1,306 @@
+// The Retrieve-Reason-Act loop on a simulated Jetbot (the paper's Section "Robotic
+// Execution", rebuilt on Bullet instead of Isaac Sim).
+//
+// A World is a 10 m x 10 m walled floor with an assembly area (a marked square at the
+// centre), one 0.1 m cube per furniture part in a seeded storage layout, and a
+// differential-drive Jetbot with a rigid-attachment gripper. The World owns every Bullet
+// object it creates (like btCollisionWorld) and frees them in its destructor.
+//
+// Layout (all seeded, see docs/SIM.md): cube i stands on a storage ring (radius 2.6-3.4 m)
+// at its own angle; the assembly slot of cube i is on a ring of radius 0.8 m at the same
+// angle, so a carry is one radial drive. Between carries the robot travels on a transit
+// ring (1.6 m) that keeps clear of both rings.
+//
+// Everything runs on a fixed step (default 1/240 s) and decides nothing from the wall clock,
+// so the same item, plan and seed give the same episode log byte for byte.
+#pragma once
+
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "rar/dataset.hpp"
+
+namespace rar::sim {
+
+struct Vec2 {
+  double x = 0, y = 0;
+};
+struct Point3 {
+  double x = 0, y = 0, z = 0;
+};
+// The robot's pose: the midpoint of the driven-wheel axle on the floor, and its heading.
+struct Pose2 {
+  double x = 0, y = 0, yaw = 0;
+};
+
+// The Jetbot of Isaac Sim: wheel radius and the distance between the driven wheels (m).
+inline constexpr double kWheelRadius = 0.03;
+inline constexpr double kWheelBase = 0.1125;
+inline constexpr double kCubeEdge = 0.1;
+
+// Wheel angular speeds (rad/s, positive = rolling forward).
+struct WheelSpeeds {
+  double left = 0, right = 0;
+};
+
+// The differential-drive relation: body speed v (m/s) and yaw rate omega (rad/s, counter-
+// clockwise) to wheel speeds, omega_R = (2v + omega L) / (2r), omega_L = (2v - omega L) / (2r).
+WheelSpeeds wheel_speeds(double v, double omega, double r = kWheelRadius,
+                         double wheel_base = kWheelBase);
+
+struct WorldConfig {
+  int parts = 1;                      // one cube per part, ids 0..parts-1
+  unsigned seed = 1;                  // storage layout
+  double time_step = 1.0 / 240.0;     // s, fixed
+  double workspace = 10.0;            // floor edge (m), walls around it
+  Vec2 assembly_centre{0, 0};         // centre of the assembly square
+  double assembly_half_size = 1.0;    // half edge of the marked square (m)
+  double storage_radius_min = 2.6;    // storage ring, m from the assembly centre
+  double storage_radius_max = 3.4;
+  double slot_radius = 0.8;           // assembly slots
+  double transit_radius = 1.6;        // travel between carries
+  double max_speed = 0.4;             // |v| limit, m/s
+  double max_turn_rate = 3.0;         // |omega| limit, rad/s
+  double wheel_torque = 0.15;         // motor torque limit per wheel, N m
+};
+
+// The simulation. Not copyable; one per episode.
+class World {
+ public:
+  explicit World(const WorldConfig& config);
+  ~World();
+  World(const World&) = delete;
+  World& operator=(const World&) = delete;
+
+  const WorldConfig& config() const;
+  int parts() const;
+
+  // Advances n fixed steps.
+  void step(int n = 1);
+  double time() const;  // simulated seconds since construction
+  long steps() const;
+
+  // Commands body speed and yaw rate, clamped to the configured limits; the wheel motors
+  // get wheel_speeds(v, omega). Returns the wheel targets set.
+  WheelSpeeds drive(double v, double omega);
+  WheelSpeeds wheel_targets() const;
+  WheelSpeeds wheel_rates() const;  // measured from the bodies
+
+  Pose2 robot_pose() const;   // perfect localization
+  Vec2 gripper_point() const;  // where a held cube's centre sits, in front of the robot
+  // Distance from the axle midpoint to the gripper point.
+  static double gripper_offset();
+
+  Point3 cube_position(int part) const;
+  double cube_yaw(int part) const;
+  Vec2 storage_position(int part) const;  // where the layout put the cube
+  Vec2 slot_position(int part) const;     // where it goes in the assembly
+
+  // True when the cube lies within reach in front of the gripper.
+  bool in_reach(int part) const;
+  // Attaches the cube by a fixed constraint made from the current relative pose; false
+  // (and nothing changes) when the hand is full, the cube is placed or out of reach.
+  bool grasp(int part);
+  int held() const;  // -1 when the hand is empty
+  // Puts the held cube down where it is and fixes it to each placed cube in attach_to.
+  // Returns the parts it was fixed to. No-op returning {} when the hand is empty.
+  std::vector<int> release(const std::vector<int>& attach_to);
+  bool is_placed(int part) const;
+  bool is_fixed_to(int a, int b) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// ---- control -------------------------------------------------------------------------
+
+struct ControllerConfig {
+  double goal_tolerance = 0.02;      // m, final waypoint
+  double waypoint_tolerance = 0.10;  // m, intermediate waypoints
+  double heading_tolerance = 0.02;   // rad, for face()
+  double slow_radius = 0.35;         // m: speed falls linearly inside it
+  double min_speed = 0.04;           // m/s near the goal
+  double turn_in_place = 0.5;        // rad: larger heading errors turn on the spot first
+  double stuck_time = 2.0;           // s without 1 cm of progress: back off
+  double backoff_time = 0.8;         // s of reversing
+  double time_limit = 60.0;          // s per action
+  double accel = 1.5;                // m/s^2 ramp on v
+  double turn_accel = 12.0;          // rad/s^2 ramp on omega
+};
+
+struct MotionResult {
+  bool ok = false;
+  std::string reason;        // why it failed ("time limit", ...)
+  double path_length = 0;    // m travelled by the axle midpoint
+  double duration = 0;       // simulated s
+  int backoffs = 0;
+};
+
+// Navigation: turn to face, drive with heading correction, slow near the goal, back off
+// when stuck, give up at the time limit. The robot is stopped on return.
+class Controller {
+ public:
+  Controller(World& world, const ControllerConfig& config);
+  MotionResult drive_to(Vec2 goal);
+  MotionResult follow(const std::vector<Vec2>& waypoints);  // loose, then tight at the end
+  MotionResult face(Vec2 point);
+  MotionResult reverse(double distance);  // straight back
+  // A collision-free path in the ring layout: radial out to the transit ring, along it,
+  // then radial to the goal (direct when both lie on one ray).
+  std::vector<Vec2> plan_path(Vec2 from, Vec2 to) const;
+
+ private:
+  MotionResult drive(Vec2 goal, double tolerance, bool slow_down);
+  void command(double v, double omega);
+  void stop(MotionResult& r);
+  void advance(MotionResult& r);
+  World& world_;
+  ControllerConfig cfg_;
+  double v_ = 0, omega_ = 0;  // ramped command
+};
+
+// ---- plans and episodes --------------------------------------------------------------
+
+// An ordered list of parts to place, plus the connections the plan believes in (the
+// placed cube is fixed to those of its plan neighbours already placed).
+struct Plan {
+  std::vector<int> order;
+  EdgeSet connections;
+  std::string source;  // "ground_truth", "file:...", "results:..."
+};
+
+// The order rule for a connection set: start at the part with the most connections (lowest
+// id on ties), then breadth first, neighbours in increasing id; when the component is
+// exhausted, start again from the best remaining part. Every part appears once.
+std::vector<int> assembly_order(int parts, const EdgeSet& connections);
+
+Plan ground_truth_plan(const Item& item);
+Plan plan_from_connections(const Item& item, const EdgeSet& predicted, std::string source);
+// A plan file: either JSON {"order": [...], "connections": [[i, j], ...]} (connections
+// optional) or whitespace/comma separated part ids. Without connections the ground truth
+// is used for attachment. Throws DataError naming file and field.
+Plan read_plan_file(const std::filesystem::path& path, const Item& item);
+// The line of a results/predictions JSONL whose "item" is item.id(): its "connections"
+// (or "parsed_edges" / "edges") become the plan via plan_from_connections.
+Plan plan_from_results(const std::filesystem::path& path, const Item& item);
+
+// What a chooser sees before each step.
+struct SceneState {
+  const World* world = nullptr;
+  std::vector<int> placed;  // in placement order
+  int step = 0;             // 0-based step about to happen
+};
+
+// The chooser's answer: a part, or done. An answer naming an unknown or placed part is
+// recorded as an error and the loop asks again.
+struct Choice {
+  int part = -1;
+  bool done = false;
+  std::string raw;    // model text or plan description, logged
+  std::string error;  // set by the chooser when it could not produce an answer
+};
+
+// Picks the next part: the open loop reads a plan, the closed loop asks a VLM.
+class PartChooser {
+ public:
+  virtual ~PartChooser() = default;
+  virtual Choice next(const SceneState& scene) = 0;
+};
+
+// The open loop: returns the plan's parts in order, then done.
+class PlanChooser : public PartChooser {
+ public:
+  explicit PlanChooser(std::vector<int> order) : order_(std::move(order)) {}
+  Choice next(const SceneState& scene) override;
+
+ private:
+  std::vector<int> order_;
+  std::size_t index_ = 0;
+};
+
+struct ActionRecord {
+  std::string kind;  // navigate_to_part, pick, navigate_to_assembly, place
+  int step = 0;
+  int part = -1;
+  bool ok = false;
+  std::string reason;
+  double start_time = 0, end_time = 0;
+  Pose2 start_pose, end_pose;
+  double path_length = 0;
+  int backoffs = 0;
+};
+
+struct StepRecord {
+  int part = -1;
+  bool valid = false;        // has a ground-truth connection to an already placed part
+  bool executed = false;     // the robot completed pick and place
+  std::vector<int> fixed_to;  // parts it was attached to
+  Point3 placed_at;
+  std::string chooser_raw;
+};
+
+struct ChooserError {
+  int step = 0;
+  std::string raw;
+  std::string error;
+};
+
+struct Episode {
+  std::string item;
+  int parts = 0;
+  std::string plan_source;
+  unsigned seed = 0;
+  std::string outcome;  // success | partial | failed
+  int valid_placed = 0;  // validly placed parts before the first invalid step or failure
+  int first_invalid_step = -1;  // -1 when none
+  std::string stop_reason;
+  std::vector<StepRecord> steps;
+  std::vector<ActionRecord> actions;
+  std::vector<ChooserError> chooser_errors;
+  double path_length = 0;
+  double sim_time = 0;
+  long sim_steps = 0;
+  double wall_time = 0;  // not in the log: it is the only nondeterministic figure
+  double real_time_factor() const { return wall_time > 0 ? sim_time / wall_time : 0; }
+  // Pick-and-place cycles asked for (a step per chosen part) plus chooser errors: the
+  // "Actions" column of the paper's Table 7.
+  int action_count() const { return static_cast<int>(steps.size() + chooser_errors.size()); }
+};
+
+// Called after every completed action (and once at the start) for frames and screenshots.
+class FrameSink {
+ public:
+  virtual ~FrameSink() = default;
+  virtual void on_frame(const World& world, const std::string& label, bool key) = 0;
+};
+
+struct EpisodeConfig {
+  WorldConfig world;  // parts is set from the item
+  ControllerConfig control;
+  int max_steps = 0;       // 0: 2 * parts + 5
+  bool stop_at_invalid = true;
+  int frame_every = 0;     // FrameSink::on_frame every N physics steps too (0: actions only)
+};
+
+// Runs one episode: before each step asks the chooser, then navigates, picks, carries and
+// places. A placed cube is fixed to its neighbours in attach_edges that are already placed.
+// Never throws on a bad choice; throws DataError only for an item with no parts.
+Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attach_edges,
+                    std::string source, const EpisodeConfig& config, FrameSink* frames = nullptr);
+
+// The open loop: the plan's order, attached by the plan's connections.
+Episode run_plan(const Item& item, const Plan& plan, const EpisodeConfig& config,
+                 FrameSink* frames = nullptr);
+
+// The episode log as JSON text (version field, every action with poses and times); holds
+// nothing that depends on the wall clock, so equal episodes give equal bytes.
+std::string episode_log_json(const Episode& episode);
+
+// The paper's Table 7 (Item, Parts, Actions, Success) as Markdown, plus path, sim time,
+// wall time and real-time factor.
+std::string episode_table_markdown(const std::vector<Episode>& episodes);
+
+}  // namespace rar::sim
