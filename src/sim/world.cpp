@@ -220,10 +220,11 @@ struct World::Impl {
   void set_wheels(WheelSpeeds w) {
     targets = w;
     const double impulse = cfg.wheel_torque * cfg.time_step;
-    // The hinge motor drives B (wheel) relative to A (chassis) about +y, which rolls the
-    // wheel forward (+x).
-    hinge_left->enableAngularMotor(true, w.left, impulse);
-    hinge_right->enableAngularMotor(true, w.right, impulse);
+    // Bullet's hinge motor velocity is that of A (chassis) relative to B (wheel) about the
+    // axis; the wheel rolls forward (+x) when it spins about +y relative to the chassis,
+    // hence the sign.
+    hinge_left->enableAngularMotor(true, -w.left, impulse);
+    hinge_right->enableAngularMotor(true, -w.right, impulse);
   }
 
   double wheel_rate(const btRigidBody* wheel) const {

@@ -179,6 +179,7 @@ TEST(Gripper, GraspedCubeFollowsAndReleaseLeavesItFixed) {
     const double dx = q.x - p.x, dy = q.y - p.y;
     return Vec2{dx * std::cos(p.yaw) + dy * std::sin(p.yaw), -dx * std::sin(p.yaw) + dy * std::cos(p.yaw)};
   };
+  std::vector<int> fixed;
   auto place = [&](int part, std::vector<int> attach) {
     const Vec2 slot = world.slot_position(part);
     const double len = std::hypot(slot.x, slot.y);
@@ -192,17 +193,19 @@ TEST(Gripper, GraspedCubeFollowsAndReleaseLeavesItFixed) {
     EXPECT_NEAR(after.x, before.x, 0.005);
     EXPECT_NEAR(after.y, before.y, 0.005);
     EXPECT_GT(world.cube_position(part).z, 0.03);
-    return world.release(attach);
+    fixed = world.release(attach);
   };
 
   fetch(1);
   place(1, {0});  // part 0 not placed yet: nothing to fix to
+  EXPECT_TRUE(fixed.empty());
   EXPECT_TRUE(world.is_placed(1));
   EXPECT_EQ(world.held(), -1);
   ASSERT_TRUE(control.reverse(0.25).ok);
   fetch(0);
   const Point3 start0 = world.cube_position(0);
   place(0, {1});
+  EXPECT_EQ(fixed, std::vector<int>{1});
   EXPECT_TRUE(world.is_fixed_to(0, 1));
   const Vec2 slot0 = world.slot_position(0);
   const Point3 at = world.cube_position(0);
