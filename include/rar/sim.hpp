@@ -183,8 +183,8 @@ Plan plan_from_connections(const Item& item, const EdgeSet& predicted, std::stri
 // optional) or whitespace/comma separated part ids. Without connections the ground truth
 // is used for attachment. Throws DataError naming file and field.
 Plan read_plan_file(const std::filesystem::path& path, const Item& item);
-// The line of a results/predictions JSONL whose "item" is item.id(): its "connections"
-// (or "parsed_edges" / "edges") become the plan via plan_from_connections.
+// The line of a predictions/results JSONL (read as `rar-eval score` reads it) whose "item"
+// is item.id(): its connections become the plan via plan_from_connections.
 Plan plan_from_results(const std::filesystem::path& path, const Item& item);
 
 // What a chooser sees before each step.

@@ -6,11 +6,11 @@
 #include <chrono>
 #include <cmath>
 #include <deque>
-#include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
 
+#include "rar/metrics.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 
@@ -146,30 +146,16 @@ Plan read_plan_file(const std::filesystem::path& path, const Item& item) {
 }
 
 Plan plan_from_results(const std::filesystem::path& path, const Item& item) {
-  std::ifstream in(path);
-  if (!in) throw DataError(path.string() + ": cannot open results file");
-  std::string line;
-  int number = 0;
-  while (std::getline(in, line)) {
-    ++number;
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    const std::string where = fmt::format("{}:{}", path.string(), number);
-    json j;
-    try {
-      j = json::parse(line);
-    } catch (const json::parse_error& e) {
-      throw DataError(where + ": not valid JSON: " + e.what());
-    }
-    if (!j.is_object() || !j.contains("item") || !j["item"].is_string() ||
-        j["item"].get<std::string>() != item.id())
-      continue;
-    for (const char* key : {"connections", "parsed_edges", "edges"}) {
-      if (j.contains(key))
-        return plan_from_connections(item, edges_from_json(j[key], item, where + " field " + key),
-                                     fmt::format("results:{}:{}", path.filename().string(), number));
-    }
-    throw DataError(where + ": item " + item.id() +
-                    ": no \"connections\" (or \"parsed_edges\", \"edges\") field");
+  // The same reader as `rar-eval score`, so any file it scores can drive the robot.
+  const auto lines = read_predictions(path);
+  for (const RawPrediction& raw : lines) {
+    if (raw.item != item.id()) continue;
+    const Prediction p = validate_prediction(raw, item.parts_ct);
+    if (p.out_of_range > 0)
+      throw DataError(fmt::format("{}: item {}: field connections: {} pairs name parts outside "
+                                  "0..{}",
+                                  path.string(), item.id(), p.out_of_range, item.parts_ct - 1));
+    return plan_from_connections(item, p.edges, "results:" + path.filename().string());
   }
   throw DataError(path.string() + ": no line for item " + item.id());
 }

@@ -1,0 +1,142 @@
+// rar-eval sim: replays assembly plans on the simulated Jetbot (Bullet) and tabulates the
+// episodes like the paper's Table 7.
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "cli/commands.hpp"
+#include "rar/dataset.hpp"
+#include "rar/sim.hpp"
+#include "rar/util.hpp"
+
+namespace rar::cli {
+namespace {
+
+// The paper's five robot items, with the two the dataset lacks replaced (docs/SIM.md).
+constexpr const char* kPaperItems = "Bench/applaro,Chair/applaro_3,Table/lack,Desk/flisat,Shelf/laiva";
+
+struct SimOptions {
+  std::string item;
+  std::string items;
+  std::filesystem::path plan;
+  std::filesystem::path results;
+  std::filesystem::path out;
+  unsigned seed = 1;
+  double max_speed = 0.4;
+  double max_turn = 3.0;
+  double time_limit = 60.0;
+  bool continue_after_invalid = false;
+};
+
+std::string file_stem(const std::string& id) {
+  std::string s = id;
+  for (char& c : s)
+    if (c == '/') c = '_';
+  return s;
+}
+
+sim::Plan plan_for(const SimOptions& o, const Item& item) {
+  if (!o.plan.empty()) return sim::read_plan_file(o.plan, item);
+  if (!o.results.empty()) return sim::plan_from_results(o.results, item);
+  return sim::ground_truth_plan(item);
+}
+
+nlohmann::ordered_json summary_json(const std::vector<sim::Episode>& eps) {
+  nlohmann::ordered_json j;
+  j["version"] = 1;
+  auto& rows = j["episodes"] = nlohmann::ordered_json::array();
+  for (const auto& e : eps)
+    rows.push_back({{"item", e.item},
+                    {"parts", e.parts},
+                    {"actions", e.action_count()},
+                    {"outcome", e.outcome},
+                    {"valid_placed", e.valid_placed},
+                    {"first_invalid_step", e.first_invalid_step},
+                    {"plan_source", e.plan_source},
+                    {"path_length_m", e.path_length},
+                    {"sim_time_s", e.sim_time},
+                    {"wall_time_s", e.wall_time},
+                    {"real_time_factor", e.real_time_factor()}});
+  return j;
+}
+
+void run_sim(const GlobalOptions& g, const SimOptions& o) {
+  if (o.item.empty() == o.items.empty())
+    throw CLI::ValidationError("--item/--items", "give exactly one of --item or --items");
+  if (!o.plan.empty() && !o.results.empty())
+    throw CLI::ValidationError("--plan/--results", "give at most one of --plan or --results");
+  if (!o.plan.empty() && !o.items.empty())
+    throw CLI::ValidationError("--plan", "a plan file is for one --item");
+  if (o.max_speed <= 0 || o.max_turn <= 0 || o.time_limit <= 0)
+    throw CLI::ValidationError("--max-speed/--max-turn/--time-limit", "must be positive");
+
+  Dataset ds = Dataset::load(data_dir(g));
+  const std::string ids = o.items == "paper" ? kPaperItems : (o.item.empty() ? o.items : o.item);
+  const auto items = ds.select(ids);
+  const std::filesystem::path out = o.out.empty() ? g.work / "sim" : o.out;
+
+  sim::EpisodeConfig cfg;
+  cfg.world.seed = o.seed;
+  cfg.world.max_speed = o.max_speed;
+  cfg.world.max_turn_rate = o.max_turn;
+  cfg.control.time_limit = o.time_limit;
+  cfg.stop_at_invalid = !o.continue_after_invalid;
+
+  std::vector<sim::Episode> episodes;
+  for (const Item* item : items) {
+    const sim::Plan plan = plan_for(o, *item);
+    spdlog::info("sim {}: {} parts, plan {} ({})", item->id(), item->parts_ct,
+                 fmt::join(plan.order, " "), plan.source);
+    sim::Episode ep = sim::run_plan(*item, plan, cfg);
+    const auto log = out / (file_stem(item->id()) + ".episode.json");
+    write_file_atomic(log, sim::episode_log_json(ep));
+    spdlog::info("sim {}: {} ({} of {} validly placed), {} actions, {:.1f} s simulated in {:.2f} s "
+                 "({:.0f}x real time); log {}",
+                 item->id(), ep.outcome, ep.valid_placed, ep.parts, ep.action_count(), ep.sim_time,
+                 ep.wall_time, ep.real_time_factor(), log.string());
+    if (!ep.stop_reason.empty()) spdlog::info("sim {}: stopped: {}", item->id(), ep.stop_reason);
+    episodes.push_back(std::move(ep));
+  }
+  const std::string table = sim::episode_table_markdown(episodes);
+  write_file_atomic(out / "table.md", table);
+  write_file_atomic(out / "summary.json", summary_json(episodes).dump(2) + "\n");
+  std::cout << table;
+}
+
+}  // namespace
+
+void add_sim_command(CLI::App& app, GlobalOptions& g) {
+  auto o = std::make_shared<SimOptions>();
+  auto* cmd = app.add_subcommand(
+      "sim",
+      "Replay an assembly plan on a simulated Jetbot (Bullet, headless, deterministic): the robot "
+      "fetches each part's cube in plan order and places it in the assembly area. A step is valid "
+      "when the part has a ground-truth connection to a part already placed. Without --plan or "
+      "--results the plan is the ground-truth order (breadth first over connection_relation). "
+      "Writes <out>/<Category>_<name>.episode.json, table.md and summary.json; prints the table.");
+  cmd->add_option("--item", o->item, "One item, Category/name")->type_name("ID");
+  cmd->add_option("--items", o->items,
+                  "Comma-separated items, or 'paper' for the paper's Table 7 items (Desk/flisat "
+                  "and Shelf/laiva stand in for Desk_micke and Shelf_kallax)")
+      ->type_name("LIST");
+  cmd->add_option("--plan", o->plan,
+                  "Plan file: part ids in order (whitespace/comma separated) or JSON {\"order\": "
+                  "[...], \"connections\": [[i, j], ...]}")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--results", o->results,
+                  "Predictions/results JSONL; the item's predicted connections give the plan")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--out", o->out, "Output dir (default <work>/sim)")->type_name("DIR");
+  cmd->add_option("--seed", o->seed, "Storage layout seed")->capture_default_str();
+  cmd->add_option("--max-speed", o->max_speed, "Robot speed limit, m/s")->capture_default_str();
+  cmd->add_option("--max-turn", o->max_turn, "Robot turn-rate limit, rad/s")->capture_default_str();
+  cmd->add_option("--time-limit", o->time_limit, "Simulated seconds allowed per action")
+      ->capture_default_str();
+  cmd->add_flag("--continue-after-invalid", o->continue_after_invalid,
+                "Keep placing after an invalid step (the outcome still counts the valid prefix)");
+  cmd->callback([&g, o] { run_sim(g, *o); });
+}
+
+}  // namespace rar::cli
