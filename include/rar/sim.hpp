@@ -263,8 +263,12 @@ struct Episode {
   double path_length = 0;
   double sim_time = 0;
   long sim_steps = 0;
-  double wall_time = 0;  // not in the log: it is the only nondeterministic figure
+  // Not in the log: the only nondeterministic figures. cpu_time is this thread's CPU
+  // time, which a loaded machine inflates far less than wall time.
+  double wall_time = 0;
+  double cpu_time = 0;
   double real_time_factor() const { return wall_time > 0 ? sim_time / wall_time : 0; }
+  double cpu_real_time_factor() const { return cpu_time > 0 ? sim_time / cpu_time : 0; }
   // Pick-and-place cycles asked for (a step per chosen part) plus chooser errors: the
   // "Actions" column of the paper's Table 7.
   int action_count() const { return static_cast<int>(steps.size() + chooser_errors.size()); }

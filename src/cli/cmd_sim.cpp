@@ -58,7 +58,9 @@ nlohmann::ordered_json summary_json(const std::vector<sim::Episode>& eps) {
                     {"path_length_m", e.path_length},
                     {"sim_time_s", e.sim_time},
                     {"wall_time_s", e.wall_time},
-                    {"real_time_factor", e.real_time_factor()}});
+                    {"cpu_time_s", e.cpu_time},
+                    {"real_time_factor", e.real_time_factor()},
+                    {"cpu_real_time_factor", e.cpu_real_time_factor()}});
   return j;
 }
 
@@ -93,9 +95,10 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
     const auto log = out / (file_stem(item->id()) + ".episode.json");
     write_file_atomic(log, sim::episode_log_json(ep));
     spdlog::info("sim {}: {} ({} of {} validly placed), {} actions, {:.1f} s simulated in {:.2f} s "
-                 "({:.0f}x real time); log {}",
+                 "({:.0f}x real time; CPU {:.2f} s, {:.0f}x); log {}",
                  item->id(), ep.outcome, ep.valid_placed, ep.parts, ep.action_count(), ep.sim_time,
-                 ep.wall_time, ep.real_time_factor(), log.string());
+                 ep.wall_time, ep.real_time_factor(), ep.cpu_time, ep.cpu_real_time_factor(),
+                 log.string());
     if (!ep.stop_reason.empty()) spdlog::info("sim {}: stopped: {}", item->id(), ep.stop_reason);
     episodes.push_back(std::move(ep));
   }

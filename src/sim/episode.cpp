@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <deque>
 #include <nlohmann/json.hpp>
@@ -284,10 +285,21 @@ class StepRunner {
 
 }  // namespace
 
+namespace {
+
+double thread_cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+}  // namespace
+
 Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attach_edges,
                     std::string source, const EpisodeConfig& config, FrameSink* frames) {
   if (item.parts_ct < 1) throw DataError("sim: item " + item.id() + " has no parts");
   const auto wall_start = std::chrono::steady_clock::now();
+  const double cpu_start = thread_cpu_seconds();
   WorldConfig wc = config.world;
   wc.parts = item.parts_ct;
   World world(wc);
@@ -365,6 +377,7 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
   ep.sim_time = world.time();
   ep.sim_steps = world.steps();
   if (frames) frames->on_frame(world, "end: " + ep.outcome, true);
+  ep.cpu_time = thread_cpu_seconds() - cpu_start;
   ep.wall_time =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   return ep;
