@@ -110,10 +110,25 @@ class World {
   bool is_placed(int part) const;
   bool is_fixed_to(int a, int b) const;
 
+  // What there is to draw: every moving body as a box (wheels and caster by their bounds).
+  struct BoxView {
+    enum Kind { kCube, kChassis, kWheel, kCaster } kind = kCube;
+    int part = -1;           // the cube's part id; -1 for robot bodies
+    float transform[16]{};   // column-major (OpenGL) pose of the box centre
+    Point3 half_extents;
+  };
+  std::vector<BoxView> boxes() const;
+
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+// The colour of a part's cube: hues evenly spaced around the HSV circle (S 0.75, V 0.95).
+struct Rgb {
+  unsigned char r = 0, g = 0, b = 0;
+};
+Rgb part_colour(int part, int parts);
 
 // ---- control -------------------------------------------------------------------------
 
@@ -286,7 +301,6 @@ struct EpisodeConfig {
   ControllerConfig control;
   int max_steps = 0;       // 0: 2 * parts + 5
   bool stop_at_invalid = true;
-  int frame_every = 0;     // FrameSink::on_frame every N physics steps too (0: actions only)
 };
 
 // Runs one episode: before each step asks the chooser, then navigates, picks, carries and
@@ -306,5 +320,40 @@ std::string episode_log_json(const Episode& episode);
 // The paper's Table 7 (Item, Parts, Actions, Success) as Markdown, plus path, sim time,
 // wall time and real-time factor.
 std::string episode_table_markdown(const std::vector<Episode>& episodes);
+
+// ---- rendering (OSMesa through rar::OffscreenContext) ---------------------------------
+
+// Draws the scene from a fixed oblique camera over the workspace: floor, walls, the marked
+// assembly square, the robot and the coloured cubes with their number on every face, plus
+// the number beside each cube in screen space (legible at any size) and a caption.
+class SceneRenderer {
+ public:
+  SceneRenderer(int width = 1024, int height = 1024);  // throws when no GL context exists
+  ~SceneRenderer();
+  SceneRenderer(const SceneRenderer&) = delete;
+  SceneRenderer& operator=(const SceneRenderer&) = delete;
+  std::string render_png(const World& world, const std::string& caption);
+
+ private:
+  friend class FrameRecorder;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// A FrameSink that writes every frame as <dir>/frame-NNNNN.png (dir may be empty: keep key
+// frames only) and lays the key frames out in a contact sheet.
+class FrameRecorder : public FrameSink {
+ public:
+  explicit FrameRecorder(std::filesystem::path dir, int width = 1024, int height = 1024);
+  ~FrameRecorder() override;
+  void on_frame(const World& world, const std::string& label, bool key) override;
+  int frames_written() const;
+  // A grid of at most max_tiles key frames, evenly chosen, first and last always kept.
+  void write_contact_sheet(const std::filesystem::path& png, int max_tiles = 12) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 }  // namespace rar::sim

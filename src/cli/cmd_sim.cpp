@@ -28,6 +28,8 @@ struct SimOptions {
   double max_turn = 3.0;
   double time_limit = 60.0;
   bool continue_after_invalid = false;
+  std::filesystem::path frames;
+  bool contact_sheet = false;
 };
 
 std::string file_stem(const std::string& id) {
@@ -91,8 +93,20 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
     const sim::Plan plan = plan_for(o, *item);
     spdlog::info("sim {}: {} parts, plan {} ({})", item->id(), item->parts_ct,
                  fmt::join(plan.order, " "), plan.source);
-    sim::Episode ep = sim::run_plan(*item, plan, cfg);
-    const auto log = out / (file_stem(item->id()) + ".episode.json");
+    std::unique_ptr<sim::FrameRecorder> recorder;
+    const std::string stem = file_stem(item->id());
+    if (!o.frames.empty() || o.contact_sheet)
+      recorder = std::make_unique<sim::FrameRecorder>(
+          o.frames.empty() ? std::filesystem::path{}
+                           : (items.size() > 1 ? o.frames / stem : o.frames));
+    sim::Episode ep = sim::run_plan(*item, plan, cfg, recorder.get());
+    if (recorder) {
+      const auto sheet = out / (stem + ".contact.png");
+      recorder->write_contact_sheet(sheet);
+      spdlog::info("sim {}: {} frames written, contact sheet {}", item->id(),
+                   recorder->frames_written(), sheet.string());
+    }
+    const auto log = out / (stem + ".episode.json");
     write_file_atomic(log, sim::episode_log_json(ep));
     spdlog::info("sim {}: {} ({} of {} validly placed), {} actions, {:.1f} s simulated in {:.2f} s "
                  "({:.0f}x real time; CPU {:.2f} s, {:.0f}x); log {}",
@@ -137,6 +151,12 @@ void add_sim_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--max-turn", o->max_turn, "Robot turn-rate limit, rad/s")->capture_default_str();
   cmd->add_option("--time-limit", o->time_limit, "Simulated seconds allowed per action")
       ->capture_default_str();
+  cmd->add_option("--frames", o->frames,
+                  "Write a PNG after every action (frame-NNNNN.png; per item in DIR/<Category>_<name> "
+                  "with --items) and a contact sheet <out>/<Category>_<name>.contact.png")
+      ->type_name("DIR");
+  cmd->add_flag("--contact-sheet", o->contact_sheet,
+                "Render only the key frames and write the contact sheet");
   cmd->add_flag("--continue-after-invalid", o->continue_after_invalid,
                 "Keep placing after an invalid step (the outcome still counts the valid prefix)");
   cmd->callback([&g, o] { run_sim(g, *o); });

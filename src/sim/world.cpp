@@ -384,3 +384,34 @@ bool World::is_fixed_to(int a, int b) const {
 }
 
 }  // namespace rar::sim
+
+namespace rar::sim {
+
+std::vector<World::BoxView> World::boxes() const {
+  const auto& m = *impl_;
+  std::vector<BoxView> out;
+  auto add = [&](const btTransform& t, BoxView::Kind kind, int part, Point3 half) {
+    BoxView b;
+    b.kind = kind;
+    b.part = part;
+    btScalar gl[16];
+    t.getOpenGLMatrix(gl);
+    for (int i = 0; i < 16; ++i) b.transform[i] = static_cast<float>(gl[i]);
+    b.half_extents = half;
+    out.push_back(b);
+  };
+  const double c = kCubeEdge / 2;
+  for (int i = 0; i < m.cfg.parts; ++i)
+    add(m.cubes[i]->getWorldTransform(), BoxView::kCube, i, {c, c, c});
+  const btTransform& t = m.chassis->getWorldTransform();
+  add(t, BoxView::kChassis, -1, {kChassisHalfX, kChassisHalfY, kChassisHalfZ});
+  btTransform caster;
+  caster.setIdentity();
+  caster.setOrigin(btVector3(kCasterX, 0, -kChassisHeight + kCasterRadius));
+  add(t * caster, BoxView::kCaster, -1, {kCasterRadius, kCasterRadius, kCasterRadius});
+  for (const btRigidBody* w : {m.wheel_left, m.wheel_right})
+    add(w->getWorldTransform(), BoxView::kWheel, -1, {kWheelRadius, kWheelHalfWidth, kWheelRadius});
+  return out;
+}
+
+}  // namespace rar::sim
