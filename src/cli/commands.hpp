@@ -26,5 +26,6 @@ void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|va
 void add_score_command(CLI::App& app, GlobalOptions& g);     // score
 void add_prepare_command(CLI::App& app, GlobalOptions& g);   // prepare (assets)
 void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors sweep|contacts|score
+void add_sim_command(CLI::App& app, GlobalOptions& g);       // sim
 
 }  // namespace rar::cli
