@@ -50,6 +50,17 @@ struct ItemDocument {
 };
 using Corpus = std::vector<ItemDocument>;
 
+struct Item;           // rar/dataset.hpp
+struct ManualPages;    // rar/assets.hpp
+struct PartsOverview;  // rar/assets.hpp
+
+// An item's document from what the assets stage made. Without `pages` (nullptr) only the
+// meta fields are filled and page_count is read from the PDFs (cheap, nothing rendered);
+// with them, page texts and the cover image too. When 0.pdf is unreadable page 0 is the
+// first readable page and cover_image stays empty. `overview` may be nullptr.
+ItemDocument item_document(const Item& item, const ManualPages* pages = nullptr,
+                           const PartsOverview* overview = nullptr);
+
 // ---------------------------------------------------------------------------------------
 // Retrievers
 

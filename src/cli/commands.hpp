@@ -24,5 +24,7 @@ std::filesystem::path data_dir(const GlobalOptions& g);
 
 void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|validate
 void add_score_command(CLI::App& app, GlobalOptions& g);     // score
+void add_retrieve_command(CLI::App& app, GlobalOptions& g);  // retrieve
+void add_tokenize_command(CLI::App& app, GlobalOptions& g);  // tokenize
 
 }  // namespace rar::cli

@@ -20,14 +20,10 @@ foreach(module core imgproc imgcodecs)
   endif()
 endforeach()
 
-set(RAR_RETRIEVAL_DEPS rar_common)
-if(TARGET rar_dataset)
-  list(APPEND RAR_RETRIEVAL_DEPS rar_dataset)
-endif()
 rar_stage(retrieval
   SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder_torch.cpp
-          faiss_retriever.cpp retriever.cpp
-  DEPS ${RAR_RETRIEVAL_DEPS})
+          faiss_retriever.cpp retriever.cpp corpus.cpp
+  DEPS rar_common rar_dataset rar_assets)
 # Heavy dependencies stay private: only clip_embedder_torch.cpp includes torch headers,
 # only faiss_retriever.cpp includes FAISS.
 target_link_libraries(rar_retrieval PRIVATE ${TORCH_LIBRARIES} faiss ICU::uc ZLIB::ZLIB
