@@ -112,7 +112,12 @@ int run_retrieve(const RetrieveFlags& f, const GlobalOptions& g) {
   const std::vector<const Item*> targets = ds.select(f.items);
   const std::vector<const Item*> corpus_items = ds.select(f.corpus_items);
   const Corpus corpus = build_corpus(corpus_items, f, g);
-  const std::unique_ptr<Retriever> retriever = make_retriever(corpus, options);
+  std::unique_ptr<Retriever> retriever;
+  try {
+    retriever = make_retriever(corpus, options);
+  } catch (const std::invalid_argument& e) {  // a flag combination that cannot work
+    throw CLI::ValidationError(e.what());
+  }
   const std::size_t k = f.k >= 0 ? static_cast<std::size_t>(f.k) : f.method == "bm25" ? 1 : 3;
 
   nlohmann::json results = nlohmann::json::array();

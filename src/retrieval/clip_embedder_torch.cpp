@@ -85,14 +85,18 @@ std::vector<std::vector<float>> rows_of(const torch::Tensor& out, std::size_t ex
   return rows;
 }
 
+// Checked before the vocabulary so that a missing checkpoint is the error reported.
+void check_model_file(const std::filesystem::path& model) {
+  if (model.empty()) throw std::runtime_error("no CLIP checkpoint given" + checkpoint_hint());
+  if (!std::filesystem::is_regular_file(model))
+    throw std::runtime_error("CLIP checkpoint " + model.string() + " does not exist" +
+                             checkpoint_hint());
+}
+
 class ClipEmbedder final : public Embedder {
  public:
   ClipEmbedder(const std::filesystem::path& model, const std::filesystem::path& vocab)
-      : tokenizer_(ClipTokenizer::load(vocab)) {
-    if (model.empty()) throw std::runtime_error("no CLIP checkpoint given" + checkpoint_hint());
-    if (!std::filesystem::is_regular_file(model))
-      throw std::runtime_error("CLIP checkpoint " + model.string() + " does not exist" +
-                               checkpoint_hint());
+      : tokenizer_((check_model_file(model), ClipTokenizer::load(vocab))) {
     try {
       module_ = torch::jit::load(model.string(), torch::kCPU);
     } catch (const c10::Error& e) {

@@ -5,3 +5,4 @@ rar_test(retrieval_faiss_test SOURCES faiss_test.cpp
 # Plumbing tests of the libtorch CLIP embedder (a random-weight model made at test time).
 rar_test(retrieval_clip_plumbing_test SOURCES clip_plumbing_test.cpp
          DEPS rar_retrieval rar_common rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs)
+rar_test(retrieval_cli_test SOURCES cli_test.cpp DEPS nlohmann_json::nlohmann_json)
