@@ -16,6 +16,8 @@ PACKAGES=(
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   # retrieval: CLIP through libtorch, FAISS; python3-torch writes tiny TorchScript test models
   libtorch-dev libfaiss-dev python3-torch python3-numpy
+  # retrieval: CLIP tokenizer (Unicode classes, gzip merges file)
+  libicu-dev zlib1g-dev
   # vlm: HTTP client, response cache, fake server for tests
   libcurl4-openssl-dev libsqlite3-dev libcpp-httplib-dev
   # sim: Bullet physics
