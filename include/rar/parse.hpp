@@ -1,0 +1,41 @@
+// Turning a model's answer into a validated connection set.
+//
+// Models are asked for {"connections": [{"part1": i, "part2": j}, ...]} but do not always
+// comply, so parse_connections tries, in order, and stops at the first that yields a
+// connection list:
+//   strict     the whole answer is that JSON document
+//   fenced     a ```json fenced code block holds it
+//   balanced   the first balanced {...} object in the text that holds it
+//   prose      pairs written in words: "part_3 and part_5", "(part_1, part_2)", ...
+// The pairs found are checked against the item's part count with rar::validate_prediction:
+// out-of-range ids, self-loops and duplicates are dropped and counted.
+#pragma once
+
+#include <string>
+#include <string_view>
+
+#include "rar/metrics.hpp"
+
+namespace rar {
+
+enum class ParseStrategy { kStrict, kFenced, kBalanced, kProse, kNone };
+
+// "strict", "fenced", "balanced", "prose", "none" (as written in results files).
+std::string to_string(ParseStrategy s);
+
+struct ParseResult {
+  ParseStrategy strategy = ParseStrategy::kNone;
+  Prediction prediction;      // validated, normalized edges + counts of what was dropped
+  int malformed_entries = 0;  // list entries that were not a pair of part ids
+  std::string error;          // why nothing could be parsed (strategy kNone)
+
+  bool ok() const { return strategy != ParseStrategy::kNone; }
+  // True when the answer was not the strict document the prompt asked for.
+  bool needed_fallback() const { return ok() && strategy != ParseStrategy::kStrict; }
+};
+
+// Parses `text` for item `item_id` with `parts_ct` parts. Never throws.
+// An answer that is a valid document with an empty list parses (to no edges).
+ParseResult parse_connections(std::string_view text, const std::string& item_id, int parts_ct);
+
+}  // namespace rar

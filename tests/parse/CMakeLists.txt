@@ -1,0 +1,1 @@
+rar_test(parse_test SOURCES parse_test.cpp DEPS rar_parse)

@@ -1,0 +1,117 @@
+// parse_connections: each strategy on answers shaped like real model output, and the
+// validation of what was found against the part count.
+#include "rar/parse.hpp"
+
+#include <gtest/gtest.h>
+
+namespace rar {
+namespace {
+
+EdgeSet edges(std::string_view text, int n = 6) {
+  return parse_connections(text, "Chair/test", n).prediction.edges;
+}
+
+TEST(Parse, StrictDocument) {
+  ParseResult r = parse_connections(
+      R"({"connections": [{"part1": 0, "part2": 1}, {"part1": 2, "part2": 1}]})", "Chair/a", 4);
+  EXPECT_EQ(r.strategy, ParseStrategy::kStrict);
+  EXPECT_FALSE(r.needed_fallback());
+  EXPECT_EQ(r.prediction.edges, (EdgeSet{{0, 1}, {1, 2}}));
+  EXPECT_EQ(r.prediction.item, "Chair/a");
+}
+
+TEST(Parse, StrictEmptyListIsAValidAnswer) {
+  ParseResult r = parse_connections("  {\"connections\": []}\n", "Chair/a", 4);
+  EXPECT_TRUE(r.ok());
+  EXPECT_EQ(r.strategy, ParseStrategy::kStrict);
+  EXPECT_TRUE(r.prediction.edges.empty());
+}
+
+TEST(Parse, FencedBlockAfterReasoning) {
+  ParseResult r = parse_connections(
+      "part_0 is the seat. Here is the answer:\n```json\n{\"connections\": [{\"part1\": 3, "
+      "\"part2\": 0}]}\n```\nHope this helps.",
+      "Chair/a", 4);
+  EXPECT_EQ(r.strategy, ParseStrategy::kFenced);
+  EXPECT_TRUE(r.needed_fallback());
+  EXPECT_EQ(r.prediction.edges, (EdgeSet{{0, 3}}));
+}
+
+TEST(Parse, SkipsFencedBlocksThatAreNotTheDocument) {
+  EXPECT_EQ(edges("```\nnot json\n```\n```json\n{\"connections\": [[1, 2]]}\n```"),
+            (EdgeSet{{1, 2}}));
+}
+
+TEST(Parse, FirstBalancedObjectWithBracesInStrings) {
+  ParseResult r = parse_connections(
+      "Notes {not json} then {\"note\": \"a } brace\", \"connections\": [{\"part1\": \"part_4\", "
+      "\"part2\": \"part_5\"}]} trailing {",
+      "Chair/a", 6);
+  EXPECT_EQ(r.strategy, ParseStrategy::kBalanced);
+  EXPECT_EQ(r.prediction.edges, (EdgeSet{{4, 5}}));
+}
+
+TEST(Parse, ProsePairs) {
+  ParseResult r = parse_connections(
+      "The legs part_3 and part_5 connect. Also Part 1 connects to part_2, and (part_0, part_4).",
+      "Chair/a", 6);
+  EXPECT_EQ(r.strategy, ParseStrategy::kProse);
+  EXPECT_EQ(r.prediction.edges, (EdgeSet{{0, 4}, {1, 2}, {3, 5}}));
+}
+
+TEST(Parse, ProseListOfPartsIsNotAConnection) {
+  ParseResult r = parse_connections("part_0, part_1, part_2 are the legs.", "Chair/a", 6);
+  EXPECT_FALSE(r.ok());
+  EXPECT_EQ(r.strategy, ParseStrategy::kNone);
+  EXPECT_FALSE(r.error.empty());
+}
+
+TEST(Parse, ValidatesAgainstPartCount) {
+  ParseResult r = parse_connections(
+      R"({"connections": [[0, 1], [1, 0], [2, 2], [0, 9], [-1, 2], [1, 3], {"part1": 1}]})",
+      "Chair/a", 4);
+  EXPECT_EQ(r.strategy, ParseStrategy::kStrict);
+  EXPECT_EQ(r.prediction.edges, (EdgeSet{{0, 1}, {1, 3}}));
+  EXPECT_EQ(r.prediction.duplicates, 1);
+  EXPECT_EQ(r.prediction.self_loops, 1);
+  EXPECT_EQ(r.prediction.out_of_range, 2);
+  EXPECT_EQ(r.malformed_entries, 1);
+}
+
+TEST(Parse, IdsAsStringsAndIntegralFloats) {
+  EXPECT_EQ(edges(R"({"connections": [{"part1": "2", "part2": 3.0}, {"part1": "Part 4",
+                 "part2": "part5"}]})"),
+            (EdgeSet{{2, 3}, {4, 5}}));
+  // 1.5 is not a part id.
+  ParseResult r = parse_connections(R"({"connections": [[1.5, 2]]})", "Chair/a", 4);
+  EXPECT_EQ(r.malformed_entries, 1);
+  EXPECT_TRUE(r.prediction.edges.empty());
+}
+
+TEST(Parse, NothingUsable) {
+  for (std::string_view text : {"", "   ", "<html><body>502 Bad Gateway</body></html>",
+                                "{\"connections\": [", "{\"edges\": [[0, 1]]}"}) {
+    ParseResult r = parse_connections(text, "Chair/a", 4);
+    EXPECT_FALSE(r.ok()) << text;
+    EXPECT_FALSE(r.error.empty()) << text;
+  }
+}
+
+TEST(Parse, TruncatedDocumentFallsBackToProseWhenPossible) {
+  // finish_reason "length" cuts the JSON; the pairs written before the cut are not JSON, and
+  // no prose connectors exist, so nothing parses rather than something made up.
+  ParseResult r =
+      parse_connections(R"({"connections": [{"part1": 0, "part2": 1}, {"part1)", "Chair/a", 4);
+  EXPECT_FALSE(r.ok());
+}
+
+TEST(Parse, StrategyNames) {
+  EXPECT_EQ(to_string(ParseStrategy::kStrict), "strict");
+  EXPECT_EQ(to_string(ParseStrategy::kFenced), "fenced");
+  EXPECT_EQ(to_string(ParseStrategy::kBalanced), "balanced");
+  EXPECT_EQ(to_string(ParseStrategy::kProse), "prose");
+  EXPECT_EQ(to_string(ParseStrategy::kNone), "none");
+}
+
+}  // namespace
+}  // namespace rar
