@@ -1,0 +1,32 @@
+// One HTTP POST over libcurl, cancellable, with the headers the retry logic needs.
+#pragma once
+
+#include <atomic>
+#include <string>
+#include <vector>
+
+namespace rar::vlm_detail {
+
+struct HttpResponse {
+  bool transport_ok = false;  // false: no complete HTTP response (network error, timeout)
+  bool cancelled = false;
+  long status = 0;
+  std::string body;
+  std::string error;          // curl's description when !transport_ok
+  double retry_after_s = -1;  // from a Retry-After header; -1 when absent
+  double seconds = 0;         // request start to last byte
+};
+
+struct HttpRequest {
+  std::string url;
+  std::vector<std::string> headers;  // "Name: value"
+  std::string body;
+  double timeout_s = 300;
+  double connect_timeout_s = 15;
+};
+
+// Posts `request`. `cancel` is polled during the transfer; when it turns true the transfer
+// is aborted and the response is marked cancelled. Thread-safe (one curl handle per thread).
+HttpResponse http_post(const HttpRequest& request, const std::atomic<bool>& cancel);
+
+}  // namespace rar::vlm_detail
