@@ -1,0 +1,335 @@
+#include "fake_vlm_server.hpp"
+
+#include <httplib.h>
+#include <openssl/evp.h>
+
+#include <chrono>
+#include <cmath>
+#include <opencv2/imgcodecs.hpp>
+
+namespace rar::test {
+namespace {
+
+using json = nlohmann::json;
+
+bool base64_decode(const std::string& in, std::string* out) {
+  if (in.size() % 4 != 0) return false;
+  out->assign(3 * in.size() / 4, '\0');
+  int n = EVP_DecodeBlock(reinterpret_cast<unsigned char*>(out->data()),
+                          reinterpret_cast<const unsigned char*>(in.data()),
+                          static_cast<int>(in.size()));
+  if (n < 0) return false;
+  std::size_t pad = 0;
+  if (!in.empty() && in.back() == '=') ++pad;
+  if (in.size() > 1 && in[in.size() - 2] == '=') ++pad;
+  out->resize(static_cast<std::size_t>(n) - pad);
+  return true;
+}
+
+// Checks one image_url part; returns the problem or "".
+std::string check_image(json& part) {
+  if (!part.contains("image_url") || !part["image_url"].is_object() ||
+      !part["image_url"].contains("url") || !part["image_url"]["url"].is_string())
+    return "image_url part without image_url.url";
+  std::string url = part["image_url"]["url"];
+  std::size_t comma = url.find(',');
+  std::string prefix = url.substr(0, comma);
+  if (comma == std::string::npos ||
+      (prefix != "data:image/jpeg;base64" && prefix != "data:image/png;base64"))
+    return "image url is not a base64 JPEG/PNG data URL";
+  std::string bytes;
+  if (!base64_decode(url.substr(comma + 1), &bytes)) return "image data is not valid base64";
+  cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
+  cv::Mat img = cv::imdecode(raw, cv::IMREAD_COLOR);
+  if (img.empty()) return "image data does not decode";
+  part["image_url"]["url"] = prefix + ",<" + std::to_string(bytes.size()) + " bytes>";
+  if (part["image_url"].contains("detail")) {
+    const json& d = part["image_url"]["detail"];
+    if (!d.is_string() || (d != "low" && d != "high" && d != "auto"))
+      return "image detail must be low, high or auto";
+  }
+  return "";
+}
+
+bool near(const json& v, double want) {
+  return v.is_number() && std::fabs(v.get<double>() - want) < 1e-9;
+}
+
+json completion(const std::string& text, const std::string& finish, long prompt_tokens,
+                const std::string& model) {
+  return {{"id", "chatcmpl-fake"},
+          {"object", "chat.completion"},
+          {"model", model},
+          {"choices",
+           {{{"index", 0},
+             {"message", {{"role", "assistant"}, {"content", text}}},
+             {"finish_reason", finish}}}},
+          {"usage",
+           {{"prompt_tokens", prompt_tokens},
+            {"completion_tokens", static_cast<long>(text.size() / 4 + 1)},
+            {"total_tokens", prompt_tokens + static_cast<long>(text.size() / 4 + 1)}}}};
+}
+
+}  // namespace
+
+std::string FakeVlmServer::default_answer(const std::string& user_text) {
+  // The oracle sends the truth as a document: echo it.
+  std::size_t doc = user_text.find("{\"connections\"");
+  if (doc != std::string::npos) {
+    int depth = 0;
+    for (std::size_t i = doc; i < user_text.size(); ++i) {
+      if (user_text[i] == '{') ++depth;
+      if (user_text[i] == '}' && --depth == 0) {
+        json parsed = json::parse(user_text.substr(doc, i - doc + 1), nullptr, false);
+        if (!parsed.is_discarded()) return parsed.dump();
+        break;
+      }
+    }
+  }
+  int max_part = -1;
+  for (std::size_t p = user_text.find("part_"); p != std::string::npos;
+       p = user_text.find("part_", p + 1)) {
+    std::size_t i = p + 5;
+    int v = 0;
+    bool digits = false;
+    while (i < user_text.size() && std::isdigit(static_cast<unsigned char>(user_text[i]))) {
+      v = v * 10 + (user_text[i++] - '0');
+      digits = true;
+    }
+    if (digits) max_part = std::max(max_part, v);
+  }
+  json conns = json::array();
+  int n = max_part + 1;
+  for (int i = 0; i + 1 < n; ++i) conns.push_back({{"part1", i}, {"part2", i + 1}});
+  if (n > 2) {
+    std::uint64_t h = 1469598103934665603ULL;  // FNV-1a
+    for (unsigned char c : user_text) h = (h ^ c) * 1099511628211ULL;
+    int a = static_cast<int>(h % n), b = static_cast<int>((h / n) % n);
+    if (a != b && std::abs(a - b) != 1) conns.push_back({{"part1", a}, {"part2", b}});
+  }
+  return json{{"connections", conns}}.dump();
+}
+
+FakeVlmServer::FakeVlmServer(FakeExpectations expect)
+    : server_(std::make_unique<httplib::Server>()), expect_(std::move(expect)) {
+  server_->new_task_queue = [] { return new httplib::ThreadPool(64); };
+  server_->set_payload_max_length(512u << 20);
+  auto handler = [this](const httplib::Request& req, httplib::Response& res) {
+    std::string auth = req.has_header("Authorization") ? req.get_header_value("Authorization")
+                                                       : req.get_header_value("api-key");
+    handle(req.path, auth, req.body, &res);
+  };
+  server_->Post("/v1/chat/completions", handler);
+  server_->Post(R"(/openai/deployments/([^/]+)/chat/completions)", handler);
+  port_ = server_->bind_to_any_port("127.0.0.1");
+  if (port_ <= 0) throw std::runtime_error("fake VLM server: cannot bind 127.0.0.1");
+  thread_ = std::thread([this] { server_->listen_after_bind(); });
+  while (!server_->is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+}
+
+FakeVlmServer::~FakeVlmServer() {
+  {
+    std::lock_guard lock(mu_);
+    stopping_ = true;
+  }
+  stop_cv_.notify_all();
+  server_->stop();
+  if (thread_.joinable()) thread_.join();
+}
+
+std::string FakeVlmServer::base_url() const { return root_url() + "/v1"; }
+std::string FakeVlmServer::root_url() const {
+  return "http://127.0.0.1:" + std::to_string(port_);
+}
+
+void FakeVlmServer::script(std::vector<FakeReply> replies) {
+  std::lock_guard lock(mu_);
+  for (auto& r : replies) script_.push_back(std::move(r));
+}
+
+void FakeVlmServer::set_delay(double seconds) {
+  std::lock_guard lock(mu_);
+  delay_s_ = seconds;
+}
+
+void FakeVlmServer::set_expectations(FakeExpectations expect) {
+  std::lock_guard lock(mu_);
+  expect_ = std::move(expect);
+}
+
+std::vector<SeenRequest> FakeVlmServer::requests() const {
+  std::lock_guard lock(mu_);
+  return seen_;
+}
+
+int FakeVlmServer::request_count() const {
+  std::lock_guard lock(mu_);
+  return static_cast<int>(seen_.size());
+}
+
+int FakeVlmServer::max_in_flight() const {
+  std::lock_guard lock(mu_);
+  return max_in_flight_;
+}
+
+int FakeVlmServer::invalid_count() const {
+  std::lock_guard lock(mu_);
+  int n = 0;
+  for (const auto& s : seen_) n += s.valid ? 0 : 1;
+  return n;
+}
+
+bool FakeVlmServer::wait(double seconds) {
+  std::unique_lock lock(mu_);
+  return !stop_cv_.wait_for(lock, std::chrono::duration<double>(seconds),
+                            [this] { return stopping_; });
+}
+
+void FakeVlmServer::handle(const std::string& path, const std::string& auth,
+                           const std::string& body_text, void* response) {
+  auto& res = *static_cast<httplib::Response*>(response);
+  struct InFlight {
+    FakeVlmServer* s;
+    explicit InFlight(FakeVlmServer* server) : s(server) {
+      std::lock_guard lock(s->mu_);
+      s->max_in_flight_ = std::max(s->max_in_flight_, ++s->in_flight_);
+    }
+    ~InFlight() {
+      std::lock_guard lock(s->mu_);
+      --s->in_flight_;
+    }
+  } in_flight(this);
+  FakeExpectations expect;
+  {
+    std::lock_guard lock(mu_);
+    expect = expect_;
+  }
+  SeenRequest seen;
+  seen.path = path;
+  seen.authorization = auth;
+  std::string problem;
+  json body = json::parse(body_text, nullptr, false);
+  bool azure_path = path.rfind("/openai/deployments/", 0) == 0;
+  if (azure_path != expect.azure) problem = "unexpected path " + path;
+  if (body.is_discarded() || !body.is_object()) {
+    problem = "request body is not a JSON object";
+  } else {
+    if (!expect.azure && body.value("model", "") != expect.model)
+      problem = "model is '" + body.value("model", "") + "', expected '" + expect.model + "'";
+    if (!near(body.value("temperature", json()), expect.temperature))
+      problem = "temperature is not " + std::to_string(expect.temperature);
+    if (!near(body.value("top_p", json()), expect.top_p))
+      problem = "top_p is not " + std::to_string(expect.top_p);
+    if (!near(body.value("max_tokens", json()), expect.max_tokens))
+      problem = "max_tokens is not " + std::to_string(expect.max_tokens);
+    json& messages = body["messages"];
+    if (!messages.is_array() || messages.empty()) {
+      problem = "no messages";
+    } else {
+      for (json& m : messages) {
+        std::string role = m.value("role", "");
+        if (role != "system" && role != "user") problem = "message role '" + role + "'";
+        json& content = m["content"];
+        if (content.is_string()) {
+          if (role == "user") seen.user_text += content.get<std::string>();
+          continue;
+        }
+        if (!content.is_array()) {
+          problem = "message content is neither a string nor a list of parts";
+          continue;
+        }
+        for (json& part : content) {
+          std::string type = part.value("type", "");
+          if (type == "text") {
+            if (role == "user") seen.user_text += part.value("text", "") + "\n";
+          } else if (type == "image_url") {
+            ++seen.images;
+            if (std::string p = check_image(part); !p.empty()) problem = p;
+          } else {
+            problem = "content part of type '" + type + "'";
+          }
+        }
+      }
+    }
+  }
+  if (problem.empty() && expect.images && seen.images != *expect.images)
+    problem = "request has " + std::to_string(seen.images) + " images, expected " +
+              std::to_string(*expect.images);
+  if (problem.empty() && expect.api_key) {
+    std::string want = expect.azure ? *expect.api_key : "Bearer " + *expect.api_key;
+    if (auth != want) problem = "missing or wrong credentials";
+  }
+  seen.valid = problem.empty();
+  seen.problem = problem;
+  if (!body.is_discarded()) seen.body = body;
+
+  FakeReply reply;
+  double delay = 0;
+  {
+    std::lock_guard lock(mu_);
+    seen_.push_back(seen);
+    if (problem.empty() && !script_.empty()) {
+      reply = script_.front();
+      script_.pop_front();
+    }
+    delay = delay_s_;
+  }
+  if (!problem.empty()) {
+    res.status = 400;
+    res.set_content(json{{"error", {{"message", problem}, {"type", "invalid_request_error"}}}}.dump(),
+                    "application/json");
+    return;
+  }
+  if (reply.kind == FakeReply::kSlow) delay += reply.delay_s;
+  if (delay > 0 && !wait(delay)) return;
+
+  long prompt_tokens = static_cast<long>(seen.user_text.size() / 4) + 85L * seen.images;
+  std::string text = reply.text.empty() ? default_answer(seen.user_text) : reply.text;
+  std::string model = expect.model;
+  switch (reply.kind) {
+    case FakeReply::kAnswer:
+    case FakeReply::kSlow:
+      res.set_content(completion(text, "stop", prompt_tokens, model).dump(), "application/json");
+      return;
+    case FakeReply::kLength:
+      res.set_content(completion(text.substr(0, text.size() / 2), "length", prompt_tokens, model)
+                          .dump(),
+                      "application/json");
+      return;
+    case FakeReply::kStatus429:
+      res.status = 429;
+      res.set_header("Retry-After", std::to_string(static_cast<int>(reply.retry_after_s)));
+      res.set_content(R"({"error": {"message": "Rate limit reached", "type": "rate_limit"}})",
+                      "application/json");
+      return;
+    case FakeReply::kStatus500:
+      res.status = 500;
+      res.set_content(R"({"error": {"message": "The server had an error", "type": "server"}})",
+                      "application/json");
+      return;
+    case FakeReply::kStatus400:
+      res.status = 400;
+      res.set_content(R"({"error": {"message": "Invalid image", "type": "invalid_request"}})",
+                      "application/json");
+      return;
+    case FakeReply::kDrop:
+      res.set_content_provider(
+          1000, "application/json", [](size_t, size_t, httplib::DataSink&) { return false; });
+      return;
+    case FakeReply::kTruncated: {
+      std::string full = completion(text, "stop", prompt_tokens, model).dump();
+      res.set_content(full.substr(0, full.size() / 2), "application/json");
+      return;
+    }
+    case FakeReply::kHtml:
+      res.set_content("<html><head><title>502 Bad Gateway</title></head><body>nginx</body></html>",
+                      "text/html");
+      return;
+    case FakeReply::kEmptyChoices:
+      res.set_content(R"({"id": "x", "object": "chat.completion", "choices": []})",
+                      "application/json");
+      return;
+  }
+}
+
+}  // namespace rar::test

@@ -1,0 +1,112 @@
+// The project's only test double: a fake OpenAI-compatible chat-completions server on
+// 127.0.0.1 with an ephemeral port, over real HTTP (cpp-httplib).
+//
+// It checks every request the way a strict server would (path, model, sampling parameters,
+// message shape, every image a base64 data URL that decodes to a real image, optionally
+// the number of images and the credentials) and answers 400 to one that fails, recording
+// the problem. Answers come from a script of replies and faults played in order; when the
+// script is empty, from the default answerer, which reads only the request: it echoes a
+// {"connections": ...} document found in the user message (what the oracle method sends),
+// else answers a chain over the parts the prompt names plus one pair chosen by a hash of
+// the text, so that different items get different, reproducible answers.
+#pragma once
+
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace httplib {
+class Server;
+}
+
+namespace rar::test {
+
+struct FakeReply {
+  enum Kind {
+    kAnswer,        // 200 with `text` (default answerer's text when empty)
+    kStatus429,     // 429 with Retry-After: retry_after_s
+    kStatus500,     // 500 with a JSON error body
+    kDrop,          // headers sent, then the connection is closed without the body
+    kSlow,          // waits delay_s, then answers normally (to outlast a client timeout)
+    kTruncated,     // 200 with a JSON body cut in the middle
+    kHtml,          // 200 with an HTML page (a proxy's error page)
+    kEmptyChoices,  // 200 with "choices": []
+    kLength,        // 200, text cut short, finish_reason "length"
+    kStatus400,     // 400, a request the server refuses (not retryable)
+  };
+  Kind kind = kAnswer;
+  std::string text;
+  double retry_after_s = 1;
+  double delay_s = 0;
+};
+
+struct FakeExpectations {
+  std::string model = "fake-vlm";
+  double temperature = 0.0;
+  double top_p = 1.0;
+  int max_tokens = 4096;
+  std::optional<int> images;        // exact image count of every request
+  std::optional<std::string> api_key;  // "Authorization: Bearer <key>" required
+  bool azure = false;               // expect the Azure path and api-key header instead
+};
+
+struct SeenRequest {
+  std::string path;
+  int images = 0;
+  bool valid = true;
+  std::string problem;  // why it was refused
+  std::string user_text;
+  nlohmann::json body;  // with data URLs replaced by their length, to keep memory small
+  std::string authorization;  // the credential header as received
+};
+
+class FakeVlmServer {
+ public:
+  explicit FakeVlmServer(FakeExpectations expect = {});
+  ~FakeVlmServer();
+  FakeVlmServer(const FakeVlmServer&) = delete;
+  FakeVlmServer& operator=(const FakeVlmServer&) = delete;
+
+  // http://127.0.0.1:<port>/v1 (the base URL a client is given).
+  std::string base_url() const;
+  std::string root_url() const;  // http://127.0.0.1:<port>
+  int port() const { return port_; }
+
+  void script(std::vector<FakeReply> replies);  // appended to the queue
+  void set_delay(double seconds);               // added before every answer
+  void set_expectations(FakeExpectations expect);
+
+  std::vector<SeenRequest> requests() const;
+  int request_count() const;
+  int invalid_count() const;
+  int max_in_flight() const;  // most requests handled at the same time
+
+  // The default answerer's text for a request body.
+  static std::string default_answer(const std::string& user_text);
+
+ private:
+  void handle(const std::string& path, const std::string& auth, const std::string& body,
+              void* response);
+  bool wait(double seconds);  // false when the server stops meanwhile
+
+  std::unique_ptr<httplib::Server> server_;
+  std::thread thread_;
+  int port_ = 0;
+  mutable std::mutex mu_;
+  std::condition_variable stop_cv_;
+  bool stopping_ = false;
+  FakeExpectations expect_;
+  std::deque<FakeReply> script_;
+  double delay_s_ = 0;
+  std::vector<SeenRequest> seen_;
+  int in_flight_ = 0, max_in_flight_ = 0;
+};
+
+}  // namespace rar::test
