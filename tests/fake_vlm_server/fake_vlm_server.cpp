@@ -110,8 +110,12 @@ std::string FakeVlmServer::default_answer(const std::string& user_text) {
   return json{{"connections", conns}}.dump();
 }
 
-FakeVlmServer::FakeVlmServer(FakeExpectations expect)
+FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive)
     : server_(std::make_unique<httplib::Server>()), expect_(std::move(expect)) {
+  if (keep_alive)
+    server_->set_keep_alive_timeout(1);
+  else
+    server_->set_keep_alive_max_count(1);
   server_->new_task_queue = [] { return new httplib::ThreadPool(64); };
   server_->set_payload_max_length(512u << 20);
   auto handler = [this](const httplib::Request& req, httplib::Response& res) {
@@ -138,9 +142,7 @@ FakeVlmServer::~FakeVlmServer() {
 }
 
 std::string FakeVlmServer::base_url() const { return root_url() + "/v1"; }
-std::string FakeVlmServer::root_url() const {
-  return "http://127.0.0.1:" + std::to_string(port_);
-}
+std::string FakeVlmServer::root_url() const { return "http://127.0.0.1:" + std::to_string(port_); }
 
 void FakeVlmServer::script(std::vector<FakeReply> replies) {
   std::lock_guard lock(mu_);
@@ -276,8 +278,9 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
   }
   if (!problem.empty()) {
     res.status = 400;
-    res.set_content(json{{"error", {{"message", problem}, {"type", "invalid_request_error"}}}}.dump(),
-                    "application/json");
+    res.set_content(
+        json{{"error", {{"message", problem}, {"type", "invalid_request_error"}}}}.dump(),
+        "application/json");
     return;
   }
   if (reply.kind == FakeReply::kSlow) delay += reply.delay_s;
@@ -292,9 +295,9 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
       res.set_content(completion(text, "stop", prompt_tokens, model).dump(), "application/json");
       return;
     case FakeReply::kLength:
-      res.set_content(completion(text.substr(0, text.size() / 2), "length", prompt_tokens, model)
-                          .dump(),
-                      "application/json");
+      res.set_content(
+          completion(text.substr(0, text.size() / 2), "length", prompt_tokens, model).dump(),
+          "application/json");
       return;
     case FakeReply::kStatus429:
       res.status = 429;
@@ -313,8 +316,8 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
                       "application/json");
       return;
     case FakeReply::kDrop:
-      res.set_content_provider(
-          1000, "application/json", [](size_t, size_t, httplib::DataSink&) { return false; });
+      res.set_content_provider(1000, "application/json",
+                               [](size_t, size_t, httplib::DataSink&) { return false; });
       return;
     case FakeReply::kTruncated: {
       std::string full = completion(text, "stop", prompt_tokens, model).dump();

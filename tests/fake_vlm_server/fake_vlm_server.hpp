@@ -52,9 +52,9 @@ struct FakeExpectations {
   double temperature = 0.0;
   double top_p = 1.0;
   int max_tokens = 4096;
-  std::optional<int> images;        // exact image count of every request
+  std::optional<int> images;           // exact image count of every request
   std::optional<std::string> api_key;  // "Authorization: Bearer <key>" required
-  bool azure = false;               // expect the Azure path and api-key header instead
+  bool azure = false;                  // expect the Azure path and api-key header instead
 };
 
 struct SeenRequest {
@@ -63,13 +63,15 @@ struct SeenRequest {
   bool valid = true;
   std::string problem;  // why it was refused
   std::string user_text;
-  nlohmann::json body;  // with data URLs replaced by their length, to keep memory small
+  nlohmann::json body;        // with data URLs replaced by their length, to keep memory small
   std::string authorization;  // the credential header as received
 };
 
 class FakeVlmServer {
  public:
-  explicit FakeVlmServer(FakeExpectations expect = {});
+  // Without keep_alive every answer closes its connection, so that the server stops at
+  // once when a test ends (cpp-httplib waits out idle keep-alive connections).
+  explicit FakeVlmServer(FakeExpectations expect = {}, bool keep_alive = false);
   ~FakeVlmServer();
   FakeVlmServer(const FakeVlmServer&) = delete;
   FakeVlmServer& operator=(const FakeVlmServer&) = delete;

@@ -2,13 +2,14 @@
 //   fake-vlm-server [--delay-ms N] [--model NAME] [--port-file PATH]
 // Listens on 127.0.0.1 (ephemeral port), prints "listening on <base url>", and answers
 // with the default answerer until SIGINT or SIGTERM.
+#include <unistd.h>
+
 #include <csignal>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <iostream>
 #include <string>
-#include <unistd.h>
 
 #include "fake_vlm_server.hpp"
 
@@ -41,7 +42,7 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);  // before the server threads start
-  rar::test::FakeVlmServer server(expect);
+  rar::test::FakeVlmServer server(expect, /*keep_alive=*/true);
   server.set_delay(delay_ms / 1000.0);
   if (!port_file.empty()) std::ofstream(port_file) << server.port() << "\n";
   std::cout << "listening on " << server.base_url() << std::endl;

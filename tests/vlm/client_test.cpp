@@ -6,8 +6,10 @@
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <thread>
 
 #include "fake_vlm_server.hpp"
@@ -43,8 +45,8 @@ fs::path make_image(const fs::path& dir, const std::string& name, int w, int h) 
   cv::Mat img(h, w, CV_8UC3);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
-      img.at<cv::Vec3b>(y, x) = cv::Vec3b(static_cast<uchar>(x * 255 / w),
-                                          static_cast<uchar>(y * 255 / h), 128);
+      img.at<cv::Vec3b>(y, x) =
+          cv::Vec3b(static_cast<uchar>(x * 255 / w), static_cast<uchar>(y * 255 / h), 128);
   cv::rectangle(img, cv::Rect(w / 4, h / 4, w / 2, h / 2), cv::Scalar(0, 0, 255), -1);
   fs::path p = dir / name;
   cv::imwrite(p.string(), img);
@@ -87,7 +89,8 @@ TEST_F(ClientTest, AnswersAndRecordsUsage) {
   VlmClient client(endpoint(), {}, dir.path() / "work");
   ChatResult r = client.complete(request());
   ASSERT_TRUE(r.ok) << r.error;
-  EXPECT_EQ(r.text, FakeVlmServer::default_answer("Parts: part_0 part_1 part_2 part_3\noverview\n"));
+  EXPECT_EQ(r.text,
+            FakeVlmServer::default_answer("Parts: part_0 part_1 part_2 part_3\noverview\n"));
   EXPECT_EQ(r.finish_reason, "stop");
   EXPECT_GT(r.usage.prompt_tokens, 0);
   EXPECT_GT(r.usage.completion_tokens, 0);
@@ -127,6 +130,7 @@ struct FaultCase {
   const char* name;
   FakeReply::Kind kind;
 };
+void PrintTo(const FaultCase& c, std::ostream* os) { *os << c.name; }
 
 class FaultTest : public ClientTest, public ::testing::WithParamInterface<FaultCase> {};
 
@@ -280,7 +284,9 @@ TEST_F(ClientTest, ApiKeyIsSentButNeverWritten) {
     VlmClient client(e, cache, dir.path() / "work");
     ChatResult ok = client.complete(request());
     ASSERT_TRUE(ok.ok) << ok.error;
-    server.script({{FakeReply::kStatus500}, {FakeReply::kStatus500}, {FakeReply::kStatus500},
+    server.script({{FakeReply::kStatus500},
+                   {FakeReply::kStatus500},
+                   {FakeReply::kStatus500},
                    {FakeReply::kStatus500}});
     ChatResult failed = client.complete(request("another"));
     EXPECT_FALSE(failed.ok);
