@@ -1,0 +1,106 @@
+// The paper's prediction methods as request builders.
+//
+// Every method sends the same baseline (category, name, part count, the labelled parts
+// overview image), the same system instruction (identify each part in the overview, find
+// it in the diagrams, infer the connections) and the same output schema
+// {"connections": [{"part1": i, "part2": j}]}. They differ ONLY in what they retrieve:
+//   zero-shot    nothing
+//   cover-page   the first page of the manual that document retrieval (BM25) finds
+//   full-manual  every page of that manual
+//   rag-images   the full manuals of the k items most similar to the target (CLIP/FAISS),
+//                within its category or across all, each labelled with its item's name
+//   oracle       the ground-truth connections, as a document (the upper bound)
+// so there is one request builder and one retrieval hook per method. All wording lives in
+// prompts/*.txt with {{named}} placeholders; none is in C++.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "rar/dataset.hpp"
+#include "rar/vlm.hpp"
+
+namespace rar {
+
+enum class RetrievalScope { kWithin, kCross };
+std::string to_string(RetrievalScope s);                     // "within", "cross"
+RetrievalScope parse_retrieval_scope(const std::string& s);  // throws std::invalid_argument
+
+// The VLM methods, in report order.
+const std::vector<std::string>& method_names();
+bool is_method(const std::string& name);
+
+// One run configuration of a method. k and scope only matter for rag-images.
+struct MethodConfig {
+  std::string method;
+  int k = 3;
+  RetrievalScope scope = RetrievalScope::kWithin;
+  // Stable name used in results and tables: "full-manual", "rag-images/k=3/within".
+  std::string id() const;
+};
+
+// Where retrieved material comes from: rendered pages and overviews (assets stage) and the
+// two retrievers (retrieval stage). Implementations must be safe to call from several
+// threads. Failures for one item throw rar::DataError naming the item and what is missing.
+class MaterialSource {
+ public:
+  virtual ~MaterialSource() = default;
+  // The labelled parts-overview image of an item.
+  virtual std::filesystem::path overview_image(const Item& item) = 0;
+  // Every page image of an item's manuals, in order (page 0 is the cover).
+  virtual std::vector<std::filesystem::path> manual_pages(const Item& item) = 0;
+  // Document retrieval for cover-page / full-manual: the item whose manual is found for
+  // the target's "Category name" query (the target itself when retrieval works).
+  virtual const Item* find_manual(const Item& target) = 0;
+  // Example retrieval for rag-images: the k most similar other items.
+  virtual std::vector<const Item*> similar_items(const Item& target, int k,
+                                                 RetrievalScope scope) = 0;
+};
+
+// The prompt templates of prompts/, loaded once.
+class PromptSet {
+ public:
+  // Reads every template the methods use from `dir`; throws rar::DataError naming a
+  // missing or unreadable file.
+  static PromptSet load(const std::filesystem::path& dir);
+  // The templates dir to use when none is given: $RAR_PROMPTS_DIR, else the source tree's.
+  static std::filesystem::path default_dir();
+
+  // Fills {{name}} placeholders. Throws std::invalid_argument naming the template and the
+  // placeholder when one has no value.
+  std::string render(const std::string& template_name,
+                     const std::map<std::string, std::string>& values) const;
+  const nlohmann::json& response_format() const { return response_format_; }
+  // SHA-256 over all templates: changes when any wording changes.
+  const std::string& digest() const { return digest_; }
+
+ private:
+  std::map<std::string, std::string> templates_;
+  nlohmann::json response_format_;
+  std::string digest_;
+};
+
+// A request ready to send, with what went into it.
+struct BuiltRequest {
+  ChatRequest request;
+  std::vector<std::string> retrieved;  // item ids whose material was included
+  int images = 0;                      // overview + retrieved pages
+};
+
+class RequestBuilder {
+ public:
+  RequestBuilder(const PromptSet& prompts, MaterialSource& materials);
+  // Builds the request of `config` for `target`. Throws rar::DataError when material the
+  // method needs is missing (no manual pages, no overview), std::invalid_argument for an
+  // unknown method.
+  BuiltRequest build(const MethodConfig& config, const Item& target) const;
+
+ private:
+  const PromptSet& prompts_;
+  MaterialSource& materials_;
+};
+
+}  // namespace rar
