@@ -1,0 +1,118 @@
+// The benchmark runner behind `rar-eval run` and `rar-eval merge`.
+//
+// A run is a set of run configs (a VLM method with its k / retrieval scope, or an offline
+// predictor) times a list of items. Each finished (config, item) is one line of
+// <out>/results.jsonl (docs/FORMATS.md), appended and fsynced as soon as it is known, so a
+// crash loses at most what was in flight and a re-run resumes: pairs already finished (ok,
+// parse_error, skipped) are not asked again; api_error pairs are retried. Every invocation
+// first appends a "run" line holding its effective configuration.
+// Tables are computed from the results file alone, in dataset order, so the same answers
+// give byte-identical tables however the run was interrupted, resumed or sharded.
+#pragma once
+
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "rar/dataset.hpp"
+#include "rar/methods.hpp"
+#include "rar/vlm.hpp"
+
+namespace rar {
+
+inline constexpr int kResultsFormatVersion = 1;
+
+// One run config: a VLM method config, or an offline predictor (method = predictor name).
+struct RunConfig {
+  MethodConfig method;
+  bool offline = false;  // a rar::Predictor, no endpoint
+  std::string id() const { return offline ? method.method : method.id(); }
+};
+
+// Every combination of methods x k x scopes (k and scope only multiply rag-images).
+// `names` may hold VLM methods, offline predictors and "all" (the five VLM methods).
+// Throws std::invalid_argument naming an unknown method.
+std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
+                                          const std::vector<int>& ks,
+                                          const std::vector<RetrievalScope>& scopes);
+
+// Items of shard `index` of `count` (0-based): every count-th item of the list from
+// `index`, so the shards partition the list and do not depend on timing.
+std::vector<const Item*> shard_items(const std::vector<const Item*>& items, int index, int count);
+// Parses "i/n" (0 <= i < n); throws std::invalid_argument.
+std::pair<int, int> parse_shard(const std::string& spec);
+
+struct RunnerOptions {
+  std::filesystem::path out_dir;    // results.jsonl and the tables go here
+  unsigned workers = 8;             // items worked on at once
+  nlohmann::json effective_config;  // stored in the run line
+  // Must match the fingerprint of earlier run lines in the same file (model, sampling,
+  // image and prompt settings): resuming with other settings would mix answers.
+  std::string fingerprint;
+  bool progress_bar = false;  // redraw one status line (a terminal) instead of log lines
+  bool quiet = false;
+};
+
+struct RunTotals {
+  int planned = 0;   // (config, item) pairs in this invocation
+  int resumed = 0;   // already finished in the results file, skipped
+  int done = 0;      // finished now
+  int ok = 0, parse_errors = 0, api_errors = 0, skipped = 0;
+  long prompt_tokens = 0, completion_tokens = 0;
+  double cost_usd = 0;  // of answers not served from the cache
+  int cached = 0;
+  bool interrupted = false;
+};
+
+class Runner {
+ public:
+  // `client`, `materials` and `prompts` may be null when every config is offline.
+  Runner(const Dataset& dataset, RunnerOptions options, VlmClient* client,
+         MaterialSource* materials, const PromptSet* prompts);
+
+  // Runs every unfinished (config, item) pair. Returns early, with everything finished so
+  // far written, when `stop` turns true. Throws rar::DataError when the results file was
+  // written with another fingerprint.
+  RunTotals run(const std::vector<RunConfig>& configs, const std::vector<const Item*>& items,
+                const std::atomic<bool>& stop);
+
+ private:
+  nlohmann::json run_one(const RunConfig& config, const Item& item) const;
+
+  const Dataset& dataset_;
+  RunnerOptions options_;
+  VlmClient* client_;
+  MaterialSource* materials_;
+  const PromptSet* prompts_;
+};
+
+// The last line per (config, item) of one or more results files, skipping a torn last line
+// (a crash mid-write) with a warning. Keys are "config\titem".
+struct ResultsFile {
+  std::map<std::string, nlohmann::json> items;
+  std::vector<nlohmann::json> runs;  // the "run" lines, in file order
+};
+ResultsFile read_results(const std::filesystem::path& path);
+
+// Tables (Markdown) for `configs` over `items` from the results: the foundation's results
+// tables plus parse strategies, statuses, tokens and cost. Pure function of its inputs.
+std::string results_tables_markdown(const ResultsFile& results,
+                                    const std::vector<std::string>& config_ids,
+                                    const std::vector<const Item*>& items);
+
+// Writes <out>/tables.md and <out>/summary.json for `configs` over `items`.
+void write_tables(const std::filesystem::path& out_dir, const ResultsFile& results,
+                  const std::vector<std::string>& config_ids,
+                  const std::vector<const Item*>& items, const Dataset& dataset);
+
+// Joins shard results files into <out>/results.jsonl (finished lines preferred over
+// api_error ones, sorted by config then dataset order) and writes its tables. Returns the
+// number of item lines written. Throws rar::DataError when shards disagree on fingerprint.
+int merge_results(const std::vector<std::filesystem::path>& inputs,
+                  const std::filesystem::path& out_dir, const Dataset& dataset);
+
+}  // namespace rar

@@ -1,0 +1,506 @@
+#include "rar/runner.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <ctime>
+#include <fstream>
+#include <mutex>
+#include <set>
+#include <stdexcept>
+
+#include "rar/metrics.hpp"
+#include "rar/parse.hpp"
+#include "rar/predictors.hpp"
+#include "rar/report.hpp"
+#include "rar/util.hpp"
+
+namespace rar {
+namespace {
+
+using json = nlohmann::json;
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+std::string key_of(const std::string& config, const std::string& item) {
+  return config + "\t" + item;
+}
+
+bool finished(const json& line) {
+  std::string s = line.value("status", "");
+  return s == "ok" || s == "parse_error" || s == "skipped";
+}
+
+json edges_json(const EdgeSet& edges) {
+  json out = json::array();
+  for (const Edge& e : edges) out.push_back({e.first, e.second});
+  return out;
+}
+
+json metrics_json(const ItemScore& s) {
+  return {{"tp", s.tp},       {"fp", s.fp}, {"fn", s.fn},         {"precision", s.precision},
+          {"recall", s.recall}, {"f1", s.f1}, {"exact", s.exact}, {"mcc", s.mcc}};
+}
+
+std::string utc_now() {
+  std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+  return buf;
+}
+
+std::string human_seconds(double s) {
+  if (s < 0 || !std::isfinite(s)) return "?";
+  int total = static_cast<int>(s + 0.5);
+  if (total >= 3600) return fmt::format("{}h{:02}m", total / 3600, total / 60 % 60);
+  if (total >= 60) return fmt::format("{}m{:02}s", total / 60, total % 60);
+  return fmt::format("{}s", total);
+}
+
+// Progress: one redrawn status line on a terminal, else one log line per finished pair.
+class Progress {
+ public:
+  Progress(int total, bool bar, bool quiet) : total_(total), bar_(bar), quiet_(quiet) {}
+  ~Progress() {
+    if (bar_ && drawn_) std::fputs("\n", stderr);
+  }
+  void update(const RunTotals& t, const json& line) {
+    if (quiet_) return;
+    double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
+    double eta = t.done > 0 ? elapsed / t.done * (total_ - t.done) : -1;
+    int failed = t.api_errors + t.parse_errors + t.skipped;
+    long tokens = t.prompt_tokens + t.completion_tokens;
+    if (!bar_) {
+      std::string status = line.value("status", "");
+      std::string extra = status == "ok" ? fmt::format(" f1={:.3f}", line["metrics"]["f1"].get<double>())
+                                         : " (" + line.value("reason", "") + ")";
+      spdlog::info("[{}/{}] {} {} {}{}", t.done, total_, line.value("config", ""),
+                   line.value("item", ""), status, extra);
+      return;
+    }
+    auto now = Clock::now();
+    if (t.done < total_ && now - last_draw_ < std::chrono::milliseconds(200)) return;
+    last_draw_ = now;
+    const int width = 24;
+    int filled = total_ > 0 ? width * t.done / total_ : width;
+    std::fprintf(stderr, "\r\033[K[%s%s] %d/%d ok %d failed %d | %s tok | $%.2f | ETA %s",
+                 std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(),
+                 t.done, total_, t.ok, failed, fmt::format("{}", tokens).c_str(), t.cost_usd,
+                 human_seconds(eta).c_str());
+    std::fflush(stderr);
+    drawn_ = true;
+  }
+
+ private:
+  int total_;
+  bool bar_, quiet_;
+  bool drawn_ = false;
+  Clock::time_point start_ = Clock::now();
+  Clock::time_point last_draw_{};
+};
+
+std::string fmt_cost(double usd) { return fmt::format("{:.4f}", usd); }
+
+}  // namespace
+
+std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
+                                          const std::vector<int>& ks,
+                                          const std::vector<RetrievalScope>& scopes) {
+  std::vector<std::string> expanded;
+  for (const std::string& n : names) {
+    if (n == "all")
+      expanded.insert(expanded.end(), method_names().begin(), method_names().end());
+    else
+      expanded.push_back(n);
+  }
+  std::vector<RunConfig> out;
+  std::set<std::string> seen;
+  auto add = [&](RunConfig c) {
+    if (seen.insert(c.id()).second) out.push_back(std::move(c));
+  };
+  for (const std::string& n : expanded) {
+    if (is_predictor(n)) {
+      add({{n, 0, RetrievalScope::kWithin}, true});
+    } else if (n == "rag-images") {
+      if (ks.empty()) throw std::invalid_argument("rag-images needs at least one --k");
+      for (int k : ks) {
+        if (k < 1) throw std::invalid_argument("--k values must be >= 1");
+        for (RetrievalScope s : scopes) add({{n, k, s}, false});
+      }
+    } else if (is_method(n)) {
+      add({{n, 3, RetrievalScope::kWithin}, false});
+    } else {
+      std::string valid;
+      for (const auto& m : method_names()) valid += " " + m;
+      for (const auto& p : predictor_names()) valid += " " + p;
+      throw std::invalid_argument("unknown method '" + n + "'; valid:" + valid + " all");
+    }
+  }
+  return out;
+}
+
+std::pair<int, int> parse_shard(const std::string& spec) {
+  auto slash = spec.find('/');
+  try {
+    if (slash != std::string::npos) {
+      std::size_t used = 0;
+      int i = std::stoi(spec.substr(0, slash), &used);
+      if (used == slash) {
+        std::string rest = spec.substr(slash + 1);
+        int n = std::stoi(rest, &used);
+        if (used == rest.size() && n >= 1 && i >= 0 && i < n) return {i, n};
+      }
+    }
+  } catch (const std::exception&) {
+  }
+  throw std::invalid_argument("--shard must be i/n with 0 <= i < n, not '" + spec + "'");
+}
+
+std::vector<const Item*> shard_items(const std::vector<const Item*>& items, int index, int count) {
+  std::vector<const Item*> out;
+  for (std::size_t i = static_cast<std::size_t>(index); i < items.size();
+       i += static_cast<std::size_t>(count))
+    out.push_back(items[i]);
+  return out;
+}
+
+Runner::Runner(const Dataset& dataset, RunnerOptions options, VlmClient* client,
+               MaterialSource* materials, const PromptSet* prompts)
+    : dataset_(dataset),
+      options_(std::move(options)),
+      client_(client),
+      materials_(materials),
+      prompts_(prompts) {}
+
+json Runner::run_one(const RunConfig& config, const Item& item) const {
+  json line{{"type", "item"},
+            {"version", kResultsFormatVersion},
+            {"config", config.id()},
+            {"method", config.method.method},
+            {"item", item.id()},
+            {"category", item.category},
+            {"parts_ct", item.parts_ct}};
+  if (!config.offline && config.method.method == "rag-images") {
+    line["k"] = config.method.k;
+    line["retrieval"] = to_string(config.method.scope);
+  }
+  auto finish = [&](const std::string& status, const std::string& reason, const EdgeSet& edges) {
+    line["status"] = status;
+    line["reason"] = reason;
+    line["edges"] = edges_json(edges);
+    line["metrics"] = metrics_json(score_item(item, edges));
+    return line;
+  };
+
+  if (config.offline) {
+    line["offline"] = true;
+    EdgeSet edges = make_predictor(config.method.method)->predict(item, dataset_);
+    return finish("ok", "", edges);
+  }
+  if (!client_ || !materials_ || !prompts_)
+    return finish("skipped", "no VLM endpoint configured", {});
+
+  BuiltRequest built;
+  try {
+    built = RequestBuilder(*prompts_, *materials_).build(config.method, item);
+  } catch (const std::exception& e) {
+    return finish("skipped", e.what(), {});
+  }
+  line["images"] = built.images;
+  line["retrieved"] = built.retrieved;
+  ChatResult r;
+  try {
+    r = client_->complete(built.request);
+  } catch (const std::exception& e) {
+    return finish("skipped", e.what(), {});
+  }
+  if (!r.ok && client_->cancelled()) return json{{"status", "cancelled"}};
+  const EndpointOptions& o = client_->options();
+  line["model"] = o.model;
+  line["request_hash"] = r.request_hash;
+  line["params"] = {{"temperature", o.temperature},
+                    {"max_tokens", o.max_tokens},
+                    {"top_p", o.top_p},
+                    {"seed", o.seed ? json(*o.seed) : json()}};
+  line["usage"] = {{"prompt_tokens", r.usage.prompt_tokens},
+                   {"completion_tokens", r.usage.completion_tokens}};
+  line["cost_usd"] = r.cost_known ? json(r.cost_usd) : json();
+  line["latency_s"] = r.latency_s;
+  line["cached"] = r.cached;
+  line["attempts"] = r.attempts;
+  line["finish_reason"] = r.finish_reason;
+  if (!r.ok) {
+    line["http_status"] = r.http_status;
+    return finish("api_error", r.error, {});
+  }
+  line["raw_text"] = r.text;
+  ParseResult p = parse_connections(r.text, item.id(), item.parts_ct);
+  line["parse_strategy"] = to_string(p.strategy);
+  line["dropped"] = {{"out_of_range", p.prediction.out_of_range},
+                     {"self_loops", p.prediction.self_loops},
+                     {"duplicates", p.prediction.duplicates},
+                     {"malformed", p.malformed_entries}};
+  if (!p.ok()) {
+    std::string reason = p.error;
+    if (r.finish_reason == "length") reason += " (the answer was cut: finish_reason length)";
+    return finish("parse_error", reason, {});
+  }
+  return finish("ok", "", p.prediction.edges);
+}
+
+RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<const Item*>& items,
+                      const std::atomic<bool>& stop) {
+  fs::create_directories(options_.out_dir);
+  const fs::path results = options_.out_dir / "results.jsonl";
+  ResultsFile existing = read_results(results);
+  for (const json& run : existing.runs) {
+    std::string fp = run.value("fingerprint", "");
+    if (!options_.fingerprint.empty() && !fp.empty() && fp != options_.fingerprint)
+      throw DataError(results.string() +
+                      ": written with other model/sampling/image/prompt settings (fingerprint " +
+                      fp.substr(0, 12) + ", now " + options_.fingerprint.substr(0, 12) +
+                      "); resume with the same settings or choose another --out");
+  }
+  std::vector<std::string> ids;
+  for (const RunConfig& c : configs) ids.push_back(c.id());
+  append_line_durable(results, json{{"type", "run"},
+                                    {"version", kResultsFormatVersion},
+                                    {"started_at", utc_now()},
+                                    {"fingerprint", options_.fingerprint},
+                                    {"configs", ids},
+                                    {"items", items.size()},
+                                    {"config", options_.effective_config}}
+                                   .dump());
+
+  RunTotals totals;
+  std::vector<std::pair<const RunConfig*, const Item*>> tasks;
+  for (const RunConfig& c : configs)
+    for (const Item* item : items) {
+      ++totals.planned;
+      auto it = existing.items.find(key_of(c.id(), item->id()));
+      if (it != existing.items.end() && finished(it->second))
+        ++totals.resumed;
+      else
+        tasks.emplace_back(&c, item);
+    }
+  if (totals.resumed > 0 && !options_.quiet)
+    spdlog::info("resuming: {} of {} (config, item) pairs already finished in {}", totals.resumed,
+                 totals.planned, results.string());
+
+  std::mutex mu;
+  Progress progress(static_cast<int>(tasks.size()), options_.progress_bar, options_.quiet);
+  parallel_for(tasks.size(), std::max(1u, options_.workers), [&](std::size_t i) {
+    if (stop) return;
+    json line = run_one(*tasks[i].first, *tasks[i].second);
+    if (line.value("status", "") == "cancelled") return;
+    std::lock_guard lock(mu);
+    append_line_durable(results, line.dump());
+    ++totals.done;
+    std::string status = line["status"];
+    if (status == "ok") ++totals.ok;
+    if (status == "parse_error") ++totals.parse_errors;
+    if (status == "api_error") ++totals.api_errors;
+    if (status == "skipped") ++totals.skipped;
+    if (line.contains("usage")) {
+      totals.prompt_tokens += line["usage"].value("prompt_tokens", 0L);
+      totals.completion_tokens += line["usage"].value("completion_tokens", 0L);
+    }
+    if (line.value("cached", false))
+      ++totals.cached;
+    else if (line.contains("cost_usd") && line["cost_usd"].is_number())
+      totals.cost_usd += line["cost_usd"].get<double>();
+    progress.update(totals, line);
+  });
+  totals.interrupted = stop && totals.done + totals.resumed < totals.planned;
+  return totals;
+}
+
+ResultsFile read_results(const fs::path& path) {
+  ResultsFile out;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return out;
+  std::string text;
+  int line_no = 0;
+  while (std::getline(in, text)) {
+    ++line_no;
+    if (text.empty()) continue;
+    json line = json::parse(text, nullptr, false);
+    if (line.is_discarded() || !line.is_object()) {
+      // A torn line is what a crash mid-append leaves; anything else is worth a warning too.
+      spdlog::warn("{}:{}: not a JSON object (a line torn by a crash?); ignored", path.string(),
+                   line_no);
+      continue;
+    }
+    std::string type = line.value("type", "");
+    if (type == "run") {
+      out.runs.push_back(std::move(line));
+    } else if (type == "item" && line.contains("config") && line.contains("item")) {
+      std::string key = key_of(line["config"], line["item"]);
+      auto it = out.items.find(key);
+      // A finished answer is never replaced by a later failure of the same pair.
+      if (it == out.items.end() || !finished(it->second) || finished(line))
+        out.items[key] = std::move(line);
+    } else {
+      spdlog::warn("{}:{}: unknown line type '{}'; ignored", path.string(), line_no, type);
+    }
+  }
+  return out;
+}
+
+namespace {
+
+struct Boards {
+  std::vector<Scoreboard> methods, floors;
+  std::vector<Table> extra;
+};
+
+Boards score_all(const ResultsFile& results, const std::vector<std::string>& config_ids,
+                 const std::vector<const Item*>& items) {
+  Boards b;
+  Table status{"run_status",
+               "Run status, parse strategies, tokens and cost",
+               {"Config", "Items", "OK", "Parse error", "API error", "Skipped", "Missing",
+                "Strict", "Fenced", "Balanced", "Prose", "Fallback share", "Prompt tok.",
+                "Completion tok.", "Cost (USD)"},
+               {},
+               "Cost is the list price of every answer (cache hits included), from the price "
+               "table; empty when the model has no price. Fallback share = answers that were "
+               "not the strict JSON document, over parsed answers."};
+  for (const std::string& id : config_ids) {
+    std::map<std::string, Prediction> preds;
+    std::map<std::string, int> count;
+    long prompt = 0, completion = 0;
+    double cost = 0;
+    bool priced = false;
+    for (const Item* item : items) {
+      auto it = results.items.find(key_of(id, item->id()));
+      if (it == results.items.end()) {
+        ++count["missing"];
+        continue;
+      }
+      const json& line = it->second;
+      std::string st = line.value("status", "");
+      ++count[st];
+      if (line.contains("parse_strategy")) ++count["strategy:" + line["parse_strategy"].get<std::string>()];
+      if (line.contains("usage")) {
+        prompt += line["usage"].value("prompt_tokens", 0L);
+        completion += line["usage"].value("completion_tokens", 0L);
+      }
+      if (line.contains("cost_usd") && line["cost_usd"].is_number()) {
+        cost += line["cost_usd"].get<double>();
+        priced = true;
+      }
+      if (st != "ok" && st != "parse_error") continue;
+      Prediction p;
+      p.item = item->id();
+      for (const json& e : line["edges"]) p.edges.emplace_back(e[0].get<int>(), e[1].get<int>());
+      preds[item->id()] = std::move(p);
+    }
+    Scoreboard board = score_method(id, items, preds);
+    (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
+    int parsed = count["strategy:strict"] + count["strategy:fenced"] + count["strategy:balanced"] +
+                 count["strategy:prose"];
+    int fallback = parsed - count["strategy:strict"];
+    bool offline = is_predictor(id);
+    auto num = [&](const std::string& k) { return std::to_string(count[k]); };
+    status.rows.push_back(
+        {id, std::to_string(items.size()), num("ok"), num("parse_error"), num("api_error"),
+         num("skipped"), num("missing"), offline ? "-" : num("strategy:strict"),
+         offline ? "-" : num("strategy:fenced"), offline ? "-" : num("strategy:balanced"),
+         offline ? "-" : num("strategy:prose"),
+         offline || parsed == 0 ? "-" : percent1(static_cast<double>(fallback) / parsed),
+         offline ? "-" : std::to_string(prompt), offline ? "-" : std::to_string(completion),
+         offline || !priced ? "-" : fmt_cost(cost)});
+  }
+  b.extra.push_back(std::move(status));
+  return b;
+}
+
+}  // namespace
+
+std::string results_tables_markdown(const ResultsFile& results,
+                                    const std::vector<std::string>& config_ids,
+                                    const std::vector<const Item*>& items) {
+  Boards b = score_all(results, config_ids, items);
+  std::vector<Table> tables = results_tables(b.methods, b.floors);
+  tables.insert(tables.end(), b.extra.begin(), b.extra.end());
+  return render_tables(tables, TableFormat::kMarkdown);
+}
+
+void write_tables(const fs::path& out_dir, const ResultsFile& results,
+                  const std::vector<std::string>& config_ids, const std::vector<const Item*>& items,
+                  const Dataset&) {
+  Boards b = score_all(results, config_ids, items);
+  std::vector<Table> tables = results_tables(b.methods, b.floors);
+  tables.insert(tables.end(), b.extra.begin(), b.extra.end());
+  write_file_atomic(out_dir / "tables.md", render_tables(tables, TableFormat::kMarkdown));
+  write_file_atomic(out_dir / "tables.csv", render_tables(tables, TableFormat::kCsv));
+  std::vector<Scoreboard> all = b.methods;
+  all.insert(all.end(), b.floors.begin(), b.floors.end());
+  json summary = scoreboards_json(all);
+  summary["results_version"] = kResultsFormatVersion;
+  write_file_atomic(out_dir / "summary.json", summary.dump(2) + "\n");
+}
+
+int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
+                  const Dataset& dataset) {
+  ResultsFile merged;
+  std::vector<std::string> config_order;
+  std::string fingerprint;
+  for (const fs::path& in : inputs) {
+    fs::path file = fs::is_directory(in) ? in / "results.jsonl" : in;
+    if (!fs::exists(file)) throw DataError("merge: " + file.string() + " does not exist");
+    ResultsFile r = read_results(file);
+    for (const json& run : r.runs) {
+      std::string fp = run.value("fingerprint", "");
+      if (!fp.empty() && !fingerprint.empty() && fp != fingerprint)
+        throw DataError("merge: " + file.string() +
+                        " was written with other model/sampling/prompt settings than the "
+                        "files before it");
+      if (!fp.empty()) fingerprint = fp;
+      for (const json& c : run.value("configs", json::array()))
+        if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
+          config_order.push_back(c);
+      merged.runs.push_back(run);
+    }
+    for (auto& [key, line] : r.items) {
+      auto it = merged.items.find(key);
+      if (it == merged.items.end() || !finished(it->second) || finished(line))
+        merged.items[key] = line;
+    }
+  }
+  for (const auto& [key, line] : merged.items) {
+    std::string c = line["config"];
+    if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
+      config_order.push_back(c);
+  }
+  std::map<std::string, std::size_t> position;
+  for (std::size_t i = 0; i < dataset.items().size(); ++i)
+    position[dataset.items()[i].id()] = i;
+  std::vector<const Item*> items;
+  std::set<std::string> present;
+  for (const auto& [key, line] : merged.items) present.insert(line["item"].get<std::string>());
+  for (const Item& item : dataset.items())
+    if (present.count(item.id())) items.push_back(&item);
+  for (const std::string& id : present)
+    if (!dataset.find(id)) spdlog::warn("merge: item '{}' is not in the dataset; not scored", id);
+
+  std::string text;
+  for (const json& run : merged.runs) text += run.dump() + "\n";
+  int lines = 0;
+  for (const std::string& c : config_order)
+    for (const Item* item : items)
+      if (auto it = merged.items.find(key_of(c, item->id())); it != merged.items.end()) {
+        text += it->second.dump() + "\n";
+        ++lines;
+      }
+  fs::create_directories(out_dir);
+  write_file_atomic(out_dir / "results.jsonl", text);
+  write_tables(out_dir, merged, config_order, items, dataset);
+  return lines;
+}
+
+}  // namespace rar
