@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <functional>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -45,6 +46,23 @@ std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
 std::vector<const Item*> shard_items(const std::vector<const Item*>& items, int index, int count);
 // Parses "i/n" (0 <= i < n); throws std::invalid_argument.
 std::pair<int, int> parse_shard(const std::string& spec);
+
+// Where the runner's material comes from: page images and overviews rendered by the assets
+// stage (cached in the work dir), the target's own manual found by BM25 and k similar items
+// found by the retrieval stage's FAISS retriever ("clip", or the weights-free "thumbnail").
+struct MaterialOptions {
+  std::filesystem::path work_dir = "rar-work";
+  int dpi = 100;                  // page rendering
+  unsigned render_workers = 0;    // 0 = hardware concurrency
+  std::string rag_retriever = "clip";  // "clip" | "thumbnail"
+  std::string rag_query = "text";      // "text" (CLIP only) | "overview"
+  std::filesystem::path clip_model, clip_vocab;  // empty = the retrieval stage's defaults
+};
+
+// The MaterialSource of the assets and retrieval stages. Renders lazily, once per item,
+// thread-safe.
+std::unique_ptr<MaterialSource> make_stage_materials(const Dataset& dataset,
+                                                     const MaterialOptions& options);
 
 struct RunnerOptions {
   std::filesystem::path out_dir;    // results.jsonl and the tables go here

@@ -24,5 +24,6 @@ std::filesystem::path data_dir(const GlobalOptions& g);
 
 void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|validate
 void add_score_command(CLI::App& app, GlobalOptions& g);     // score
+void add_run_command(CLI::App& app, GlobalOptions& g);       // run, merge
 
 }  // namespace rar::cli

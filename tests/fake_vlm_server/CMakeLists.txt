@@ -3,16 +3,11 @@
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 find_package(OpenSSL REQUIRED)
-find_path(RAR_OPENCV_INCLUDE opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
-find_library(RAR_OPENCV_CORE opencv_core REQUIRED)
-find_library(RAR_OPENCV_IMGCODECS opencv_imgcodecs REQUIRED)
 
 add_library(fake_vlm STATIC fake_vlm_server.cpp)
 target_include_directories(fake_vlm PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_include_directories(fake_vlm SYSTEM PRIVATE ${RAR_OPENCV_INCLUDE})
 target_link_libraries(fake_vlm PUBLIC nlohmann_json::nlohmann_json Threads::Threads
-                      PRIVATE PkgConfig::CPP_HTTPLIB OpenSSL::Crypto ${RAR_OPENCV_IMGCODECS}
-                              ${RAR_OPENCV_CORE})
+                      PRIVATE PkgConfig::CPP_HTTPLIB OpenSSL::Crypto rar_opencv_imgcodecs rar_opencv_core)
 
 add_executable(fake-vlm-server main.cpp)
 target_link_libraries(fake-vlm-server PRIVATE fake_vlm)

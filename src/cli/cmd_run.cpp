@@ -1,0 +1,368 @@
+// rar-eval run: the benchmark (VLM methods against an OpenAI-compatible endpoint, and the
+// offline predictors), resumable, shardable; rar-eval merge: joins shard results.
+#include <signal.h>
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <iostream>
+#include <thread>
+#include <toml++/toml.h>
+
+#include "cli/commands.hpp"
+#include "rar/dataset.hpp"
+#include "rar/methods.hpp"
+#include "rar/predictors.hpp"
+#include "rar/runner.hpp"
+#include "rar/util.hpp"
+#include "rar/vlm.hpp"
+
+namespace rar::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+// Set by SIGINT/SIGTERM; a lock-free atomic is safe to store from a signal handler.
+std::atomic<bool> g_stop_requested{false};
+static_assert(std::atomic<bool>::is_always_lock_free);
+
+extern "C" void on_stop_signal(int) { g_stop_requested.store(true); }
+
+struct RunFlags {
+  fs::path config_file;
+  std::string methods;  // empty: offline predictors when no endpoint
+  std::string items = "all";
+  std::string ks = "3";
+  std::string retrieval = "within";
+  std::string shard;
+  fs::path out = "rar-results";
+  std::string progress = "auto";  // auto | bar | plain
+  fs::path prompts;
+  fs::path cache;  // default <work>/vlm-cache.sqlite
+  bool no_cache = false, refresh = false;
+  int dpi = 100;
+  std::string rag_retriever = "clip", rag_query = "text";
+  fs::path clip_model, clip_vocab;
+  EndpointOptions endpoint;
+  long seed = -1;
+  bool no_json_schema = false;
+};
+
+std::vector<std::string> split_list(const std::string& s) {
+  std::vector<std::string> out;
+  std::size_t pos = 0;
+  while (pos <= s.size()) {
+    std::size_t comma = s.find(',', pos);
+    std::string tok = s.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+    while (!tok.empty() && tok.front() == ' ') tok.erase(0, 1);
+    while (!tok.empty() && tok.back() == ' ') tok.pop_back();
+    if (!tok.empty()) out.push_back(tok);
+    if (comma == std::string::npos) break;
+    pos = comma + 1;
+  }
+  return out;
+}
+
+std::string toml_value_string(const toml::node& node, const std::string& key,
+                              const fs::path& file) {
+  if (auto s = node.value<std::string>()) return *s;
+  if (auto b = node.as_boolean()) return b->get() ? "true" : "false";
+  if (auto i = node.as_integer()) return std::to_string(i->get());
+  if (auto f = node.as_floating_point()) return fmt::format("{}", f->get());
+  if (auto a = node.as_array()) {
+    std::string out;
+    for (const toml::node& el : *a) out += (out.empty() ? "" : ",") + toml_value_string(el, key, file);
+    return out;
+  }
+  throw CLI::ValidationError(file.string() + ": '" + key +
+                             "' must be a string, number, boolean or array");
+}
+
+// Applies a TOML config file to every option of `cmd` that the command line did not set:
+// top-level keys are the long flag names without dashes (base-url = "..."), and
+// [prices."model"] tables give input_per_mtok / output_per_mtok.
+void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& endpoint) {
+  toml::table table;
+  try {
+    table = toml::parse_file(file.string());
+  } catch (const toml::parse_error& e) {
+    throw CLI::ValidationError(fmt::format("{}:{}:{}: {}", file.string(),
+                                           e.source().begin.line, e.source().begin.column,
+                                           std::string(e.description())));
+  }
+  for (const auto& [k, node] : table) {
+    std::string key(k.str());
+    if (key == "prices") {
+      const toml::table* prices = node.as_table();
+      if (!prices) throw CLI::ValidationError(file.string() + ": 'prices' must be a table");
+      for (const auto& [model, entry] : *prices) {
+        const toml::table* t = entry.as_table();
+        if (!t) throw CLI::ValidationError(file.string() + ": prices." + std::string(model.str()) +
+                                           " must be a table");
+        Price p;
+        p.input_per_mtok = (*t)["input_per_mtok"].value_or(0.0);
+        p.output_per_mtok = (*t)["output_per_mtok"].value_or(0.0);
+        endpoint.prices[std::string(model.str())] = p;
+      }
+      continue;
+    }
+    CLI::Option* opt = cmd.get_option_no_throw("--" + key);
+    if (!opt || key == "config")
+      throw CLI::ValidationError(file.string() + ": unknown key '" + key +
+                                 "' (keys are the long flags of 'rar-eval run', without --)");
+    if (opt->count() > 0) continue;  // the command line wins
+    std::string value = toml_value_string(node, key, file);
+    if (opt->get_type_size() == 0) {  // a flag
+      if (value != "true" && value != "false")
+        throw CLI::ValidationError(file.string() + ": '" + key + "' must be true or false");
+      if (value == "false") continue;
+      value = "true";
+    }
+    opt->add_result(value);
+    opt->run_callback();
+  }
+}
+
+// Every flag of the run as it took effect, for the results file.
+json effective_config(CLI::App& cmd, const EndpointOptions& endpoint) {
+  json cfg = json::object();
+  for (const CLI::Option* opt : cmd.get_options()) {
+    std::string name = opt->get_single_name();
+    if (name.empty() || name == "help" || name == "config") continue;
+    if (opt->count() > 0) {
+      std::string joined;
+      for (const std::string& r : opt->results()) joined += (joined.empty() ? "" : ",") + r;
+      cfg[name] = opt->get_type_size() == 0 ? json(true) : json(joined);
+    } else {
+      cfg[name] = opt->get_type_size() == 0 ? json(false) : json(opt->get_default_str());
+    }
+  }
+  json prices = json::object();
+  for (const auto& [model, p] : endpoint.prices)
+    prices[model] = {{"input_per_mtok", p.input_per_mtok}, {"output_per_mtok", p.output_per_mtok}};
+  cfg["prices"] = prices;
+  return cfg;
+}
+
+void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
+  if (!f.config_file.empty()) apply_config_file(cmd, f.config_file, f.endpoint);
+  if (f.seed >= 0) f.endpoint.seed = f.seed;
+  f.endpoint.json_schema = !f.no_json_schema;
+  if (f.no_cache && f.refresh) throw CLI::ValidationError("--no-cache and --refresh exclude each other");
+
+  Dataset ds = Dataset::load(data_dir(g));
+  std::vector<const Item*> items = ds.select(f.items);
+  if (!f.shard.empty()) {
+    auto [i, n] = parse_shard(f.shard);
+    items = shard_items(items, i, n);
+    spdlog::info("shard {}/{}: {} items", i, n, items.size());
+  }
+
+  const bool have_endpoint = !f.endpoint.base_url.empty();
+  std::vector<std::string> names = split_list(f.methods);
+  if (names.empty()) {
+    names = predictor_names();
+    if (!have_endpoint)
+      std::cout << "No VLM endpoint configured: running the offline predictors only. The "
+                   "methods zero-shot, cover-page, rag-images, full-manual and oracle need one: "
+                   "--base-url URL --model NAME [--api-key-env VAR] (or base-url/model in a "
+                   "--config TOML file), e.g. --base-url https://api.openai.com/v1 --model gpt-4o\n";
+  }
+  std::vector<int> ks;
+  for (const std::string& k : split_list(f.ks)) {
+    try {
+      ks.push_back(std::stoi(k));
+    } catch (const std::exception&) {
+      throw CLI::ValidationError("--k: '" + k + "' is not an integer");
+    }
+  }
+  std::vector<RetrievalScope> scopes;
+  std::vector<RunConfig> configs;
+  try {
+    for (const std::string& s : split_list(f.retrieval)) scopes.push_back(parse_retrieval_scope(s));
+    configs = expand_run_configs(names, ks, scopes);
+  } catch (const std::invalid_argument& e) {
+    throw CLI::ValidationError(e.what());
+  }
+  bool needs_vlm = false;
+  for (const RunConfig& c : configs) needs_vlm |= !c.offline;
+  if (needs_vlm && (!have_endpoint || f.endpoint.model.empty()))
+    throw CLI::ValidationError(
+        "the VLM methods need an endpoint: --base-url URL and --model NAME (API key from the "
+        "variable named by --api-key-env, default OPENAI_API_KEY)");
+
+  std::unique_ptr<VlmClient> client;
+  std::unique_ptr<MaterialSource> materials;
+  std::optional<PromptSet> prompts;
+  std::string fingerprint;
+  if (needs_vlm) {
+    prompts = PromptSet::load(f.prompts.empty() ? PromptSet::default_dir() : f.prompts);
+    CacheOptions cache;
+    cache.path = f.cache.empty() ? g.work / "vlm-cache.sqlite" : f.cache;
+    cache.mode = f.no_cache ? CacheMode::kOff : f.refresh ? CacheMode::kRefresh : CacheMode::kUse;
+    try {
+      client = std::make_unique<VlmClient>(f.endpoint, cache, g.work);
+    } catch (const std::invalid_argument& e) {
+      throw CLI::ValidationError(e.what());
+    }
+    MaterialOptions mo;
+    mo.work_dir = g.work;
+    mo.dpi = f.dpi;
+    mo.rag_retriever = f.rag_retriever;
+    mo.rag_query = f.rag_query;
+    mo.clip_model = f.clip_model;
+    mo.clip_vocab = f.clip_vocab;
+    materials = make_stage_materials(ds, mo);
+    const EndpointOptions& e = f.endpoint;
+    fingerprint = sha256_hex(json{{"model", e.model},
+                                  {"temperature", e.temperature},
+                                  {"max_tokens", e.max_tokens},
+                                  {"top_p", e.top_p},
+                                  {"seed", e.seed ? json(*e.seed) : json()},
+                                  {"images", {e.images.format, e.images.max_side,
+                                              e.images.quality, e.images.detail}},
+                                  {"dpi", f.dpi},
+                                  {"rag", {f.rag_retriever, f.rag_query}},
+                                  {"prompts", prompts->digest()}}
+                                 .dump());
+  }
+
+  RunnerOptions ro;
+  ro.out_dir = f.out;
+  ro.workers = static_cast<unsigned>(std::max(1, f.endpoint.concurrency));
+  ro.effective_config = effective_config(cmd, f.endpoint);
+  ro.effective_config["data"] = data_dir(g).string();
+  ro.effective_config["work"] = g.work.string();
+  ro.fingerprint = fingerprint;
+  ro.quiet = g.quiet;
+  ro.progress_bar = f.progress == "bar" || (f.progress == "auto" && ::isatty(STDERR_FILENO));
+
+  // SIGINT/SIGTERM: stop taking new items, cancel what is in flight, keep what is done.
+  struct sigaction sa {};
+  sa.sa_handler = on_stop_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  std::atomic<bool> stop{false}, finished{false};
+  std::thread watcher([&] {
+    while (!finished) {
+      if (g_stop_requested && !stop) {
+        spdlog::warn("stopping: finishing nothing new, keeping every result written so far");
+        stop = true;
+        if (client) client->cancel();
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  });
+  RunTotals t;
+  try {
+    Runner runner(ds, ro, client.get(), materials.get(), prompts ? &*prompts : nullptr);
+    t = runner.run(configs, items, stop);
+  } catch (...) {
+    finished = true;
+    watcher.join();
+    throw;
+  }
+  finished = true;
+  watcher.join();
+
+  ResultsFile results = read_results(f.out / "results.jsonl");
+  std::vector<std::string> ids;
+  for (const RunConfig& c : configs) ids.push_back(c.id());
+  write_tables(f.out, results, ids, items, ds);
+  std::cout << read_file(f.out / "tables.md");
+  std::cout << fmt::format(
+      "\n{} of {} (config, item) pairs done now, {} resumed; ok {}, parse errors {}, API "
+      "errors {}, skipped {}; {} cache hits; tokens {} prompt + {} completion; spent ${:.4f}\n",
+      t.done, t.planned, t.resumed, t.ok, t.parse_errors, t.api_errors, t.skipped, t.cached,
+      t.prompt_tokens, t.completion_tokens, t.cost_usd);
+  std::cout << "results: " << (f.out / "results.jsonl").string() << ", tables: "
+            << (f.out / "tables.md").string() << "\n";
+  if (t.interrupted) {
+    std::cout << "interrupted: run the same command again to resume\n";
+    throw std::runtime_error("interrupted by signal; finished results are kept");
+  }
+}
+
+}  // namespace
+
+void add_run_command(CLI::App& app, GlobalOptions& g) {
+  auto f = std::make_shared<RunFlags>();
+  CLI::App* cmd = app.add_subcommand(
+      "run",
+      "Run the benchmark: VLM methods against an OpenAI-compatible endpoint and/or offline "
+      "predictors; results.jsonl is appended durably and a re-run resumes");
+  cmd->option_defaults()->always_capture_default();
+  EndpointOptions& e = f->endpoint;
+  cmd->add_option("--config", f->config_file,
+                  "TOML file whose keys are these flags' long names (flags override it); "
+                  "[prices.\"MODEL\"] input_per_mtok/output_per_mtok give costs")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--method", f->methods,
+                  "Comma list of methods (zero-shot, cover-page, rag-images, full-manual, "
+                  "oracle, all) and/or offline predictors (complete, chain, star, ...); "
+                  "default: the offline predictors");
+  cmd->add_option("--items", f->items, "Comma list of Category/name, or all");
+  cmd->add_option("--k", f->ks, "rag-images: comma list of k (retrieved examples)");
+  cmd->add_option("--retrieval", f->retrieval, "rag-images: comma list of within, cross");
+  cmd->add_option("--shard", f->shard, "Run only shard i of n (0-based), e.g. 0/4")->type_name("i/n");
+  cmd->add_option("--out", f->out, "Results dir (results.jsonl, tables.md, summary.json)");
+  cmd->add_option("--progress", f->progress, "auto (bar on a terminal), bar or plain")
+      ->check(CLI::IsMember({"auto", "bar", "plain"}));
+  cmd->add_option("--prompts", f->prompts, "Prompt templates dir (default: $RAR_PROMPTS_DIR, else the source tree's prompts/)");
+  cmd->add_option("--base-url", e.base_url, "OpenAI-compatible base URL, e.g. https://api.openai.com/v1");
+  cmd->add_option("--model", e.model, "Model name (Azure: also the default deployment)");
+  cmd->add_option("--api-key-env", e.api_key_env,
+                  "NAME of the environment variable holding the API key (never the key)");
+  cmd->add_flag("--azure", e.azure, "Azure OpenAI style: deployment URL, api-version, api-key header");
+  cmd->add_option("--azure-deployment", e.azure_deployment, "Azure deployment (default: --model)");
+  cmd->add_option("--azure-api-version", e.azure_api_version, "Azure api-version");
+  cmd->add_option("--temperature", e.temperature, "Sampling temperature");
+  cmd->add_option("--max-tokens", e.max_tokens, "Answer token limit");
+  cmd->add_option("--top-p", e.top_p, "Nucleus sampling");
+  cmd->add_option("--seed", f->seed, "Sampling seed sent to the server (-1: none)");
+  cmd->add_flag("--no-json-schema", f->no_json_schema,
+                "Do not send the JSON-schema response_format (for servers that reject it)");
+  cmd->add_option("--timeout", e.timeout_s, "Seconds per HTTP request");
+  cmd->add_option("--connect-timeout", e.connect_timeout_s, "Seconds to connect");
+  cmd->add_option("--max-retries", e.max_retries, "Retries on 429/5xx/network errors");
+  cmd->add_option("--backoff-initial", e.backoff_initial_s, "First backoff, seconds (doubles)");
+  cmd->add_option("--backoff-max", e.backoff_max_s, "Longest backoff, seconds");
+  cmd->add_option("--concurrency", e.concurrency, "Requests in flight (and items worked on) at once");
+  cmd->add_option("--rpm", e.rpm, "Requests per minute limit (0: none)");
+  cmd->add_option("--tpm", e.tpm, "Tokens per minute limit (0: none)");
+  cmd->add_option("--image-format", e.images.format, "jpeg or png")->check(CLI::IsMember({"jpeg", "png"}));
+  cmd->add_option("--image-max-side", e.images.max_side, "Longest image side sent, pixels");
+  cmd->add_option("--image-quality", e.images.quality, "JPEG quality 1-100");
+  cmd->add_option("--detail", e.images.detail, "Image detail: low, high or auto")
+      ->check(CLI::IsMember({"low", "high", "auto"}));
+  cmd->add_option("--cache", f->cache, "Response cache file (default: <work>/vlm-cache.sqlite)");
+  cmd->add_flag("--no-cache", f->no_cache, "Neither read nor write the response cache");
+  cmd->add_flag("--refresh", f->refresh, "Ask the model again and overwrite cached answers");
+  cmd->add_option("--dpi", f->dpi, "Manual page rendering resolution");
+  cmd->add_option("--rag-retriever", f->rag_retriever, "rag-images retriever: clip or thumbnail (not CLIP)")
+      ->check(CLI::IsMember({"clip", "thumbnail"}));
+  cmd->add_option("--rag-query", f->rag_query, "rag-images query: text (CLIP) or overview image")
+      ->check(CLI::IsMember({"text", "overview"}));
+  cmd->add_option("--clip-model", f->clip_model, "CLIP TorchScript checkpoint (tools/fetch-clip.sh)");
+  cmd->add_option("--clip-vocab", f->clip_vocab, "CLIP BPE vocabulary");
+  cmd->callback([cmd, f, &g] { run_command(*cmd, *f, g); });
+
+  auto inputs = std::make_shared<std::vector<fs::path>>();
+  auto merge_out = std::make_shared<fs::path>("rar-results");
+  CLI::App* merge = app.add_subcommand(
+      "merge", "Join the results of shards (dirs or results.jsonl files) into one results dir");
+  merge->add_option("inputs", *inputs, "Shard results dirs or files")->required()->check(CLI::ExistingPath);
+  merge->add_option("--out", *merge_out, "Merged results dir")->capture_default_str();
+  merge->callback([inputs, merge_out, &g] {
+    Dataset ds = Dataset::load(data_dir(g));
+    int n = merge_results(*inputs, *merge_out, ds);
+    std::cout << read_file(*merge_out / "tables.md");
+    std::cout << "merged " << n << " item lines from " << inputs->size() << " inputs into "
+              << (*merge_out / "results.jsonl").string() << "\n";
+  });
+}
+
+}  // namespace rar::cli

@@ -1,0 +1,161 @@
+// MaterialSource over the assets stage (pages, overviews) and the retrieval stage (BM25
+// document retrieval, FAISS example retrieval).
+#include <spdlog/spdlog.h>
+
+#include <mutex>
+#include <unordered_map>
+
+#include "rar/assets.hpp"
+#include "rar/runner.hpp"
+#ifdef RAR_HAVE_RETRIEVAL
+#include "rar/retrieval.hpp"
+#endif
+
+namespace rar {
+namespace {
+
+namespace fs = std::filesystem;
+
+class StageMaterials : public MaterialSource {
+ public:
+  StageMaterials(const Dataset& dataset, MaterialOptions options)
+      : dataset_(dataset), options_(std::move(options)) {}
+
+  fs::path overview_image(const Item& item) override {
+    Entry& e = entry(item);
+    std::lock_guard lock(e.mu);
+    if (!e.overview_done) {
+      PartsOverview o = render_parts_overview(item, options_.work_dir);
+      for (const std::string& w : o.warnings) spdlog::warn("{}", w);
+      e.overview = o.image;
+      e.overview_done = true;
+    }
+    if (e.overview.empty()) throw DataError(item.id() + ": no parts overview could be rendered");
+    return e.overview;
+  }
+
+  std::vector<fs::path> manual_pages(const Item& item) override {
+    const ManualPages& pages = rendered(item);
+    std::vector<fs::path> out;
+    for (const ManualPage& p : pages.pages) out.push_back(p.image);
+    if (out.empty()) {
+      std::string why = pages.errors.empty() ? "it has no manual" : pages.errors.front();
+      throw DataError(item.id() + ": no manual pages (" + why + ")");
+    }
+    return out;
+  }
+
+  const Item* find_manual(const Item& target) override {
+#ifdef RAR_HAVE_RETRIEVAL
+    std::call_once(bm25_once_, [&] {
+      RetrievalOptions o;
+      o.method = "bm25";
+      o.pages = PageScope::all;
+      bm25_ = make_retriever(corpus(false), o);
+    });
+    auto hits = bm25_->retrieve(document(target, false), 1);
+    if (hits.empty()) return nullptr;
+    return dataset_.find(hits.front().id);
+#else
+    // Without the retrieval stage, the paper's BM25 outcome (the exact manual) is assumed.
+    return &target;
+#endif
+  }
+
+  std::vector<const Item*> similar_items(const Item& target, int k,
+                                         RetrievalScope scope) override {
+#ifdef RAR_HAVE_RETRIEVAL
+    auto& slot = scope == RetrievalScope::kWithin ? faiss_within_ : faiss_cross_;
+    auto& once = scope == RetrievalScope::kWithin ? within_once_ : cross_once_;
+    std::call_once(once, [&] {
+      RetrievalOptions o;
+      o.method = options_.rag_retriever;
+      o.pages = PageScope::all;
+      o.query = parse_rag_query(options_.rag_query);
+      o.filter = scope == RetrievalScope::kWithin ? CategoryFilter::within : CategoryFilter::cross;
+      o.work_dir = options_.work_dir / "retrieval";
+      if (!options_.clip_model.empty()) o.clip_model = options_.clip_model;
+      if (!options_.clip_vocab.empty()) o.clip_vocab = options_.clip_vocab;
+      slot = make_retriever(corpus(true), o);
+    });
+    ItemDocument query = document(target, true);
+    if (options_.rag_query == "overview") query.overview_image = overview_image(target);
+    std::vector<const Item*> out;
+    for (const RetrievedItem& hit : slot->retrieve(query, static_cast<std::size_t>(k)))
+      if (const Item* item = dataset_.find(hit.id)) out.push_back(item);
+    return out;
+#else
+    (void)target, (void)k, (void)scope;
+    throw DataError("rag-images needs the retrieval stage, which this build lacks");
+#endif
+  }
+
+ private:
+  struct Entry {
+    std::mutex mu;
+    bool pages_done = false, overview_done = false;
+    ManualPages pages;
+    fs::path overview;
+  };
+
+  Entry& entry(const Item& item) {
+    std::lock_guard lock(mu_);
+    auto& e = entries_[item.id()];
+    if (!e) e = std::make_unique<Entry>();
+    return *e;
+  }
+
+  const ManualPages& rendered(const Item& item) {
+    Entry& e = entry(item);
+    std::lock_guard lock(e.mu);
+    if (!e.pages_done) {
+      PageRenderOptions o;
+      o.dpi = options_.dpi;
+      o.workers = options_.render_workers;
+      e.pages = render_manual_pages(item, options_.work_dir, o);
+      for (const std::string& err : e.pages.errors) spdlog::warn("{}", err);
+      e.pages_done = true;
+    }
+    return e.pages;
+  }
+
+#ifdef RAR_HAVE_RETRIEVAL
+  // A retrieval document; with_pages renders the item's pages for its cover and texts.
+  ItemDocument document(const Item& item, bool with_pages) {
+    ItemDocument d;
+    d.id = item.id();
+    d.category = item.category;
+    d.name = item.name;
+    if (with_pages) {
+      const ManualPages& p = rendered(item);
+      d.page_count = static_cast<int>(p.pages.size());
+      for (const ManualPage& page : p.pages) d.page_texts.push_back(page.text);
+      if (const ManualPage* cover = p.cover()) d.cover_image = cover->image;
+    }
+    return d;
+  }
+
+  Corpus corpus(bool with_pages) {
+    Corpus c;
+    for (const Item& item : dataset_.items()) c.push_back(document(item, with_pages));
+    return c;
+  }
+
+  std::once_flag bm25_once_, within_once_, cross_once_;
+  std::unique_ptr<Retriever> bm25_, faiss_within_, faiss_cross_;
+#endif
+
+  const Dataset& dataset_;
+  MaterialOptions options_;
+  std::mutex mu_;
+  std::unordered_map<std::string, std::unique_ptr<Entry>> entries_;
+};
+
+}  // namespace
+
+std::unique_ptr<MaterialSource> make_stage_materials(const Dataset& dataset,
+                                                     const MaterialOptions& options) {
+  return std::make_unique<StageMaterials>(dataset, options);
+}
+
+}  // namespace rar
