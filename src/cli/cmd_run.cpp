@@ -114,7 +114,7 @@ void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& end
                                  "' (keys are the long flags of 'rar-eval run', without --)");
     if (opt->count() > 0) continue;  // the command line wins
     std::string value = toml_value_string(node, key, file);
-    if (opt->get_type_size() == 0) {  // a flag
+    if (opt->get_expected_min() == 0) {  // a flag
       if (value != "true" && value != "false")
         throw CLI::ValidationError(file.string() + ": '" + key + "' must be true or false");
       if (value == "false") continue;
@@ -134,9 +134,9 @@ json effective_config(CLI::App& cmd, const EndpointOptions& endpoint) {
     if (opt->count() > 0) {
       std::string joined;
       for (const std::string& r : opt->results()) joined += (joined.empty() ? "" : ",") + r;
-      cfg[name] = opt->get_type_size() == 0 ? json(true) : json(joined);
+      cfg[name] = opt->get_expected_min() == 0 ? json(true) : json(joined);
     } else {
-      cfg[name] = opt->get_type_size() == 0 ? json(false) : json(opt->get_default_str());
+      cfg[name] = opt->get_expected_min() == 0 ? json(false) : json(opt->get_default_str());
     }
   }
   json prices = json::object();
