@@ -1,1 +1,1 @@
-rar_test(parse_test SOURCES parse_test.cpp DEPS rar_parse)
+rar_test(parse_test NO_CLI SOURCES parse_test.cpp DEPS rar_parse)

@@ -1,0 +1,330 @@
+// rar-eval run / merge end to end on real items against the fake server over HTTP:
+// every method, faults, resume after SIGKILL, SIGTERM, shards, config files, the key.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <fstream>
+#include <thread>
+
+#include "fake_vlm_server.hpp"
+#include "rar/runner.hpp"
+#include "rar/util.hpp"
+#include "support.hpp"
+
+namespace rar {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using test::FakeReply;
+using test::FakeVlmServer;
+
+const char* kItems = "Bench/applaro,Chair/skogsta,Chair/ivar,Chair/kyrre";
+const char* kKeyEnv = "RAR_RUNNER_TEST_KEY";
+const char* kKey = "sk-runner-test-0f1e2d3c4b5a69788796";
+
+std::vector<json> item_lines(const fs::path& results) {
+  std::vector<json> out;
+  std::ifstream in(results);
+  std::string line;
+  while (std::getline(in, line)) {
+    json j = json::parse(line);
+    if (j["type"] == "item") out.push_back(j);
+  }
+  return out;
+}
+
+class RunnerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    RAR_REQUIRE_REAL_DATA(dir);
+    data = dir;
+    ::setenv(kKeyEnv, kKey, 1);
+    server.set_expectations({.api_key = std::string(kKey)});
+  }
+  // The common part of every command line; `extra` adds flags.
+  std::string args(const fs::path& out, const std::string& extra) const {
+    return "--data '" + data.string() + "' --work '" + std::string(RAR_TEST_WORK_DIR) +
+           "' run --items " + kItems + " --base-url " + server.base_url() +
+           " --model fake-vlm --api-key-env " + kKeyEnv +
+           " --rag-retriever thumbnail --rag-query overview --progress plain --backoff-initial "
+           "0.01 --backoff-max 0.05 --cache '" + (tmp.path() / "cache.sqlite").string() +
+           "' --out '" + out.string() + "' " + extra;
+  }
+
+  fs::path data;
+  test::TempDir tmp;
+  FakeVlmServer server;
+};
+
+TEST_F(RunnerTest, EveryMethodEndToEnd) {
+  fs::path out = tmp.path() / "all";
+  auto r = test::rar_eval(args(out, "--method all,chain --k 1,2 --retrieval within,cross"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_EQ(server.invalid_count(), 0);
+  for (const auto& s : server.requests()) EXPECT_TRUE(s.valid) << s.problem;
+
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  // zero-shot, cover-page, 4 rag-images configs, full-manual, oracle, chain: 9 x 4 items.
+  ASSERT_EQ(lines.size(), 36u);
+  int vlm_lines = 0;
+  std::multiset<int> sent_images, server_images;
+  for (const json& l : lines) {
+    EXPECT_EQ(l["status"], "ok") << l.dump();
+    EXPECT_EQ(l["version"], kResultsFormatVersion);
+    if (l.value("offline", false)) continue;
+    ++vlm_lines;
+    sent_images.insert(l["images"].get<int>());
+    EXPECT_EQ(l["parse_strategy"], "strict");
+    EXPECT_EQ(l["model"], "fake-vlm");
+    EXPECT_EQ(l["request_hash"].get<std::string>().size(), 64u);
+    std::string m = l["method"];
+    if (m == "zero-shot" || m == "oracle") EXPECT_EQ(l["images"], 1) << m;
+    if (m == "cover-page") EXPECT_EQ(l["images"], 2);
+    if (m == "full-manual") EXPECT_GT(l["images"].get<int>(), 2);
+    if (m == "rag-images") EXPECT_EQ(l["retrieved"].size(), l["k"].get<size_t>());
+    if (m == "oracle") EXPECT_EQ(l["metrics"]["f1"], 1.0);  // the fake echoes the truth
+  }
+  for (const auto& s : server.requests()) server_images.insert(s.images);
+  EXPECT_EQ(vlm_lines, 32);
+  EXPECT_EQ(sent_images, server_images);  // what results say was sent is what arrived
+
+  std::string tables = read_file(out / "tables.md");
+  for (const char* id : {"zero-shot", "cover-page", "rag-images/k=2/cross", "full-manual",
+                         "oracle", "chain"})
+    EXPECT_NE(tables.find(id), std::string::npos) << id;
+  EXPECT_TRUE(fs::exists(out / "summary.json"));
+
+  // The key appears in no file and no log line.
+  EXPECT_EQ(r.out.find(kKey), std::string::npos);
+  for (const fs::path& root : {tmp.path(), fs::path(RAR_TEST_WORK_DIR)})
+    for (const auto& e : fs::recursive_directory_iterator(root))
+      if (e.is_regular_file() && e.file_size() < (64u << 20))
+        EXPECT_EQ(read_file(e.path()).find(kKey), std::string::npos) << e.path();
+
+  // A second run finds everything finished and asks nothing.
+  int before = server.request_count();
+  auto again = test::rar_eval(args(out, "--method all,chain --k 1,2 --retrieval within,cross"));
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  EXPECT_EQ(server.request_count(), before);
+  EXPECT_EQ(read_file(out / "tables.md"), tables);
+}
+
+TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
+  server.script({{FakeReply::kStatus429, "", 0, 0}, {FakeReply::kStatus500},
+                 {FakeReply::kDrop},     {FakeReply::kTruncated},
+                 {FakeReply::kHtml},     {FakeReply::kEmptyChoices},
+                 {FakeReply::kSlow, "", 0, 3.0}});
+  fs::path out = tmp.path() / "faults";
+  auto r = test::rar_eval(args(out, "--method zero-shot --concurrency 1 --timeout 1 --max-retries 8"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  int attempts = 0;
+  for (const json& l : lines) {
+    EXPECT_EQ(l["status"], "ok") << l.dump();
+    attempts += l["attempts"].get<int>();
+  }
+  EXPECT_EQ(attempts, 4 + 7);  // every fault cost exactly one extra attempt
+
+  // Faults that do not heal: a refused request and a cut answer are recorded, not lost.
+  server.script({{FakeReply::kStatus400}, {FakeReply::kLength}});
+  fs::path out2 = tmp.path() / "failed";
+  auto r2 = test::rar_eval(args(out2, "--method cover-page --concurrency 1 --no-cache"));
+  ASSERT_EQ(r2.exit_code, 0) << r2.out;
+  lines = item_lines(out2 / "results.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  std::map<std::string, int> status;
+  for (const json& l : lines) ++status[l["status"]];
+  EXPECT_EQ(status["api_error"], 1);
+  EXPECT_EQ(status["parse_error"], 1);
+  EXPECT_EQ(status["ok"], 2);
+  for (const json& l : lines) {
+    if (l["status"] == "api_error") EXPECT_NE(l["reason"].get<std::string>().find("HTTP 400"), std::string::npos);
+    if (l["status"] == "parse_error") {
+      EXPECT_EQ(l["finish_reason"], "length");
+      EXPECT_NE(l["reason"].get<std::string>().find("finish_reason length"), std::string::npos);
+    }
+  }
+  // Resuming retries the API error only.
+  int before = server.request_count();
+  auto r3 = test::rar_eval(args(out2, "--method cover-page --no-cache"));
+  ASSERT_EQ(r3.exit_code, 0) << r3.out;
+  EXPECT_EQ(server.request_count(), before + 1);
+  ResultsFile res = read_results(out2 / "results.jsonl");
+  int ok = 0;
+  for (const auto& [k, l] : res.items) ok += l["status"] == "ok";
+  EXPECT_EQ(ok, 3);
+}
+
+// Starts rar-eval in the background; returns its pid.
+pid_t spawn(const std::string& args, const fs::path& log) {
+  pid_t pid = fork();
+  if (pid == 0) {
+    std::string cmd = std::string("exec '") + RAR_EVAL_BIN + "' " + args + " > '" +
+                      log.string() + "' 2>&1";
+    execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  return pid;
+}
+
+void wait_for_lines(const fs::path& results, std::size_t n) {
+  for (int i = 0; i < 600; ++i) {
+    if (fs::exists(results) && item_lines(results).size() >= n) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  FAIL() << "no progress in " << results;
+}
+
+TEST_F(RunnerTest, KillNineThenResumeGivesIdenticalTables) {
+  const std::string methods = "--method zero-shot,cover-page,oracle --concurrency 2 --no-cache";
+  fs::path whole = tmp.path() / "whole";
+  ASSERT_EQ(test::rar_eval(args(whole, methods)).exit_code, 0);
+
+  server.set_delay(0.3);
+  fs::path killed = tmp.path() / "killed";
+  pid_t pid = spawn(args(killed, methods), tmp.path() / "killed.log");
+  wait_for_lines(killed / "results.jsonl", 4);
+  ::kill(pid, SIGKILL);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFSIGNALED(status));
+  std::size_t partial = item_lines(killed / "results.jsonl").size();
+  EXPECT_LT(partial, 12u) << "the run finished before it was killed; nothing was tested";
+
+  server.set_delay(0);
+  auto resumed = test::rar_eval(args(killed, methods));
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.out;
+  EXPECT_NE(resumed.out.find("resuming"), std::string::npos);
+  EXPECT_EQ(read_file(killed / "tables.md"), read_file(whole / "tables.md"));
+  EXPECT_EQ(read_file(killed / "summary.json"), read_file(whole / "summary.json"));
+}
+
+TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
+  server.set_delay(0.5);
+  fs::path out = tmp.path() / "term";
+  const std::string methods = "--method zero-shot,oracle --concurrency 1 --no-cache";
+  pid_t pid = spawn(args(out, methods), tmp.path() / "term.log");
+  wait_for_lines(out / "results.jsonl", 2);
+  ::kill(pid, SIGTERM);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 1);
+  EXPECT_NE(read_file(tmp.path() / "term.log").find("interrupted"), std::string::npos);
+  std::size_t kept = item_lines(out / "results.jsonl").size();  // every line parses
+  EXPECT_GE(kept, 2u);
+  EXPECT_LT(kept, 8u);
+  server.set_delay(0);
+  ASSERT_EQ(test::rar_eval(args(out, methods)).exit_code, 0);
+  EXPECT_EQ(item_lines(out / "results.jsonl").size(), 8u);
+}
+
+TEST_F(RunnerTest, ShardsMergeToTheWholeRun) {
+  const std::string methods = "--method zero-shot,star --no-cache";
+  fs::path whole = tmp.path() / "whole";
+  ASSERT_EQ(test::rar_eval(args(whole, methods)).exit_code, 0);
+  for (int i = 0; i < 3; ++i) {
+    fs::path shard = tmp.path() / ("shard" + std::to_string(i));
+    auto r = test::rar_eval(args(shard, methods + " --shard " + std::to_string(i) + "/3"));
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+  }
+  EXPECT_EQ(item_lines(tmp.path() / "shard0" / "results.jsonl").size(), 4u);  // items 0, 3
+  auto m = test::rar_eval("--data '" + data.string() + "' merge '" +
+                          (tmp.path() / "shard0").string() + "' '" +
+                          (tmp.path() / "shard1").string() + "' '" +
+                          (tmp.path() / "shard2").string() + "' --out '" +
+                          (tmp.path() / "merged").string() + "'");
+  ASSERT_EQ(m.exit_code, 0) << m.out;
+  EXPECT_EQ(item_lines(tmp.path() / "merged" / "results.jsonl").size(), 8u);
+  EXPECT_EQ(read_file(tmp.path() / "merged" / "tables.md"), read_file(whole / "tables.md"));
+}
+
+TEST_F(RunnerTest, ConfigFileWithFlagsOverriding) {
+  fs::path cfg = tmp.path() / "run.toml";
+  std::ofstream(cfg) << "method = \"full-manual\"\nmax-retries = 2\nno-cache = true\n"
+                        "[prices.\"fake-vlm\"]\ninput_per_mtok = 2.5\noutput_per_mtok = 10.0\n";
+  fs::path out = tmp.path() / "cfg";
+  auto r = test::rar_eval(args(out, "--config '" + cfg.string() + "' --method zero-shot"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  ResultsFile res = read_results(out / "results.jsonl");
+  ASSERT_EQ(res.runs.size(), 1u);
+  const json& c = res.runs[0]["config"];
+  EXPECT_EQ(c["method"], "zero-shot");  // the flag wins
+  EXPECT_EQ(c["max-retries"], "2");     // from the file
+  EXPECT_EQ(c["no-cache"], true);
+  EXPECT_EQ(c["prices"]["fake-vlm"]["input_per_mtok"], 2.5);
+  for (const auto& [k, l] : res.items) {
+    EXPECT_EQ(l["method"], "zero-shot");
+    EXPECT_GT(l["cost_usd"].get<double>(), 0);
+  }
+  std::ofstream(cfg) << "metod = \"zero-shot\"\n";
+  auto bad = test::rar_eval(args(tmp.path() / "bad", "--config '" + cfg.string() + "'"));
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.out.find("metod"), std::string::npos) << bad.out;
+}
+
+TEST_F(RunnerTest, OtherSettingsDoNotResumeIntoTheSameResults) {
+  fs::path out = tmp.path() / "fp";
+  ASSERT_EQ(test::rar_eval(args(out, "--method zero-shot --no-cache")).exit_code, 0);
+  auto r = test::rar_eval(args(out, "--method zero-shot --no-cache --image-quality 50"));
+  EXPECT_EQ(r.exit_code, 3) << r.out;
+  EXPECT_NE(r.out.find("choose another --out"), std::string::npos) << r.out;
+}
+
+TEST(RunnerOffline, NoEndpointRunsThePredictorsAndSaysHowToGetOne) {
+  RAR_REQUIRE_REAL_DATA(dir);
+  test::TempDir tmp;
+  auto r = test::rar_eval("--data '" + dir.string() + "' run --items Bench/applaro,Chair/ivar --out '" +
+                          (tmp.path() / "o").string() + "' --progress plain");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_NE(r.out.find("need one: --base-url"), std::string::npos) << r.out;
+  std::vector<json> lines = item_lines(tmp.path() / "o" / "results.jsonl");
+  EXPECT_EQ(lines.size(), 2 * predictor_names().size());
+  for (const json& l : lines) {
+    EXPECT_EQ(l["status"], "ok");
+    EXPECT_FALSE(l.contains("model"));
+  }
+  auto vlm = test::rar_eval("--data '" + dir.string() + "' run --method zero-shot --out '" +
+                            (tmp.path() / "v").string() + "'");
+  EXPECT_EQ(vlm.exit_code, 2);
+}
+
+TEST(RunnerUnits, ConfigsShardsAndTornLines) {
+  auto configs = expand_run_configs({"all", "chain"}, {1, 3}, {RetrievalScope::kWithin,
+                                                               RetrievalScope::kCross});
+  std::vector<std::string> ids;
+  for (const auto& c : configs) ids.push_back(c.id());
+  EXPECT_EQ(ids, (std::vector<std::string>{"zero-shot", "cover-page", "rag-images/k=1/within",
+                                           "rag-images/k=1/cross", "rag-images/k=3/within",
+                                           "rag-images/k=3/cross", "full-manual", "oracle",
+                                           "chain"}));
+  EXPECT_THROW(expand_run_configs({"few-shot"}, {3}, {}), std::invalid_argument);
+  EXPECT_EQ(parse_shard("2/5"), std::make_pair(2, 5));
+  for (const char* bad : {"5/5", "-1/2", "1", "a/b", "1/0", "1/2x"})
+    EXPECT_THROW(parse_shard(bad), std::invalid_argument) << bad;
+
+  std::vector<Item> items(7);
+  std::vector<const Item*> ptrs;
+  for (auto& i : items) ptrs.push_back(&i);
+  std::set<const Item*> seen;
+  for (int s = 0; s < 3; ++s)
+    for (const Item* i : shard_items(ptrs, s, 3)) EXPECT_TRUE(seen.insert(i).second);
+  EXPECT_EQ(seen.size(), 7u);
+
+  test::TempDir tmp;
+  fs::path f = tmp.path() / "results.jsonl";
+  std::ofstream(f) << R"({"type":"item","config":"c","item":"A/x","status":"ok"})" "\n"
+                   << R"({"type":"item","config":"c","item":"A/x","status":"api_error"})" "\n"
+                   << R"({"type":"item","config":"c","item":"A/y","sta)";
+  ResultsFile r = read_results(f);
+  ASSERT_EQ(r.items.size(), 1u);
+  EXPECT_EQ(r.items.begin()->second["status"], "ok");  // a later failure never replaces it
+}
+
+}  // namespace
+}  // namespace rar
