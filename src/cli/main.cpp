@@ -43,6 +43,7 @@ int main(int argc, char** argv) {
   add_score_command(app, g);
   add_retrieve_command(app, g);
   add_tokenize_command(app, g);
+  add_run_command(app, g);
   add_prepare_command(app, g);
   add_predictors_command(app, g);
   add_sim_command(app, g);
