@@ -51,19 +51,19 @@ WheelSpeeds wheel_speeds(double v, double omega, double r = kWheelRadius,
                          double wheel_base = kWheelBase);
 
 struct WorldConfig {
-  int parts = 1;                      // one cube per part, ids 0..parts-1
-  unsigned seed = 1;                  // storage layout
-  double time_step = 1.0 / 240.0;     // s, fixed
-  double workspace = 10.0;            // floor edge (m), walls around it
-  Vec2 assembly_centre{0, 0};         // centre of the assembly square
-  double assembly_half_size = 1.0;    // half edge of the marked square (m)
-  double storage_radius_min = 2.6;    // storage ring, m from the assembly centre
+  int parts = 1;                    // one cube per part, ids 0..parts-1
+  unsigned seed = 1;                // storage layout
+  double time_step = 1.0 / 240.0;   // s, fixed
+  double workspace = 10.0;          // floor edge (m), walls around it
+  Vec2 assembly_centre{0, 0};       // centre of the assembly square
+  double assembly_half_size = 1.0;  // half edge of the marked square (m)
+  double storage_radius_min = 2.6;  // storage ring, m from the assembly centre
   double storage_radius_max = 3.4;
-  double slot_radius = 0.8;           // assembly slots
-  double transit_radius = 1.6;        // travel between carries
-  double max_speed = 0.4;             // |v| limit, m/s
-  double max_turn_rate = 3.0;         // |omega| limit, rad/s
-  double wheel_torque = 0.15;         // motor torque limit per wheel, N m
+  double slot_radius = 0.8;     // assembly slots
+  double transit_radius = 1.6;  // travel between carries
+  double max_speed = 0.4;       // |v| limit, m/s
+  double max_turn_rate = 3.0;   // |omega| limit, rad/s
+  double wheel_torque = 0.15;   // motor torque limit per wheel, N m
 };
 
 // The simulation. Not copyable; one per episode.
@@ -88,7 +88,7 @@ class World {
   WheelSpeeds wheel_targets() const;
   WheelSpeeds wheel_rates() const;  // measured from the bodies
 
-  Pose2 robot_pose() const;   // perfect localization
+  Pose2 robot_pose() const;    // perfect localization
   Vec2 gripper_point() const;  // where a held cube's centre sits, in front of the robot
   // Distance from the axle midpoint to the gripper point.
   static double gripper_offset();
@@ -113,8 +113,8 @@ class World {
   // What there is to draw: every moving body as a box (wheels and caster by their bounds).
   struct BoxView {
     enum Kind { kCube, kChassis, kWheel, kCaster } kind = kCube;
-    int part = -1;           // the cube's part id; -1 for robot bodies
-    float transform[16]{};   // column-major (OpenGL) pose of the box centre
+    int part = -1;          // the cube's part id; -1 for robot bodies
+    float transform[16]{};  // column-major (OpenGL) pose of the box centre
     Point3 half_extents;
   };
   std::vector<BoxView> boxes() const;
@@ -148,9 +148,9 @@ struct ControllerConfig {
 
 struct MotionResult {
   bool ok = false;
-  std::string reason;        // why it failed ("time limit", ...)
-  double path_length = 0;    // m travelled by the axle midpoint
-  double duration = 0;       // simulated s
+  std::string reason;      // why it failed ("time limit", ...)
+  double path_length = 0;  // m travelled by the axle midpoint
+  double duration = 0;     // simulated s
   int backoffs = 0;
 };
 
@@ -250,8 +250,8 @@ struct ActionRecord {
 
 struct StepRecord {
   int part = -1;
-  bool valid = false;        // has a ground-truth connection to an already placed part
-  bool executed = false;     // the robot completed pick and place
+  bool valid = false;         // has a ground-truth connection to an already placed part
+  bool executed = false;      // the robot completed pick and place
   std::vector<int> fixed_to;  // parts it was attached to
   Point3 placed_at;
   std::string chooser_raw;
@@ -268,8 +268,8 @@ struct Episode {
   int parts = 0;
   std::string plan_source;
   unsigned seed = 0;
-  std::string outcome;  // success | partial | failed
-  int valid_placed = 0;  // validly placed parts before the first invalid step or failure
+  std::string outcome;          // success | partial | failed
+  int valid_placed = 0;         // validly placed parts before the first invalid step or failure
   int first_invalid_step = -1;  // -1 when none
   std::string stop_reason;
   std::vector<StepRecord> steps;
@@ -299,7 +299,7 @@ class FrameSink {
 struct EpisodeConfig {
   WorldConfig world;  // parts is set from the item
   ControllerConfig control;
-  int max_steps = 0;       // 0: 2 * parts + 5
+  int max_steps = 0;  // 0: 2 * parts + 5
   bool stop_at_invalid = true;
 };
 

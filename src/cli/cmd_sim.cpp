@@ -15,7 +15,8 @@ namespace rar::cli {
 namespace {
 
 // The paper's five robot items, with the two the dataset lacks replaced (docs/SIM.md).
-constexpr const char* kPaperItems = "Bench/applaro,Chair/applaro_3,Table/lack,Desk/flisat,Shelf/laiva";
+constexpr const char* kPaperItems =
+    "Bench/applaro,Chair/applaro_3,Table/lack,Desk/flisat,Shelf/laiva";
 
 struct SimOptions {
   std::string item;
@@ -108,11 +109,11 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
     }
     const auto log = out / (stem + ".episode.json");
     write_file_atomic(log, sim::episode_log_json(ep));
-    spdlog::info("sim {}: {} ({} of {} validly placed), {} actions, {:.1f} s simulated in {:.2f} s "
-                 "({:.0f}x real time; CPU {:.2f} s, {:.0f}x); log {}",
-                 item->id(), ep.outcome, ep.valid_placed, ep.parts, ep.action_count(), ep.sim_time,
-                 ep.wall_time, ep.real_time_factor(), ep.cpu_time, ep.cpu_real_time_factor(),
-                 log.string());
+    spdlog::info(
+        "sim {}: {} ({} of {} validly placed), {} actions, {:.1f} s simulated in {:.2f} s "
+        "({:.0f}x real time; CPU {:.2f} s, {:.0f}x); log {}",
+        item->id(), ep.outcome, ep.valid_placed, ep.parts, ep.action_count(), ep.sim_time,
+        ep.wall_time, ep.real_time_factor(), ep.cpu_time, ep.cpu_real_time_factor(), log.string());
     if (!ep.stop_reason.empty()) spdlog::info("sim {}: stopped: {}", item->id(), ep.stop_reason);
     episodes.push_back(std::move(ep));
   }
@@ -151,9 +152,10 @@ void add_sim_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--max-turn", o->max_turn, "Robot turn-rate limit, rad/s")->capture_default_str();
   cmd->add_option("--time-limit", o->time_limit, "Simulated seconds allowed per action")
       ->capture_default_str();
-  cmd->add_option("--frames", o->frames,
-                  "Write a PNG after every action (frame-NNNNN.png; per item in DIR/<Category>_<name> "
-                  "with --items) and a contact sheet <out>/<Category>_<name>.contact.png")
+  cmd->add_option(
+         "--frames", o->frames,
+         "Write a PNG after every action (frame-NNNNN.png; per item in DIR/<Category>_<name> "
+         "with --items) and a contact sheet <out>/<Category>_<name>.contact.png")
       ->type_name("DIR");
   cmd->add_flag("--contact-sheet", o->contact_sheet,
                 "Render only the key frames and write the contact sheet");

@@ -102,9 +102,7 @@ MotionResult Controller::drive(Vec2 goal, double tolerance, bool slow_down) {
   return r;
 }
 
-MotionResult Controller::drive_to(Vec2 goal) {
-  return drive(goal, cfg_.goal_tolerance, true);
-}
+MotionResult Controller::drive_to(Vec2 goal) { return drive(goal, cfg_.goal_tolerance, true); }
 
 MotionResult Controller::follow(const std::vector<Vec2>& waypoints) {
   MotionResult total;

@@ -4,8 +4,8 @@
 
 #include <algorithm>
 #include <chrono>
-#include <ctime>
 #include <cmath>
+#include <ctime>
 #include <deque>
 #include <nlohmann/json.hpp>
 #include <set>
@@ -42,7 +42,8 @@ void check_part(int part, const Item& item, const std::string& where) {
 }
 
 EdgeSet edges_from_json(const json& j, const Item& item, const std::string& where) {
-  if (!j.is_array()) throw DataError(where + ": item " + item.id() + ": expected an array of [i, j]");
+  if (!j.is_array())
+    throw DataError(where + ": item " + item.id() + ": expected an array of [i, j]");
   EdgeSet out;
   for (const auto& e : j) {
     if (!e.is_array() || e.size() != 2 || !e[0].is_number_integer() || !e[1].is_number_integer())
@@ -109,14 +110,16 @@ Plan read_plan_file(const std::filesystem::path& path, const Item& item) {
       throw DataError(where + ": not valid JSON: " + e.what());
     }
     if (!j.contains("order") || !j["order"].is_array())
-      throw DataError(where + ": item " + item.id() + ": field \"order\" must be an array of part ids");
+      throw DataError(where + ": item " + item.id() +
+                      ": field \"order\" must be an array of part ids");
     for (const auto& v : j["order"]) {
       if (!v.is_number_integer())
         throw DataError(where + ": item " + item.id() + ": field \"order\" holds " + v.dump() +
                         ", expected an integer part id");
       plan.order.push_back(v.get<int>());
     }
-    if (j.contains("connections")) plan.connections = edges_from_json(j["connections"], item, where);
+    if (j.contains("connections"))
+      plan.connections = edges_from_json(j["connections"], item, where);
   } else {
     std::string cleaned = text;
     std::replace(cleaned.begin(), cleaned.end(), ',', ' ');
@@ -140,8 +143,8 @@ Plan read_plan_file(const std::filesystem::path& path, const Item& item) {
   for (int p : plan.order) {
     check_part(p, item, where);
     if (!seen.insert(p).second)
-      throw DataError(fmt::format("{}: item {}: part {} appears twice in the plan", where,
-                                  item.id(), p));
+      throw DataError(
+          fmt::format("{}: item {}: part {} appears twice in the plan", where, item.id(), p));
   }
   return plan;
 }
@@ -153,9 +156,10 @@ Plan plan_from_results(const std::filesystem::path& path, const Item& item) {
     if (raw.item != item.id()) continue;
     const Prediction p = validate_prediction(raw, item.parts_ct);
     if (p.out_of_range > 0)
-      throw DataError(fmt::format("{}: item {}: field connections: {} pairs name parts outside "
-                                  "0..{}",
-                                  path.string(), item.id(), p.out_of_range, item.parts_ct - 1));
+      throw DataError(
+          fmt::format("{}: item {}: field connections: {} pairs name parts outside "
+                      "0..{}",
+                      path.string(), item.id(), p.out_of_range, item.parts_ct - 1));
     return plan_from_connections(item, p.edges, "results:" + path.filename().string());
   }
   throw DataError(path.string() + ": no line for item " + item.id());
@@ -196,7 +200,8 @@ class StepRunner {
     bool got = world_.grasp(part);
     if (!got) {
       const Point3 now = world_.cube_position(part);
-      const double gap = std::hypot(now.x - world_.gripper_point().x, now.y - world_.gripper_point().y);
+      const double gap =
+          std::hypot(now.x - world_.gripper_point().x, now.y - world_.gripper_point().y);
       MotionResult r = control_.face({now.x, now.y});
       pick.path_length += r.path_length;
       got = world_.grasp(part);
@@ -227,7 +232,8 @@ class StepRunner {
     rec.placed_at = {at.x, at.y, at.z};
     if (!back.ok) place.reason = "reversing: " + back.reason;
     finish(place, back.ok);
-    if (frames_) frames_->on_frame(world_, fmt::format("step {}: placed part {}", step, part), true);
+    if (frames_)
+      frames_->on_frame(world_, fmt::format("step {}: placed part {}", step, part), true);
     return back.ok;
   }
 
@@ -260,7 +266,8 @@ class StepRunner {
     a.end_time = world_.time();
     a.end_pose = world_.robot_pose();
     ep_.path_length += a.path_length;
-    if (!ok) ep_.stop_reason = fmt::format("step {}: {} part {}: {}", a.step, a.kind, a.part, a.reason);
+    if (!ok)
+      ep_.stop_reason = fmt::format("step {}: {} part {}: {}", a.step, a.kind, a.part, a.reason);
     ep_.actions.push_back(a);
     if (frames_ && ok && a.kind != "place")
       frames_->on_frame(world_, fmt::format("step {}: {} part {}", a.step, a.kind, a.part),
@@ -343,10 +350,10 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
     StepRecord rec;
     rec.part = choice.part;
     rec.chooser_raw = choice.raw;
-    rec.valid = scene.placed.empty() ||
-                std::any_of(scene.placed.begin(), scene.placed.end(), [&](int q) {
-                  return std::binary_search(truth[rec.part].begin(), truth[rec.part].end(), q);
-                });
+    rec.valid =
+        scene.placed.empty() || std::any_of(scene.placed.begin(), scene.placed.end(), [&](int q) {
+          return std::binary_search(truth[rec.part].begin(), truth[rec.part].end(), q);
+        });
     std::vector<int> attach_to;
     for (int q : attach[rec.part])
       if (world.is_placed(q)) attach_to.push_back(q);
@@ -357,9 +364,10 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
     if (!rec.valid && ep.first_invalid_step < 0) {
       ep.first_invalid_step = scene.step;
       if (config.stop_at_invalid) {
-        ep.stop_reason = fmt::format("step {}: part {} has no ground-truth connection to the "
-                                     "placed parts",
-                                     scene.step, rec.part);
+        ep.stop_reason = fmt::format(
+            "step {}: part {} has no ground-truth connection to the "
+            "placed parts",
+            scene.step, rec.part);
         break;
       }
     }

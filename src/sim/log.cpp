@@ -37,13 +37,14 @@ std::string episode_log_json(const Episode& ep) {
   ordered_json steps = ordered_json::array();
   for (std::size_t i = 0; i < ep.steps.size(); ++i) {
     const StepRecord& s = ep.steps[i];
-    steps.push_back({{"step", i},
-                     {"part", s.part},
-                     {"valid", s.valid},
-                     {"executed", s.executed},
-                     {"fixed_to", s.fixed_to},
-                     {"placed_at", {round6(s.placed_at.x), round6(s.placed_at.y), round6(s.placed_at.z)}},
-                     {"chooser", s.chooser_raw}});
+    steps.push_back(
+        {{"step", i},
+         {"part", s.part},
+         {"valid", s.valid},
+         {"executed", s.executed},
+         {"fixed_to", s.fixed_to},
+         {"placed_at", {round6(s.placed_at.x), round6(s.placed_at.y), round6(s.placed_at.z)}},
+         {"chooser", s.chooser_raw}});
   }
   j["steps"] = steps;
   ordered_json errors = ordered_json::array();
@@ -52,11 +53,16 @@ std::string episode_log_json(const Episode& ep) {
   j["chooser_errors"] = errors;
   ordered_json actions = ordered_json::array();
   for (const ActionRecord& a : ep.actions) {
-    ordered_json x{{"kind", a.kind},         {"step", a.step},
-                   {"part", a.part},         {"ok", a.ok},
-                   {"start_time", round6(a.start_time)}, {"end_time", round6(a.end_time)},
-                   {"start_pose", pose_json(a.start_pose)}, {"end_pose", pose_json(a.end_pose)},
-                   {"path_length", round6(a.path_length)}, {"backoffs", a.backoffs}};
+    ordered_json x{{"kind", a.kind},
+                   {"step", a.step},
+                   {"part", a.part},
+                   {"ok", a.ok},
+                   {"start_time", round6(a.start_time)},
+                   {"end_time", round6(a.end_time)},
+                   {"start_pose", pose_json(a.start_pose)},
+                   {"end_pose", pose_json(a.end_pose)},
+                   {"path_length", round6(a.path_length)},
+                   {"backoffs", a.backoffs}};
     if (!a.reason.empty()) x["reason"] = a.reason;
     actions.push_back(x);
   }
@@ -70,8 +76,9 @@ std::string episode_table_markdown(const std::vector<Episode>& episodes) {
       "Real-time factor |\n"
       "| --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |\n";
   for (const Episode& e : episodes) {
-    const std::string success =
-        e.outcome == "success" ? "Yes" : e.outcome == "partial" ? "Partial" : "No";
+    const std::string success = e.outcome == "success"   ? "Yes"
+                                : e.outcome == "partial" ? "Partial"
+                                                         : "No";
     out += fmt::format("| {} | {} | {} | {} | {} | {:.2f} | {:.1f} | {:.2f} | {:.0f}x |\n", e.item,
                        e.parts, e.action_count(), success, e.valid_placed, e.path_length,
                        e.sim_time, e.wall_time, e.real_time_factor());

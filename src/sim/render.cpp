@@ -24,12 +24,24 @@ Rgb part_colour(int part, int parts) {
   const double p = v * (1 - s), q = v * (1 - s * f), t = v * (1 - s * (1 - f));
   double r = v, g = t, b = p;
   switch (sector) {
-    case 0: r = v, g = t, b = p; break;
-    case 1: r = q, g = v, b = p; break;
-    case 2: r = p, g = v, b = t; break;
-    case 3: r = p, g = q, b = v; break;
-    case 4: r = t, g = p, b = v; break;
-    default: r = v, g = p, b = q; break;
+    case 0:
+      r = v, g = t, b = p;
+      break;
+    case 1:
+      r = q, g = v, b = p;
+      break;
+    case 2:
+      r = p, g = v, b = t;
+      break;
+    case 3:
+      r = p, g = q, b = v;
+      break;
+    case 4:
+      r = t, g = p, b = v;
+      break;
+    default:
+      r = v, g = p, b = q;
+      break;
   }
   auto byte = [](double x) { return static_cast<unsigned char>(std::lround(x * 255)); };
   return {byte(r), byte(g), byte(b)};
@@ -61,8 +73,8 @@ Mat4 look_at(Point3 eye, Point3 at, Point3 up) {
   };
   auto dot = [](Point3 a, Point3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; };
   const Point3 f = norm(sub(at, eye)), s = norm(cross(f, up)), u = cross(s, f);
-  return {s.x, u.x, -f.x, 0, s.y, u.y, -f.y, 0, s.z, u.z, -f.z, 0,
-          -dot(s, eye), -dot(u, eye), dot(f, eye), 1};
+  return {s.x, u.x, -f.x, 0, s.y,          u.y,          -f.y,        0,
+          s.z, u.z, -f.z, 0, -dot(s, eye), -dot(u, eye), dot(f, eye), 1};
 }
 
 std::array<double, 4> mul(const Mat4& m, std::array<double, 4> v) {
@@ -287,14 +299,16 @@ FrameRecorder::~FrameRecorder() = default;
 void FrameRecorder::on_frame(const World& world, const std::string& label, bool key) {
   auto& m = *impl_;
   if (m.dir.empty() && !key) return;
-  const std::string caption = label + "   t = " + std::to_string(static_cast<int>(world.time())) + " s";
+  const std::string caption =
+      label + "   t = " + std::to_string(static_cast<int>(world.time())) + " s";
   const cv::Mat img = m.renderer.impl_->render(world, caption);
   if (!m.dir.empty()) {
     std::vector<unsigned char> bytes;
     cv::imencode(".png", img, bytes);
     char name[32];
     std::snprintf(name, sizeof name, "frame-%05d.png", m.written);
-    write_file_atomic(m.dir / name, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
+    write_file_atomic(m.dir / name,
+                      std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
     ++m.written;
   }
   if (key) {
@@ -318,11 +332,12 @@ void FrameRecorder::write_contact_sheet(const std::filesystem::path& png, int ma
   const int tw = keys[0].second.cols, th = keys[0].second.rows;
   cv::Mat sheet(rows * th, cols * tw, CV_8UC3, cv::Scalar(255, 255, 255));
   for (std::size_t i = 0; i < pick.size(); ++i)
-    keys[pick[i]].second.copyTo(sheet(cv::Rect(static_cast<int>(i % cols) * tw,
-                                               static_cast<int>(i / cols) * th, tw, th)));
+    keys[pick[i]].second.copyTo(
+        sheet(cv::Rect(static_cast<int>(i % cols) * tw, static_cast<int>(i / cols) * th, tw, th)));
   std::vector<unsigned char> bytes;
   cv::imencode(".png", sheet, bytes);
-  write_file_atomic(png, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
+  write_file_atomic(png,
+                    std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
 }
 
 }  // namespace rar::sim

@@ -173,7 +173,8 @@ struct World::Impl {
       t.setIdentity();
       t.setOrigin(btVector3(storage[i].x, storage[i].y, kCubeEdge / 2));
       t.setRotation(btQuaternion(btVector3(0, 0, 1), cube_angles[i]));
-      auto* cube = add_body(shape, kCubeMass, t, kCube, kFloor | kWall | kRobot | kCube | kHeld, 0.6);
+      auto* cube =
+          add_body(shape, kCubeMass, t, kCube, kFloor | kWall | kRobot | kCube | kHeld, 0.6);
       cube->setUserIndex(i);
       cubes.push_back(cube);
     }
@@ -184,8 +185,8 @@ struct World::Impl {
     keep(compound);
     btTransform local;
     local.setIdentity();
-    compound->addChildShape(local,
-                            keep(new btBoxShape(btVector3(kChassisHalfX, kChassisHalfY, kChassisHalfZ))));
+    compound->addChildShape(
+        local, keep(new btBoxShape(btVector3(kChassisHalfX, kChassisHalfY, kChassisHalfZ))));
     local.setOrigin(btVector3(kCasterX, 0, -kChassisHeight + kCasterRadius));
     compound->addChildShape(local, keep(new btSphereShape(kCasterRadius)));
 
@@ -198,7 +199,8 @@ struct World::Impl {
     chassis = add_body(compound, kChassisMass, pose, kRobot, kFloor | kWall | kCube | kHeld, 0.0);
     chassis->setActivationState(DISABLE_DEACTIVATION);
 
-    auto* wheel_shape = keep(new btCylinderShape(btVector3(kWheelRadius, kWheelHalfWidth, kWheelRadius)));
+    auto* wheel_shape =
+        keep(new btCylinderShape(btVector3(kWheelRadius, kWheelHalfWidth, kWheelRadius)));
     auto make_wheel = [&](double side, btHingeConstraint*& hinge) {
       const btVector3 pivot(kAxleX, side * kWheelBase / 2, kAxleZ);
       btTransform wp;

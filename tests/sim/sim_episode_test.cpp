@@ -138,7 +138,8 @@ TEST_F(RealItems, InvalidPlanIsCaughtAtTheRightStep) {
   EXPECT_NE(ep.stop_reason.find("part 5"), std::string::npos) << ep.stop_reason;
 
   // Invalid at step 1: nothing connected, so the episode failed.
-  const Episode bad = run_plan(*item, Plan{{2, 1, 0, 3, 4, 5}, item->connections, "t"}, EpisodeConfig{});
+  const Episode bad =
+      run_plan(*item, Plan{{2, 1, 0, 3, 4, 5}, item->connections, "t"}, EpisodeConfig{});
   EXPECT_EQ(bad.first_invalid_step, 1);
   EXPECT_EQ(bad.valid_placed, 1);
   EXPECT_EQ(bad.outcome, "failed");

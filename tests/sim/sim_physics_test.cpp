@@ -49,7 +49,8 @@ TEST(World, WheelsReachCommandedSpeedAndRobotMovesForward) {
   EXPECT_NEAR(rate.right, target.right, 0.05 * std::abs(target.right));
   const Pose2 end = world.robot_pose();
   // About 0.2 m/s for 1 s along the starting heading, little sideways drift.
-  const double forward = (end.x - start.x) * std::cos(start.yaw) + (end.y - start.y) * std::sin(start.yaw);
+  const double forward =
+      (end.x - start.x) * std::cos(start.yaw) + (end.y - start.y) * std::sin(start.yaw);
   EXPECT_GT(forward, 0.15);
   EXPECT_LT(forward, 0.22);
   EXPECT_NEAR(end.yaw, start.yaw, 0.02);
@@ -118,7 +119,8 @@ TEST(Controller, ReachesGoalsInAllDirections) {
     const MotionResult r = control.drive_to(goal);
     ASSERT_TRUE(r.ok) << "direction " << k << ": " << r.reason;
     const Pose2 p = world.robot_pose();
-    EXPECT_LT(std::hypot(p.x - goal.x, p.y - goal.y), cc.goal_tolerance + 0.01) << "direction " << k;
+    EXPECT_LT(std::hypot(p.x - goal.x, p.y - goal.y), cc.goal_tolerance + 0.01)
+        << "direction " << k;
     EXPECT_LT(r.duration, 20.0);
     EXPECT_GT(r.path_length, 1.1);
   }
@@ -164,8 +166,9 @@ TEST(Gripper, GraspedCubeFollowsAndReleaseLeavesItFixed) {
     const double len = std::hypot(cube.x, cube.y);
     const Vec2 ray{cube.x / len, cube.y / len};
     const double stand = World::gripper_offset() + 0.015;
-    ASSERT_TRUE(control.follow(control.plan_path({world.robot_pose().x, world.robot_pose().y},
-                                                 {cube.x - ray.x * stand, cube.y - ray.y * stand}))
+    ASSERT_TRUE(control
+                    .follow(control.plan_path({world.robot_pose().x, world.robot_pose().y},
+                                              {cube.x - ray.x * stand, cube.y - ray.y * stand}))
                     .ok);
     ASSERT_TRUE(control.face({cube.x, cube.y}).ok);
     EXPECT_FALSE(world.grasp(1 - part)) << "the other cube is far away";
@@ -177,7 +180,8 @@ TEST(Gripper, GraspedCubeFollowsAndReleaseLeavesItFixed) {
     const Pose2 p = world.robot_pose();
     // cube position in the robot frame
     const double dx = q.x - p.x, dy = q.y - p.y;
-    return Vec2{dx * std::cos(p.yaw) + dy * std::sin(p.yaw), -dx * std::sin(p.yaw) + dy * std::cos(p.yaw)};
+    return Vec2{dx * std::cos(p.yaw) + dy * std::sin(p.yaw),
+                -dx * std::sin(p.yaw) + dy * std::cos(p.yaw)};
   };
   std::vector<int> fixed;
   auto place = [&](int part, std::vector<int> attach) {
@@ -186,7 +190,8 @@ TEST(Gripper, GraspedCubeFollowsAndReleaseLeavesItFixed) {
     const Vec2 drop{slot.x + slot.x / len * World::gripper_offset(),
                     slot.y + slot.y / len * World::gripper_offset()};
     const Vec2 before = offset_to_gripper(part);
-    ASSERT_TRUE(control.follow(control.plan_path({world.robot_pose().x, world.robot_pose().y}, drop)).ok);
+    ASSERT_TRUE(
+        control.follow(control.plan_path({world.robot_pose().x, world.robot_pose().y}, drop)).ok);
     ASSERT_TRUE(control.face(slot).ok);
     const Vec2 after = offset_to_gripper(part);
     // Carried metres without moving in the gripper by more than a few millimetres.

@@ -13,9 +13,9 @@ namespace rar::sim {
 namespace {
 
 cv::Mat decode(const std::string& png) {
-  return cv::imdecode(cv::Mat(1, static_cast<int>(png.size()), CV_8UC1,
-                              const_cast<char*>(png.data())),
-                      cv::IMREAD_COLOR);
+  return cv::imdecode(
+      cv::Mat(1, static_cast<int>(png.size()), CV_8UC1, const_cast<char*>(png.data())),
+      cv::IMREAD_COLOR);
 }
 
 int pixels_near(const cv::Mat& bgr, Rgb c, int tol = 6) {
@@ -23,7 +23,8 @@ int pixels_near(const cv::Mat& bgr, Rgb c, int tol = 6) {
   for (int y = 0; y < bgr.rows; ++y)
     for (int x = 0; x < bgr.cols; ++x) {
       const auto p = bgr.at<cv::Vec3b>(y, x);
-      if (std::abs(p[2] - c.r) <= tol && std::abs(p[1] - c.g) <= tol && std::abs(p[0] - c.b) <= tol) ++n;
+      if (std::abs(p[2] - c.r) <= tol && std::abs(p[1] - c.g) <= tol && std::abs(p[0] - c.b) <= tol)
+        ++n;
     }
   return n;
 }
