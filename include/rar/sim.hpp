@@ -22,6 +22,10 @@
 
 #include "rar/dataset.hpp"
 
+namespace rar {
+class VlmClient;  // rar/vlm.hpp
+}
+
 namespace rar::sim {
 
 struct Vec2 {
@@ -350,6 +354,43 @@ class FrameRecorder : public FrameSink {
   int frames_written() const;
   // A grid of at most max_tiles key frames, evenly chosen, first and last always kept.
   void write_contact_sheet(const std::filesystem::path& png, int max_tiles = 12) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// ---- closed loop (the paper's Reason-Act loop through rar::VlmClient) -----------------
+
+// Reads a model reply: {"next_part": K} (K an integer, "K" or "part_K") or {"done": true},
+// alone or inside surrounding text / a code fence. A reply that cannot be read comes back
+// with `error` set, never as an exception.
+Choice parse_next_part(const std::string& text);
+
+struct ClosedLoopMaterial {
+  std::filesystem::path prompt_file;                // prompts/sim_next_part.txt
+  std::vector<std::filesystem::path> manual_pages;  // the retrieved manual, in page order
+  std::filesystem::path parts_overview;             // the labelled overview image
+  std::filesystem::path screenshot_dir;             // screenshot-NNN.png, one per request
+};
+
+// Before each step renders a screenshot, sends the prompt (prompts/sim_next_part.txt with
+// {{category}}, {{name}}, {{parts_ct}}, {{last_part}}, {{manual_pages}}, {{placed}},
+// {{remaining}}, {{step}}), the manual pages, the overview and the screenshot, in that
+// order, and reads the reply with parse_next_part. A failed request is a chooser error.
+class VlmChooser : public PartChooser {
+ public:
+  VlmChooser(VlmClient& client, const Item& item, ClosedLoopMaterial material, int width = 1024,
+             int height = 1024);
+  ~VlmChooser() override;
+  Choice next(const SceneState& scene) override;
+
+  struct Stats {
+    int requests = 0, failed = 0;
+    long prompt_tokens = 0, completion_tokens = 0;
+    double cost_usd = 0;
+  };
+  const Stats& stats() const;
 
  private:
   struct Impl;

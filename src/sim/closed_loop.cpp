@@ -1,0 +1,166 @@
+// The paper's Reason-Act loop: before each step a screenshot, the retrieved manual and the
+// parts overview go to the VLM, which names the next part.
+#include <fmt/format.h>
+
+#include <nlohmann/json.hpp>
+#include <map>
+#include <optional>
+#include <stdexcept>
+
+#include "rar/sim.hpp"
+#include "rar/util.hpp"
+#include "rar/vlm.hpp"
+
+namespace rar::sim {
+
+namespace {
+
+// Fills {{name}} placeholders; a placeholder without a value is an error naming it.
+std::string fill_template(const std::string& text, const std::string& source,
+                          const std::map<std::string, std::string>& values) {
+  std::string out;
+  std::size_t pos = 0;
+  while (true) {
+    const std::size_t open = text.find("{{", pos);
+    if (open == std::string::npos) break;
+    const std::size_t close = text.find("}}", open + 2);
+    if (close == std::string::npos) break;
+    const std::string key = text.substr(open + 2, close - open - 2);
+    const auto it = values.find(key);
+    if (it == values.end())
+      throw std::invalid_argument(source + ": placeholder {{" + key + "}} has no value");
+    out += text.substr(pos, open - pos) + it->second;
+    pos = close + 2;
+  }
+  return out + text.substr(pos);
+}
+
+std::string id_list(const std::vector<int>& ids) {
+  if (ids.empty()) return "none";
+  std::string s;
+  for (int i : ids) s += (s.empty() ? "" : ", ") + std::to_string(i);
+  return s;
+}
+
+// The first balanced {...} in the text that parses as a JSON object.
+std::optional<nlohmann::json> first_json_object(const std::string& text) {
+  for (std::size_t start = text.find('{'); start != std::string::npos;
+       start = text.find('{', start + 1)) {
+    int depth = 0;
+    for (std::size_t i = start; i < text.size(); ++i) {
+      if (text[i] == '{') ++depth;
+      if (text[i] == '}' && --depth == 0) {
+        auto j = nlohmann::json::parse(text.substr(start, i - start + 1), nullptr, false);
+        if (!j.is_discarded() && j.is_object()) return j;
+        break;
+      }
+    }
+  }
+  return std::nullopt;
+}
+
+}  // namespace
+
+Choice parse_next_part(const std::string& text) {
+  Choice c;
+  c.raw = text;
+  const auto j = first_json_object(text);
+  if (!j) {
+    c.error = "reply holds no JSON object";
+    return c;
+  }
+  if (j->contains("done") && (*j)["done"] == true) {
+    c.done = true;
+    return c;
+  }
+  if (!j->contains("next_part")) {
+    c.error = "reply has no \"next_part\"";
+    return c;
+  }
+  const auto& v = (*j)["next_part"];
+  if (v.is_number_integer()) {
+    c.part = v.get<int>();
+  } else if (v.is_string()) {
+    // "3" or "part_3"
+    std::string s = v.get<std::string>();
+    if (s.rfind("part_", 0) == 0) s = s.substr(5);
+    std::size_t used = 0;
+    try {
+      c.part = std::stoi(s, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != s.size()) c.error = "\"next_part\" is not a part number: " + v.dump();
+  } else {
+    c.error = "\"next_part\" is not a part number: " + v.dump();
+  }
+  return c;
+}
+
+struct VlmChooser::Impl {
+  VlmClient& client;
+  const Item& item;
+  ClosedLoopMaterial material;
+  std::string prompt_template;
+  SceneRenderer renderer;
+  Stats stats;
+
+  Impl(VlmClient& c, const Item& i, ClosedLoopMaterial m, int w, int h)
+      : client(c), item(i), material(std::move(m)), renderer(w, h) {
+    prompt_template = read_file(material.prompt_file);
+  }
+};
+
+VlmChooser::VlmChooser(VlmClient& client, const Item& item, ClosedLoopMaterial material,
+                       int width, int height)
+    : impl_(std::make_unique<Impl>(client, item, std::move(material), width, height)) {}
+VlmChooser::~VlmChooser() = default;
+
+const VlmChooser::Stats& VlmChooser::stats() const { return impl_->stats; }
+
+Choice VlmChooser::next(const SceneState& scene) {
+  auto& m = *impl_;
+  std::vector<int> remaining;
+  for (int i = 0; i < m.item.parts_ct; ++i)
+    if (!scene.world->is_placed(i)) remaining.push_back(i);
+  const std::string prompt =
+      fill_template(m.prompt_template, m.material.prompt_file.string(),
+                    {{"category", m.item.category},
+                     {"name", m.item.name},
+                     {"parts_ct", std::to_string(m.item.parts_ct)},
+                     {"last_part", std::to_string(m.item.parts_ct - 1)},
+                     {"manual_pages", std::to_string(m.material.manual_pages.size())},
+                     {"placed", id_list(scene.placed)},
+                     {"remaining", id_list(remaining)},
+                     {"step", std::to_string(scene.step + 1)}});
+  // A fresh screenshot per question; named by request number so retries never collide.
+  const auto shot =
+      m.material.screenshot_dir / fmt::format("screenshot-{:03d}.png", m.stats.requests);
+  write_file_atomic(shot, m.renderer.render_png(*scene.world,
+                                                fmt::format("{} step {}", m.item.id(), scene.step + 1)));
+
+  ChatRequest req;
+  Message user;
+  user.role = "user";
+  user.content.push_back({prompt, {}});
+  for (const auto& page : m.material.manual_pages) user.content.push_back({"", page});
+  if (!m.material.parts_overview.empty()) user.content.push_back({"", m.material.parts_overview});
+  user.content.push_back({"", shot});
+  req.messages.push_back(std::move(user));
+
+  ++m.stats.requests;
+  const ChatResult r = m.client.complete(req);
+  m.stats.prompt_tokens += r.usage.prompt_tokens;
+  m.stats.completion_tokens += r.usage.completion_tokens;
+  m.stats.cost_usd += r.cost_usd;
+  if (!r.ok) {
+    ++m.stats.failed;
+    Choice c;
+    c.raw = r.text;
+    c.error = "vlm request failed: " + r.error;
+    return c;
+  }
+  return parse_next_part(r.text);
+}
+
+}  // namespace rar::sim
