@@ -139,8 +139,8 @@ void run_contacts(const GlobalOptions& g, const PredictorsOptions& o) {
       const bool missing =
           std::count(d.missing_parts.begin(), d.missing_parts.end(), c.pair.first) ||
           std::count(d.missing_parts.begin(), d.missing_parts.end(), c.pair.second);
-      const std::string kind = c.in_truth ? (missing ? "truth, part has no mesh" : "truth, far")
-                                          : "close, not truth";
+      const std::string kind =
+          c.in_truth ? (missing ? "truth, part has no mesh" : "truth, far") : "close, not truth";
       const bool far = !std::isfinite(c.fraction);
       t.rows.push_back({item.id(), fmt3(scores[k].f1),
                         fmt::format("{}-{}", c.pair.first, c.pair.second), kind,
@@ -150,9 +150,10 @@ void run_contacts(const GlobalOptions& g, const PredictorsOptions& o) {
                             : fmt::format("{:.4f}", c.fraction)});
     }
   }
-  t.note = "truth, far: an annotated connection whose parts do not come within the threshold "
-           "(hidden fastener, annotation error or missing mesh). close, not truth: parts that "
-           "touch but are not annotated as connected.";
+  t.note =
+      "truth, far: an annotated connection whose parts do not come within the threshold "
+      "(hidden fastener, annotation error or missing mesh). close, not truth: parts that "
+      "touch but are not annotated as connected.";
   print({t}, o.format);
 }
 

@@ -4,6 +4,8 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <map>
 #include <mutex>
@@ -23,8 +25,7 @@ constexpr const char* kContactsFormat = "rar-contacts";
 constexpr int kContactsVersion = 1;
 
 bool is_missing(const Item& item, int part) {
-  return part >= static_cast<int>(item.assets.meshes.size()) ||
-         item.assets.meshes[part].empty() ||
+  return part >= static_cast<int>(item.assets.meshes.size()) || item.assets.meshes[part].empty() ||
          std::find(item.assets.missing_parts.begin(), item.assets.missing_parts.end(), part) !=
              item.assets.missing_parts.end();
 }
@@ -34,8 +35,8 @@ std::string cache_key(const Item& item, double cap_fraction) {
   std::string text = std::string(kContactsFormat) + " v" + std::to_string(kContactsVersion) +
                      "\ncap_fraction " + nlohmann::json(cap_fraction).dump() + "\n";
   for (int p = 0; p < item.parts_ct; ++p)
-    text += is_missing(item, p) ? std::string("missing\n")
-                                : sha256_file(item.assets.meshes[p]) + "\n";
+    text +=
+        is_missing(item, p) ? std::string("missing\n") : sha256_file(item.assets.meshes[p]) + "\n";
   return sha256_hex(text);
 }
 
@@ -44,10 +45,14 @@ nlohmann::json to_json(const PairDistances& d) {
   for (int i = 0; i < d.parts_ct; ++i)
     for (int j = i + 1; j < d.parts_ct; ++j)
       if (std::isfinite(d.at(i, j))) pairs.push_back({i, j, d.at(i, j)});
-  return {{"format", kContactsFormat}, {"version", kContactsVersion},
-          {"item", d.item},            {"parts_ct", d.parts_ct},
-          {"diagonal", d.diagonal},    {"cap", d.cap},
-          {"missing_parts", d.missing_parts}, {"pairs", pairs}};
+  return {{"format", kContactsFormat},
+          {"version", kContactsVersion},
+          {"item", d.item},
+          {"parts_ct", d.parts_ct},
+          {"diagonal", d.diagonal},
+          {"cap", d.cap},
+          {"missing_parts", d.missing_parts},
+          {"pairs", pairs}};
 }
 
 PairDistances from_json(const nlohmann::json& j) {
@@ -76,6 +81,8 @@ PairDistances measure(const Item& item, const ContactOptions& options) {
   d.parts_ct = n;
   d.distance.assign(static_cast<std::size_t>(n) * n, PairDistances::kFar);
 
+  using Clock = std::chrono::steady_clock;
+  const auto t0 = Clock::now();
   std::vector<TriangleMesh> meshes(n);
   for (int p = 0; p < n; ++p)
     if (is_missing(item, p)) d.missing_parts.push_back(p);
@@ -103,6 +110,7 @@ PairDistances measure(const Item& item, const ContactOptions& options) {
   d.cap = options.cap_fraction * d.diagonal;
   if (!any) return d;
 
+  const auto t1 = Clock::now();
   const Vec3 origin = all.center();
   std::vector<std::unique_ptr<geometry::SurfaceTree>> trees(n);
   parallel_for(n, options.workers, [&](std::size_t p) {
@@ -111,15 +119,29 @@ PairDistances measure(const Item& item, const ContactOptions& options) {
     meshes[p] = TriangleMesh{};  // the tree holds its own copy; free memory early
   });
 
+  const auto t2 = Clock::now();
   std::vector<Edge> pairs;
   for (int i = 0; i < n; ++i)
     for (int j = i + 1; j < n; ++j)
       if (trees[i] && trees[j]) pairs.emplace_back(i, j);
+  std::atomic<long> triangle_pairs{0}, gjk_failures{0};
   parallel_for(pairs.size(), options.workers, [&](std::size_t k) {
     const auto [i, j] = pairs[k];
+    geometry::DistanceStats& stats = geometry::thread_distance_stats();
+    const geometry::DistanceStats before = stats;
     const double dist = geometry::surface_distance(*trees[i], *trees[j], d.cap);
     d.distance[i * n + j] = d.distance[j * n + i] = dist;
+    triangle_pairs += stats.triangle_pairs - before.triangle_pairs;
+    gjk_failures += stats.gjk_failures - before.gjk_failures;
   });
+  const auto ms = [](auto a, auto b) {
+    return std::chrono::duration<double, std::milli>(b - a).count();
+  };
+  spdlog::debug(
+      "{}: {} part pairs, {} triangle pairs measured, {} GJK non-convergences; load {:.0f} ms, "
+      "trees {:.0f} ms, distances {:.0f} ms",
+      item.id(), pairs.size(), triangle_pairs.load(), gjk_failures.load(), ms(t0, t1), ms(t1, t2),
+      ms(t2, Clock::now()));
   return d;
 }
 
@@ -157,7 +179,7 @@ EdgeSet contacts_within(const PairDistances& d, double fraction) {
 }
 
 const std::vector<double>& geometric_sweep_fractions() {
-  static const std::vector<double> fractions{0,     0.00025, 0.0005, 0.00075, 0.001,
+  static const std::vector<double> fractions{0,      0.00025, 0.0005, 0.00075, 0.001,
                                              0.0015, 0.002,   0.003,  0.005,   0.0075,
                                              0.01,   0.015,   0.02,   0.03,    0.05};
   return fractions;
@@ -182,8 +204,7 @@ std::vector<SweepPoint> sweep_thresholds(const std::vector<const Item*>& items,
   return curve;
 }
 
-std::vector<ContactDisagreement> contact_disagreements(const Item& item,
-                                                       const PairDistances& d,
+std::vector<ContactDisagreement> contact_disagreements(const Item& item, const PairDistances& d,
                                                        double fraction) {
   std::vector<ContactDisagreement> far_truth, close_other;
   const EdgeSet predicted = contacts_within(d, fraction);
@@ -237,9 +258,9 @@ class GeometricPredictor : public Predictor {
 std::unique_ptr<Predictor> make_geometric_predictor(double fraction,
                                                     const ContactOptions& options) {
   if (!(fraction >= 0) || fraction > options.cap_fraction)
-    throw std::invalid_argument("geometric threshold " + std::to_string(fraction) +
-                                " must lie in [0, cap_fraction = " +
-                                std::to_string(options.cap_fraction) + "]");
+    throw std::invalid_argument(
+        "geometric threshold " + std::to_string(fraction) +
+        " must lie in [0, cap_fraction = " + std::to_string(options.cap_fraction) + "]");
   return std::make_unique<GeometricPredictor>(fraction, options);
 }
 

@@ -19,7 +19,9 @@
 namespace rar::shape_prior {
 namespace {
 
-double sigmoid(double z) { return z >= 0 ? 1 / (1 + std::exp(-z)) : std::exp(z) / (1 + std::exp(z)); }
+double sigmoid(double z) {
+  return z >= 0 ? 1 / (1 + std::exp(-z)) : std::exp(z) / (1 + std::exp(z));
+}
 
 // Solves H s = g for symmetric positive definite H (Cholesky, in place).
 std::vector<double> solve_spd(std::vector<std::vector<double>> h, std::vector<double> g) {
@@ -167,10 +169,9 @@ std::vector<PartShape> cached_shapes(const Item& item, const ShapePriorOptions& 
   if (options.cache_dir.empty()) return describe_item(item, options.workers);
   std::string key_text = std::string(kShapesFormat) + " v" + std::to_string(kShapesVersion) + "\n";
   for (int p = 0; p < item.parts_ct; ++p) {
-    const bool present = p < static_cast<int>(item.assets.meshes.size()) &&
-                         !item.assets.meshes[p].empty() &&
-                         std::count(item.assets.missing_parts.begin(),
-                                    item.assets.missing_parts.end(), p) == 0;
+    const bool present =
+        p < static_cast<int>(item.assets.meshes.size()) && !item.assets.meshes[p].empty() &&
+        std::count(item.assets.missing_parts.begin(), item.assets.missing_parts.end(), p) == 0;
     key_text += present ? sha256_file(item.assets.meshes[p]) + "\n" : "missing\n";
   }
   const auto file = options.cache_dir / "shapes" / (sha256_hex(key_text) + ".json");
@@ -199,8 +200,8 @@ std::vector<PartShape> cached_shapes(const Item& item, const ShapePriorOptions& 
   std::vector<PartShape> parts = describe_item(item, options.workers);
   nlohmann::json arr = nlohmann::json::array();
   for (const auto& s : parts)
-    arr.push_back({{"present", s.present}, {"extents", s.extents}, {"area", s.area},
-                   {"volume", s.volume}});
+    arr.push_back(
+        {{"present", s.present}, {"extents", s.extents}, {"area", s.area}, {"volume", s.volume}});
   write_file_atomic(file, nlohmann::json{{"format", kShapesFormat},
                                          {"version", kShapesVersion},
                                          {"item", item.id()},

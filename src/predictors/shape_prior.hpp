@@ -15,10 +15,10 @@
 namespace rar::shape_prior {
 
 struct PartShape {
-  bool present = false;            // false: the part has no mesh
+  bool present = false;             // false: the part has no mesh
   std::array<double, 3> extents{};  // principal-axis box, longest first, metres
-  double area = 0;                 // surface area, m^2
-  double volume = 0;               // enclosed volume, m^3 (approximate for open meshes)
+  double area = 0;                  // surface area, m^2
+  double volume = 0;                // enclosed volume, m^3 (approximate for open meshes)
 };
 
 // Position- and orientation-free description of one mesh.

@@ -58,7 +58,8 @@ Vec3 min_area_direction(const std::vector<Vec3>& points, const Vec3& u, const Ve
   q.erase(std::unique(q.begin(), q.end()), q.end());
   if (q.size() < 3) return u;
   auto turn = [](const P& o, const P& a, const P& b) {
-    return (a.first - o.first) * (b.second - o.second) - (a.second - o.second) * (b.first - o.first);
+    return (a.first - o.first) * (b.second - o.second) -
+           (a.second - o.second) * (b.first - o.first);
   };
   std::vector<P> hull(2 * q.size());  // Andrew's monotone chain
   std::size_t k = 0;
@@ -81,7 +82,8 @@ Vec3 min_area_direction(const std::vector<Vec3>& points, const Vec3& u, const Ve
     double lo0 = INFINITY, hi0 = -INFINITY, lo1 = INFINITY, hi1 = -INFINITY;
     for (const P& h : hull) {
       const double x = c * h.first + s * h.second, y = -s * h.first + c * h.second;
-      lo0 = std::min(lo0, x), hi0 = std::max(hi0, x), lo1 = std::min(lo1, y), hi1 = std::max(hi1, y);
+      lo0 = std::min(lo0, x), hi0 = std::max(hi0, x), lo1 = std::min(lo1, y),
+      hi1 = std::max(hi1, y);
     }
     const double area = (hi0 - lo0) * (hi1 - lo1);
     if (area < best_area) best_area = area, best_c = c, best_s = s;
@@ -171,10 +173,9 @@ PartShape describe_part(const TriangleMesh& mesh) {
 std::vector<PartShape> describe_item(const Item& item, unsigned workers) {
   std::vector<PartShape> parts(item.parts_ct);
   parallel_for(parts.size(), workers, [&](std::size_t p) {
-    const bool missing =
-        p >= item.assets.meshes.size() || item.assets.meshes[p].empty() ||
-        std::count(item.assets.missing_parts.begin(), item.assets.missing_parts.end(),
-                   static_cast<int>(p)) > 0;
+    const bool missing = p >= item.assets.meshes.size() || item.assets.meshes[p].empty() ||
+                         std::count(item.assets.missing_parts.begin(),
+                                    item.assets.missing_parts.end(), static_cast<int>(p)) > 0;
     if (missing) return;
     try {
       parts[p] = describe_part(load_mesh(item.assets.meshes[p]));
@@ -223,16 +224,16 @@ std::vector<double> pair_features(const std::vector<PartShape>& parts, int a, in
                  t = std::max(s.extents[2], kMinLength);
     int copies = 0;
     for (const auto& other : parts) copies += same_shape(s, other) ? 1 : 0;
-    return std::array<double, 9>{std::log(l / longest),
-                                 std::log(w / longest),
-                                 std::log(t / longest),
-                                 std::log(l),
-                                 w / l,
-                                 t / l,
-                                 std::clamp(s.volume / (l * w * t), 0.0, 1.5),
-                                 std::log(std::max(s.area, kMinLength * kMinLength) /
-                                          (longest * longest)),
-                                 std::log(static_cast<double>(std::max(copies, 1)))};
+    return std::array<double, 9>{
+        std::log(l / longest),
+        std::log(w / longest),
+        std::log(t / longest),
+        std::log(l),
+        w / l,
+        t / l,
+        std::clamp(s.volume / (l * w * t), 0.0, 1.5),
+        std::log(std::max(s.area, kMinLength * kMinLength) / (longest * longest)),
+        std::log(static_cast<double>(std::max(copies, 1)))};
   };
   const auto fa = part_features(a), fb = part_features(b);
   std::vector<double> x;

@@ -21,6 +21,12 @@ namespace {
 // 10 um, well below any threshold the sweep uses.
 constexpr double kUnitsPerMetre = 1000.0;
 
+// btDbvt::optimizeTopDown splits top-down and finishes groups smaller than this bottom up,
+// which costs O(k^3) per group of k: with Bullet's default of 128, building the trees took
+// 3.5x longer on the real data (47 s against 13 s summed over items, on a loaded machine)
+// while the queries measured as many triangle pairs either way (docs/PERFORMANCE.md).
+constexpr int kBottomUpBelow = 4;
+
 void* leaf_data(int triangle) {
   return reinterpret_cast<void*>(static_cast<std::intptr_t>(triangle));
 }
@@ -94,7 +100,7 @@ SurfaceTree::SurfaceTree(const TriangleMesh& mesh, const Vec3& origin)
   }
   // Inserting leaves one by one gives a tree shaped by input order; a top-down rebuild
   // gives the balanced, tight boxes the branch-and-bound walk depends on.
-  im.tree.optimizeTopDown();
+  im.tree.optimizeTopDown(kBottomUpBelow);
 }
 
 SurfaceTree::~SurfaceTree() = default;
@@ -121,8 +127,8 @@ double surface_distance(const SurfaceTree& ta, const SurfaceTree& tb, double cap
     btScalar bound;
   };
   std::vector<Task> stack;
-  stack.push_back({a.tree.m_root, b.tree.m_root, box_distance(a.tree.m_root->volume,
-                                                               b.tree.m_root->volume)});
+  stack.push_back(
+      {a.tree.m_root, b.tree.m_root, box_distance(a.tree.m_root->volume, b.tree.m_root->volume)});
   while (!stack.empty()) {
     const Task task = stack.back();
     stack.pop_back();

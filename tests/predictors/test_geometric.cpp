@@ -5,10 +5,10 @@
 #include <cmath>
 
 #include "mesh_fixture.hpp"
-#include "support.hpp"
 #include "predictors/surface_distance.hpp"
 #include "rar/mesh.hpp"
 #include "rar/predictors.hpp"
+#include "support.hpp"
 
 namespace rar {
 namespace {
@@ -26,12 +26,9 @@ using test::Point;
 test::FixtureItem six_parts() {
   test::FixtureItem it;
   it.name = "boxes";
-  it.parts = {{box_obj({0, 0, 0}, {.1, .1, .1})},
-              {box_obj({.1, 0, 0}, {.2, .1, .1})},
-              {box_obj({.3, 0, 0}, {.4, .1, .1})},
-              {box_obj({.3, .105, 0}, {.4, .2, .1})},
-              {box_obj({.04, .04, -.05}, {.06, .06, .15})},
-              {box_obj({.41, .21, 0}, {.5, .3, .1})}};
+  it.parts = {{box_obj({0, 0, 0}, {.1, .1, .1})},           {box_obj({.1, 0, 0}, {.2, .1, .1})},
+              {box_obj({.3, 0, 0}, {.4, .1, .1})},          {box_obj({.3, .105, 0}, {.4, .2, .1})},
+              {box_obj({.04, .04, -.05}, {.06, .06, .15})}, {box_obj({.41, .21, 0}, {.5, .3, .1})}};
   it.connections = {{0, 1}, {0, 4}, {2, 3}, {1, 2}};
   return it;
 }

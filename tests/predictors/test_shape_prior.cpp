@@ -5,10 +5,10 @@
 #include <cmath>
 
 #include "mesh_fixture.hpp"
-#include "support.hpp"
 #include "predictors/shape_prior.hpp"
 #include "rar/mesh.hpp"
 #include "rar/predictors.hpp"
+#include "support.hpp"
 
 namespace rar {
 namespace {
@@ -24,8 +24,8 @@ TriangleMesh load_obj_text(const test::TempDir& dir, const std::string& name,
 
 TEST(ShapeFeatures, ExtentsFollowThePartNotItsPose) {
   test::TempDir dir;
-  const auto plain = shape_prior::describe_part(
-      load_obj_text(dir, "a.obj", box_obj({0, 0, 0}, {.1, .3, .2})));
+  const auto plain =
+      shape_prior::describe_part(load_obj_text(dir, "a.obj", box_obj({0, 0, 0}, {.1, .3, .2})));
   const auto turned = shape_prior::describe_part(
       load_obj_text(dir, "b.obj", box_obj({0, 0, 0}, {.1, .3, .2}, 0.7, {4, -2, 1})));
   for (const auto& s : {plain, turned}) {
@@ -36,8 +36,8 @@ TEST(ShapeFeatures, ExtentsFollowThePartNotItsPose) {
     EXPECT_NEAR(s.volume, .006, 1e-6);
   }
   EXPECT_TRUE(shape_prior::same_shape(plain, turned));
-  const auto other = shape_prior::describe_part(
-      load_obj_text(dir, "c.obj", box_obj({0, 0, 0}, {.1, .3, .25})));
+  const auto other =
+      shape_prior::describe_part(load_obj_text(dir, "c.obj", box_obj({0, 0, 0}, {.1, .3, .25})));
   EXPECT_FALSE(shape_prior::same_shape(plain, other));
 }
 
@@ -46,9 +46,10 @@ TEST(ShapeFeatures, PairFeaturesAreSymmetricAndIgnorePlacement) {
   auto part = [&](const std::string& name, const std::string& obj) {
     return shape_prior::describe_part(load_obj_text(dir, name, obj));
   };
-  const std::vector<shape_prior::PartShape> here{part("0.obj", box_obj({0, 0, 0}, {.8, .5, .02})),
-                                                 part("1.obj", box_obj({0, 0, 0}, {.04, .04, .4})),
-                                                 part("2.obj", box_obj({1, 0, 0}, {1.04, .04, .4}))};
+  const std::vector<shape_prior::PartShape> here{
+      part("0.obj", box_obj({0, 0, 0}, {.8, .5, .02})),
+      part("1.obj", box_obj({0, 0, 0}, {.04, .04, .4})),
+      part("2.obj", box_obj({1, 0, 0}, {1.04, .04, .4}))};
   // The same parts elsewhere and turned: the legs swapped places, the top rotated.
   const std::vector<shape_prior::PartShape> there{
       part("3.obj", box_obj({0, 0, 0}, {.8, .5, .02}, 1.1, {3, 3, 3})),
@@ -98,8 +99,7 @@ TEST(LogisticRegression, SolvesItsOwnOptimalityConditions) {
   // A heavier penalty shrinks the weights.
   EXPECT_LT(std::abs(shape_prior::fit_logistic(x, y, 100.0).weights[0]), std::abs(m.weights[0]));
   EXPECT_THROW(shape_prior::fit_logistic({}, {}, 1.0), std::invalid_argument);
-  EXPECT_THROW(shape_prior::fit_logistic({{1.0}, {1.0, 2.0}}, {0, 1}, 1.0),
-               std::invalid_argument);
+  EXPECT_THROW(shape_prior::fit_logistic({{1.0}, {1.0, 2.0}}, {0, 1}, 1.0), std::invalid_argument);
 }
 
 // Tables: a top, `legs` legs and a brace, spread apart (placement must not matter). `truth`
@@ -111,8 +111,8 @@ test::FixtureItem table(const std::string& name, int legs, double scale, Teach t
   it.name = name;
   it.parts.push_back({box_obj({0, 0, 0}, {.8 * scale, .5 * scale, .02 * scale})});
   for (int l = 0; l < legs; ++l)
-    it.parts.push_back({box_obj({l * 1.0, 2, 0}, {l * 1.0 + .04 * scale, 2 + .04 * scale,
-                                                  .4 * scale})});
+    it.parts.push_back(
+        {box_obj({l * 1.0, 2, 0}, {l * 1.0 + .04 * scale, 2 + .04 * scale, .4 * scale})});
   it.parts.push_back({box_obj({0, -3, 0}, {.6 * scale, -3 + .05 * scale, .03 * scale})});
   const int brace = legs + 1;
   for (int l = 1; l <= legs; ++l)
@@ -121,8 +121,8 @@ test::FixtureItem table(const std::string& name, int legs, double scale, Teach t
 }
 
 std::vector<test::FixtureItem> tables(Teach teach) {
-  return {table("t3", 3, 1.0, teach),  table("t4", 4, 1.2, teach),  table("t5", 5, 0.8, teach),
-          table("t4b", 4, 0.9, teach), table("t6", 6, 1.1, teach),  table("t3b", 3, 1.3, teach),
+  return {table("t3", 3, 1.0, teach),     table("t4", 4, 1.2, teach), table("t5", 5, 0.8, teach),
+          table("t4b", 4, 0.9, teach),    table("t6", 6, 1.1, teach), table("t3b", 3, 1.3, teach),
           table("target", 4, 1.05, teach)};
 }
 
@@ -174,7 +174,8 @@ TEST(ShapePrior, NeverSeesTheTargetsTruth) {
     train_honest.push_back({&honest.items()[k], &pairs[k]});
     train_flipped.push_back({&flipped.items()[k], &pairs[n + k]});
   }
-  const auto m1 = shape_prior::train(train_honest, 1.0), m2 = shape_prior::train(train_flipped, 1.0);
+  const auto m1 = shape_prior::train(train_honest, 1.0),
+             m2 = shape_prior::train(train_flipped, 1.0);
   double moved = 0;
   for (std::size_t k = 0; k < m1.model.weights.size(); ++k)
     moved += std::abs(m1.model.weights[k] - m2.model.weights[k]);
