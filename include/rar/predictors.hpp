@@ -112,6 +112,17 @@ std::vector<ContactDisagreement> contact_disagreements(const Item& item,
                                                        const PairDistances& distances,
                                                        double fraction);
 
+// Swaps of two part ids in the annotation that raise the item's geometric F1 at `fraction`,
+// found greedily (best swap first, at most `max_swaps`, each gaining >= min_gain): when a few
+// swaps turn far ground-truth pairs into touching ones, part labels (or mesh files) are
+// likely swapped. Parts without a mesh are never swapped.
+struct LabelSwap {
+  int a = -1, b = -1;
+  double f1_before = 0, f1_after = 0;
+};
+std::vector<LabelSwap> label_swaps(const Item& item, const PairDistances& distances,
+                                   double fraction, int max_swaps = 3, double min_gain = 0.05);
+
 std::unique_ptr<Predictor> make_geometric_predictor(double fraction = kGeometricThreshold,
                                                     const ContactOptions& options = {});
 

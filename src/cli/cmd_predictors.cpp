@@ -25,6 +25,7 @@ struct PredictorsOptions {
   // contacts
   double threshold = kGeometricThreshold;
   int worst = 0;
+  bool skip_missing = false;
   // score
   std::string methods = "geometric,shape-prior,complete,chain,star";
 };
@@ -117,6 +118,8 @@ void run_sweep(const GlobalOptions& g, const PredictorsOptions& o) {
 void run_contacts(const GlobalOptions& g, const PredictorsOptions& o) {
   const Dataset ds = Dataset::load(data_dir(g));
   auto items = ds.select(o.items);
+  if (o.skip_missing)
+    std::erase_if(items, [](const Item* item) { return !item->assets.missing_parts.empty(); });
   const auto distances = all_distances(items, contact_options(g, o));
   std::vector<std::size_t> order(items.size());
   for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
@@ -154,7 +157,18 @@ void run_contacts(const GlobalOptions& g, const PredictorsOptions& o) {
       "truth, far: an annotated connection whose parts do not come within the threshold "
       "(hidden fastener, annotation error or missing mesh). close, not truth: parts that "
       "touch but are not annotated as connected.";
-  print({t}, o.format);
+  Table swaps;
+  swaps.id = "label_swaps";
+  swaps.title = "Part-id swaps in the annotation that reconcile it with the geometry";
+  swaps.columns = {"Item", "Swap", "F1 before", "F1 after"};
+  for (std::size_t k : order)
+    for (const auto& s : label_swaps(*items[k], distances[k], o.threshold))
+      swaps.rows.push_back({items[k]->id(), fmt::format("{} <-> {}", s.a, s.b), fmt3(s.f1_before),
+                            fmt3(s.f1_after)});
+  swaps.note =
+      "Greedy: the best single swap first, at most 3, each raising the item's geometric F1 by "
+      ">= 0.05. Evidence that two part labels (or mesh files) are swapped.";
+  print({t, swaps}, o.format);
 }
 
 void run_score(const GlobalOptions& g, const PredictorsOptions& o) {
@@ -226,6 +240,8 @@ void add_predictors_command(CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   contacts->add_option("--worst", o->worst, "Only the N items with the lowest geometric F1")
       ->check(CLI::NonNegativeNumber);
+  contacts->add_flag("--skip-missing", o->skip_missing,
+                     "Leave out the items with a missing mesh (their far pairs are no finding)");
   contacts->callback([&g, o] { run_contacts(g, *o); });
 
   auto* score = cmd->add_subcommand("score", "Score offline predictors (paper-style tables)");

@@ -224,6 +224,51 @@ std::vector<ContactDisagreement> contact_disagreements(const Item& item, const P
 
 namespace {
 
+double f1_of(const EdgeSet& predicted, const EdgeSet& truth) {
+  std::size_t tp = 0;
+  for (const Edge& e : predicted) tp += std::binary_search(truth.begin(), truth.end(), e);
+  if (tp == 0) return 0;
+  const double p = double(tp) / predicted.size(), r = double(tp) / truth.size();
+  return 2 * p * r / (p + r);
+}
+
+EdgeSet swap_labels(const EdgeSet& edges, int a, int b) {
+  auto relabel = [&](int p) { return p == a ? b : p == b ? a : p; };
+  EdgeSet out;
+  for (const Edge& e : edges) out.push_back(make_edge(relabel(e.first), relabel(e.second)));
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+}  // namespace
+
+std::vector<LabelSwap> label_swaps(const Item& item, const PairDistances& d, double fraction,
+                                   int max_swaps, double min_gain) {
+  const EdgeSet predicted = contacts_within(d, fraction);
+  EdgeSet truth = item.connections;
+  std::vector<LabelSwap> swaps;
+  for (int round = 0; round < max_swaps; ++round) {
+    LabelSwap best;
+    best.f1_before = best.f1_after = f1_of(predicted, truth);
+    // A part without a mesh touches nothing, so moving its label proves nothing.
+    auto meshless = [&](int p) {
+      return std::count(d.missing_parts.begin(), d.missing_parts.end(), p) > 0;
+    };
+    for (int a = 0; a < item.parts_ct; ++a)
+      for (int b = a + 1; b < item.parts_ct; ++b) {
+        if (meshless(a) || meshless(b)) continue;
+        const double f1 = f1_of(predicted, swap_labels(truth, a, b));
+        if (f1 > best.f1_after) best.a = a, best.b = b, best.f1_after = f1;
+      }
+    if (best.a < 0 || best.f1_after - best.f1_before < min_gain) break;
+    truth = swap_labels(truth, best.a, best.b);
+    swaps.push_back(best);
+  }
+  return swaps;
+}
+
+namespace {
+
 // Measures each item once per predictor object: the runner calls predict() per item, and a
 // report may ask for the same item again.
 class GeometricPredictor : public Predictor {

@@ -137,6 +137,30 @@ TEST_F(GeometricTest, DisagreementsListFarTruthAndCloseOthers) {
   EXPECT_NEAR(list[1].fraction, 0.01 * std::sqrt(2.0) / kDiagonal, 1e-6);
 }
 
+TEST_F(GeometricTest, LabelSwapsFindSwappedPartIds) {
+  // Annotate with parts 2 and 5 swapped: truth {0-1, 0-4, 3-5} where the geometry says
+  // {0-1, 0-4, 2-3}. One swap (2 <-> 5) reconciles them; the true labels need none.
+  test::FixtureItem it = six_parts();
+  it.name = "swapped";
+  it.connections = {{0, 1}, {0, 4}, {3, 5}};
+  const Dataset ds = test::write_dataset(dir_.path() / "swapped", {it});
+  const Item& item = ds.items().at(0);
+  const PairDistances d = compute_pair_distances(item);
+  const auto swaps = label_swaps(item, d, 0.02);
+  ASSERT_EQ(swaps.size(), 1u);
+  EXPECT_EQ(swaps[0].a, 2);
+  EXPECT_EQ(swaps[0].b, 5);
+  EXPECT_NEAR(swaps[0].f1_before, 2.0 / 3, 1e-12);
+  EXPECT_DOUBLE_EQ(swaps[0].f1_after, 1.0);
+
+  test::FixtureItem right = six_parts();
+  right.name = "right";
+  right.connections = {{0, 1}, {0, 4}, {2, 3}};
+  const Dataset ok = test::write_dataset(dir_.path() / "right", {right});
+  EXPECT_TRUE(
+      label_swaps(ok.items().at(0), compute_pair_distances(ok.items().at(0)), 0.02).empty());
+}
+
 TEST_F(GeometricTest, MissingMeshIsInNoContactAndReported) {
   test::FixtureItem it = six_parts();
   it.name = "missing";
