@@ -53,10 +53,10 @@ namespace rar {
 struct PairDistances {
   std::string item;
   int parts_ct = 0;
-  double diagonal = 0;             // bounding-box diagonal of all present parts, metres
-  double cap = 0;                  // metres; = cap_fraction * diagonal
+  double diagonal = 0;             // bounding-box diagonal of all present parts, mesh units
+  double cap = 0;                  // mesh units; = cap_fraction * diagonal
   std::vector<int> missing_parts;  // no mesh: such a part is in no contact
-  std::vector<double> distance;    // row-major parts_ct x parts_ct, symmetric, metres
+  std::vector<double> distance;    // row-major parts_ct x parts_ct, symmetric, mesh units
 
   static constexpr double kFar = std::numeric_limits<double>::infinity();
   double at(int i, int j) const { return distance[static_cast<std::size_t>(i) * parts_ct + j]; }

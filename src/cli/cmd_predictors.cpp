@@ -134,7 +134,7 @@ void run_contacts(const GlobalOptions& g, const PredictorsOptions& o) {
   Table t;
   t.id = "contact_disagreements";
   t.title = fmt::format("Geometry vs annotation at threshold {:g} of the diagonal", o.threshold);
-  t.columns = {"Item", "F1", "Pair", "Kind", "Distance (mm)", "Fraction"};
+  t.columns = {"Item", "F1", "Pair", "Kind", "Distance (mm*)", "Fraction"};
   for (std::size_t k : order) {
     const Item& item = *items[k];
     const PairDistances& d = distances[k];
@@ -156,7 +156,8 @@ void run_contacts(const GlobalOptions& g, const PredictorsOptions& o) {
   t.note =
       "truth, far: an annotated connection whose parts do not come within the threshold "
       "(hidden fastener, annotation error or missing mesh). close, not truth: parts that "
-      "touch but are not annotated as connected.";
+      "touch but are not annotated as connected. * mesh units x 1000: millimetres if the "
+      "meshes are in metres, as the dataset README says (docs/METRICS.md doubts it).";
   Table swaps;
   swaps.id = "label_swaps";
   swaps.title = "Part-id swaps in the annotation that reconcile it with the geometry";
