@@ -53,10 +53,10 @@ namespace rar {
 struct PairDistances {
   std::string item;
   int parts_ct = 0;
-  double diagonal = 0;  // bounding-box diagonal of all present parts, metres
-  double cap = 0;       // metres; = cap_fraction * diagonal
+  double diagonal = 0;             // bounding-box diagonal of all present parts, mesh units
+  double cap = 0;                  // mesh units; = cap_fraction * diagonal
   std::vector<int> missing_parts;  // no mesh: such a part is in no contact
-  std::vector<double> distance;    // row-major parts_ct x parts_ct, symmetric, metres
+  std::vector<double> distance;    // row-major parts_ct x parts_ct, symmetric, mesh units
 
   static constexpr double kFar = std::numeric_limits<double>::infinity();
   double at(int i, int j) const { return distance[static_cast<std::size_t>(i) * parts_ct + j]; }
@@ -111,6 +111,17 @@ struct ContactDisagreement {
 std::vector<ContactDisagreement> contact_disagreements(const Item& item,
                                                        const PairDistances& distances,
                                                        double fraction);
+
+// Swaps of two part ids in the annotation that raise the item's geometric F1 at `fraction`,
+// found greedily (best swap first, at most `max_swaps`, each gaining >= min_gain): when a few
+// swaps turn far ground-truth pairs into touching ones, part labels (or mesh files) are
+// likely swapped. Parts without a mesh are never swapped.
+struct LabelSwap {
+  int a = -1, b = -1;
+  double f1_before = 0, f1_after = 0;
+};
+std::vector<LabelSwap> label_swaps(const Item& item, const PairDistances& distances,
+                                   double fraction, int max_swaps = 3, double min_gain = 0.05);
 
 std::unique_ptr<Predictor> make_geometric_predictor(double fraction = kGeometricThreshold,
                                                     const ContactOptions& options = {});
