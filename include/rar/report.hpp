@@ -1,8 +1,19 @@
-// Tables people read: the paper's dataset statistics and results tables (Tables 1-6),
-// rendered as Markdown, CSV or JSON. Rendering is deterministic: the same scoreboards give
-// byte-identical output.
+// Reports people read: the paper's dataset statistics and results tables (Tables 1-7),
+// rendered as Markdown, CSV or JSON, with bootstrap confidence intervals, paired tests
+// between methods, PNG plots, one report.md, and a regression gate against a committed
+// baseline. Everything is deterministic: the same inputs and seed give byte-identical files.
+//
+// Typical use (what `rar-eval report` does):
+//   std::vector<Run> runs = read_runs("results/", dataset);       // one Run per config
+//   runs.push_back(predictor_run("complete", dataset, items));     // the floors
+//   Report r = build_report(runs, n_floors, items, options);       // rescored, CIs, tests
+//   write_report(r, "out/");                                        // md + csv + json + png
+//   auto failures = check_baseline(r, read_baseline("base.json"), 0.01);
 #pragma once
 
+#include <cstdint>
+#include <filesystem>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -42,6 +53,163 @@ std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
 
 // Every number of the scoreboards, per item too, with kReportFormatVersion.
 nlohmann::json scoreboards_json(const std::vector<Scoreboard>& boards);
+
+// ---------------------------------------------------------------------------------------
+// Runs read back for reporting.
+
+// One run configuration's predictions, validated against the dataset. Stored metrics are
+// never trusted: a report rescores `predictions` against the ground truth.
+struct Run {
+  std::string config;     // label shown in tables, plots and baselines
+  std::string method;     // "method" field; the config label for a plain predictions file
+  int k = 0;              // retrieved examples ("k"), 0 when not given
+  std::string retrieval;  // "within" / "cross", empty when not given
+  std::map<std::string, Prediction> predictions;  // by item id; failed items are empty
+  std::vector<std::string> failed_items;          // status not "ok": scored as empty
+  std::vector<std::string> unknown_items;         // not in the dataset: ignored
+};
+
+// Reads the runs in `path`: a directory holding results.jsonl, or a .jsonl file. Each line is
+// either a runner result (it has "status", "method" or "config") or a plain prediction
+// ({"item", "connections"}; the run is then named after the file stem). Lines are grouped
+// by their config label: "config" when it is a string, else built from "method", "k" and
+// "retrieval" (top level or inside a "config" object), e.g. "rag-images k=3 within".
+// Predicted edges come from "connections", "edges" or "predicted" (top level or inside
+// "parsed"), as [i, j] pairs or {"part1", "part2"} objects. A later line for the same
+// (config, item) replaces an earlier one (resumed runs). An unparsable last line (a crash)
+// is skipped with a warning; any other bad line throws DataError naming file, line, field.
+std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset);
+
+// The predictions of an offline predictor (rar::make_predictor) on `items`, as a Run.
+Run predictor_run(const std::string& name, const Dataset& dataset,
+                  const std::vector<const Item*>& items);
+
+// ---------------------------------------------------------------------------------------
+// Confidence intervals and paired tests (docs/METRICS.md, "Confidence intervals and
+// paired tests").
+
+struct Interval {
+  double estimate = 0;  // the statistic on the items as given
+  double low = 0, high = 0;
+};
+
+struct BootstrapOptions {
+  int resamples = 10000;
+  std::uint64_t seed = 1;
+  double level = 0.95;  // two-sided coverage of every interval
+};
+
+// Percentile bootstrap interval of the mean of per-item `values`: items are resampled with
+// replacement `resamples` times. The resampling indices depend only on (seed, size), so
+// intervals of different metrics over the same items use the same resamples.
+Interval bootstrap_mean(const std::vector<double>& values, const BootstrapOptions& options);
+
+// The macro figures of a scoreboard, each with its interval.
+enum class Metric { kF1, kPrecision, kRecall, kExact, kMcc };
+const std::vector<Metric>& all_metrics();  // in table order
+std::string metric_key(Metric m);          // "f1", "precision", "recall", "exact", "mcc"
+std::string metric_label(Metric m);        // "F1", "Prec.", "Recall", "Exact", "MCC"
+double metric_value(const ItemScore& s, Metric m);
+double metric_value(const Aggregate& a, Metric m);
+std::vector<double> metric_values(const std::vector<ItemScore>& scores, Metric m);
+
+// Paired comparison of two methods on the same items: the mean difference a - b with its
+// paired-bootstrap percentile interval, and a two-sided p-value from a paired sign-flip
+// permutation test (random sign flips of the per-item differences; p = (1 + #{|mean| >=
+// |observed|}) / (1 + resamples)).
+struct PairedTest {
+  std::string a, b;
+  Metric metric = Metric::kF1;
+  int items = 0;
+  double mean_a = 0, mean_b = 0;
+  Interval difference;  // mean of a - b
+  double p_value = 1;
+};
+PairedTest paired_test(const std::vector<double>& a, const std::vector<double>& b,
+                       const BootstrapOptions& options);  // sizes must match
+
+// ---------------------------------------------------------------------------------------
+// The report.
+
+struct MethodReport {
+  Scoreboard board;  // board.method is the config label
+  bool floor = false;
+  std::string method;  // the Run's method, k and retrieval
+  int k = 0;
+  std::string retrieval;
+  std::vector<std::string> failed_items;
+  std::map<Metric, Interval> overall;  // macro figures with intervals
+  std::map<std::string, Interval> f1_by_bucket, f1_by_category;
+  std::string paper_key;  // key of data/paper_results.json main_results, or empty
+};
+
+struct ReportOptions {
+  BootstrapOptions bootstrap;
+  nlohmann::json paper;  // data/paper_results.json, or null to leave the paper out
+  std::string title = "rar-eval report";
+};
+
+struct Report {
+  std::string title;
+  int items = 0;
+  std::vector<MethodReport> methods;  // runs in the order given, then floors
+  std::vector<PairedTest> paired;     // F1 and MCC for every pair of methods
+  std::vector<Table> tables;          // what report.md shows, in order
+  BootstrapOptions bootstrap;
+  nlohmann::json paper;
+};
+
+// Scores every run on `items` (a run's missing items count as empty predictions) and
+// computes the intervals, paired tests and tables. The last `floors` runs are the floors.
+Report build_report(const std::vector<Run>& runs, std::size_t floors,
+                    const std::vector<const Item*>& items, const ReportOptions& options);
+
+// Every number of the report (per method, per item, intervals, paired tests, the paper's
+// figures) with kReportFormatVersion.
+nlohmann::json report_json(const Report& r);
+// Every figure with its interval in long form: table,row,column,value,low,high.
+std::string report_numbers_csv(const Report& r);
+
+// PNG plots of the report (cairo), written into `dir`: F1 by part count with intervals,
+// F1 by category, precision against recall, and the k ablation when k varies. Returns
+// (file name, caption) pairs in the order report.md shows them.
+std::vector<std::pair<std::string, std::string>> write_plots(const Report& r,
+                                                             const std::filesystem::path& dir);
+
+// Writes report.md (tables and plots, linked relatively), report.csv (the tables),
+// numbers.csv, report.json and the plots into `dir`.
+void write_report(const Report& r, const std::filesystem::path& dir);
+
+// ---------------------------------------------------------------------------------------
+// Regression gate.
+
+// One figure of a table: e.g. ("main_results", "complete", "F1", 0.645).
+struct BaselineCell {
+  std::string table, row, column;
+  double value = 0;
+};
+struct Baseline {
+  int items = 0;
+  std::vector<BaselineCell> cells;
+};
+
+// The gated figures of a report: main_results (F1, Prec., Recall, Exact, MCC) and F1 by
+// part count and by category, for every method.
+Baseline baseline_of(const Report& r);
+nlohmann::json baseline_json(const Baseline& b);
+// Throws DataError naming the file and field of a malformed baseline.
+Baseline read_baseline(const std::filesystem::path& path);
+
+// A baseline cell the report fell below by more than the allowed drop, or could not find.
+struct GateFailure {
+  BaselineCell cell;
+  bool missing = false;  // the report has no such cell
+  double value = 0;      // the report's figure
+  double max_drop = 0;
+  std::string message() const;  // names table, method, metric, value, baseline, allowed drop
+};
+// Compares every baseline cell with the report. An item-count mismatch is a failure too.
+std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baseline, double max_drop);
 
 // Fixed-precision formatting used by every table.
 std::string fmt3(double x);      // 0.537

@@ -24,5 +24,6 @@ std::filesystem::path data_dir(const GlobalOptions& g);
 
 void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|validate
 void add_score_command(CLI::App& app, GlobalOptions& g);     // score
+void add_report_command(CLI::App& app, GlobalOptions& g);    // report
 
 }  // namespace rar::cli

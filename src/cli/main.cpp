@@ -41,6 +41,7 @@ int main(int argc, char** argv) {
 
   add_dataset_commands(app, g);
   add_score_command(app, g);
+  add_report_command(app, g);
 
   app.parse_complete_callback([&g] {
     spdlog::set_level(g.verbose ? spdlog::level::debug

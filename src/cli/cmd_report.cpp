@@ -1,0 +1,193 @@
+// rar-eval report: turn runs into the report a researcher reads (tables beside the paper,
+// intervals, paired tests, plots) and, for CI, gate them against a committed baseline.
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+#include <set>
+
+#include "cli/commands.hpp"
+#include "rar/dataset.hpp"
+#include "rar/predictors.hpp"
+#include "rar/report.hpp"
+#include "rar/util.hpp"
+
+namespace rar::cli {
+namespace {
+
+struct ReportCliOptions {
+  std::vector<std::filesystem::path> results;
+  std::string items;  // empty: the items the runs cover (all when there are none)
+  std::string floors = "complete,chain,star";
+  std::filesystem::path out = "rar-report";
+  int resamples = 10000;
+  std::uint64_t seed = 1;
+  std::string paper;  // empty: data/paper_results.json; "none": leave the paper out
+  std::string title = "rar-eval report";
+  std::filesystem::path baseline, write_baseline;
+  double max_drop = 0.01;
+};
+
+std::vector<std::string> split_names(const std::string& s) {
+  std::vector<std::string> out;
+  std::string tok;
+  for (char c : s + ",") {
+    if (c != ',') {
+      tok += c;
+      continue;
+    }
+    if (!tok.empty() && tok != "none") out.push_back(tok);
+    tok.clear();
+  }
+  return out;
+}
+
+// The paper's published figures: the flag, else data/paper_results.json here or in the
+// source tree this binary was built from.
+nlohmann::json load_paper(const std::string& flag) {
+  if (flag == "none") return nullptr;
+  std::vector<std::filesystem::path> candidates;
+  if (!flag.empty()) {
+    candidates.push_back(flag);
+  } else {
+    candidates.push_back("data/paper_results.json");
+#ifdef RAR_SOURCE_DIR
+    candidates.push_back(std::filesystem::path(RAR_SOURCE_DIR) / "data/paper_results.json");
+#endif
+  }
+  for (const auto& p : candidates) {
+    if (!std::filesystem::exists(p)) continue;
+    auto j = nlohmann::json::parse(read_file(p), nullptr, false);
+    if (j.is_discarded()) throw DataError(p.string() + ": malformed JSON");
+    return j;
+  }
+  if (!flag.empty()) throw DataError(flag + ": no such file (--paper)");
+  spdlog::warn("data/paper_results.json not found; the report leaves the paper out");
+  return nullptr;
+}
+
+// The runs of every --results path; a label seen twice gets its path appended.
+std::vector<Run> load_runs(const std::vector<std::filesystem::path>& paths, const Dataset& ds) {
+  std::vector<Run> runs;
+  std::set<std::string> labels;
+  for (const auto& p : paths)
+    for (auto& run : read_runs(p, ds)) {
+      if (!labels.insert(run.config).second) {
+        run.config += " @ " + p.string();
+        labels.insert(run.config);
+      }
+      if (!run.failed_items.empty())
+        spdlog::warn("{}: {} items failed (scored as empty predictions)", run.config,
+                     run.failed_items.size());
+      runs.push_back(std::move(run));
+    }
+  return runs;
+}
+
+// The items of the report: --items, else those any run covers, in dataset order.
+std::vector<const Item*> report_items(const Dataset& ds, const std::vector<Run>& runs,
+                                      const std::string& flag) {
+  if (!flag.empty() || runs.empty()) return ds.select(flag);
+  std::vector<const Item*> items;
+  for (const auto& it : ds.items())
+    for (const auto& run : runs)
+      if (run.predictions.count(it.id())) {
+        items.push_back(&it);
+        break;
+      }
+  return items;
+}
+
+void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
+  if (o.resamples < 1) throw CLI::ValidationError("--resamples", "must be at least 1");
+  Dataset ds = Dataset::load(data_dir(g));
+  std::vector<Run> runs = load_runs(o.results, ds);
+  auto items = report_items(ds, runs, o.items);
+  if (items.empty()) throw DataError("the runs cover no item of the dataset");
+  std::size_t floors = 0;
+  for (const auto& name : split_names(o.floors)) {
+    if (!is_predictor(name))
+      throw CLI::ValidationError("--floors", "unknown predictor '" + name + "'");
+    bool taken = false;
+    for (const auto& r : runs) taken |= r.config == name;
+    if (taken) {
+      spdlog::info("floor '{}' is already a run; not repeated", name);
+      continue;
+    }
+    runs.push_back(predictor_run(name, ds, items));
+    ++floors;
+  }
+  ReportOptions ro;
+  ro.bootstrap.resamples = o.resamples;
+  ro.bootstrap.seed = o.seed;
+  ro.paper = load_paper(o.paper);
+  ro.title = o.title;
+  Report report = build_report(runs, floors, items, ro);
+  write_report(report, o.out);
+  spdlog::info("wrote {}/report.md (+ report.csv, numbers.csv, report.json, plots)",
+               o.out.string());
+  if (!g.quiet) std::cout << render_tables(report.tables, TableFormat::kMarkdown);
+
+  if (!o.write_baseline.empty()) {
+    write_file_atomic(o.write_baseline, baseline_json(baseline_of(report)).dump(2) + "\n");
+    spdlog::info("wrote baseline {}", o.write_baseline.string());
+  }
+  if (!o.baseline.empty()) {
+    Baseline base = read_baseline(o.baseline);
+    auto failures = check_baseline(report, base, o.max_drop);
+    if (!failures.empty()) {
+      for (const auto& f : failures) spdlog::error("gate: {}", f.message());
+      spdlog::error("gate: FAILED, {} of {} baseline cells ({})", failures.size(),
+                    base.cells.size(), o.baseline.string());
+      throw CLI::RuntimeError(kRuntime);
+    }
+    spdlog::info("gate: passed, {} baseline cells within {} of {}", base.cells.size(), o.max_drop,
+                 o.baseline.string());
+  }
+}
+
+}  // namespace
+
+void add_report_command(CLI::App& app, GlobalOptions& g) {
+  auto o = std::make_shared<ReportCliOptions>();
+  auto* cmd = app.add_subcommand(
+      "report",
+      "Turn runs into a report: the paper's tables with its published figure beside ours, 95% "
+      "bootstrap intervals for every macro figure, paired tests between methods, PNG plots, "
+      "report.md + report.csv + numbers.csv + report.json in --out, beside the trivial floors.\n"
+      "Every run is rescored from its predicted edges; items whose status is not ok count as "
+      "empty predictions and are listed.\n"
+      "Regression gate: with --baseline FILE, exits with code 1 naming each table cell (table, "
+      "method, metric, value, baseline, allowed drop) that fell more than --max-drop below the "
+      "baseline, or that is missing. Write a baseline with --write-baseline FILE.");
+  cmd->add_option("-r,--results", o->results,
+                  "A run: a directory holding results.jsonl, or a results / predictions .jsonl "
+                  "file (repeatable)")
+      ->type_name("PATH");
+  cmd->add_option("--items", o->items,
+                  "Comma-separated Category/name ids or categories, or all (default: the items "
+                  "the runs cover; all without runs)");
+  cmd->add_option("--floors", o->floors, "Offline predictors scored beside (or none)")
+      ->capture_default_str();
+  cmd->add_option("-o,--out", o->out, "Directory for report.md, CSV, JSON and plots")
+      ->capture_default_str()
+      ->type_name("DIR");
+  cmd->add_option("--resamples", o->resamples, "Bootstrap and permutation resamples")
+      ->capture_default_str();
+  cmd->add_option("--seed", o->seed, "Seed of the resampling")->capture_default_str();
+  cmd->add_option("--paper", o->paper,
+                  "The paper's published figures (default data/paper_results.json), or none")
+      ->type_name("FILE");
+  cmd->add_option("--title", o->title, "Heading of report.md")->capture_default_str();
+  cmd->add_option("--baseline", o->baseline,
+                  "Gate against this baseline: exit code 1 when a cell drops too far")
+      ->type_name("FILE");
+  cmd->add_option("--max-drop", o->max_drop, "Allowed drop below each baseline cell")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--write-baseline", o->write_baseline,
+                  "Write this report's gated cells as a baseline file")
+      ->type_name("FILE");
+  cmd->callback([&g, o] { run_report(g, *o); });
+}
+
+}  // namespace rar::cli

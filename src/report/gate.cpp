@@ -1,0 +1,121 @@
+// Regression gate: a committed baseline of table cells and a check that no figure of a new
+// report fell more than an allowed drop below it.
+#include <fmt/format.h>
+
+#include <cmath>
+#include <fstream>
+
+#include "rar/report.hpp"
+
+namespace rar {
+using nlohmann::json;
+
+namespace {
+
+// The report's cells in baseline form, keyed (table, row, column).
+std::map<std::tuple<std::string, std::string, std::string>, double> cells_of(const Report& r) {
+  std::map<std::tuple<std::string, std::string, std::string>, double> out;
+  for (const auto& mr : r.methods) {
+    const std::string& m = mr.board.method;
+    for (Metric k : all_metrics())
+      out[{"main_results", m, metric_key(k)}] = mr.overall.at(k).estimate;
+    for (const auto& [g, a] : mr.board.by_bucket) out[{"by_parts", m, g}] = a.f1;
+    for (const auto& [g, a] : mr.board.by_category) out[{"by_category", m, g}] = a.f1;
+  }
+  return out;
+}
+
+}  // namespace
+
+Baseline baseline_of(const Report& r) {
+  Baseline b;
+  b.items = r.items;
+  for (const auto& [key, v] : cells_of(r)) {
+    const auto& [t, row, col] = key;
+    b.cells.push_back({t, row, col, v});
+  }
+  return b;
+}
+
+json baseline_json(const Baseline& b) {
+  json j = {{"format_version", kReportFormatVersion},
+            {"items", b.items},
+            {"note",
+             "Regression baseline for rar-eval report --baseline: main_results cells are macro "
+             "figures (f1, precision, recall, exact, mcc); by_parts and by_category cells are "
+             "F1 per group."},
+            {"cells", json::array()}};
+  for (const auto& c : b.cells)
+    j["cells"].push_back(
+        {{"table", c.table}, {"row", c.row}, {"column", c.column}, {"value", c.value}});
+  return j;
+}
+
+Baseline read_baseline(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw DataError(fmt::format("{}: cannot open baseline file", path.string()));
+  json j;
+  try {
+    j = json::parse(in);
+  } catch (const json::parse_error& e) {
+    throw DataError(fmt::format("{}: malformed JSON: {}", path.string(), e.what()));
+  }
+  const std::string f = path.string();
+  if (!j.is_object() || !j.contains("format_version") ||
+      j["format_version"] != kReportFormatVersion)
+    throw DataError(
+        fmt::format("{}: field 'format_version': expected {}", f, kReportFormatVersion));
+  if (!j.contains("items") || !j["items"].is_number_integer())
+    throw DataError(f + ": field 'items': expected an integer");
+  if (!j.contains("cells") || !j["cells"].is_array())
+    throw DataError(f + ": field 'cells': expected a list");
+  Baseline b;
+  b.items = j["items"];
+  for (std::size_t i = 0; i < j["cells"].size(); ++i) {
+    const json& c = j["cells"][i];
+    for (const char* k : {"table", "row", "column"})
+      if (!c.is_object() || !c.contains(k) || !c[k].is_string())
+        throw DataError(fmt::format("{}: cells[{}].{}: expected a string", f, i, k));
+    if (!c.contains("value") || !c["value"].is_number())
+      throw DataError(fmt::format("{}: cells[{}].value: expected a number", f, i));
+    b.cells.push_back({c["table"], c["row"], c["column"], c["value"]});
+  }
+  return b;
+}
+
+std::string GateFailure::message() const {
+  if (cell.table == "report")
+    return fmt::format(
+        "the baseline covers {} items but this report covers {}; rerun on the "
+        "same items or rewrite the baseline",
+        cell.value, value);
+  if (missing)
+    return fmt::format("table '{}', method '{}', {}: missing from this report (baseline {:.4f})",
+                       cell.table, cell.row, cell.column, cell.value);
+  return fmt::format(
+      "table '{}', method '{}', {}: {:.4f} is {:.4f} below the baseline {:.4f} (allowed drop "
+      "{:.4f})",
+      cell.table, cell.row, cell.column, value, cell.value - value, cell.value, max_drop);
+}
+
+std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baseline,
+                                        double max_drop) {
+  std::vector<GateFailure> failures;
+  if (baseline.items != r.items)
+    failures.push_back(
+        {{"report", "all", "items", double(baseline.items)}, false, double(r.items), max_drop});
+  auto cells = cells_of(r);
+  for (const auto& c : baseline.cells) {
+    auto it = cells.find({c.table, c.row, c.column});
+    if (it == cells.end()) {
+      failures.push_back({c, true, 0, max_drop});
+      continue;
+    }
+    // A tiny tolerance so that a figure equal to the baseline up to rounding passes.
+    if (it->second < c.value - max_drop - 1e-9)
+      failures.push_back({c, false, it->second, max_drop});
+  }
+  return failures;
+}
+
+}  // namespace rar

@@ -1,0 +1,195 @@
+// Reading runs back for reporting: runner results.jsonl or plain predictions JSONL, grouped
+// by config label. Deliberately tolerant of where the runner puts its fields, strict about
+// their types, and it never trusts stored metrics (the report rescores the edges).
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <fstream>
+#include <set>
+
+#include "rar/predictors.hpp"
+#include "rar/report.hpp"
+
+namespace rar {
+using nlohmann::json;
+
+namespace {
+
+long part_id(const json& v, const std::string& where) {
+  if (!v.is_number_integer())
+    throw DataError(fmt::format("{}: expected an integer part id, got {}", where, v.dump()));
+  return v.get<long>();
+}
+
+// The first of `keys` present in j, or in j["parsed"] when that is an object.
+const json* find_field(const json& j, std::initializer_list<const char*> keys, std::string* name) {
+  for (const json* scope :
+       {&j, j.contains("parsed") && j["parsed"].is_object() ? &j["parsed"] : nullptr}) {
+    if (!scope) continue;
+    for (const char* k : keys)
+      if (auto it = scope->find(k); it != scope->end() && !it->is_null()) {
+        *name = scope == &j ? k : std::string("parsed.") + k;
+        return &*it;
+      }
+  }
+  return nullptr;
+}
+
+std::vector<std::pair<long, long>> read_pairs(const json& list, const std::string& where) {
+  if (!list.is_array()) throw DataError(where + ": expected a list of pairs");
+  std::vector<std::pair<long, long>> pairs;
+  for (std::size_t k = 0; k < list.size(); ++k) {
+    const json& c = list[k];
+    std::string at = fmt::format("{}[{}]", where, k);
+    if (c.is_array() && c.size() == 2)
+      pairs.emplace_back(part_id(c[0], at), part_id(c[1], at));
+    else if (c.is_object() && c.contains("part1") && c.contains("part2"))
+      pairs.emplace_back(part_id(c["part1"], at + ".part1"), part_id(c["part2"], at + ".part2"));
+    else
+      throw DataError(at + ": expected [i, j] or {\"part1\": i, \"part2\": j}");
+  }
+  return pairs;
+}
+
+// A field at top level or inside a "config" object.
+const json* config_field(const json& j, const char* key) {
+  if (auto it = j.find(key); it != j.end() && !it->is_null()) return &*it;
+  if (auto c = j.find("config"); c != j.end() && c->is_object())
+    if (auto it = c->find(key); it != c->end() && !it->is_null()) return &*it;
+  return nullptr;
+}
+
+struct Line {
+  std::string config, method, retrieval, item;
+  int k = 0;
+  bool ok = true;
+  std::vector<std::pair<long, long>> pairs;
+};
+
+Line parse_results_line(const json& j, const std::string& where, const std::string& stem) {
+  if (!j.is_object()) throw DataError(where + ": expected a JSON object");
+  Line l;
+  auto item = j.find("item");
+  if (item == j.end() || !item->is_string())
+    throw DataError(where + ": field 'item': expected a string \"Category/name\"");
+  l.item = item->get<std::string>();
+  const std::string at = fmt::format("{} ({})", where, l.item);
+  const bool results_line = j.contains("status") || j.contains("method") || j.contains("config");
+  if (!results_line) {
+    l.config = l.method = stem;
+  } else {
+    if (const json* m = config_field(j, "method")) {
+      if (!m->is_string()) throw DataError(at + ": field 'method': expected a string");
+      l.method = m->get<std::string>();
+    }
+    if (const json* k = config_field(j, "k")) {
+      if (!k->is_number_integer() || k->get<long>() < 0)
+        throw DataError(at + ": field 'k': expected a non-negative integer");
+      l.k = k->get<int>();
+    }
+    if (const json* r = config_field(j, "retrieval")) {
+      if (!r->is_string()) throw DataError(at + ": field 'retrieval': expected a string");
+      l.retrieval = r->get<std::string>();
+    }
+    if (auto c = j.find("config"); c != j.end() && c->is_string()) {
+      l.config = c->get<std::string>();
+    } else if (!l.method.empty()) {
+      l.config = l.method;
+      if (l.k > 0) l.config += fmt::format(" k={}", l.k);
+      if (!l.retrieval.empty()) l.config += " " + l.retrieval;
+    } else {
+      throw DataError(at + ": no config label: expected a string 'config' or a 'method'");
+    }
+    if (l.method.empty()) l.method = l.config;
+    if (auto s = j.find("status"); s != j.end()) {
+      if (!s->is_string()) throw DataError(at + ": field 'status': expected a string");
+      l.ok = s->get<std::string>() == "ok";
+    }
+  }
+  if (!l.ok) return l;  // scored as an empty prediction whatever it holds
+  std::string field;
+  const json* edges = find_field(j, {"connections", "edges", "predicted"}, &field);
+  if (!edges)
+    throw DataError(at + ": status ok but no 'connections', 'edges' or 'predicted' field");
+  l.pairs = read_pairs(*edges, at + ": field '" + field + "'");
+  return l;
+}
+
+std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset& ds) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw DataError(fmt::format("{}: cannot open results file", file.string()));
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  // A directory run (DIR/results.jsonl) is named after DIR for plain predictions.
+  std::string stem = file.filename() == "results.jsonl" ? file.parent_path().filename().string()
+                                                        : file.stem().string();
+  std::vector<Run> runs;
+  std::map<std::string, std::size_t> slot;
+  std::map<std::string, std::set<std::string>> failed, unknown;
+  std::size_t pos = 0, line_no = 0;
+  while (pos < text.size()) {
+    std::size_t nl = text.find('\n', pos);
+    const bool last_unterminated = nl == std::string::npos;
+    std::string line = text.substr(pos, last_unterminated ? std::string::npos : nl - pos);
+    pos = last_unterminated ? text.size() : nl + 1;
+    ++line_no;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    const std::string where = fmt::format("{}:{}", file.string(), line_no);
+    json j = json::parse(line, nullptr, /*allow_exceptions=*/false);
+    if (j.is_discarded()) {
+      if (last_unterminated) {  // what a crash mid-append leaves; the rest is good
+        spdlog::warn("{}: torn last line (no newline, not JSON) ignored", where);
+        break;
+      }
+      throw DataError(where + ": malformed JSON line");
+    }
+    Line l = parse_results_line(j, where, stem);
+    auto [it, fresh] = slot.try_emplace(l.config, runs.size());
+    if (fresh) runs.push_back(Run{l.config, l.method, l.k, l.retrieval});
+    Run& run = runs[it->second];
+    const Item* item = ds.find(l.item);
+    if (!item) {
+      unknown[l.config].insert(l.item);
+      continue;
+    }
+    RawPrediction raw{l.item, std::move(l.pairs)};
+    run.predictions[l.item] = validate_prediction(raw, item->parts_ct);
+    if (l.ok)
+      failed[l.config].erase(l.item);  // a resumed run retried it
+    else
+      failed[l.config].insert(l.item);
+  }
+  for (auto& run : runs) {
+    run.failed_items.assign(failed[run.config].begin(), failed[run.config].end());
+    run.unknown_items.assign(unknown[run.config].begin(), unknown[run.config].end());
+    if (!run.unknown_items.empty())
+      spdlog::warn("{}: {}: {} items not in the dataset ignored (first: {})", file.string(),
+                   run.config, run.unknown_items.size(), run.unknown_items.front());
+  }
+  return runs;
+}
+
+}  // namespace
+
+std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset) {
+  namespace fs = std::filesystem;
+  if (fs::is_directory(path)) {
+    fs::path file = path / "results.jsonl";
+    if (!fs::exists(file))
+      throw DataError(fmt::format("{}: no results.jsonl in this directory", path.string()));
+    return read_runs_file(file, dataset);
+  }
+  if (!fs::exists(path))
+    throw DataError(fmt::format("{}: no such file or directory", path.string()));
+  return read_runs_file(path, dataset);
+}
+
+Run predictor_run(const std::string& name, const Dataset& dataset,
+                  const std::vector<const Item*>& items) {
+  auto predictor = make_predictor(name);
+  Run run{name, name};
+  for (const Item* item : items)
+    run.predictions[item->id()] = Prediction{item->id(), predictor->predict(*item, dataset)};
+  return run;
+}
+
+}  // namespace rar
