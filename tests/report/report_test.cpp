@@ -1,0 +1,361 @@
+// Reports from small inline runs: the tolerant results reader, rescoring, failed items,
+// the paper-beside tables, plots and the regression gate.
+#include "rar/report.hpp"
+
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "rar/util.hpp"
+#include "support.hpp"
+
+using namespace rar;
+using rar::test::TempDir;
+
+namespace {
+
+const char* kData = R"([
+  {"category": "Chair", "name": "a", "parts_ct": 4, "assembly_tree": [0, 1, 2, 3],
+   "connection_relation": [[0, 1], [1, 2], [2, 3]]},
+  {"category": "Chair", "name": "b", "parts_ct": 3, "assembly_tree": [0, 1, 2],
+   "connection_relation": [[0, 1], [0, 2]]},
+  {"category": "Table", "name": "c", "parts_ct": 5, "assembly_tree": [0, 1, 2, 3, 4],
+   "connection_relation": [[0, 1], [0, 2], [0, 3], [0, 4]]},
+  {"category": "Table", "name": "d", "parts_ct": 7, "assembly_tree": [0, 1, 2, 3, 4, 5, 6],
+   "connection_relation": [[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [5, 6]]},
+  {"category": "Bench", "name": "e", "parts_ct": 12,
+   "assembly_tree": [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
+   "connection_relation": [[0, 1], [0, 2], [0, 3], [0, 4], [0, 5], [0, 6], [0, 7], [0, 8],
+                           [0, 9], [0, 10], [0, 11]]}
+])";
+
+Dataset dataset() { return Dataset::parse(kData, "main_data.json"); }
+
+void write(const std::filesystem::path& p, const std::string& text) {
+  std::filesystem::create_directories(p.parent_path());
+  std::ofstream(p, std::ios::binary) << text;
+}
+
+nlohmann::json paper() {
+  return nlohmann::json::parse(
+      read_file(std::filesystem::path(RAR_SOURCE_DIR) / "data/paper_results.json"));
+}
+
+const Table* find_table(const Report& r, const std::string& id) {
+  for (const auto& t : r.tables)
+    if (t.id == id) return &t;
+  return nullptr;
+}
+
+// The cell of `table` in the row whose first column is `row`, under `column`.
+std::string cell(const Table& t, const std::string& row, const std::string& column) {
+  auto col = std::find(t.columns.begin(), t.columns.end(), column);
+  if (col == t.columns.end()) return "<no column " + column + ">";
+  for (const auto& r : t.rows)
+    if (!r.empty() && r[0] == row) return r[col - t.columns.begin()];
+  return "<no row " + row + ">";
+}
+
+// A run whose every item gets the true edges except those listed, which get none.
+rar::Run truth_run(const std::string& config, const Dataset& ds,
+                   const std::vector<std::string>& wrong = {}) {
+  rar::Run run{config, config};
+  for (const auto& it : ds.items()) {
+    bool w = std::find(wrong.begin(), wrong.end(), it.id()) != wrong.end();
+    run.predictions[it.id()] = Prediction{it.id(), w ? EdgeSet{} : it.connections};
+  }
+  return run;
+}
+
+std::vector<const Item*> all_items(const Dataset& ds) { return ds.select("all"); }
+
+}  // namespace
+
+TEST(ReadRuns, GroupsRunnerLinesByConfigAndToleratesLayouts) {
+  Dataset ds = dataset();
+  TempDir dir;
+  write(
+      dir.path() / "run1/results.jsonl",
+      R"({"method": "zero-shot", "item": "Chair/a", "status": "ok", "connections": [[0, 1], [1, 2], [2, 3]], "metrics": {"f1": 0.0}}
+{"method": "zero-shot", "item": "Chair/b", "status": "api_error", "connections": [[0, 1]]}
+{"method": "rag-images", "k": 3, "retrieval": "within", "item": "Chair/a", "status": "ok", "parsed": {"edges": [{"part1": 0, "part2": 1}]}}
+{"config": {"method": "rag-images", "k": 1, "retrieval": "within"}, "item": "Chair/a", "status": "ok", "predicted": [[1, 0], [0, 1], [5, 6]]}
+
+{"method": "zero-shot", "item": "Chair/b", "status": "ok", "connections": [[0, 1]]}
+{"method": "zero-shot", "item": "Nope/x", "status": "ok", "connections": []}
+{"method": "zero-shot", "item": "Table/c", "status": "parse_error", "reason": "no JSON"}
+{"config": "my label", "item": "Table/d", "status": "ok", "connections": []}
+{"method": "zero-sh)");
+  auto runs = read_runs(dir.path() / "run1", ds);
+  ASSERT_EQ(runs.size(), 4u);
+  EXPECT_EQ(runs[0].config, "zero-shot");
+  EXPECT_EQ(runs[1].config, "rag-images k=3 within");
+  EXPECT_EQ(runs[2].config, "rag-images k=1 within");
+  EXPECT_EQ(runs[3].config, "my label");
+  EXPECT_EQ(runs[1].method, "rag-images");
+  EXPECT_EQ(runs[1].k, 3);
+  EXPECT_EQ(runs[1].retrieval, "within");
+  EXPECT_EQ(runs[2].k, 1);
+
+  const rar::Run& zs = runs[0];
+  // The later ok line for Chair/b replaces its failure (a resumed run).
+  EXPECT_EQ(zs.failed_items, std::vector<std::string>{"Table/c"});
+  EXPECT_EQ(zs.unknown_items, std::vector<std::string>{"Nope/x"});
+  EXPECT_EQ(zs.predictions.at("Chair/b").edges, (EdgeSet{{0, 1}}));
+  EXPECT_TRUE(zs.predictions.at("Table/c").edges.empty());
+  EXPECT_EQ(runs[1].predictions.at("Chair/a").edges, (EdgeSet{{0, 1}}));
+  const Prediction& k1 = runs[2].predictions.at("Chair/a");
+  EXPECT_EQ(k1.edges, (EdgeSet{{0, 1}}));
+  EXPECT_EQ(k1.duplicates, 1);
+  EXPECT_EQ(k1.out_of_range, 1);
+}
+
+TEST(ReadRuns, PlainPredictionsAreARunNamedAfterTheFile) {
+  Dataset ds = dataset();
+  TempDir dir;
+  write(dir.path() / "mine.jsonl", "{\"item\": \"Chair/a\", \"connections\": [[0, 1]]}\n");
+  auto runs = read_runs(dir.path() / "mine.jsonl", ds);
+  ASSERT_EQ(runs.size(), 1u);
+  EXPECT_EQ(runs[0].config, "mine");
+  EXPECT_EQ(runs[0].predictions.at("Chair/a").edges, (EdgeSet{{0, 1}}));
+}
+
+TEST(ReadRuns, BadInputNamesFileLineAndField) {
+  Dataset ds = dataset();
+  TempDir dir;
+  auto expect_error = [&](const std::string& text, std::vector<std::string> fragments) {
+    write(dir.path() / "bad.jsonl", text);
+    try {
+      read_runs(dir.path() / "bad.jsonl", ds);
+      ADD_FAILURE() << "no error for: " << text;
+    } catch (const DataError& e) {
+      for (const auto& f : fragments)
+        EXPECT_NE(std::string(e.what()).find(f), std::string::npos) << e.what() << " lacks " << f;
+    }
+  };
+  expect_error(
+      "{\"item\": \"Chair/a\", \"connections\": []}\n{oops\n{\"item\": \"Chair/b\", "
+      "\"connections\": []}\n",
+      {"bad.jsonl:2", "malformed JSON"});
+  expect_error("{\"method\": \"m\", \"item\": \"Chair/a\", \"status\": \"ok\"}\n",
+               {"bad.jsonl:1", "Chair/a", "'connections'"});
+  expect_error("{\"method\": \"m\", \"item\": \"Chair/a\", \"edges\": [[0, \"x\"]]}\n",
+               {"Chair/a", "'edges'", "integer"});
+  expect_error("{\"method\": \"m\", \"item\": \"Chair/a\", \"k\": \"3\", \"edges\": []}\n",
+               {"'k'"});
+  expect_error("{\"method\": \"m\", \"connections\": []}\n", {"bad.jsonl:1", "'item'"});
+  EXPECT_THROW(read_runs(dir.path() / "nothing-here", ds), DataError);
+  std::filesystem::create_directories(dir.path() / "empty-dir");
+  EXPECT_THROW(read_runs(dir.path() / "empty-dir", ds), DataError);
+}
+
+TEST(BuildReport, RescoresEdgesAndScoresFailuresAsEmpty) {
+  Dataset ds = dataset();
+  TempDir dir;
+  // Stored metrics claim perfection; the edges are wrong; the report must not trust them.
+  write(
+      dir.path() / "results.jsonl",
+      R"({"method": "zero-shot", "item": "Chair/a", "status": "ok", "connections": [[0, 3]], "metrics": {"f1": 1.0}}
+{"method": "zero-shot", "item": "Chair/b", "status": "api_error", "connections": [[0, 1], [0, 2]], "metrics": {"f1": 1.0}}
+)");
+  auto runs = read_runs(dir.path(), ds);
+  ReportOptions o;
+  o.bootstrap.resamples = 500;
+  o.paper = paper();
+  Report r = build_report(runs, 0, {ds.find("Chair/a"), ds.find("Chair/b")}, o);
+  ASSERT_EQ(r.methods.size(), 1u);
+  const MethodReport& m = r.methods[0];
+  EXPECT_DOUBLE_EQ(m.overall.at(Metric::kF1).estimate, 0.0);
+  EXPECT_EQ(m.failed_items, std::vector<std::string>{"Chair/b"});
+  EXPECT_EQ(m.paper_key, "zero-shot");
+  const Table* main = find_table(r, "main_results");
+  ASSERT_TRUE(main);
+  EXPECT_EQ(cell(*main, "zero-shot", "Paper F1"), "0.446");
+  EXPECT_EQ(cell(*main, "zero-shot", "Failed"), "1");
+  ASSERT_TRUE(find_table(r, "failed_items"));
+}
+
+TEST(BuildReport, PaperBesideOursFloorsAndAblationTables) {
+  Dataset ds = dataset();
+  std::vector<rar::Run> runs;
+  for (int k : {1, 3, 5}) {
+    rar::Run run =
+        truth_run(fmt::format("rag k={}", k), ds,
+                  k == 1 ? std::vector<std::string>{"Chair/a"} : std::vector<std::string>{});
+    run.method = "rag-images";
+    run.k = k;
+    run.retrieval = "within";
+    runs.push_back(run);
+  }
+  rar::Run cross = truth_run("rag k=3 cross", ds, {"Chair/a", "Chair/b"});
+  cross.method = "rag-images";
+  cross.k = 3;
+  cross.retrieval = "cross";
+  runs.push_back(cross);
+  runs.push_back(predictor_run("complete", ds, all_items(ds)));
+  ReportOptions o;
+  o.bootstrap.resamples = 500;
+  o.paper = paper();
+  Report r = build_report(runs, 1, all_items(ds), o);
+  ASSERT_EQ(r.methods.size(), 5u);
+  EXPECT_TRUE(r.methods.back().floor);
+  EXPECT_FALSE(r.methods.front().floor);
+  // Only the k = 3 within run matches the paper's rag-images main-results configuration.
+  EXPECT_EQ(r.methods[0].paper_key, "");
+  EXPECT_EQ(r.methods[1].paper_key, "rag-images");
+  EXPECT_EQ(r.methods[3].paper_key, "");
+
+  const Table* main = find_table(r, "main_results");
+  ASSERT_TRUE(main);
+  EXPECT_EQ(cell(*main, "rag k=3", "Paper F1"), "0.513");
+  EXPECT_EQ(cell(*main, "rag k=3", "F1 [95% CI]").substr(0, 5), "1.000");
+  EXPECT_EQ(cell(*main, "complete", "Paper F1"), "-");
+
+  const Table* k = find_table(r, "k_ablation");
+  ASSERT_TRUE(k);
+  EXPECT_EQ(cell(*k, "rag k=1", "Paper F1"), "0.475");
+  EXPECT_EQ(cell(*k, "rag k=5", "Paper Exact"), "6.9%");
+  EXPECT_EQ(cell(*k, "rag k=3 cross", "Paper F1"), "-");  // the paper's ablation is within
+
+  const Table* s = find_table(r, "retrieval_strategy");
+  ASSERT_TRUE(s);
+  EXPECT_EQ(cell(*s, "rag k=3 cross", "Paper F1"), "0.441");
+  // cross - within: two of five items lost their F1 of 1.
+  std::string diff = cell(*s, "", "F1 [95% CI]");
+  EXPECT_EQ(diff.substr(0, 6), "-0.400") << diff;
+
+  const Table* parts = find_table(r, "by_parts");
+  ASSERT_TRUE(parts);
+  EXPECT_EQ(cell(*parts, "1-5", "Paper F1 (full-manual)"), "0.736");
+  EXPECT_EQ(cell(*parts, "1-5", "Count"), "3");
+  const Table* err = find_table(r, "error_analysis");
+  ASSERT_TRUE(err);
+  EXPECT_EQ(cell(*err, "Paper (full-manual)", "Correct (TP)"), "420");
+  ASSERT_TRUE(find_table(r, "paired_tests"));
+
+  // Every number is in the JSON, with its format version.
+  nlohmann::json j = report_json(r);
+  EXPECT_EQ(j["format_version"], kReportFormatVersion);
+  EXPECT_EQ(j["methods"].size(), 5u);
+  EXPECT_TRUE(j["methods"][0]["intervals"].contains("mcc"));
+  EXPECT_FALSE(j["paired"].empty());
+  EXPECT_NE(report_numbers_csv(r).find("main_results,complete,f1,"), std::string::npos);
+}
+
+TEST(Plots, WrittenDeterministicallyAsPng) {
+  Dataset ds = dataset();
+  std::vector<rar::Run> runs;
+  for (int k : {1, 3}) {
+    rar::Run run = truth_run(fmt::format("rag k={}", k), ds, {"Table/d"});
+    run.method = "rag-images";
+    run.k = k;
+    run.retrieval = "within";
+    runs.push_back(run);
+  }
+  runs.push_back(predictor_run("star", ds, all_items(ds)));
+  ReportOptions o;
+  o.bootstrap.resamples = 200;
+  o.paper = paper();
+  Report r = build_report(runs, 1, all_items(ds), o);
+  TempDir a, b;
+  auto files = write_plots(r, a.path());
+  write_plots(r, b.path());
+  ASSERT_EQ(files.size(), 4u);  // k varies: the k-ablation plot is drawn too
+  for (const auto& [file, caption] : files) {
+    std::string bytes = read_file(a.path() / file);
+    ASSERT_GT(bytes.size(), 1000u) << file;
+    EXPECT_EQ(bytes.substr(1, 3), "PNG") << file;
+    EXPECT_EQ(bytes, read_file(b.path() / file)) << file << " differs between two writes";
+    EXPECT_FALSE(caption.empty());
+  }
+  // Without varying k there is no k plot.
+  Report flat = build_report({runs[0], runs[2]}, 1, all_items(ds), o);
+  EXPECT_EQ(write_plots(flat, a.path()).size(), 3u);
+}
+
+TEST(Gate, PassesOnItsOwnBaselineAndTripsOnAPlantedDrop) {
+  Dataset ds = dataset();
+  ReportOptions o;
+  o.bootstrap.resamples = 100;
+  auto items = all_items(ds);
+  Report good = build_report({truth_run("m", ds), predictor_run("chain", ds, items)}, 1, items, o);
+  Baseline base = baseline_of(good);
+  EXPECT_TRUE(check_baseline(good, base, 0.0).empty());
+
+  // Round trip through the file format.
+  TempDir dir;
+  write_file_atomic(dir.path() / "base.json", baseline_json(base).dump(2));
+  Baseline back = read_baseline(dir.path() / "base.json");
+  EXPECT_EQ(back.items, base.items);
+  ASSERT_EQ(back.cells.size(), base.cells.size());
+  EXPECT_TRUE(check_baseline(good, back, 0.0).empty());
+
+  // One item of five loses everything: macro F1 drops from 1.0 to 0.8.
+  Report worse = build_report({truth_run("m", ds, {"Chair/b"}), predictor_run("chain", ds, items)},
+                              1, items, o);
+  auto failures = check_baseline(worse, back, 0.01);
+  ASSERT_FALSE(failures.empty());
+  bool named = false;
+  for (const auto& f : failures) {
+    EXPECT_EQ(f.cell.row, "m");  // the floor did not move
+    std::string msg = f.message();
+    if (f.cell.table == "main_results" && f.cell.column == "f1") {
+      named = true;
+      EXPECT_NE(msg.find("'main_results'"), std::string::npos) << msg;
+      EXPECT_NE(msg.find("'m'"), std::string::npos) << msg;
+      EXPECT_NE(msg.find("0.8000"), std::string::npos) << msg;
+      EXPECT_NE(msg.find("1.0000"), std::string::npos) << msg;
+      EXPECT_NE(msg.find("0.0100"), std::string::npos) << msg;
+    }
+  }
+  EXPECT_TRUE(named);
+  // A drop within the allowance passes.
+  EXPECT_TRUE(check_baseline(worse, back, 0.5).empty());
+  // A better figure never trips the gate.
+  EXPECT_TRUE(check_baseline(good, baseline_of(worse), 0.0).empty());
+}
+
+TEST(Gate, MissingMethodAndOtherItemsFail) {
+  Dataset ds = dataset();
+  ReportOptions o;
+  o.bootstrap.resamples = 100;
+  auto items = all_items(ds);
+  Report both = build_report({truth_run("m", ds), truth_run("n", ds)}, 0, items, o);
+  Report one = build_report({truth_run("m", ds)}, 0, items, o);
+  auto failures = check_baseline(one, baseline_of(both), 0.01);
+  ASSERT_FALSE(failures.empty());
+  for (const auto& f : failures) {
+    EXPECT_TRUE(f.missing);
+    EXPECT_NE(f.message().find("missing"), std::string::npos);
+  }
+  std::vector<const Item*> fewer(items.begin(), items.begin() + 2);
+  Report small = build_report({truth_run("m", ds)}, 0, fewer, o);
+  bool items_named = false;
+  for (const auto& f : check_baseline(small, baseline_of(one), 0.01))
+    items_named |= f.message().find("covers 5 items but this report covers 2") != std::string::npos;
+  EXPECT_TRUE(items_named);
+}
+
+TEST(Gate, MalformedBaselineNamesFileAndField) {
+  TempDir dir;
+  auto p = dir.path() / "b.json";
+  auto expect_error = [&](const std::string& text, const std::string& fragment) {
+    write(p, text);
+    try {
+      read_baseline(p);
+      ADD_FAILURE() << "no error for " << text;
+    } catch (const DataError& e) {
+      EXPECT_NE(std::string(e.what()).find("b.json"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  };
+  expect_error("{", "malformed JSON");
+  expect_error(R"({"format_version": 1, "cells": []})", "'items'");
+  expect_error(R"({"format_version": 1, "items": 3, "cells": [{"table": "t", "row": "r"}]})",
+               "cells[0].column");
+  expect_error(
+      R"({"format_version": 1, "items": 3, "cells": [{"table": "t", "row": "r", "column": "c", "value": "x"}]})",
+      "cells[0].value");
+  EXPECT_THROW(read_baseline(dir.path() / "absent.json"), DataError);
+}
