@@ -30,5 +30,6 @@ void add_run_command(CLI::App& app, GlobalOptions& g);       // run, merge
 void add_prepare_command(CLI::App& app, GlobalOptions& g);   // prepare (assets)
 void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors sweep|contacts|score
 void add_sim_command(CLI::App& app, GlobalOptions& g);       // sim
+void add_report_command(CLI::App& app, GlobalOptions& g);    // report
 
 }  // namespace rar::cli

@@ -47,6 +47,7 @@ int main(int argc, char** argv) {
   add_prepare_command(app, g);
   add_predictors_command(app, g);
   add_sim_command(app, g);
+  add_report_command(app, g);
 
   app.parse_complete_callback([&g] {
     spdlog::set_level(g.verbose ? spdlog::level::debug
