@@ -9,10 +9,9 @@ cd "$(dirname "$0")/.."
 # Sanitizer build: only the suites of the untrusted-input stages (dataset loader,
 # predictions/results reader, model-output parser, HTTP client, config reader), so that it
 # fits CI's time on two cores. See docs/RELIABILITY.md.
-SANITIZED_SUITES=(dataset_test metrics_test)
-for t in parse_test vlm_test runner_config_test; do
-  grep -rqs "rar_test($t NO_CLI " tests/ && SANITIZED_SUITES+=("$t")
-done
+# The config reader (TOML, runner) is not in the list: its suite links the whole runner
+# (assets, libtorch), too heavy for a second build here; it is fuzzed by tools/fuzz.sh.
+SANITIZED_SUITES=(dataset_test metrics_test parse_test vlm_client_test)
 if [ ! -f build-asan/build.ninja ]; then
   cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=Debug -DRAR_SANITIZE=address,undefined >/dev/null
 fi

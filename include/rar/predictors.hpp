@@ -3,7 +3,8 @@
 //   complete  every pair (recall 1)
 //   chain     (i, i+1)
 //   star      (0, i)
-// (issue 7 adds geometric and shape-prior here.)
+//   geometric    surfaces in contact in the assembled pose (privileged: a dataset reference)
+//   shape-prior  logistic regression over the parts' own shapes, leave-one-item-out
 #pragma once
 
 #include <filesystem>
@@ -30,8 +31,16 @@ class Predictor {
 const std::vector<std::string>& predictor_names();
 bool is_predictor(const std::string& name);
 
-// Throws std::invalid_argument listing the valid names for an unknown one.
-std::unique_ptr<Predictor> make_predictor(const std::string& name);
+// What the factory passes on to the predictors that need it.
+struct PredictorOptions {
+  std::filesystem::path cache_dir;  // mesh-based predictors cache their work here when set
+  unsigned workers = 0;             // threads for mesh work (0 = hardware concurrency)
+};
+
+// Throws std::invalid_argument listing the valid names for an unknown one. A predictor
+// object is thread-safe and remembers per-item work: keep one for all items of a run.
+std::unique_ptr<Predictor> make_predictor(const std::string& name,
+                                          const PredictorOptions& options = {});
 
 // The trivial floors, usable directly.
 EdgeSet complete_graph(int parts_ct);

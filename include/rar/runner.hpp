@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "rar/dataset.hpp"
+#include "rar/predictors.hpp"
 #include "rar/methods.hpp"
 #include "rar/vlm.hpp"
 
@@ -66,6 +67,7 @@ std::unique_ptr<MaterialSource> make_stage_materials(const Dataset& dataset,
 
 struct RunnerOptions {
   std::filesystem::path out_dir;    // results.jsonl and the tables go here
+  std::filesystem::path work_dir;   // offline predictors cache their mesh work here
   unsigned workers = 8;             // items worked on at once
   nlohmann::json effective_config;  // stored in the run line
   // Must match the fingerprint of earlier run lines in the same file (model, sampling,
@@ -106,6 +108,9 @@ class Runner {
   VlmClient* client_;
   MaterialSource* materials_;
   const PromptSet* prompts_;
+  // One per offline config, made before the workers start: each remembers per-item work
+  // (shape-prior's training features) across the items of the run.
+  std::map<std::string, std::unique_ptr<Predictor>> predictors_;
 };
 
 // The last line per (config, item) of one or more results files, skipping a torn last line

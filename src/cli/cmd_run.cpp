@@ -230,6 +230,7 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   }
 
   RunnerOptions ro;
+  ro.work_dir = g.work;
   ro.out_dir = f.out;
   ro.workers = static_cast<unsigned>(std::max(1, f.endpoint.concurrency));
   ro.effective_config = effective_config(cmd, f.endpoint);

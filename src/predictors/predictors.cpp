@@ -42,16 +42,29 @@ class GraphPredictor : public Predictor {
   EdgeSet (*graph_)(int);
 };
 
-using Factory = std::function<std::unique_ptr<Predictor>()>;
+using Factory = std::function<std::unique_ptr<Predictor>(const PredictorOptions&)>;
 
 const std::vector<std::pair<std::string, Factory>>& registry() {
   static const std::vector<std::pair<std::string, Factory>> r{
-      {"complete", [] { return std::make_unique<GraphPredictor>("complete", complete_graph); }},
-      {"chain", [] { return std::make_unique<GraphPredictor>("chain", chain_graph); }},
-      {"star", [] { return std::make_unique<GraphPredictor>("star", star_graph); }},
-      // Mesh-based (geometric.cpp, shape_prior.cpp); defaults, no disk cache.
-      {"geometric", [] { return make_geometric_predictor(); }},
-      {"shape-prior", [] { return make_shape_prior_predictor(); }},
+      {"complete",
+       [](const PredictorOptions&) { return std::make_unique<GraphPredictor>("complete", complete_graph); }},
+      {"chain", [](const PredictorOptions&) { return std::make_unique<GraphPredictor>("chain", chain_graph); }},
+      {"star", [](const PredictorOptions&) { return std::make_unique<GraphPredictor>("star", star_graph); }},
+      // Mesh-based (geometric.cpp, shape_prior.cpp).
+      {"geometric",
+       [](const PredictorOptions& o) {
+         ContactOptions c;
+         c.cache_dir = o.cache_dir;
+         c.workers = o.workers;
+         return make_geometric_predictor(kGeometricThreshold, c);
+       }},
+      {"shape-prior",
+       [](const PredictorOptions& o) {
+         ShapePriorOptions s;
+         s.cache_dir = o.cache_dir;
+         s.workers = o.workers;
+         return make_shape_prior_predictor(s);
+       }},
   };
   return r;
 }
@@ -72,9 +85,9 @@ bool is_predictor(const std::string& name) {
   return std::find(n.begin(), n.end(), name) != n.end();
 }
 
-std::unique_ptr<Predictor> make_predictor(const std::string& name) {
+std::unique_ptr<Predictor> make_predictor(const std::string& name, const PredictorOptions& options) {
   for (const auto& [n, f] : registry())
-    if (n == name) return f();
+    if (n == name) return f(options);
   std::string valid;
   for (const auto& n : predictor_names()) valid += (valid.empty() ? "" : ", ") + n;
   throw std::invalid_argument("unknown predictor '" + name + "' (valid: " + valid + ")");

@@ -197,8 +197,11 @@ json Runner::run_one(const RunConfig& config, const Item& item) const {
 
   if (config.offline) {
     line["offline"] = true;
-    EdgeSet edges = make_predictor(config.method.method)->predict(item, dataset_);
-    return finish("ok", "", edges);
+    try {
+      return finish("ok", "", predictors_.at(config.method.method)->predict(item, dataset_));
+    } catch (const std::exception& e) {  // an unreadable mesh: this item only
+      return finish("skipped", e.what(), {});
+    }
   }
   if (!client_ || !materials_ || !prompts_)
     return finish("skipped", "no VLM endpoint configured", {});
@@ -266,6 +269,11 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   }
   std::vector<std::string> ids;
   for (const RunConfig& c : configs) ids.push_back(c.id());
+  PredictorOptions predictor_options;
+  predictor_options.cache_dir = options_.work_dir;  // same cache as `rar-eval predictors`
+  for (const RunConfig& c : configs)
+    if (c.offline && !predictors_.count(c.method.method))
+      predictors_[c.method.method] = make_predictor(c.method.method, predictor_options);
   append_line_durable(results, json{{"type", "run"},
                                     {"version", kResultsFormatVersion},
                                     {"started_at", utc_now()},

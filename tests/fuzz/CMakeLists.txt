@@ -10,3 +10,4 @@ endfunction()
 
 rar_fuzzer(fuzz_dataset SOURCES fuzz_dataset.cpp DEPS rar_dataset)
 rar_fuzzer(fuzz_predictions SOURCES fuzz_predictions.cpp DEPS rar_metrics)
+rar_fuzzer(fuzz_parse SOURCES fuzz_parse.cpp DEPS rar_parse)
