@@ -229,29 +229,34 @@ struct PageTask {
   int page;
 };
 
-// Each worker keeps the document it used last; tasks come manual by manual.
 struct Progress {
   std::mutex mutex;
   int done = 0;
 };
 
+bool has_failed(ManualJob& job) {
+  std::lock_guard<std::mutex> lock(job.error_mutex);
+  return !job.error.empty();
+}
+
+// Each worker keeps the document it used last; tasks come manual by manual. Once a page
+// of a manual fails the manual is reported whole, so its remaining pages are skipped.
 void run_worker(const std::vector<PageTask>& tasks, std::atomic<std::size_t>& next,
                 const PageRenderOptions& o, Progress& progress) {
   const ManualJob* open_job = nullptr;
   std::unique_ptr<poppler::document> doc;
-  std::string messages;
-  t_poppler_messages = &messages;
   for (std::size_t i; (i = next.fetch_add(1)) < tasks.size();) {
     ManualJob& job = *tasks[i].job;
     try {
-      if (open_job != &job) {
-        OpenedPdf opened = open_pdf(job.pdf);
-        t_poppler_messages = &messages;  // open_pdf resets it
-        if (!opened.doc) throw std::runtime_error(opened.error);
-        doc = std::move(opened.doc);
-        open_job = &job;
+      if (!has_failed(job)) {
+        if (open_job != &job) {
+          OpenedPdf opened = open_pdf(job.pdf);
+          if (!opened.doc) throw std::runtime_error(opened.error);
+          doc = std::move(opened.doc);
+          open_job = &job;
+        }
+        job.rendered[tasks[i].page] = render_page(*doc, job, tasks[i].page, o);
       }
-      job.rendered[tasks[i].page] = render_page(*doc, job, tasks[i].page, o);
     } catch (const std::exception& e) {
       std::lock_guard<std::mutex> lock(job.error_mutex);
       if (job.error.empty()) job.error = e.what();
@@ -261,7 +266,6 @@ void run_worker(const std::vector<PageTask>& tasks, std::atomic<std::size_t>& ne
       o.on_page(++progress.done, static_cast<int>(tasks.size()));
     }
   }
-  t_poppler_messages = nullptr;
 }
 
 std::string describe(const ManualJob& job, const std::string& item, const std::string& what) {
