@@ -24,8 +24,12 @@ std::filesystem::path data_dir(const GlobalOptions& g);
 
 void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|validate
 void add_score_command(CLI::App& app, GlobalOptions& g);     // score
+void add_retrieve_command(CLI::App& app, GlobalOptions& g);  // retrieve
+void add_tokenize_command(CLI::App& app, GlobalOptions& g);  // tokenize
+void add_run_command(CLI::App& app, GlobalOptions& g);       // run, merge
 void add_prepare_command(CLI::App& app, GlobalOptions& g);   // prepare (assets)
 void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors sweep|contacts|score
 void add_sim_command(CLI::App& app, GlobalOptions& g);       // sim
+void add_report_command(CLI::App& app, GlobalOptions& g);    // report
 
 }  // namespace rar::cli

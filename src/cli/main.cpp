@@ -41,9 +41,13 @@ int main(int argc, char** argv) {
 
   add_dataset_commands(app, g);
   add_score_command(app, g);
+  add_retrieve_command(app, g);
+  add_tokenize_command(app, g);
+  add_run_command(app, g);
   add_prepare_command(app, g);
   add_predictors_command(app, g);
   add_sim_command(app, g);
+  add_report_command(app, g);
 
   app.parse_complete_callback([&g] {
     spdlog::set_level(g.verbose ? spdlog::level::debug
