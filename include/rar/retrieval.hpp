@@ -91,7 +91,8 @@ struct RetrievalOptions {
   // clip / thumbnail (FAISS)
   RagQuery query = RagQuery::text;
   CategoryFilter filter = CategoryFilter::within;
-  std::string query_template;        // text query; placeholders {category} and {name}
+  std::string query_template;        // text query ({category}, {name}); empty = the
+                                     // default file (default_clip_query_template_path())
   std::filesystem::path clip_model;  // TorchScript checkpoint (tools/fetch-clip.sh)
   std::filesystem::path clip_vocab;  // bpe_simple_vocab_16e6.txt.gz
   std::filesystem::path work_dir;    // where the FAISS index is kept; empty = not saved

@@ -43,9 +43,7 @@ RetrievalOptions retrieval_options(const RetrieveFlags& f, const GlobalOptions& 
   o.filter = parse_category_filter(f.filter);
   o.clip_model = f.clip_model.empty() ? default_clip_model_path() : f.clip_model;
   o.clip_vocab = f.clip_vocab.empty() ? default_clip_vocab_path() : f.clip_vocab;
-  if (f.method != "bm25" && o.query == RagQuery::text)
-    o.query_template =
-        read_file(f.query_template.empty() ? default_clip_query_template_path() : f.query_template);
+  if (!f.query_template.empty()) o.query_template = read_file(f.query_template);
   o.work_dir = g.work;
   o.thumbnail_side = f.thumbnail_side;
   return o;

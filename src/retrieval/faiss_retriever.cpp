@@ -34,9 +34,6 @@ class FaissRetriever final : public Retriever {
     if (options_.query == RagQuery::text && !embedder_->supports_text())
       throw std::invalid_argument("the " + embedder_->name() +
                                   " embedder has no text encoder: use --rag-query overview");
-    if (options_.query == RagQuery::text && options_.query_template.empty())
-      throw std::invalid_argument(
-          "--rag-query text needs a query template (prompts/clip_query.txt)");
     build_or_load();
   }
 

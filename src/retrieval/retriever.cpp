@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "rar/dataset.hpp"
+#include "rar/util.hpp"
 #include "retrieval/internal.hpp"
 
 namespace rar {
@@ -133,8 +134,18 @@ std::vector<int> pages_of(const ItemDocument& doc, PageScope scope) {
   return pages;
 }
 
-std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalOptions& options) {
-  if (options.method == "bm25") return std::make_unique<Bm25Retriever>(corpus, options);
+std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalOptions& given) {
+  if (given.method == "bm25") return std::make_unique<Bm25Retriever>(corpus, given);
+  RetrievalOptions options = given;
+  if (options.query == RagQuery::text && options.query_template.empty()) {
+    const std::filesystem::path file = default_clip_query_template_path();
+    try {
+      options.query_template = read_file(file);
+    } catch (const std::exception& e) {
+      throw DataError("text-query template " + file.string() + ": " + e.what() +
+                      " (set $RAR_PROMPTS_DIR or give --query-template)");
+    }
+  }
   if (options.method == "clip")
     return make_faiss_retriever(corpus, options,
                                 make_clip_embedder(options.clip_model, options.clip_vocab));

@@ -214,7 +214,6 @@ TEST_F(ClipPlumbing, ClipRetrieverWithTextQueryKeepsFiltersAndExclusion) {
   o.method = "clip";
   o.clip_model = model();
   o.clip_vocab = vocab;
-  o.query_template = "A {category} assembly manual cover page";
   auto r = make_retriever(corpus, o);
   EXPECT_EQ(r->query_for(corpus[0]), "A Chair assembly manual cover page");
   const auto hits = r->retrieve(corpus[0], 5);
