@@ -52,10 +52,10 @@ std::pair<int, int> parse_shard(const std::string& spec);
 // found by the retrieval stage's FAISS retriever ("clip", or the weights-free "thumbnail").
 struct MaterialOptions {
   std::filesystem::path work_dir = "rar-work";
-  int dpi = 100;                  // page rendering
-  unsigned render_workers = 0;    // 0 = hardware concurrency
-  std::string rag_retriever = "clip";  // "clip" | "thumbnail"
-  std::string rag_query = "text";      // "text" (CLIP only) | "overview"
+  int dpi = 100;                                 // page rendering
+  unsigned render_workers = 0;                   // 0 = hardware concurrency
+  std::string rag_retriever = "clip";            // "clip" | "thumbnail"
+  std::string rag_query = "text";                // "text" (CLIP only) | "overview"
   std::filesystem::path clip_model, clip_vocab;  // empty = the retrieval stage's defaults
 };
 
@@ -76,9 +76,9 @@ struct RunnerOptions {
 };
 
 struct RunTotals {
-  int planned = 0;   // (config, item) pairs in this invocation
-  int resumed = 0;   // already finished in the results file, skipped
-  int done = 0;      // finished now
+  int planned = 0;  // (config, item) pairs in this invocation
+  int resumed = 0;  // already finished in the results file, skipped
+  int done = 0;     // finished now
   int ok = 0, parse_errors = 0, api_errors = 0, skipped = 0;
   long prompt_tokens = 0, completion_tokens = 0;
   double cost_usd = 0;  // of answers not served from the cache
@@ -124,8 +124,8 @@ std::string results_tables_markdown(const ResultsFile& results,
 
 // Writes <out>/tables.md and <out>/summary.json for `configs` over `items`.
 void write_tables(const std::filesystem::path& out_dir, const ResultsFile& results,
-                  const std::vector<std::string>& config_ids,
-                  const std::vector<const Item*>& items, const Dataset& dataset);
+                  const std::vector<std::string>& config_ids, const std::vector<const Item*>& items,
+                  const Dataset& dataset);
 
 // Joins shard results files into <out>/results.jsonl (finished lines preferred over
 // api_error ones, sorted by config then dataset order) and writes its tables. Returns the

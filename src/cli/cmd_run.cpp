@@ -2,13 +2,13 @@
 // offline predictors), resumable, shardable; rar-eval merge: joins shard results.
 #include <signal.h>
 #include <spdlog/spdlog.h>
+#include <toml++/toml.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <chrono>
 #include <iostream>
 #include <thread>
-#include <toml++/toml.h>
 
 #include "cli/commands.hpp"
 #include "rar/dataset.hpp"
@@ -73,7 +73,8 @@ std::string toml_value_string(const toml::node& node, const std::string& key,
   if (auto f = node.as_floating_point()) return fmt::format("{}", f->get());
   if (auto a = node.as_array()) {
     std::string out;
-    for (const toml::node& el : *a) out += (out.empty() ? "" : ",") + toml_value_string(el, key, file);
+    for (const toml::node& el : *a)
+      out += (out.empty() ? "" : ",") + toml_value_string(el, key, file);
     return out;
   }
   throw CLI::ValidationError(file.string() + ": '" + key +
@@ -88,9 +89,8 @@ void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& end
   try {
     table = toml::parse_file(file.string());
   } catch (const toml::parse_error& e) {
-    throw CLI::ValidationError(fmt::format("{}:{}:{}: {}", file.string(),
-                                           e.source().begin.line, e.source().begin.column,
-                                           std::string(e.description())));
+    throw CLI::ValidationError(fmt::format("{}:{}:{}: {}", file.string(), e.source().begin.line,
+                                           e.source().begin.column, std::string(e.description())));
   }
   for (const auto& [k, node] : table) {
     std::string key(k.str());
@@ -99,8 +99,9 @@ void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& end
       if (!prices) throw CLI::ValidationError(file.string() + ": 'prices' must be a table");
       for (const auto& [model, entry] : *prices) {
         const toml::table* t = entry.as_table();
-        if (!t) throw CLI::ValidationError(file.string() + ": prices." + std::string(model.str()) +
-                                           " must be a table");
+        if (!t)
+          throw CLI::ValidationError(file.string() + ": prices." + std::string(model.str()) +
+                                     " must be a table");
         Price p;
         p.input_per_mtok = (*t)["input_per_mtok"].value_or(0.0);
         p.output_per_mtok = (*t)["output_per_mtok"].value_or(0.0);
@@ -150,7 +151,8 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   if (!f.config_file.empty()) apply_config_file(cmd, f.config_file, f.endpoint);
   if (f.seed >= 0) f.endpoint.seed = f.seed;
   f.endpoint.json_schema = !f.no_json_schema;
-  if (f.no_cache && f.refresh) throw CLI::ValidationError("--no-cache and --refresh exclude each other");
+  if (f.no_cache && f.refresh)
+    throw CLI::ValidationError("--no-cache and --refresh exclude each other");
 
   Dataset ds = Dataset::load(data_dir(g));
   std::vector<const Item*> items = ds.select(f.items);
@@ -165,10 +167,11 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   if (names.empty()) {
     names = predictor_names();
     if (!have_endpoint)
-      std::cout << "No VLM endpoint configured: running the offline predictors only. The "
-                   "methods zero-shot, cover-page, rag-images, full-manual and oracle need one: "
-                   "--base-url URL --model NAME [--api-key-env VAR] (or base-url/model in a "
-                   "--config TOML file), e.g. --base-url https://api.openai.com/v1 --model gpt-4o\n";
+      std::cout
+          << "No VLM endpoint configured: running the offline predictors only. The "
+             "methods zero-shot, cover-page, rag-images, full-manual and oracle need one: "
+             "--base-url URL --model NAME [--api-key-env VAR] (or base-url/model in a "
+             "--config TOML file), e.g. --base-url https://api.openai.com/v1 --model gpt-4o\n";
   }
   std::vector<int> ks;
   for (const std::string& k : split_list(f.ks)) {
@@ -216,17 +219,17 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
     mo.clip_vocab = f.clip_vocab;
     materials = make_stage_materials(ds, mo);
     const EndpointOptions& e = f.endpoint;
-    fingerprint = sha256_hex(json{{"model", e.model},
-                                  {"temperature", e.temperature},
-                                  {"max_tokens", e.max_tokens},
-                                  {"top_p", e.top_p},
-                                  {"seed", e.seed ? json(*e.seed) : json()},
-                                  {"images", {e.images.format, e.images.max_side,
-                                              e.images.quality, e.images.detail}},
-                                  {"dpi", f.dpi},
-                                  {"rag", {f.rag_retriever, f.rag_query}},
-                                  {"prompts", prompts->digest()}}
-                                 .dump());
+    fingerprint = sha256_hex(json{
+        {"model", e.model},
+        {"temperature", e.temperature},
+        {"max_tokens", e.max_tokens},
+        {"top_p", e.top_p},
+        {"seed", e.seed ? json(*e.seed) : json()},
+        {"images", {e.images.format, e.images.max_side, e.images.quality, e.images.detail}},
+        {"dpi", f.dpi},
+        {"rag", {f.rag_retriever, f.rag_query}},
+        {"prompts",
+         prompts->digest()}}.dump());
   }
 
   RunnerOptions ro;
@@ -278,8 +281,8 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
       "errors {}, skipped {}; {} cache hits; tokens {} prompt + {} completion; spent ${:.4f}\n",
       t.done, t.planned, t.resumed, t.ok, t.parse_errors, t.api_errors, t.skipped, t.cached,
       t.prompt_tokens, t.completion_tokens, t.cost_usd);
-  std::cout << "results: " << (f.out / "results.jsonl").string() << ", tables: "
-            << (f.out / "tables.md").string() << "\n";
+  std::cout << "results: " << (f.out / "results.jsonl").string()
+            << ", tables: " << (f.out / "tables.md").string() << "\n";
   if (t.interrupted) {
     std::cout << "interrupted: run the same command again to resume\n";
     throw std::runtime_error("interrupted by signal; finished results are kept");
@@ -307,16 +310,21 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--items", f->items, "Comma list of Category/name, or all");
   cmd->add_option("--k", f->ks, "rag-images: comma list of k (retrieved examples)");
   cmd->add_option("--retrieval", f->retrieval, "rag-images: comma list of within, cross");
-  cmd->add_option("--shard", f->shard, "Run only shard i of n (0-based), e.g. 0/4")->type_name("i/n");
+  cmd->add_option("--shard", f->shard, "Run only shard i of n (0-based), e.g. 0/4")
+      ->type_name("i/n");
   cmd->add_option("--out", f->out, "Results dir (results.jsonl, tables.md, summary.json)");
   cmd->add_option("--progress", f->progress, "auto (bar on a terminal), bar or plain")
       ->check(CLI::IsMember({"auto", "bar", "plain"}));
-  cmd->add_option("--prompts", f->prompts, "Prompt templates dir (default: $RAR_PROMPTS_DIR, else the source tree's prompts/)");
-  cmd->add_option("--base-url", e.base_url, "OpenAI-compatible base URL, e.g. https://api.openai.com/v1");
+  cmd->add_option(
+      "--prompts", f->prompts,
+      "Prompt templates dir (default: $RAR_PROMPTS_DIR, else the source tree's prompts/)");
+  cmd->add_option("--base-url", e.base_url,
+                  "OpenAI-compatible base URL, e.g. https://api.openai.com/v1");
   cmd->add_option("--model", e.model, "Model name (Azure: also the default deployment)");
   cmd->add_option("--api-key-env", e.api_key_env,
                   "NAME of the environment variable holding the API key (never the key)");
-  cmd->add_flag("--azure", e.azure, "Azure OpenAI style: deployment URL, api-version, api-key header");
+  cmd->add_flag("--azure", e.azure,
+                "Azure OpenAI style: deployment URL, api-version, api-key header");
   cmd->add_option("--azure-deployment", e.azure_deployment, "Azure deployment (default: --model)");
   cmd->add_option("--azure-api-version", e.azure_api_version, "Azure api-version");
   cmd->add_option("--temperature", e.temperature, "Sampling temperature");
@@ -330,10 +338,12 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--max-retries", e.max_retries, "Retries on 429/5xx/network errors");
   cmd->add_option("--backoff-initial", e.backoff_initial_s, "First backoff, seconds (doubles)");
   cmd->add_option("--backoff-max", e.backoff_max_s, "Longest backoff, seconds");
-  cmd->add_option("--concurrency", e.concurrency, "Requests in flight (and items worked on) at once");
+  cmd->add_option("--concurrency", e.concurrency,
+                  "Requests in flight (and items worked on) at once");
   cmd->add_option("--rpm", e.rpm, "Requests per minute limit (0: none)");
   cmd->add_option("--tpm", e.tpm, "Tokens per minute limit (0: none)");
-  cmd->add_option("--image-format", e.images.format, "jpeg or png")->check(CLI::IsMember({"jpeg", "png"}));
+  cmd->add_option("--image-format", e.images.format, "jpeg or png")
+      ->check(CLI::IsMember({"jpeg", "png"}));
   cmd->add_option("--image-max-side", e.images.max_side, "Longest image side sent, pixels");
   cmd->add_option("--image-quality", e.images.quality, "JPEG quality 1-100");
   cmd->add_option("--detail", e.images.detail, "Image detail: low, high or auto")
@@ -342,11 +352,13 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_flag("--no-cache", f->no_cache, "Neither read nor write the response cache");
   cmd->add_flag("--refresh", f->refresh, "Ask the model again and overwrite cached answers");
   cmd->add_option("--dpi", f->dpi, "Manual page rendering resolution");
-  cmd->add_option("--rag-retriever", f->rag_retriever, "rag-images retriever: clip or thumbnail (not CLIP)")
+  cmd->add_option("--rag-retriever", f->rag_retriever,
+                  "rag-images retriever: clip or thumbnail (not CLIP)")
       ->check(CLI::IsMember({"clip", "thumbnail"}));
   cmd->add_option("--rag-query", f->rag_query, "rag-images query: text (CLIP) or overview image")
       ->check(CLI::IsMember({"text", "overview"}));
-  cmd->add_option("--clip-model", f->clip_model, "CLIP TorchScript checkpoint (tools/fetch-clip.sh)");
+  cmd->add_option("--clip-model", f->clip_model,
+                  "CLIP TorchScript checkpoint (tools/fetch-clip.sh)");
   cmd->add_option("--clip-vocab", f->clip_vocab, "CLIP BPE vocabulary");
   cmd->callback([cmd, f, &g] { run_command(*cmd, *f, g); });
 
@@ -354,7 +366,9 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   auto merge_out = std::make_shared<fs::path>("rar-results");
   CLI::App* merge = app.add_subcommand(
       "merge", "Join the results of shards (dirs or results.jsonl files) into one results dir");
-  merge->add_option("inputs", *inputs, "Shard results dirs or files")->required()->check(CLI::ExistingPath);
+  merge->add_option("inputs", *inputs, "Shard results dirs or files")
+      ->required()
+      ->check(CLI::ExistingPath);
   merge->add_option("--out", *merge_out, "Merged results dir")->capture_default_str();
   merge->callback([inputs, merge_out, &g] {
     Dataset ds = Dataset::load(data_dir(g));

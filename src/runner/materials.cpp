@@ -62,8 +62,7 @@ class StageMaterials : public MaterialSource {
 #endif
   }
 
-  std::vector<const Item*> similar_items(const Item& target, int k,
-                                         RetrievalScope scope) override {
+  std::vector<const Item*> similar_items(const Item& target, int k, RetrievalScope scope) override {
 #ifdef RAR_HAVE_RETRIEVAL
     auto& slot = scope == RetrievalScope::kWithin ? faiss_within_ : faiss_cross_;
     auto& once = scope == RetrievalScope::kWithin ? within_once_ : cross_once_;

@@ -41,7 +41,7 @@ json edges_json(const EdgeSet& edges) {
 }
 
 json metrics_json(const ItemScore& s) {
-  return {{"tp", s.tp},       {"fp", s.fp}, {"fn", s.fn},         {"precision", s.precision},
+  return {{"tp", s.tp},         {"fp", s.fp}, {"fn", s.fn},       {"precision", s.precision},
           {"recall", s.recall}, {"f1", s.f1}, {"exact", s.exact}, {"mcc", s.mcc}};
 }
 
@@ -75,8 +75,9 @@ class Progress {
     long tokens = t.prompt_tokens + t.completion_tokens;
     if (!bar_) {
       std::string status = line.value("status", "");
-      std::string extra = status == "ok" ? fmt::format(" f1={:.3f}", line["metrics"]["f1"].get<double>())
-                                         : " (" + line.value("reason", "") + ")";
+      std::string extra = status == "ok"
+                              ? fmt::format(" f1={:.3f}", line["metrics"]["f1"].get<double>())
+                              : " (" + line.value("reason", "") + ")";
       spdlog::info("[{}/{}] {} {} {}{}", t.done, total_, line.value("config", ""),
                    line.value("item", ""), status, extra);
       return;
@@ -87,8 +88,8 @@ class Progress {
     const int width = 24;
     int filled = total_ > 0 ? width * t.done / total_ : width;
     std::fprintf(stderr, "\r\033[K[%s%s] %d/%d ok %d failed %d | %s tok | $%.2f | ETA %s",
-                 std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(),
-                 t.done, total_, t.ok, failed, fmt::format("{}", tokens).c_str(), t.cost_usd,
+                 std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(), t.done,
+                 total_, t.ok, failed, fmt::format("{}", tokens).c_str(), t.cost_usd,
                  human_seconds(eta).c_str());
     std::fflush(stderr);
     drawn_ = true;
@@ -176,12 +177,9 @@ Runner::Runner(const Dataset& dataset, RunnerOptions options, VlmClient* client,
       prompts_(prompts) {}
 
 json Runner::run_one(const RunConfig& config, const Item& item) const {
-  json line{{"type", "item"},
-            {"version", kResultsFormatVersion},
-            {"config", config.id()},
-            {"method", config.method.method},
-            {"item", item.id()},
-            {"category", item.category},
+  json line{{"type", "item"},           {"version", kResultsFormatVersion},
+            {"config", config.id()},    {"method", config.method.method},
+            {"item", item.id()},        {"category", item.category},
             {"parts_ct", item.parts_ct}};
   if (!config.offline && config.method.method == "rag-images") {
     line["k"] = config.method.k;
@@ -362,9 +360,9 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
   Boards b;
   Table status{"run_status",
                "Run status, parse strategies, tokens and cost",
-               {"Config", "Items", "OK", "Parse error", "API error", "Skipped", "Missing",
-                "Strict", "Fenced", "Balanced", "Prose", "Fallback share", "Prompt tok.",
-                "Completion tok.", "Cost (USD)"},
+               {"Config", "Items", "OK", "Parse error", "API error", "Skipped", "Missing", "Strict",
+                "Fenced", "Balanced", "Prose", "Fallback share", "Prompt tok.", "Completion tok.",
+                "Cost (USD)"},
                {},
                "Cost is the list price of every answer (cache hits included), from the price "
                "table; empty when the model has no price. Fallback share = answers that were "
@@ -384,7 +382,8 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
       const json& line = it->second;
       std::string st = line.value("status", "");
       ++count[st];
-      if (line.contains("parse_strategy")) ++count["strategy:" + line["parse_strategy"].get<std::string>()];
+      if (line.contains("parse_strategy"))
+        ++count["strategy:" + line["parse_strategy"].get<std::string>()];
       if (line.contains("usage")) {
         prompt += line["usage"].value("prompt_tokens", 0L);
         completion += line["usage"].value("completion_tokens", 0L);
@@ -478,8 +477,7 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
       config_order.push_back(c);
   }
   std::map<std::string, std::size_t> position;
-  for (std::size_t i = 0; i < dataset.items().size(); ++i)
-    position[dataset.items()[i].id()] = i;
+  for (std::size_t i = 0; i < dataset.items().size(); ++i) position[dataset.items()[i].id()] = i;
   std::vector<const Item*> items;
   std::set<std::string> present;
   for (const auto& [key, line] : merged.items) present.insert(line["item"].get<std::string>());

@@ -1,10 +1,11 @@
 // The request builder on real items with the real assets and retrieval stages: the same
 // baseline and instruction for every method, and only the retrieved material differing.
+#include "rar/methods.hpp"
+
 #include <gtest/gtest.h>
 
 #include <set>
 
-#include "rar/methods.hpp"
 #include "rar/runner.hpp"
 #include "support.hpp"
 
@@ -72,8 +73,8 @@ TEST_F(MethodsTest, MethodsDifferOnlyInWhatTheyRetrieve) {
     ASSERT_EQ(b.request.messages.size(), 2u) << m;
     EXPECT_EQ(b.request.messages[0].content[0].text, base.messages[0].content[0].text) << m;
     const auto& user = b.request.messages[1].content;
-    EXPECT_EQ(user[0].text, base.messages[1].content[0].text) << m;  // baseline
-    EXPECT_EQ(user[1].image, base.messages[1].content[1].image) << m;  // parts overview
+    EXPECT_EQ(user[0].text, base.messages[1].content[0].text) << m;          // baseline
+    EXPECT_EQ(user[1].image, base.messages[1].content[1].image) << m;        // parts overview
     EXPECT_EQ(user.back().text, base.messages[1].content.back().text) << m;  // answer format
     EXPECT_TRUE(b.request.response_format.has_value()) << m;
   }

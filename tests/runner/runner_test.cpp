@@ -1,5 +1,7 @@
 // rar-eval run / merge end to end on real items against the fake server over HTTP:
 // every method, faults, resume after SIGKILL, SIGTERM, shards, config files, the key.
+#include "rar/runner.hpp"
+
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -10,7 +12,7 @@
 #include <thread>
 
 #include "fake_vlm_server.hpp"
-#include "rar/runner.hpp"
+#include "rar/predictors.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
 
@@ -51,8 +53,8 @@ class RunnerTest : public ::testing::Test {
            "' run --items " + kItems + " --base-url " + server.base_url() +
            " --model fake-vlm --api-key-env " + kKeyEnv +
            " --rag-retriever thumbnail --rag-query overview --progress plain --backoff-initial "
-           "0.01 --backoff-max 0.05 --cache '" + (tmp.path() / "cache.sqlite").string() +
-           "' --out '" + out.string() + "' " + extra;
+           "0.01 --backoff-max 0.05 --cache '" +
+           (tmp.path() / "cache.sqlite").string() + "' --out '" + out.string() + "' " + extra;
   }
 
   fs::path data;
@@ -93,8 +95,8 @@ TEST_F(RunnerTest, EveryMethodEndToEnd) {
   EXPECT_EQ(sent_images, server_images);  // what results say was sent is what arrived
 
   std::string tables = read_file(out / "tables.md");
-  for (const char* id : {"zero-shot", "cover-page", "rag-images/k=2/cross", "full-manual",
-                         "oracle", "chain"})
+  for (const char* id :
+       {"zero-shot", "cover-page", "rag-images/k=2/cross", "full-manual", "oracle", "chain"})
     EXPECT_NE(tables.find(id), std::string::npos) << id;
   EXPECT_TRUE(fs::exists(out / "summary.json"));
 
@@ -114,12 +116,16 @@ TEST_F(RunnerTest, EveryMethodEndToEnd) {
 }
 
 TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
-  server.script({{FakeReply::kStatus429, "", 0, 0}, {FakeReply::kStatus500},
-                 {FakeReply::kDrop},     {FakeReply::kTruncated},
-                 {FakeReply::kHtml},     {FakeReply::kEmptyChoices},
+  server.script({{FakeReply::kStatus429, "", 0, 0},
+                 {FakeReply::kStatus500},
+                 {FakeReply::kDrop},
+                 {FakeReply::kTruncated},
+                 {FakeReply::kHtml},
+                 {FakeReply::kEmptyChoices},
                  {FakeReply::kSlow, "", 0, 3.0}});
   fs::path out = tmp.path() / "faults";
-  auto r = test::rar_eval(args(out, "--method zero-shot --concurrency 1 --timeout 1 --max-retries 8"));
+  auto r =
+      test::rar_eval(args(out, "--method zero-shot --concurrency 1 --timeout 1 --max-retries 8"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
   std::vector<json> lines = item_lines(out / "results.jsonl");
   ASSERT_EQ(lines.size(), 4u);
@@ -143,7 +149,8 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
   EXPECT_EQ(status["parse_error"], 1);
   EXPECT_EQ(status["ok"], 2);
   for (const json& l : lines) {
-    if (l["status"] == "api_error") EXPECT_NE(l["reason"].get<std::string>().find("HTTP 400"), std::string::npos);
+    if (l["status"] == "api_error")
+      EXPECT_NE(l["reason"].get<std::string>().find("HTTP 400"), std::string::npos);
     if (l["status"] == "parse_error") {
       EXPECT_EQ(l["finish_reason"], "length");
       EXPECT_NE(l["reason"].get<std::string>().find("finish_reason length"), std::string::npos);
@@ -164,8 +171,8 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
 pid_t spawn(const std::string& args, const fs::path& log) {
   pid_t pid = fork();
   if (pid == 0) {
-    std::string cmd = std::string("exec '") + RAR_EVAL_BIN + "' " + args + " > '" +
-                      log.string() + "' 2>&1";
+    std::string cmd =
+        std::string("exec '") + RAR_EVAL_BIN + "' " + args + " > '" + log.string() + "' 2>&1";
     execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
     _exit(127);
   }
@@ -234,11 +241,10 @@ TEST_F(RunnerTest, ShardsMergeToTheWholeRun) {
     ASSERT_EQ(r.exit_code, 0) << r.out;
   }
   EXPECT_EQ(item_lines(tmp.path() / "shard0" / "results.jsonl").size(), 4u);  // items 0, 3
-  auto m = test::rar_eval("--data '" + data.string() + "' merge '" +
-                          (tmp.path() / "shard0").string() + "' '" +
-                          (tmp.path() / "shard1").string() + "' '" +
-                          (tmp.path() / "shard2").string() + "' --out '" +
-                          (tmp.path() / "merged").string() + "'");
+  auto m = test::rar_eval(
+      "--data '" + data.string() + "' merge '" + (tmp.path() / "shard0").string() + "' '" +
+      (tmp.path() / "shard1").string() + "' '" + (tmp.path() / "shard2").string() + "' --out '" +
+      (tmp.path() / "merged").string() + "'");
   ASSERT_EQ(m.exit_code, 0) << m.out;
   EXPECT_EQ(item_lines(tmp.path() / "merged" / "results.jsonl").size(), 8u);
   EXPECT_EQ(read_file(tmp.path() / "merged" / "tables.md"), read_file(whole / "tables.md"));
@@ -279,8 +285,9 @@ TEST_F(RunnerTest, OtherSettingsDoNotResumeIntoTheSameResults) {
 TEST(RunnerOffline, NoEndpointRunsThePredictorsAndSaysHowToGetOne) {
   RAR_REQUIRE_REAL_DATA(dir);
   test::TempDir tmp;
-  auto r = test::rar_eval("--data '" + dir.string() + "' run --items Bench/applaro,Chair/ivar --out '" +
-                          (tmp.path() / "o").string() + "' --progress plain");
+  auto r =
+      test::rar_eval("--data '" + dir.string() + "' run --items Bench/applaro,Chair/ivar --out '" +
+                     (tmp.path() / "o").string() + "' --progress plain");
   ASSERT_EQ(r.exit_code, 0) << r.out;
   EXPECT_NE(r.out.find("need one: --base-url"), std::string::npos) << r.out;
   std::vector<json> lines = item_lines(tmp.path() / "o" / "results.jsonl");
@@ -295,14 +302,14 @@ TEST(RunnerOffline, NoEndpointRunsThePredictorsAndSaysHowToGetOne) {
 }
 
 TEST(RunnerUnits, ConfigsShardsAndTornLines) {
-  auto configs = expand_run_configs({"all", "chain"}, {1, 3}, {RetrievalScope::kWithin,
-                                                               RetrievalScope::kCross});
+  auto configs = expand_run_configs({"all", "chain"}, {1, 3},
+                                    {RetrievalScope::kWithin, RetrievalScope::kCross});
   std::vector<std::string> ids;
   for (const auto& c : configs) ids.push_back(c.id());
-  EXPECT_EQ(ids, (std::vector<std::string>{"zero-shot", "cover-page", "rag-images/k=1/within",
-                                           "rag-images/k=1/cross", "rag-images/k=3/within",
-                                           "rag-images/k=3/cross", "full-manual", "oracle",
-                                           "chain"}));
+  EXPECT_EQ(ids,
+            (std::vector<std::string>{"zero-shot", "cover-page", "rag-images/k=1/within",
+                                      "rag-images/k=1/cross", "rag-images/k=3/within",
+                                      "rag-images/k=3/cross", "full-manual", "oracle", "chain"}));
   EXPECT_THROW(expand_run_configs({"few-shot"}, {3}, {}), std::invalid_argument);
   EXPECT_EQ(parse_shard("2/5"), std::make_pair(2, 5));
   for (const char* bad : {"5/5", "-1/2", "1", "a/b", "1/0", "1/2x"})
@@ -318,8 +325,10 @@ TEST(RunnerUnits, ConfigsShardsAndTornLines) {
 
   test::TempDir tmp;
   fs::path f = tmp.path() / "results.jsonl";
-  std::ofstream(f) << R"({"type":"item","config":"c","item":"A/x","status":"ok"})" "\n"
-                   << R"({"type":"item","config":"c","item":"A/x","status":"api_error"})" "\n"
+  std::ofstream(f) << R"({"type":"item","config":"c","item":"A/x","status":"ok"})"
+                      "\n"
+                   << R"({"type":"item","config":"c","item":"A/x","status":"api_error"})"
+                      "\n"
                    << R"({"type":"item","config":"c","item":"A/y","sta)";
   ResultsFile r = read_results(f);
   ASSERT_EQ(r.items.size(), 1u);
