@@ -7,9 +7,12 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/commands.hpp"
+#include "rar/assets.hpp"
 #include "rar/dataset.hpp"
+#include "rar/methods.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
+#include "rar/vlm.hpp"
 
 namespace rar::cli {
 namespace {
@@ -31,6 +34,14 @@ struct SimOptions {
   bool continue_after_invalid = false;
   std::filesystem::path frames;
   bool contact_sheet = false;
+  // closed loop
+  bool closed_loop = false;
+  std::string base_url;
+  std::string model;
+  std::string api_key_env = "OPENAI_API_KEY";
+  std::filesystem::path cache;
+  std::filesystem::path prompts;
+  int max_pages = 0;
 };
 
 std::string file_stem(const std::string& id) {
@@ -38,6 +49,45 @@ std::string file_stem(const std::string& id) {
   for (char& c : s)
     if (c == '/') c = '_';
   return s;
+}
+
+// The paper's Reason-Act loop for one item: the item's own full manual (what the paper's
+// BM25 retrieval returns for it) and parts overview, a screenshot per question.
+sim::Episode run_closed_loop(const GlobalOptions& g, const SimOptions& o, const Item& item,
+                             const sim::EpisodeConfig& cfg, const std::filesystem::path& out,
+                             sim::FrameSink* frames) {
+  ManualPages pages = render_manual_pages(item, g.work);
+  if (pages.pages.empty())
+    throw DataError("sim --closed-loop: item " + item.id() + ": no readable manual pages" +
+                    (pages.errors.empty() ? std::string() : ": " + pages.errors.front()));
+  PartsOverview overview = render_parts_overview(item, g.work);
+  for (const auto& w : overview.warnings) spdlog::warn("{}", w);
+  sim::ClosedLoopMaterial m;
+  m.prompt_file = (o.prompts.empty() ? PromptSet::default_dir() : o.prompts) / "sim_next_part.txt";
+  if (!std::filesystem::exists(m.prompt_file))
+    throw DataError("sim --closed-loop: prompt template " + m.prompt_file.string() + " not found");
+  for (const auto& p : pages.pages) {
+    if (o.max_pages > 0 && static_cast<int>(m.manual_pages.size()) >= o.max_pages) break;
+    m.manual_pages.push_back(p.image);
+  }
+  m.parts_overview = overview.image;
+  m.screenshot_dir = out / (file_stem(item.id()) + ".screenshots");
+
+  EndpointOptions e;
+  e.base_url = o.base_url;
+  e.model = o.model;
+  e.api_key_env = o.api_key_env;
+  e.concurrency = 1;
+  CacheOptions cache;
+  cache.path = o.cache;
+  VlmClient client(e, cache, g.work / "vlm");
+  sim::VlmChooser chooser(client, item, m);
+  sim::Episode ep =
+      sim::run_episode(item, chooser, item.connections, "closed_loop:" + o.model, cfg, frames);
+  const auto& st = chooser.stats();
+  spdlog::info("sim {}: closed loop: {} requests ({} failed), {} + {} tokens, ${:.4f}", item.id(),
+               st.requests, st.failed, st.prompt_tokens, st.completion_tokens, st.cost_usd);
+  return ep;
 }
 
 sim::Plan plan_for(const SimOptions& o, const Item& item) {
@@ -74,6 +124,10 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
     throw CLI::ValidationError("--plan/--results", "give at most one of --plan or --results");
   if (!o.plan.empty() && !o.items.empty())
     throw CLI::ValidationError("--plan", "a plan file is for one --item");
+  if (o.closed_loop && (!o.plan.empty() || !o.results.empty()))
+    throw CLI::ValidationError("--closed-loop", "the closed loop takes no --plan or --results");
+  if (o.closed_loop && (o.base_url.empty() || o.model.empty()))
+    throw CLI::ValidationError("--closed-loop", "needs --base-url and --model");
   if (o.max_speed <= 0 || o.max_turn <= 0 || o.time_limit <= 0)
     throw CLI::ValidationError("--max-speed/--max-turn/--time-limit", "must be positive");
 
@@ -91,16 +145,21 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
 
   std::vector<sim::Episode> episodes;
   for (const Item* item : items) {
-    const sim::Plan plan = plan_for(o, *item);
-    spdlog::info("sim {}: {} parts, plan {} ({})", item->id(), item->parts_ct,
-                 fmt::join(plan.order, " "), plan.source);
     std::unique_ptr<sim::FrameRecorder> recorder;
     const std::string stem = file_stem(item->id());
     if (!o.frames.empty() || o.contact_sheet)
       recorder = std::make_unique<sim::FrameRecorder>(
           o.frames.empty() ? std::filesystem::path{}
                            : (items.size() > 1 ? o.frames / stem : o.frames));
-    sim::Episode ep = sim::run_plan(*item, plan, cfg, recorder.get());
+    sim::Episode ep;
+    if (o.closed_loop) {
+      ep = run_closed_loop(g, o, *item, cfg, out, recorder.get());
+    } else {
+      const sim::Plan plan = plan_for(o, *item);
+      spdlog::info("sim {}: {} parts, plan {} ({})", item->id(), item->parts_ct,
+                   fmt::join(plan.order, " "), plan.source);
+      ep = sim::run_plan(*item, plan, cfg, recorder.get());
+    }
     if (recorder) {
       const auto sheet = out / (stem + ".contact.png");
       recorder->write_contact_sheet(sheet);
@@ -159,6 +218,23 @@ void add_sim_command(CLI::App& app, GlobalOptions& g) {
       ->type_name("DIR");
   cmd->add_flag("--contact-sheet", o->contact_sheet,
                 "Render only the key frames and write the contact sheet");
+  cmd->add_flag("--closed-loop", o->closed_loop,
+                "The paper's Reason-Act loop: before each step the VLM gets a screenshot, the "
+                "item's manual pages and parts overview and names the next part "
+                "(prompts/sim_next_part.txt)");
+  cmd->add_option("--base-url", o->base_url,
+                  "OpenAI-compatible endpoint for --closed-loop, e.g. https://api.openai.com/v1");
+  cmd->add_option("--model", o->model, "Model for --closed-loop, e.g. gpt-4o");
+  cmd->add_option("--api-key-env", o->api_key_env, "Environment variable holding the API key")
+      ->capture_default_str();
+  cmd->add_option("--cache", o->cache, "SQLite response cache for --closed-loop")
+      ->type_name("FILE");
+  cmd->add_option("--prompts", o->prompts,
+                  "Prompt templates dir (default $RAR_PROMPTS_DIR, else "
+                  "the source tree's prompts/)")
+      ->type_name("DIR");
+  cmd->add_option("--max-pages", o->max_pages, "Send at most N manual pages (0 = all)")
+      ->capture_default_str();
   cmd->add_flag("--continue-after-invalid", o->continue_after_invalid,
                 "Keep placing after an invalid step (the outcome still counts the valid prefix)");
   cmd->callback([&g, o] { run_sim(g, *o); });

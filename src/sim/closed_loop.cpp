@@ -2,8 +2,8 @@
 // parts overview go to the VLM, which names the next part.
 #include <fmt/format.h>
 
-#include <nlohmann/json.hpp>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <stdexcept>
 
@@ -111,8 +111,8 @@ struct VlmChooser::Impl {
   }
 };
 
-VlmChooser::VlmChooser(VlmClient& client, const Item& item, ClosedLoopMaterial material,
-                       int width, int height)
+VlmChooser::VlmChooser(VlmClient& client, const Item& item, ClosedLoopMaterial material, int width,
+                       int height)
     : impl_(std::make_unique<Impl>(client, item, std::move(material), width, height)) {}
 VlmChooser::~VlmChooser() = default;
 
@@ -136,8 +136,8 @@ Choice VlmChooser::next(const SceneState& scene) {
   // A fresh screenshot per question; named by request number so retries never collide.
   const auto shot =
       m.material.screenshot_dir / fmt::format("screenshot-{:03d}.png", m.stats.requests);
-  write_file_atomic(shot, m.renderer.render_png(*scene.world,
-                                                fmt::format("{} step {}", m.item.id(), scene.step + 1)));
+  write_file_atomic(shot, m.renderer.render_png(*scene.world, fmt::format("{} step {}", m.item.id(),
+                                                                          scene.step + 1)));
 
   ChatRequest req;
   Message user;

@@ -5,6 +5,7 @@
 
 #include "fake_vlm_server.hpp"
 #include "rar/sim.hpp"
+#include "rar/util.hpp"
 #include "rar/vlm.hpp"
 #include "support.hpp"
 
