@@ -181,6 +181,10 @@ TEST(SimCli, DeterministicAcrossProcessesAndDataErrors) {
 
   const auto usage = rar::test::rar_eval("--data '" + dir.string() + "' sim");
   EXPECT_EQ(usage.exit_code, 2) << usage.out;
+  const auto no_endpoint =
+      rar::test::rar_eval("--data '" + dir.string() + "' sim --item Bench/applaro --closed-loop");
+  EXPECT_EQ(no_endpoint.exit_code, 2) << no_endpoint.out;
+  EXPECT_NE(no_endpoint.out.find("--base-url"), std::string::npos) << no_endpoint.out;
 }
 
 }  // namespace
