@@ -285,7 +285,10 @@ void precision_recall_plot(const Report& r, const std::filesystem::path& file) {
     entries.push_back(
         {r.methods[m].board.method + (r.methods[m].floor ? " (floor)" : ""), cols[m]});
   std::vector<std::string> notes{"dot: ours"};
-  if (any_paper) notes.push_back("hollow diamond: the paper's figure");
+  if (any_paper) {
+    notes.push_back("hollow diamond: the");
+    notes.push_back("paper's published figure");
+  }
   c.legend(entries, "Method", notes);
   c.write(file);
 }
