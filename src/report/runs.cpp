@@ -142,6 +142,8 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
       }
       throw DataError(where + ": malformed JSON line");
     }
+    // The runner's results files open each invocation with a {"type": "run"} header line.
+    if (j.is_object() && j.contains("type") && j["type"] != "item") continue;
     Line l = parse_results_line(j, where, stem);
     auto [it, fresh] = slot.try_emplace(l.config, runs.size());
     if (fresh) runs.push_back(Run{l.config, l.method, l.k, l.retrieval});

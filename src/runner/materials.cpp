@@ -72,7 +72,7 @@ class StageMaterials : public MaterialSource {
       o.pages = PageScope::all;
       o.query = parse_rag_query(options_.rag_query);
       o.filter = scope == RetrievalScope::kWithin ? CategoryFilter::within : CategoryFilter::cross;
-      o.work_dir = options_.work_dir / "retrieval";
+      o.work_dir = options_.work_dir;  // the retrieval stage adds its own retrieval/
       if (!options_.clip_model.empty()) o.clip_model = options_.clip_model;
       if (!options_.clip_vocab.empty()) o.clip_vocab = options_.clip_vocab;
       slot = make_retriever(corpus(true), o);
