@@ -20,8 +20,8 @@
 #include <vector>
 
 #include "rar/dataset.hpp"
-#include "rar/predictors.hpp"
 #include "rar/methods.hpp"
+#include "rar/predictors.hpp"
 #include "rar/vlm.hpp"
 
 namespace rar {

@@ -142,6 +142,12 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
 
 }  // namespace
 
+int prepare_assets(const GlobalOptions& g, const std::string& items) {
+  PrepareOptions o;
+  o.items = items;
+  return run_prepare(g, o);
+}
+
 void add_prepare_command(CLI::App& app, GlobalOptions& g) {
   auto o = std::make_shared<PrepareOptions>();
   CLI::App* cmd = app.add_subcommand(

@@ -33,6 +33,7 @@ extern "C" void on_stop_signal(int) { g_stop_requested.store(true); }
 struct RunFlags {
   fs::path config_file;
   std::string methods;  // empty: offline predictors when no endpoint
+  bool no_prepare = false;
   std::string items = "all";
   std::string ks = "3";
   std::string retrieval = "within";
@@ -166,6 +167,9 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   std::vector<std::string> names = split_list(f.methods);
   if (names.empty()) {
     names = predictor_names();
+    // The main job with no model: the assets a VLM run would send are prepared too, so the
+    // work dir is ready for one (a failed item is reported there and does not stop the run).
+    if (!have_endpoint && !f.no_prepare) prepare_assets(g, f.items);
     if (!have_endpoint)
       std::cout
           << "No VLM endpoint configured: running the offline predictors only. The "
@@ -313,6 +317,8 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--retrieval", f->retrieval, "rag-images: comma list of within, cross");
   cmd->add_option("--shard", f->shard, "Run only shard i of n (0-based), e.g. 0/4")
       ->type_name("i/n");
+  cmd->add_flag("--no-prepare", f->no_prepare,
+                "With no endpoint and no --method: skip rendering manual pages and overviews");
   cmd->add_option("--out", f->out, "Results dir (results.jsonl, tables.md, summary.json)");
   cmd->add_option("--progress", f->progress, "auto (bar on a terminal), bar or plain")
       ->check(CLI::IsMember({"auto", "bar", "plain"}));

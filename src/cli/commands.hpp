@@ -13,8 +13,8 @@ enum ExitCode { kOk = 0, kRuntime = 1, kUsage = 2, kData = 3 };
 
 // Options every subcommand shares; filled by main before the subcommand runs.
 struct GlobalOptions {
-  std::filesystem::path data;                  // dataset root (--data / $RAR_DATA)
-  std::filesystem::path work = "rar-work";     // derived assets (--work)
+  std::filesystem::path data;               // dataset root (--data / $RAR_DATA)
+  std::filesystem::path work = "rar-work";  // derived assets (--work)
   bool quiet = false;
   bool verbose = false;
 };
@@ -28,8 +28,11 @@ void add_retrieve_command(CLI::App& app, GlobalOptions& g);  // retrieve
 void add_tokenize_command(CLI::App& app, GlobalOptions& g);  // tokenize
 void add_run_command(CLI::App& app, GlobalOptions& g);       // run, merge
 void add_prepare_command(CLI::App& app, GlobalOptions& g);   // prepare (assets)
+// What `rar-eval prepare --items ITEMS` does with its defaults (pages at 100 DPI, overviews);
+// `run` calls it for the main job. Returns an exit code: kData when an item failed.
+int prepare_assets(const GlobalOptions& g, const std::string& items);
 void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors sweep|contacts|score
-void add_sim_command(CLI::App& app, GlobalOptions& g);       // sim
-void add_report_command(CLI::App& app, GlobalOptions& g);    // report
+void add_sim_command(CLI::App& app, GlobalOptions& g);         // sim
+void add_report_command(CLI::App& app, GlobalOptions& g);      // report
 
 }  // namespace rar::cli

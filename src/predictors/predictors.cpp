@@ -47,9 +47,17 @@ using Factory = std::function<std::unique_ptr<Predictor>(const PredictorOptions&
 const std::vector<std::pair<std::string, Factory>>& registry() {
   static const std::vector<std::pair<std::string, Factory>> r{
       {"complete",
-       [](const PredictorOptions&) { return std::make_unique<GraphPredictor>("complete", complete_graph); }},
-      {"chain", [](const PredictorOptions&) { return std::make_unique<GraphPredictor>("chain", chain_graph); }},
-      {"star", [](const PredictorOptions&) { return std::make_unique<GraphPredictor>("star", star_graph); }},
+       [](const PredictorOptions&) {
+         return std::make_unique<GraphPredictor>("complete", complete_graph);
+       }},
+      {"chain",
+       [](const PredictorOptions&) {
+         return std::make_unique<GraphPredictor>("chain", chain_graph);
+       }},
+      {"star",
+       [](const PredictorOptions&) {
+         return std::make_unique<GraphPredictor>("star", star_graph);
+       }},
       // Mesh-based (geometric.cpp, shape_prior.cpp).
       {"geometric",
        [](const PredictorOptions& o) {
@@ -85,7 +93,8 @@ bool is_predictor(const std::string& name) {
   return std::find(n.begin(), n.end(), name) != n.end();
 }
 
-std::unique_ptr<Predictor> make_predictor(const std::string& name, const PredictorOptions& options) {
+std::unique_ptr<Predictor> make_predictor(const std::string& name,
+                                          const PredictorOptions& options) {
   for (const auto& [n, f] : registry())
     if (n == name) return f(options);
   std::string valid;
