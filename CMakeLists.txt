@@ -31,6 +31,18 @@ find_package(fmt REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(Threads REQUIRED)
 
+# Debian ships OpenCV's per-module -dev packages without OpenCVConfig.cmake or a .pc file
+# (unless the libopencv-dev meta package is installed), so the three modules the stages use
+# are found directly, once, as imported targets rar_opencv_{core,imgproc,imgcodecs}.
+find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
+foreach(module core imgproc imgcodecs)
+  find_library(OPENCV_${module}_LIBRARY opencv_${module} REQUIRED)
+  add_library(rar_opencv_${module} UNKNOWN IMPORTED GLOBAL)
+  set_target_properties(rar_opencv_${module} PROPERTIES
+    IMPORTED_LOCATION ${OPENCV_${module}_LIBRARY}
+    INTERFACE_INCLUDE_DIRECTORIES ${OPENCV_INCLUDE_DIR})
+endforeach()
+
 # Every stage is one static library: rar_<stage>, sources in src/<stage>, public header in
 # include/rar/<stage>.hpp. rar_stage(NAME SOURCES ... DEPS ...)
 function(rar_stage name)

@@ -6,19 +6,6 @@ find_package(OpenMP REQUIRED)  # faiss-config names OpenMP::OpenMP_CXX but does 
 find_package(faiss REQUIRED)
 find_package(Torch REQUIRED)
 
-# Debian ships OpenCV's per-module -dev packages without OpenCVConfig.cmake or a .pc file
-# unless the libopencv-dev meta package is installed, so the modules are found directly
-# (same imported targets as the assets stage; whichever stage comes first defines them).
-find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
-foreach(module core imgproc imgcodecs)
-  find_library(OPENCV_${module}_LIBRARY opencv_${module} REQUIRED)
-  if(NOT TARGET rar_opencv_${module})
-    add_library(rar_opencv_${module} UNKNOWN IMPORTED GLOBAL)
-    set_target_properties(rar_opencv_${module} PROPERTIES
-      IMPORTED_LOCATION ${OPENCV_${module}_LIBRARY}
-      INTERFACE_INCLUDE_DIRECTORIES ${OPENCV_INCLUDE_DIR})
-  endif()
-endforeach()
 
 rar_stage(retrieval
   SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder_torch.cpp
