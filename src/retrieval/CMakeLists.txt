@@ -7,14 +7,26 @@ find_package(faiss REQUIRED)
 find_package(Torch REQUIRED)
 
 
+# libtorch lives in a plugin, librar_clip_torch.so next to rar-eval, opened with dlopen when
+# CLIP runs (torch_plugin_abi.h): linked into the executable, libtorch's ~280 shared
+# libraries cost about 0.45 s at every start of every command. torch_plugin.cpp is the only
+# file that includes torch headers.
+add_library(rar_clip_torch MODULE torch_plugin.cpp)
+target_include_directories(rar_clip_torch PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(rar_clip_torch PRIVATE ${TORCH_LIBRARIES})
+target_compile_options(rar_clip_torch PRIVATE -Wall -Wextra -fvisibility=hidden)
+set_target_properties(rar_clip_torch PROPERTIES OUTPUT_NAME rar_clip_torch
+                      LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+
 rar_stage(retrieval
-  SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder_torch.cpp
-          faiss_retriever.cpp retriever.cpp corpus.cpp
+  SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder.cpp
+          torch_plugin_loader.cpp faiss_retriever.cpp retriever.cpp corpus.cpp
   DEPS rar_common rar_dataset rar_assets)
-# Heavy dependencies stay private: only clip_embedder_torch.cpp includes torch headers,
-# only faiss_retriever.cpp includes FAISS.
-target_link_libraries(rar_retrieval PRIVATE ${TORCH_LIBRARIES} faiss ICU::uc ZLIB::ZLIB
+add_dependencies(rar_retrieval rar_clip_torch)
+# Heavy dependencies stay private: only faiss_retriever.cpp includes FAISS.
+target_link_libraries(rar_retrieval PRIVATE ${CMAKE_DL_LIBS} faiss ICU::uc ZLIB::ZLIB
                       rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs
                       nlohmann_json::nlohmann_json spdlog::spdlog)
 target_compile_definitions(rar_retrieval PRIVATE
-  RAR_PROMPTS_DIR="${PROJECT_SOURCE_DIR}/prompts")
+  RAR_PROMPTS_DIR="${PROJECT_SOURCE_DIR}/prompts"
+  RAR_TORCH_PLUGIN_BUILD_PATH="$<TARGET_FILE:rar_clip_torch>")

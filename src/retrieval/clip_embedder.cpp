@@ -1,0 +1,148 @@
+// CLIP ViT-B/32 as an Embedder: tokenizer, image decoding and error messages here; the
+// TorchScript module runs in librar_clip_torch.so (torch_plugin.hpp).
+#include <algorithm>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+
+#include "rar/dataset.hpp"
+#include "rar/retrieval.hpp"
+#include "rar/util.hpp"
+#include "retrieval/torch_plugin.hpp"
+
+namespace rar {
+namespace {
+
+constexpr int kInputSide = 224;
+constexpr std::size_t kBatch = 16;
+
+std::string checkpoint_hint() {
+  return " (give the TorchScript ViT-B/32 checkpoint with --clip-model or $RAR_CLIP_MODEL; "
+         "tools/fetch-clip.sh downloads it and checks its SHA-256)";
+}
+
+// Checked before the vocabulary so that a missing checkpoint is the error reported.
+void check_model_file(const std::filesystem::path& model) {
+  if (model.empty()) throw std::runtime_error("no CLIP checkpoint given" + checkpoint_hint());
+  if (!std::filesystem::is_regular_file(model))
+    throw std::runtime_error("CLIP checkpoint " + model.string() + " does not exist" +
+                             checkpoint_hint());
+}
+
+std::vector<std::vector<float>> rows_of(const torch_plugin::Matrix& m, std::size_t expected) {
+  if (static_cast<std::size_t>(m.rows) != expected)
+    throw std::runtime_error("CLIP model returned " + std::to_string(m.rows) + " rows for " +
+                             std::to_string(expected) + " inputs" + checkpoint_hint());
+  std::vector<std::vector<float>> rows;
+  for (std::int64_t r = 0; r < m.rows; ++r)
+    rows.emplace_back(m.values.begin() + r * m.cols, m.values.begin() + (r + 1) * m.cols);
+  return rows;
+}
+
+std::unique_ptr<torch_plugin::Model> load_model(const std::filesystem::path& model) {
+  try {
+    return std::make_unique<torch_plugin::Model>(model);
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error("CLIP checkpoint " + model.string() +
+                             " is not a TorchScript archive torch can load: " + e.what() +
+                             checkpoint_hint());
+  }
+}
+
+class ClipEmbedder final : public Embedder {
+ public:
+  ClipEmbedder(const std::filesystem::path& model, const std::filesystem::path& vocab)
+      : tokenizer_((check_model_file(model), ClipTokenizer::load(vocab))),
+        module_(load_model(model)) {
+    for (const char* method : {"encode_image", "encode_text"})
+      if (!module_->has_method(method))
+        throw std::runtime_error("CLIP checkpoint " + model.string() + " has no method " + method +
+                                 checkpoint_hint());
+    fingerprint_ = "clip-torchscript-" + sha256_file(model) + "-preprocess-v1";
+    dim_ = static_cast<int>(embed_texts({"a diagram"}).at(0).size());
+  }
+
+  std::string name() const override { return "clip"; }
+  std::string fingerprint() const override { return fingerprint_; }
+  int dim() const override { return dim_; }
+  bool supports_text() const override { return true; }
+
+  std::vector<std::vector<float>> embed_images(
+      const std::vector<std::filesystem::path>& images) const override {
+    constexpr std::size_t kPixels = 3 * kInputSide * kInputSide;
+    std::vector<std::vector<float>> out;
+    std::vector<float> batch;
+    for (std::size_t start = 0; start < images.size(); start += kBatch) {
+      const std::size_t n = std::min(kBatch, images.size() - start);
+      batch.resize(n * kPixels);
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::vector<float> pixels = clip_preprocess_file(images[start + i]);
+        std::copy(pixels.begin(), pixels.end(), batch.begin() + i * kPixels);
+      }
+      auto rows = run("encode_image", batch.data(),
+                      {static_cast<std::int64_t>(n), 3, kInputSide, kInputSide}, n);
+      out.insert(out.end(), rows.begin(), rows.end());
+    }
+    return out;
+  }
+
+  std::vector<std::vector<float>> embed_texts(
+      const std::vector<std::string>& texts) const override {
+    constexpr std::size_t kContext = ClipTokenizer::kContextLength;
+    std::vector<std::vector<float>> out;
+    std::vector<std::int64_t> tokens;
+    for (std::size_t start = 0; start < texts.size(); start += kBatch) {
+      const std::size_t n = std::min(kBatch, texts.size() - start);
+      tokens.resize(n * kContext);
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::vector<std::int64_t> ids = tokenizer_.tokenize(texts[start + i]);
+        std::copy(ids.begin(), ids.end(), tokens.begin() + i * kContext);
+      }
+      auto rows = run("encode_text", tokens.data(),
+                      {static_cast<std::int64_t>(n), static_cast<std::int64_t>(kContext)}, n);
+      out.insert(out.end(), rows.begin(), rows.end());
+    }
+    return out;
+  }
+
+ private:
+  template <class T>
+  std::vector<std::vector<float>> run(const char* method, const T* input,
+                                      const std::vector<std::int64_t>& shape, std::size_t n) const {
+    try {
+      return rows_of(module_->run(method, input, shape), n);
+    } catch (const std::runtime_error& e) {
+      throw std::runtime_error(std::string("CLIP ") + e.what() + checkpoint_hint());
+    }
+  }
+
+  ClipTokenizer tokenizer_;
+  std::unique_ptr<torch_plugin::Model> module_;
+  std::string fingerprint_;
+  int dim_ = 0;
+};
+
+}  // namespace
+
+std::vector<float> clip_preprocess(const std::uint8_t* rgb, int width, int height) {
+  if (!rgb || width <= 0 || height <= 0)
+    throw std::invalid_argument("clip_preprocess: empty image");
+  return torch_plugin::clip_preprocess(rgb, width, height);
+}
+
+std::vector<float> clip_preprocess_file(const std::filesystem::path& image) {
+  const cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR);
+  if (bgr.empty()) throw DataError(image.string() + ": cannot read image (CLIP preprocessing)");
+  cv::Mat rgb;
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  if (!rgb.isContinuous()) rgb = rgb.clone();
+  return clip_preprocess(rgb.ptr<std::uint8_t>(), rgb.cols, rgb.rows);
+}
+
+std::unique_ptr<Embedder> make_clip_embedder(const std::filesystem::path& model,
+                                             const std::filesystem::path& vocab) {
+  return std::make_unique<ClipEmbedder>(model, vocab);
+}
+
+}  // namespace rar
