@@ -116,6 +116,9 @@ FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive)
     server_->set_keep_alive_timeout(1);
   else
     server_->set_keep_alive_max_count(1);
+  // Real servers (uvicorn, llama-server) send small answers with Nagle off; without it the
+  // answer's header and body segments wait on the client's delayed ACK, ~40 ms a request.
+  server_->set_tcp_nodelay(true);
   server_->new_task_queue = [] { return new httplib::ThreadPool(64); };
   server_->set_payload_max_length(512u << 20);
   auto handler = [this](const httplib::Request& req, httplib::Response& res) {
