@@ -2,9 +2,12 @@
 // bounded parallel loop. Kept here so that no stage writes its own.
 #pragma once
 
+#include <condition_variable>
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <mutex>
 #include <string>
 #include <string_view>
 
@@ -23,6 +26,31 @@ void write_file_atomic(const std::filesystem::path& path, std::string_view bytes
 
 // Appends one line (a '\n' is added) and fsyncs, so a crash loses at most this line.
 void append_line_durable(const std::filesystem::path& path, std::string_view line);
+
+// An append-only file of lines written by many threads. append() returns once its line is
+// written and fsynced; lines appended while a flush is under way go to disk together in
+// the next one (group commit), so 16 workers finishing at once cost one or two fsyncs,
+// not 16 in a row. A write or fsync error is sticky: that append and every later one
+// throw std::runtime_error naming the file.
+class DurableLog {
+ public:
+  explicit DurableLog(const std::filesystem::path& path);  // opens for append; throws
+  ~DurableLog();
+  DurableLog(const DurableLog&) = delete;
+  DurableLog& operator=(const DurableLog&) = delete;
+
+  void append(std::string_view line);  // a '\n' is added
+
+ private:
+  std::filesystem::path path_;
+  int fd_ = -1;
+  std::mutex mu_;
+  std::condition_variable flushed_;
+  std::string pending_;
+  std::uint64_t queued_ = 0, durable_ = 0;
+  bool flushing_ = false;
+  std::string error_;
+};
 
 // Runs body(i) for i in [0, n) on at most `workers` threads (0 = hardware concurrency).
 // The first exception thrown by any body is rethrown after all threads stop.

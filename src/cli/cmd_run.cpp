@@ -7,7 +7,9 @@
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <iostream>
+#include <mutex>
 #include <thread>
 
 #include "cli/commands.hpp"
@@ -253,28 +255,39 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
-  std::atomic<bool> stop{false}, finished{false};
+  // A signal handler may only set a flag; this thread turns it into a cancellation. It
+  // polls every 50 ms and wakes at once when the run ends, so it never delays the exit.
+  std::atomic<bool> stop{false};
+  bool finished = false;
+  std::mutex finished_mu;
+  std::condition_variable finished_cv;
   std::thread watcher([&] {
-    while (!finished) {
+    std::unique_lock lock(finished_mu);
+    while (!finished_cv.wait_for(lock, std::chrono::milliseconds(50), [&] { return finished; })) {
       if (g_stop_requested && !stop) {
         spdlog::warn("stopping: finishing nothing new, keeping every result written so far");
         stop = true;
         if (client) client->cancel();
       }
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
   });
+  auto end_watcher = [&] {
+    {
+      std::lock_guard lock(finished_mu);
+      finished = true;
+    }
+    finished_cv.notify_all();
+    watcher.join();
+  };
   RunTotals t;
   try {
     Runner runner(ds, ro, client.get(), materials.get(), prompts ? &*prompts : nullptr);
     t = runner.run(configs, items, stop);
   } catch (...) {
-    finished = true;
-    watcher.join();
+    end_watcher();
     throw;
   }
-  finished = true;
-  watcher.join();
+  end_watcher();
 
   ResultsFile results = read_results(f.out / "results.jsonl");
   std::vector<std::string> ids;

@@ -68,25 +68,74 @@ void write_file_atomic(const std::filesystem::path& path, std::string_view bytes
   std::filesystem::rename(tmp, path);
 }
 
-void append_line_durable(const std::filesystem::path& path, std::string_view line) {
-  int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd < 0) throw io_error("cannot open for append", path);
-  std::string buf(line);
-  buf.push_back('\n');
-  const char* p = buf.data();
-  std::size_t left = buf.size();
+namespace {
+
+// Writes all of `bytes` and fsyncs; returns an error text, empty on success.
+std::string write_all_and_sync(int fd, std::string_view bytes) {
+  const char* p = bytes.data();
+  std::size_t left = bytes.size();
   while (left > 0) {
     ssize_t w = ::write(fd, p, left);
     if (w < 0) {
       if (errno == EINTR) continue;
-      ::close(fd);
-      throw io_error("cannot append to", path);
+      return std::strerror(errno);
     }
     p += w;
     left -= static_cast<std::size_t>(w);
   }
-  ::fsync(fd);
+  if (::fsync(fd) != 0) return std::string("fsync: ") + std::strerror(errno);
+  return {};
+}
+
+int open_for_append(const std::filesystem::path& path) {
+  int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd < 0) throw io_error("cannot open for append", path);
+  return fd;
+}
+
+}  // namespace
+
+void append_line_durable(const std::filesystem::path& path, std::string_view line) {
+  int fd = open_for_append(path);
+  std::string buf(line);
+  buf.push_back('\n');
+  std::string error = write_all_and_sync(fd, buf);
   ::close(fd);
+  if (!error.empty()) throw std::runtime_error("cannot append to " + path.string() + ": " + error);
+}
+
+DurableLog::DurableLog(const std::filesystem::path& path)
+    : path_(path), fd_(open_for_append(path)) {}
+
+DurableLog::~DurableLog() { ::close(fd_); }
+
+void DurableLog::append(std::string_view line) {
+  std::unique_lock lock(mu_);
+  pending_.append(line);
+  pending_.push_back('\n');
+  const std::uint64_t mine = ++queued_;
+  while (durable_ < mine && error_.empty()) {
+    if (flushing_) {
+      flushed_.wait(lock);
+      continue;
+    }
+    // This thread leads the next flush: everything queued so far goes in one write.
+    flushing_ = true;
+    std::string batch;
+    batch.swap(pending_);
+    const std::uint64_t upto = queued_;
+    lock.unlock();
+    std::string error = write_all_and_sync(fd_, batch);
+    lock.lock();
+    flushing_ = false;
+    if (error.empty())
+      durable_ = upto;
+    else
+      error_ = error;
+    flushed_.notify_all();
+  }
+  if (!error_.empty())
+    throw std::runtime_error("cannot append to " + path_.string() + ": " + error_);
 }
 
 void parallel_for(std::size_t n, unsigned workers, const std::function<void(std::size_t)>& body) {

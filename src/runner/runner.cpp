@@ -272,14 +272,15 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   for (const RunConfig& c : configs)
     if (c.offline && !predictors_.count(c.method.method))
       predictors_[c.method.method] = make_predictor(c.method.method, predictor_options);
-  append_line_durable(results, json{{"type", "run"},
-                                    {"version", kResultsFormatVersion},
-                                    {"started_at", utc_now()},
-                                    {"fingerprint", options_.fingerprint},
-                                    {"configs", ids},
-                                    {"items", items.size()},
-                                    {"config", options_.effective_config}}
-                                   .dump());
+  DurableLog log(results);
+  log.append(json{{"type", "run"},
+                  {"version", kResultsFormatVersion},
+                  {"started_at", utc_now()},
+                  {"fingerprint", options_.fingerprint},
+                  {"configs", ids},
+                  {"items", items.size()},
+                  {"config", options_.effective_config}}
+                 .dump());
 
   RunTotals totals;
   std::vector<std::pair<const RunConfig*, const Item*>> tasks;
@@ -302,8 +303,8 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
     if (stop) return;
     json line = run_one(*tasks[i].first, *tasks[i].second);
     if (line.value("status", "") == "cancelled") return;
+    log.append(line.dump());  // durable before it counts as done; outside `mu` (group commit)
     std::lock_guard lock(mu);
-    append_line_durable(results, line.dump());
     ++totals.done;
     std::string status = line["status"];
     if (status == "ok") ++totals.ok;
