@@ -56,7 +56,7 @@ endfunction()
 
 # Stages, in data-flow order. A stage directory joins the build when it exists, so stages
 # can be developed side by side.
-set(RAR_STAGES common dataset mesh metrics assets retrieval vlm parse methods predictors report
+set(RAR_STAGES common dataset config mesh metrics assets retrieval vlm parse methods predictors report
                runner sim)
 foreach(stage IN LISTS RAR_STAGES)
   if(EXISTS ${PROJECT_SOURCE_DIR}/src/${stage}/CMakeLists.txt)

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 secs=${1:-60}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_dataset fuzz_predictions fuzz_parse)
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_dataset fuzz_predictions fuzz_parse fuzz_config)
 data=${RAR_DATA:-rar-data}
 
 CC=clang CXX=clang++ cmake -S . -B build-fuzz -G Ninja -DRAR_FUZZ=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null

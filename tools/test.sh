@@ -7,11 +7,9 @@ cd "$(dirname "$0")/.."
 ./tools/setup.sh
 
 # Sanitizer build: only the suites of the untrusted-input stages (dataset loader,
-# predictions/results reader, model-output parser, HTTP client, config reader), so that it
-# fits CI's time on two cores. See docs/RELIABILITY.md.
-# The config reader (TOML, runner) is not in the list: its suite links the whole runner
-# (assets, libtorch), too heavy for a second build here; it is fuzzed by tools/fuzz.sh.
-SANITIZED_SUITES=(dataset_test metrics_test parse_test vlm_client_test)
+# predictions/results reader, model-output parser, HTTP client, config reader, durable
+# results log), so that it fits CI's time on two cores. See docs/RELIABILITY.md.
+SANITIZED_SUITES=(dataset_test metrics_test parse_test vlm_client_test config_test common_test)
 if [ ! -f build-asan/build.ninja ]; then
   cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=Debug -DRAR_SANITIZE=address,undefined >/dev/null
 fi

@@ -2,7 +2,6 @@
 // offline predictors), resumable, shardable; rar-eval merge: joins shard results.
 #include <signal.h>
 #include <spdlog/spdlog.h>
-#include <toml++/toml.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -13,6 +12,7 @@
 #include <thread>
 
 #include "cli/commands.hpp"
+#include "rar/config.hpp"
 #include "rar/dataset.hpp"
 #include "rar/methods.hpp"
 #include "rar/predictors.hpp"
@@ -68,64 +68,38 @@ std::vector<std::string> split_list(const std::string& s) {
   return out;
 }
 
-std::string toml_value_string(const toml::node& node, const std::string& key,
-                              const fs::path& file) {
-  if (auto s = node.value<std::string>()) return *s;
-  if (auto b = node.as_boolean()) return b->get() ? "true" : "false";
-  if (auto i = node.as_integer()) return std::to_string(i->get());
-  if (auto f = node.as_floating_point()) return fmt::format("{}", f->get());
-  if (auto a = node.as_array()) {
-    std::string out;
-    for (const toml::node& el : *a)
-      out += (out.empty() ? "" : ",") + toml_value_string(el, key, file);
-    return out;
-  }
-  throw CLI::ValidationError(file.string() + ": '" + key +
-                             "' must be a string, number, boolean or array");
-}
-
-// Applies a TOML config file to every option of `cmd` that the command line did not set:
-// top-level keys are the long flag names without dashes (base-url = "..."), and
-// [prices."model"] tables give input_per_mtok / output_per_mtok.
+// Applies a TOML config file (rar/config.hpp) to every option of `cmd` that the command
+// line did not set: the command line wins.
 void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& endpoint) {
-  toml::table table;
+  RunConfigFile cfg;
   try {
-    table = toml::parse_file(file.string());
-  } catch (const toml::parse_error& e) {
-    throw CLI::ValidationError(fmt::format("{}:{}:{}: {}", file.string(), e.source().begin.line,
-                                           e.source().begin.column, std::string(e.description())));
+    cfg = read_run_config(file);
+  } catch (const DataError& e) {
+    throw CLI::ValidationError(e.what());
   }
-  for (const auto& [k, node] : table) {
-    std::string key(k.str());
-    if (key == "prices") {
-      const toml::table* prices = node.as_table();
-      if (!prices) throw CLI::ValidationError(file.string() + ": 'prices' must be a table");
-      for (const auto& [model, entry] : *prices) {
-        const toml::table* t = entry.as_table();
-        if (!t)
-          throw CLI::ValidationError(file.string() + ": prices." + std::string(model.str()) +
-                                     " must be a table");
-        Price p;
-        p.input_per_mtok = (*t)["input_per_mtok"].value_or(0.0);
-        p.output_per_mtok = (*t)["output_per_mtok"].value_or(0.0);
-        endpoint.prices[std::string(model.str())] = p;
-      }
-      continue;
-    }
-    CLI::Option* opt = cmd.get_option_no_throw("--" + key);
-    if (!opt || key == "config")
-      throw CLI::ValidationError(file.string() + ": unknown key '" + key +
-                                 "' (keys are the long flags of 'rar-eval run', without --)");
+  for (const auto& [model, p] : cfg.prices)
+    endpoint.prices[model] = Price{p.input_per_mtok, p.output_per_mtok};
+  for (const ConfigSetting& s : cfg.settings) {
+    const std::string where = fmt::format("{}:{}: {}", file.string(), s.line, s.key);
+    CLI::Option* opt = cmd.get_option_no_throw("--" + s.key);
+    if (!opt || s.key == "config")
+      throw CLI::ValidationError(where +
+                                 ": unknown key (keys are the long flags of 'rar-eval run', "
+                                 "without --)");
     if (opt->count() > 0) continue;  // the command line wins
-    std::string value = toml_value_string(node, key, file);
+    std::string value = s.value;
     if (opt->get_expected_min() == 0) {  // a flag
-      if (value != "true" && value != "false")
-        throw CLI::ValidationError(file.string() + ": '" + key + "' must be true or false");
+      if (!s.is_bool) throw CLI::ValidationError(where + ": must be true or false");
       if (value == "false") continue;
-      value = "true";
+    } else if (s.is_bool) {
+      throw CLI::ValidationError(where + ": takes a value, not true/false");
     }
     opt->add_result(value);
-    opt->run_callback();
+    try {
+      opt->run_callback();
+    } catch (const CLI::ParseError& e) {
+      throw CLI::ValidationError(where + ": " + e.what());
+    }
   }
 }
 
@@ -355,6 +329,12 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
                 "Do not send the JSON-schema response_format (for servers that reject it)");
   cmd->add_option("--timeout", e.timeout_s, "Seconds per HTTP request");
   cmd->add_option("--connect-timeout", e.connect_timeout_s, "Seconds to connect");
+  cmd->add_option("--ca-bundle", e.ca_bundle,
+                  "PEM file of CA certificates to trust instead of the system store")
+      ->type_name("PEM");
+  cmd->add_flag("--insecure", e.insecure,
+                "Do not verify the server's TLS certificate (self-signed test servers only; "
+                "warned about and recorded in the results)");
   cmd->add_option("--max-retries", e.max_retries, "Retries on 429/5xx/network errors");
   cmd->add_option("--backoff-initial", e.backoff_initial_s, "First backoff, seconds (doubles)");
   cmd->add_option("--backoff-max", e.backoff_max_s, "Longest backoff, seconds");
