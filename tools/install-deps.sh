@@ -10,7 +10,7 @@ PACKAGES=(
   clang libclang-rt-14-dev
   # foundation: flags, JSON, logging, tests
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev
-  libtomlplusplus-dev libssl-dev
+  libtomlplusplus-dev libssl-dev openssl
   # assets: PDF pages (poppler), meshes (assimp), offscreen GL (OSMesa), images (OpenCV)
   libpoppler-cpp-dev poppler-utils libassimp-dev libosmesa6-dev libglu1-mesa-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev

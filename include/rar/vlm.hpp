@@ -58,6 +58,12 @@ struct EndpointOptions {
 
   double timeout_s = 300;         // whole request
   double connect_timeout_s = 15;  // TCP + TLS connect
+  // TLS. The server's certificate and host name are always checked, against the system's
+  // CA store unless ca_bundle names a PEM file of CAs to trust instead (a private server
+  // behind a company CA). insecure turns both checks off, for a self-signed test server
+  // only; the client warns about it when it is made, and the run records it.
+  std::string ca_bundle;
+  bool insecure = false;
   int max_retries = 6;            // retries after the first attempt
   double backoff_initial_s = 1.0;
   double backoff_max_s = 60.0;

@@ -66,6 +66,12 @@ Attempt classify(const HttpResponse& r) {
     a.error = "cancelled";
     return a;
   }
+  if (r.tls_rejected) {  // asking again will not change the certificate
+    a.kind = Attempt::kFatal;
+    a.error = "TLS: the server's certificate was not accepted (" + r.error +
+              "); trust its CA with --ca-bundle FILE";
+    return a;
+  }
   if (!r.transport_ok) {
     a.kind = Attempt::kRetryable;
     a.error = "network error: " + r.error;
@@ -324,6 +330,8 @@ vlm_detail::HttpRequest VlmClient::Impl::http_request(const std::string& body) c
   r.body = body;
   r.timeout_s = opt.timeout_s;
   r.connect_timeout_s = opt.connect_timeout_s;
+  r.ca_bundle = opt.ca_bundle;
+  r.verify_tls = !opt.insecure;
   return r;
 }
 
@@ -340,6 +348,13 @@ VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesyst
       endpoint.images.detail != "auto")
     throw std::invalid_argument("--detail must be low, high or auto");
   if (endpoint.concurrency < 1) throw std::invalid_argument("--concurrency must be >= 1");
+  if (!endpoint.ca_bundle.empty() && !std::filesystem::is_regular_file(endpoint.ca_bundle))
+    throw std::invalid_argument("--ca-bundle " + endpoint.ca_bundle + ": no such file");
+  if (endpoint.insecure)
+    spdlog::warn(
+        "--insecure: TLS certificates and host names of {} are NOT verified; anyone on "
+        "the path can read the API key and the answers",
+        endpoint.base_url);
   if (!endpoint.api_key_env.empty()) {
     const char* key = std::getenv(endpoint.api_key_env.c_str());
     if (key && *key)

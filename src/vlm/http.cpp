@@ -86,6 +86,11 @@ HttpResponse http_post(const HttpRequest& request, const std::atomic<bool>& canc
   curl_easy_setopt(curl, CURLOPT_CONNECTTIMEOUT_MS,
                    static_cast<long>(request.connect_timeout_s * 1000));
   curl_easy_setopt(curl, CURLOPT_NOSIGNAL, 1L);
+  // Set explicitly rather than trusting libcurl's defaults (curl_easy_reset restores them,
+  // but a build or an environment could change them).
+  curl_easy_setopt(curl, CURLOPT_SSL_VERIFYPEER, request.verify_tls ? 1L : 0L);
+  curl_easy_setopt(curl, CURLOPT_SSL_VERIFYHOST, request.verify_tls ? 2L : 0L);
+  if (!request.ca_bundle.empty()) curl_easy_setopt(curl, CURLOPT_CAINFO, request.ca_bundle.c_str());
   curl_easy_setopt(curl, CURLOPT_ACCEPT_ENCODING, "");
   curl_easy_setopt(curl, CURLOPT_WRITEFUNCTION, on_body);
   curl_easy_setopt(curl, CURLOPT_WRITEDATA, &response.body);
@@ -106,6 +111,7 @@ HttpResponse http_post(const HttpRequest& request, const std::atomic<bool>& canc
     curl_easy_getinfo(curl, CURLINFO_RESPONSE_CODE, &response.status);
   } else {
     response.cancelled = rc == CURLE_ABORTED_BY_CALLBACK;
+    response.tls_rejected = rc == CURLE_PEER_FAILED_VERIFICATION || rc == CURLE_SSL_CACERT_BADFILE;
     response.error = std::string(curl_easy_strerror(rc));
     if (errbuf[0]) response.error += std::string(": ") + errbuf;
   }

@@ -10,6 +10,7 @@ namespace rar::vlm_detail {
 struct HttpResponse {
   bool transport_ok = false;  // false: no complete HTTP response (network error, timeout)
   bool cancelled = false;
+  bool tls_rejected = false;  // the server's certificate failed verification: never retried
   long status = 0;
   std::string body;
   std::string error;          // curl's description when !transport_ok
@@ -23,6 +24,8 @@ struct HttpRequest {
   std::string body;
   double timeout_s = 300;
   double connect_timeout_s = 15;
+  std::string ca_bundle;  // PEM file of trusted CAs; empty = the system store
+  bool verify_tls = true;
 };
 
 // Posts `request`. `cancel` is polled during the transfer; when it turns true the transfer

@@ -1,5 +1,6 @@
 #include "fake_vlm_server.hpp"
 
+#define CPPHTTPLIB_OPENSSL_SUPPORT
 #include <httplib.h>
 #include <openssl/evp.h>
 
@@ -110,8 +111,16 @@ std::string FakeVlmServer::default_answer(const std::string& user_text) {
   return json{{"connections", conns}}.dump();
 }
 
-FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive)
-    : server_(std::make_unique<httplib::Server>()), expect_(std::move(expect)) {
+FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive, const FakeTls& tls)
+    : expect_(std::move(expect)) {
+  tls_ = !tls.cert_file.empty();
+  if (tls_) {
+    auto ssl = std::make_unique<httplib::SSLServer>(tls.cert_file.c_str(), tls.key_file.c_str());
+    if (!ssl->is_valid()) throw std::runtime_error("fake VLM server: bad TLS certificate or key");
+    server_ = std::move(ssl);
+  } else {
+    server_ = std::make_unique<httplib::Server>();
+  }
   if (keep_alive)
     server_->set_keep_alive_timeout(1);
   else
@@ -145,7 +154,9 @@ FakeVlmServer::~FakeVlmServer() {
 }
 
 std::string FakeVlmServer::base_url() const { return root_url() + "/v1"; }
-std::string FakeVlmServer::root_url() const { return "http://127.0.0.1:" + std::to_string(port_); }
+std::string FakeVlmServer::root_url() const {
+  return (tls_ ? "https://127.0.0.1:" : "http://127.0.0.1:") + std::to_string(port_);
+}
 
 void FakeVlmServer::script(std::vector<FakeReply> replies) {
   std::lock_guard lock(mu_);

@@ -67,16 +67,22 @@ struct SeenRequest {
   std::string authorization;  // the credential header as received
 };
 
+// Serve HTTPS with this certificate and key (PEM files) instead of plain HTTP.
+struct FakeTls {
+  std::string cert_file, key_file;
+};
+
 class FakeVlmServer {
  public:
   // Without keep_alive every answer closes its connection, so that the server stops at
   // once when a test ends (cpp-httplib waits out idle keep-alive connections).
-  explicit FakeVlmServer(FakeExpectations expect = {}, bool keep_alive = false);
+  explicit FakeVlmServer(FakeExpectations expect = {}, bool keep_alive = false,
+                         const FakeTls& tls = {});
   ~FakeVlmServer();
   FakeVlmServer(const FakeVlmServer&) = delete;
   FakeVlmServer& operator=(const FakeVlmServer&) = delete;
 
-  // http://127.0.0.1:<port>/v1 (the base URL a client is given).
+  // http://127.0.0.1:<port>/v1 (the base URL a client is given); https:// with TLS.
   std::string base_url() const;
   std::string root_url() const;  // http://127.0.0.1:<port>
   int port() const { return port_; }
@@ -101,6 +107,7 @@ class FakeVlmServer {
   std::unique_ptr<httplib::Server> server_;
   std::thread thread_;
   int port_ = 0;
+  bool tls_ = false;
   mutable std::mutex mu_;
   std::condition_variable stop_cv_;
   bool stopping_ = false;

@@ -396,3 +396,81 @@ TEST(ClientNetwork, ConnectionRefusedIsRetriedThenReported) {
 
 }  // namespace
 }  // namespace rar
+
+namespace rar {
+namespace {
+
+// A self-signed certificate for 127.0.0.1, made with the openssl command at test time.
+struct TestCertificate {
+  TempDir dir;
+  fs::path cert = dir.path() / "cert.pem", key = dir.path() / "key.pem";
+  TestCertificate() {
+    const std::string cmd =
+        "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=rar-test "
+        "-addext subjectAltName=IP:127.0.0.1 -keyout '" +
+        key.string() + "' -out '" + cert.string() + "' 2>/dev/null";
+    if (std::system(cmd.c_str()) != 0) throw std::runtime_error("openssl req failed: " + cmd);
+  }
+};
+
+EndpointOptions tls_endpoint(const FakeVlmServer& server) {
+  EndpointOptions e;
+  e.base_url = server.base_url();
+  e.model = "fake-vlm";
+  e.api_key_env = "";
+  e.max_retries = 3;
+  e.backoff_initial_s = 0.01;
+  e.timeout_s = 10;
+  return e;
+}
+
+ChatRequest hello() {
+  ChatRequest r;
+  r.messages.push_back({"user", {{"Parts: part_0 part_1", {}}}});
+  return r;
+}
+
+TEST(ClientTls, VerifiesByDefaultTrustsACaBundleAndWarnsWhenInsecure) {
+  TestCertificate c;
+  FakeVlmServer server({}, false, {c.cert.string(), c.key.string()});
+  ASSERT_EQ(server.base_url().rfind("https://", 0), 0u);
+  TempDir work;
+
+  // Verification is on by default: the self-signed certificate is refused, once.
+  ChatResult refused = VlmClient(tls_endpoint(server), {}, work.path()).complete(hello());
+  EXPECT_FALSE(refused.ok);
+  EXPECT_EQ(refused.attempts, 1) << "a certificate failure is not retried";
+  EXPECT_NE(refused.error.find("--ca-bundle"), std::string::npos) << refused.error;
+  EXPECT_EQ(server.request_count(), 0);
+
+  // Its certificate as the CA bundle: accepted.
+  EndpointOptions trusted = tls_endpoint(server);
+  trusted.ca_bundle = c.cert.string();
+  ChatResult ok = VlmClient(trusted, {}, work.path()).complete(hello());
+  EXPECT_TRUE(ok.ok) << ok.error;
+  EXPECT_EQ(server.request_count(), 1);
+
+  // --insecure works too, and is never silent (the warning goes to the log).
+  EndpointOptions insecure = tls_endpoint(server);
+  insecure.insecure = true;
+  ::testing::internal::CaptureStderr();
+  ::testing::internal::CaptureStdout();
+  VlmClient client(insecure, {}, work.path());
+  std::string logged = ::testing::internal::GetCapturedStdout();
+  logged += ::testing::internal::GetCapturedStderr();
+  EXPECT_NE(logged.find("NOT verified"), std::string::npos) << logged;
+  EXPECT_TRUE(client.complete(hello()).ok);
+
+  // A CA bundle that does not exist is an option error naming it.
+  EndpointOptions missing = tls_endpoint(server);
+  missing.ca_bundle = (work.path() / "nope.pem").string();
+  try {
+    VlmClient bad(missing, {}, work.path());
+    FAIL() << "accepted a missing CA bundle";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("nope.pem"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace rar
