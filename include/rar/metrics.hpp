@@ -9,7 +9,9 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <map>
+#include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
 
@@ -74,10 +76,28 @@ struct Scoreboard {
 Scoreboard score_method(const std::string& method, const std::vector<const Item*>& items,
                         const std::map<std::string, Prediction>& predictions);
 
+// How a JSONL reader treats a line that is not JSON.
+enum class MalformedLines {
+  // Only an unterminated last line (what a crash mid-append leaves) is skipped, with a
+  // warning; any other is a DataError naming file, line and the parser's reason. For
+  // files people write: predictions.
+  kTornLastOnly,
+  // Every such line is skipped with a warning. For results files that rar-eval appends
+  // to: a resumed run terminates the line a crash tore and goes on after it (DurableLog),
+  // so a torn line can sit in the middle.
+  kSkip,
+};
+
+// Calls fn(line, where) for each non-blank line of JSONL `text`, `where` being
+// "source:line" for messages. The one JSONL line reader of the project.
+void for_each_jsonl_line(
+    std::string_view text, const std::string& source, MalformedLines policy,
+    const std::function<void(nlohmann::json& line, const std::string& where)>& fn);
+
 // Reads a predictions JSONL file: one {"item": "Category/name", "connections": [...]} per
 // line, connections as [[i, j], ...] or [{"part1": i, "part2": j}, ...]. Throws DataError
-// naming the file, line and field on a malformed line. A later line for the same item
-// replaces an earlier one.
+// naming the file, line and field on a malformed line (MalformedLines::kTornLastOnly). A
+// later line for the same item replaces an earlier one, with a warning naming both lines.
 std::vector<RawPrediction> read_predictions(const std::filesystem::path& path);
 
 // The same on text already in memory; `source` names it in errors.

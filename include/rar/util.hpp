@@ -34,7 +34,9 @@ void append_line_durable(const std::filesystem::path& path, std::string_view lin
 // throw std::runtime_error naming the file.
 class DurableLog {
  public:
-  explicit DurableLog(const std::filesystem::path& path);  // opens for append; throws
+  // Opens for append (throws naming the file). A last line left without its newline by a
+  // crash is ended first, so that new lines are never glued onto it.
+  explicit DurableLog(const std::filesystem::path& path);
   ~DurableLog();
   DurableLog(const DurableLog&) = delete;
   DurableLog& operator=(const DurableLog&) = delete;

@@ -88,7 +88,7 @@ std::string write_all_and_sync(int fd, std::string_view bytes) {
 }
 
 int open_for_append(const std::filesystem::path& path) {
-  int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) throw io_error("cannot open for append", path);
   return fd;
 }
@@ -105,7 +105,19 @@ void append_line_durable(const std::filesystem::path& path, std::string_view lin
 }
 
 DurableLog::DurableLog(const std::filesystem::path& path)
-    : path_(path), fd_(open_for_append(path)) {}
+    : path_(path), fd_(open_for_append(path)) {
+  // A crash mid-append leaves a last line without its newline; end it, so that the first
+  // line appended now is not glued onto the torn one (readers skip the torn line alone).
+  const off_t size = ::lseek(fd_, 0, SEEK_END);
+  char last = '\n';
+  if (size > 0 && ::pread(fd_, &last, 1, size - 1) == 1 && last != '\n') {
+    std::string error = write_all_and_sync(fd_, "\n");
+    if (!error.empty()) {
+      ::close(fd_);
+      throw std::runtime_error("cannot append to " + path.string() + ": " + error);
+    }
+  }
+}
 
 DurableLog::~DurableLog() { ::close(fd_); }
 

@@ -80,9 +80,53 @@ void read_prices(const std::string& source, const toml::node& node, RunConfigFil
   }
 }
 
+// TOML 1.0 allows non-ASCII text only inside strings and comments. toml++ 3.3 (Debian 12)
+// reaches __builtin_unreachable() (undefined behaviour) when it meets some non-ASCII code
+// points elsewhere (found by fuzz_config: U+0309 at the start of a line), so such text is
+// refused here first, with the position, before toml++ sees it.
+void check_ascii_outside_strings(std::string_view text, const std::string& source) {
+  int line = 1, column = 1;
+  std::size_t i = 0;
+  auto advance = [&](std::size_t n) {
+    for (std::size_t k = 0; k < n && i < text.size(); ++k, ++i) {
+      if (text[i] == '\n') {
+        ++line;
+        column = 1;
+      } else if ((static_cast<unsigned char>(text[i]) & 0xC0) != 0x80) {
+        ++column;
+      }
+    }
+  };
+  auto at = [&](std::string_view s) { return text.substr(i, s.size()) == s; };
+  while (i < text.size()) {
+    const unsigned char c = static_cast<unsigned char>(text[i]);
+    if (c == '#') {  // a comment runs to the end of the line
+      while (i < text.size() && text[i] != '\n') advance(1);
+    } else if (at("\"\"\"") || at("\'\'\'")) {  // multi-line string
+      const std::string_view close = text.substr(i, 3);
+      advance(3);
+      while (i < text.size() && !at(close)) advance(text[i] == '\\' && close[0] == '"' ? 2 : 1);
+      advance(3);
+    } else if (c == '"' || c == '\'') {  // one-line string; only basic strings escape
+      advance(1);
+      while (i < text.size() && text[i] != static_cast<char>(c) && text[i] != '\n')
+        advance(text[i] == '\\' && c == '"' ? 2 : 1);
+      advance(1);
+    } else if (c >= 0x80) {
+      throw DataError(
+          fmt::format("{}:{}:{}: a non-ASCII character outside a string or comment "
+                      "(TOML allows them only in quotes)",
+                      source, line, column));
+    } else {
+      advance(1);
+    }
+  }
+}
+
 }  // namespace
 
 RunConfigFile parse_run_config(std::string_view text, const std::string& source) {
+  check_ascii_outside_strings(text, source);
   toml::table table;
   try {
     table = toml::parse(text, source);

@@ -209,6 +209,8 @@ Dataset Dataset::parse(const std::string& text, const std::string& source, const
     std::string msg = e.what();
     if (auto pos = msg.find(": syntax error"); pos != std::string::npos) msg = msg.substr(pos + 2);
     throw DataError(fmt::format("{}:{}:{}: malformed JSON: {}", source, line, col, msg));
+  } catch (const json::exception& e) {  // out_of_range: a number like 1e999 (found by fuzzing)
+    throw DataError(fmt::format("{}: malformed JSON: {}", source, e.what()));
   }
   if (!doc.is_array())
     throw DataError(fmt::format("{}: expected a list of items at the top level, got {}", source,

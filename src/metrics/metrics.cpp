@@ -140,35 +140,55 @@ std::vector<RawPrediction> read_predictions(const std::filesystem::path& path) {
   return parse_predictions(text, path.string());
 }
 
-std::vector<RawPrediction> parse_predictions(const std::string& text, const std::string& source) {
-  std::vector<RawPrediction> out;
-  std::map<std::string, std::size_t> slot;
+void for_each_jsonl_line(std::string_view text, const std::string& source, MalformedLines policy,
+                         const std::function<void(json& line, const std::string& where)>& fn) {
   std::size_t pos = 0, line_no = 0;
   while (pos < text.size()) {
-    std::size_t nl = text.find('\n', pos);
-    const bool last_unterminated = nl == std::string::npos;
-    std::string line = text.substr(pos, last_unterminated ? std::string::npos : nl - pos);
+    const std::size_t nl = text.find('\n', pos);
+    const bool last_unterminated = nl == std::string_view::npos;
+    const std::string_view line =
+        text.substr(pos, last_unterminated ? std::string_view::npos : nl - pos);
     pos = last_unterminated ? text.size() : nl + 1;
     ++line_no;
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    if (line.find_first_not_of(" \t\r") == std::string_view::npos) continue;
     const std::string where = fmt::format("{}:{}", source, line_no);
-    json j = json::parse(line, nullptr, /*allow_exceptions=*/false);
-    if (j.is_discarded()) {
-      // A crash mid-write leaves a torn, unterminated last line: skip it, keep the rest.
+    json j;
+    try {
+      j = json::parse(line);
+    } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
+      std::string why = e.what();
+      if (auto p = why.find("syntax error"); p != std::string::npos) why = why.substr(p);
       if (last_unterminated) {
-        spdlog::warn("{}: torn last line (no newline, not JSON) ignored", where);
+        spdlog::warn("{}: torn last line (no newline, not JSON; a crash mid-write?) ignored",
+                     where);
         break;
       }
-      throw DataError(where + ": malformed JSON line");
+      if (policy == MalformedLines::kSkip) {
+        spdlog::warn("{}: not JSON (a line torn by an earlier crash?); ignored: {}", where, why);
+        continue;
+      }
+      throw DataError(where + ": malformed JSON line: " + why);
     }
-    RawPrediction r = parse_line(j, where);
-    if (auto it = slot.find(r.item); it != slot.end()) {
-      out[it->second] = std::move(r);
-    } else {
-      slot[r.item] = out.size();
-      out.push_back(std::move(r));
-    }
+    fn(j, where);
   }
+}
+
+std::vector<RawPrediction> parse_predictions(const std::string& text, const std::string& source) {
+  std::vector<RawPrediction> out;
+  std::map<std::string, std::pair<std::size_t, std::string>> slot;  // item -> (index, where)
+  for_each_jsonl_line(text, source, MalformedLines::kTornLastOnly,
+                      [&](json& j, const std::string& where) {
+                        RawPrediction r = parse_line(j, where);
+                        if (auto it = slot.find(r.item); it != slot.end()) {
+                          spdlog::warn("{}: {} was already predicted at {}; the later line wins",
+                                       where, r.item, it->second.second);
+                          out[it->second.first] = std::move(r);
+                          it->second.second = where;
+                        } else {
+                          slot[r.item] = {out.size(), where};
+                          out.push_back(std::move(r));
+                        }
+                      });
   return out;
 }
 

@@ -57,7 +57,7 @@ Baseline read_baseline(const std::filesystem::path& path) {
   json j;
   try {
     j = json::parse(in);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
     throw DataError(fmt::format("{}: malformed JSON: {}", path.string(), e.what()));
   }
   const std::string f = path.string();

@@ -125,25 +125,13 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
   std::vector<Run> runs;
   std::map<std::string, std::size_t> slot;
   std::map<std::string, std::set<std::string>> failed, unknown;
-  std::size_t pos = 0, line_no = 0;
-  while (pos < text.size()) {
-    std::size_t nl = text.find('\n', pos);
-    const bool last_unterminated = nl == std::string::npos;
-    std::string line = text.substr(pos, last_unterminated ? std::string::npos : nl - pos);
-    pos = last_unterminated ? text.size() : nl + 1;
-    ++line_no;
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    const std::string where = fmt::format("{}:{}", file.string(), line_no);
-    json j = json::parse(line, nullptr, /*allow_exceptions=*/false);
-    if (j.is_discarded()) {
-      if (last_unterminated) {  // what a crash mid-append leaves; the rest is good
-        spdlog::warn("{}: torn last line (no newline, not JSON) ignored", where);
-        break;
-      }
-      throw DataError(where + ": malformed JSON line");
-    }
+  // The runner's own results files are appended to after crashes (kSkip); other files
+  // are written by people or scripts and must be well-formed (kTornLastOnly).
+  const MalformedLines policy =
+      file.filename() == "results.jsonl" ? MalformedLines::kSkip : MalformedLines::kTornLastOnly;
+  for_each_jsonl_line(text, file.string(), policy, [&](json& j, const std::string& where) {
     // The runner's results files open each invocation with a {"type": "run"} header line.
-    if (j.is_object() && j.contains("type") && j["type"] != "item") continue;
+    if (j.is_object() && j.contains("type") && j["type"] != "item") return;
     Line l = parse_results_line(j, where, stem);
     auto [it, fresh] = slot.try_emplace(l.config, runs.size());
     if (fresh) runs.push_back(Run{l.config, l.method, l.k, l.retrieval});
@@ -151,7 +139,7 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
     const Item* item = ds.find(l.item);
     if (!item) {
       unknown[l.config].insert(l.item);
-      continue;
+      return;
     }
     RawPrediction raw{l.item, std::move(l.pairs)};
     run.predictions[l.item] = validate_prediction(raw, item->parts_ct);
@@ -159,7 +147,7 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
       failed[l.config].erase(l.item);  // a resumed run retried it
     else
       failed[l.config].insert(l.item);
-  }
+  });
   for (auto& run : runs) {
     run.failed_items.assign(failed[run.config].begin(), failed[run.config].end());
     run.unknown_items.assign(unknown[run.config].begin(), unknown[run.config].end());

@@ -327,33 +327,29 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
 
 ResultsFile read_results(const fs::path& path) {
   ResultsFile out;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return out;
-  std::string text;
-  int line_no = 0;
-  while (std::getline(in, text)) {
-    ++line_no;
-    if (text.empty()) continue;
-    json line = json::parse(text, nullptr, false);
-    if (line.is_discarded() || !line.is_object()) {
-      // A torn line is what a crash mid-append leaves; anything else is worth a warning too.
-      spdlog::warn("{}:{}: not a JSON object (a line torn by a crash?); ignored", path.string(),
-                   line_no);
-      continue;
-    }
-    std::string type = line.value("type", "");
-    if (type == "run") {
-      out.runs.push_back(std::move(line));
-    } else if (type == "item" && line.contains("config") && line.contains("item")) {
-      std::string key = key_of(line["config"], line["item"]);
-      auto it = out.items.find(key);
-      // A finished answer is never replaced by a later failure of the same pair.
-      if (it == out.items.end() || !finished(it->second) || finished(line))
-        out.items[key] = std::move(line);
-    } else {
-      spdlog::warn("{}:{}: unknown line type '{}'; ignored", path.string(), line_no, type);
-    }
-  }
+  std::error_code ec;
+  if (!fs::exists(path, ec)) return out;
+  for_each_jsonl_line(
+      read_file(path), path.string(), MalformedLines::kSkip,
+      [&](json& line, const std::string& where) {
+        if (!line.is_object()) {
+          spdlog::warn("{}: not a JSON object; ignored", where);
+          return;
+        }
+        std::string type = line.value("type", "");
+        if (type == "run") {
+          out.runs.push_back(std::move(line));
+        } else if (type == "item" && line.contains("config") && line.contains("item")) {
+          std::string key = key_of(line["config"], line["item"]);
+          auto it = out.items.find(key);
+          // A finished answer is never replaced by a later failure of the
+          // same pair.
+          if (it == out.items.end() || !finished(it->second) || finished(line))
+            out.items[key] = std::move(line);
+        } else {
+          spdlog::warn("{}: unknown line type '{}'; ignored", where, type);
+        }
+      });
   return out;
 }
 

@@ -106,7 +106,7 @@ Plan read_plan_file(const std::filesystem::path& path, const Item& item) {
     json j;
     try {
       j = json::parse(text);
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
       throw DataError(where + ": not valid JSON: " + e.what());
     }
     if (!j.contains("order") || !j["order"].is_array())

@@ -1,6 +1,7 @@
 // DurableLog: concurrent appends (group commit) keep every line whole and once.
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -52,6 +53,14 @@ TEST(DurableLog, AppendsToWhatIsThereAndNamesAFileItCannotOpen) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("no-such-dir/log.jsonl"), std::string::npos) << e.what();
   }
+}
+
+TEST(DurableLog, EndsALineTornByACrashBeforeAppending) {
+  rar::test::TempDir dir;
+  const auto path = dir.path() / "log.jsonl";
+  { std::ofstream(path) << "{\"a\":1}\n{\"b\":"; }  // what kill -9 mid-write leaves
+  { rar::DurableLog(path).append("{\"c\":3}"); }
+  EXPECT_EQ(rar::read_file(path), "{\"a\":1}\n{\"b\":\n{\"c\":3}\n");
 }
 
 }  // namespace
