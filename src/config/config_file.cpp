@@ -5,6 +5,7 @@
 #include <cmath>
 #include <optional>
 #include <sstream>
+#include <utility>
 
 #include "rar/config.hpp"
 #include "rar/dataset.hpp"
@@ -80,56 +81,132 @@ void read_prices(const std::string& source, const toml::node& node, RunConfigFil
   }
 }
 
-// TOML 1.0 allows non-ASCII text only inside strings and comments. toml++ 3.3 (Debian 12)
-// reaches __builtin_unreachable() (undefined behaviour) when it meets some non-ASCII code
-// points elsewhere (found by fuzz_config: U+0309 at the start of a line), so such text is
-// refused here first, with the position, before toml++ sees it.
-void check_ascii_outside_strings(std::string_view text, const std::string& source) {
+// One UTF-8 code point at text[i]: its value and length, or length 0 when ill-formed.
+std::pair<char32_t, std::size_t> decode_utf8(std::string_view text, std::size_t i) {
+  const auto b = [&](std::size_t k) { return static_cast<unsigned char>(text[i + k]); };
+  const unsigned char c = b(0);
+  const std::size_t n = c >= 0xF0 && c <= 0xF4  ? 4
+                        : c >= 0xE0 && c < 0xF0 ? 3
+                        : c >= 0xC2 && c < 0xE0 ? 2
+                                                : 0;
+  if (n == 0 || i + n > text.size()) return {0, 0};
+  char32_t cp = c & (0x7F >> n);
+  for (std::size_t k = 1; k < n; ++k) {
+    if ((b(k) & 0xC0) != 0x80) return {0, 0};
+    cp = (cp << 6) | (b(k) & 0x3F);
+  }
+  const char32_t least[] = {0, 0, 0x80, 0x800, 0x10000};
+  if (cp < least[n] || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) return {0, 0};
+  return {cp, n};
+}
+
+// toml++ 3.3 (Debian 12) reaches __builtin_unreachable(), undefined behaviour, on some
+// non-ASCII code points (found by fuzz_config: U+0309 where whitespace may stand, and
+// inside a date followed by quotes). So toml++ is only ever given ASCII: comments are
+// blanked (nothing of them is used), non-ASCII text in "basic strings" becomes \uXXXX
+// escapes (the same value once parsed), and non-ASCII anywhere else -- a 'literal string'
+// or outside quotes, which TOML 1.0 forbids anyway -- or ill-formed UTF-8 is an error
+// naming line and column. Whatever this scanner makes of broken input, toml++ sees ASCII.
+std::string ascii_for_toml(std::string_view text, const std::string& source) {
+  std::string out;
+  out.reserve(text.size());
   int line = 1, column = 1;
   std::size_t i = 0;
-  auto advance = [&](std::size_t n) {
+  enum class In { kNothing, kComment, kBasic, kLiteral, kMultiBasic, kMultiLiteral };
+  In in = In::kNothing;
+  auto fail = [&](const std::string& why) {
+    throw DataError(fmt::format("{}:{}:{}: {}", source, line, column, why));
+  };
+  auto at = [&](std::string_view s) { return text.substr(i, s.size()) == s; };
+  auto take = [&](std::size_t n) {  // copies n ASCII bytes
     for (std::size_t k = 0; k < n && i < text.size(); ++k, ++i) {
+      out += text[i];
       if (text[i] == '\n') {
         ++line;
         column = 1;
-      } else if ((static_cast<unsigned char>(text[i]) & 0xC0) != 0x80) {
+      } else {
         ++column;
       }
     }
   };
-  auto at = [&](std::string_view s) { return text.substr(i, s.size()) == s; };
+  // An escape in a basic string: \" must not end it. The escaped byte must be ASCII.
+  auto escape = [&] {
+    return in == In::kBasic || in == In::kMultiBasic
+               ? text[i] == '\\' && i + 1 < text.size() &&
+                     static_cast<unsigned char>(text[i + 1]) < 0x80
+               : false;
+  };
   while (i < text.size()) {
     const unsigned char c = static_cast<unsigned char>(text[i]);
-    if (c == '#') {  // a comment runs to the end of the line
-      while (i < text.size() && text[i] != '\n') advance(1);
-    } else if (at("\"\"\"") || at("\'\'\'")) {  // multi-line string
-      const std::string_view close = text.substr(i, 3);
-      advance(3);
-      while (i < text.size() && !at(close)) advance(text[i] == '\\' && close[0] == '"' ? 2 : 1);
-      advance(3);
-    } else if (c == '"' || c == '\'') {  // one-line string; only basic strings escape
-      advance(1);
-      while (i < text.size() && text[i] != static_cast<char>(c) && text[i] != '\n')
-        advance(text[i] == '\\' && c == '"' ? 2 : 1);
-      advance(1);
-    } else if (c >= 0x80) {
-      throw DataError(
-          fmt::format("{}:{}:{}: a non-ASCII character outside a string or comment "
-                      "(TOML allows them only in quotes)",
-                      source, line, column));
-    } else {
-      advance(1);
+    if (c >= 0x80) {
+      auto [cp, n] = decode_utf8(text, i);
+      if (n == 0) fail("not UTF-8 text");
+      if (in == In::kComment)
+        out += ' ';
+      else if (in == In::kBasic || in == In::kMultiBasic)
+        out += cp <= 0xFFFF ? fmt::format("\\u{:04X}", static_cast<unsigned>(cp))
+                            : fmt::format("\\U{:08X}", static_cast<unsigned>(cp));
+      else if (in == In::kNothing)
+        fail(
+            "a non-ASCII character outside a string or comment (TOML allows them only in "
+            "quotes)");
+      else
+        fail("a non-ASCII character in a 'literal string' (write it in a \"basic string\")");
+      i += n;
+      ++column;
+      continue;
+    }
+    switch (in) {
+      case In::kNothing:
+        if (c == '#') {
+          in = In::kComment;
+        } else if (at("\"\"\"") || at("'''")) {
+          in = c == '"' ? In::kMultiBasic : In::kMultiLiteral;
+          take(3);
+          continue;
+        } else if (c == '"' || c == '\'') {
+          in = c == '"' ? In::kBasic : In::kLiteral;
+        }
+        take(1);
+        break;
+      case In::kComment:
+        if (c == '\n') in = In::kNothing;
+        take(1);
+        break;
+      case In::kBasic:
+      case In::kLiteral:
+        if (escape()) {
+          take(2);
+          break;
+        }
+        if (c == (in == In::kBasic ? '"' : '\'') || c == '\n') in = In::kNothing;
+        take(1);
+        break;
+      case In::kMultiBasic:
+      case In::kMultiLiteral:
+        if (escape()) {
+          take(2);
+          break;
+        }
+        if (at(in == In::kMultiBasic ? "\"\"\"" : "'''")) {
+          in = In::kNothing;
+          take(3);
+          break;
+        }
+        take(1);
+        break;
     }
   }
+  return out;
 }
 
 }  // namespace
 
 RunConfigFile parse_run_config(std::string_view text, const std::string& source) {
-  check_ascii_outside_strings(text, source);
+  const std::string ascii = ascii_for_toml(text, source);
   toml::table table;
   try {
-    table = toml::parse(text, source);
+    table = toml::parse(ascii, source);
   } catch (const toml::parse_error& e) {
     throw DataError(fmt::format("{}:{}:{}: {}", source, e.source().begin.line,
                                 e.source().begin.column, std::string(e.description())));

@@ -303,7 +303,9 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
     if (stop) return;
     json line = run_one(*tasks[i].first, *tasks[i].second);
     if (line.value("status", "") == "cancelled") return;
-    log.append(line.dump());  // durable before it counts as done; outside `mu` (group commit)
+    // Durable before it counts as done; outside `mu` (group commit). Text that is not UTF-8
+    // (a server's error body, say) is written with U+FFFD rather than failing the line.
+    log.append(line.dump(-1, ' ', false, json::error_handler_t::replace));
     std::lock_guard lock(mu);
     ++totals.done;
     std::string status = line["status"];

@@ -43,10 +43,14 @@ double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
 
-// A short, printable excerpt of a server body for error messages.
+// A short, printable excerpt of a server body for error messages: control characters and
+// every byte above ASCII become '?', so the message is valid UTF-8 whatever was sent.
 std::string excerpt(const std::string& body) {
   std::string out;
-  for (char c : body.substr(0, 160)) out += (static_cast<unsigned char>(c) < 32) ? ' ' : c;
+  for (char c : body.substr(0, 160)) {
+    const auto u = static_cast<unsigned char>(c);
+    out += u < 32 ? ' ' : u >= 0x80 ? '?' : c;
+  }
   if (body.size() > 160) out += "...";
   return out;
 }

@@ -68,3 +68,26 @@ TEST(RunConfig, AMissingFileIsNamed) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(RunConfig, NonAsciiTextIsKeptInBasicStringsAndRefusedElsewhere) {
+  auto cfg = rar::parse_run_config(
+      "# r\xc3\xa9glages\nmodel = \"caf\xc3\xa9-\xe2\x9c\x93-\xf0\x9f\x98\x80\"\n", "run.toml");
+  ASSERT_EQ(cfg.settings.size(), 1u);
+  EXPECT_EQ(cfg.settings[0].value, "caf\xc3\xa9-\xe2\x9c\x93-\xf0\x9f\x98\x80");
+  EXPECT_EQ(cfg.settings[0].line, 2);
+  EXPECT_NE(error_of("-\xcc\x89\"\n").find("run.toml:1:2: a non-ASCII character outside"),
+            std::string::npos);
+  EXPECT_NE(error_of("model = 'caf\xc3\xa9'\n").find("run.toml:1:13: a non-ASCII character in"),
+            std::string::npos);
+  EXPECT_NE(error_of("model = \"caf\xff\"\n").find("run.toml:1:13: not UTF-8"), std::string::npos);
+  // The two inputs with which fuzz_config found toml++'s undefined behaviour: errors, no UB
+  // (the sanitizer build of tools/test.sh runs this suite).
+  EXPECT_FALSE(error_of("-\xcc\x89\"\napi-@imamages\"]\n").empty());
+  EXPECT_FALSE(error_of("k = [[1], {a = 2-26T0'''7:\xcd\xae"
+                        "0'''7:32:0per\n")
+                   .empty());
+}
+
+}  // namespace

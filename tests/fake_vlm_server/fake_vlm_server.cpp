@@ -57,6 +57,30 @@ bool near(const json& v, double want) {
 }
 
 json completion(const std::string& text, const std::string& finish, long prompt_tokens,
+                const std::string& model);
+
+// The completion as sent. Text that is not UTF-8 goes out raw inside the JSON string, the
+// way a server with a broken encoder sends it (nlohmann would refuse to write it).
+std::string completion_body(const std::string& text, const std::string& finish, long prompt_tokens,
+                            const std::string& model) {
+  try {
+    return completion(text, finish, prompt_tokens, model).dump();
+  } catch (const json::type_error&) {
+    const std::string marker = "\x01raw-content\x01";
+    std::string body = completion(marker, finish, prompt_tokens, model).dump();
+    std::string escaped;
+    for (char c : text) {
+      if (c == '"' || c == '\\') escaped += '\\';
+      if (static_cast<unsigned char>(c) < 0x20) continue;
+      escaped += c;
+    }
+    const std::string quoted_marker = json(marker).dump();
+    body.replace(body.find(quoted_marker), quoted_marker.size(), '"' + escaped + '"');
+    return body;
+  }
+}
+
+json completion(const std::string& text, const std::string& finish, long prompt_tokens,
                 const std::string& model) {
   return {{"id", "chatcmpl-fake"},
           {"object", "chat.completion"},
@@ -306,7 +330,7 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
   switch (reply.kind) {
     case FakeReply::kAnswer:
     case FakeReply::kSlow:
-      res.set_content(completion(text, "stop", prompt_tokens, model).dump(), "application/json");
+      res.set_content(completion_body(text, "stop", prompt_tokens, model), "application/json");
       return;
     case FakeReply::kLength:
       res.set_content(
