@@ -8,6 +8,7 @@
 #include <mutex>
 
 #include "cli/commands.hpp"
+#include "rar/assets.hpp"
 #include "rar/dataset.hpp"
 #include "rar/mesh.hpp"
 #include "rar/report.hpp"
@@ -35,24 +36,6 @@ struct ValidateOptions {
   unsigned jobs = 0;
 };
 
-// A PDF starts with "%PDF-" and ends (modulo trailing whitespace) near "%%EOF"; the assets
-// stage opens it for real.
-std::string check_pdf(const std::filesystem::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  if (!in) return "cannot be opened";
-  char head[5] = {};
-  in.read(head, 5);
-  if (in.gcount() < 5 || std::string(head, 5) != "%PDF-") return "not a PDF (no %PDF- header)";
-  in.seekg(0, std::ios::end);
-  auto size = static_cast<long>(in.tellg());
-  long tail = std::min<long>(size, 2048);
-  in.seekg(size - tail);
-  std::string end(static_cast<std::size_t>(tail), '\0');
-  in.read(end.data(), tail);
-  if (end.find("%%EOF") == std::string::npos) return "truncated (no %%EOF marker)";
-  return {};
-}
-
 int run_validate(const GlobalOptions& g, const ValidateOptions& o) {
   Dataset ds = Dataset::load(data_dir(g));
   struct Job {
@@ -77,9 +60,12 @@ int run_validate(const GlobalOptions& g, const ValidateOptions& o) {
   std::vector<std::string> problems(jobs.size());
   parallel_for(jobs.size(), o.jobs, [&](std::size_t k) {
     const Job& j = jobs[k];
-    if (j.part < 0) {
-      if (auto why = check_pdf(j.path); !why.empty())
-        problems[k] = fmt::format("{}: manual {}: {}", j.item->id(), j.path.string(), why);
+    if (j.part < 0) {  // opened by poppler, with the checks the page renderer makes
+      try {
+        pdf_page_count(j.path);
+      } catch (const std::exception& e) {
+        problems[k] = fmt::format("{}: manual {}", j.item->id(), e.what());
+      }
       return;
     }
     try {
