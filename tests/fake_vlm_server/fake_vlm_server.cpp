@@ -187,6 +187,46 @@ void FakeVlmServer::script(std::vector<FakeReply> replies) {
   for (auto& r : replies) script_.push_back(std::move(r));
 }
 
+void FakeVlmServer::set_random_faults(double rate, std::vector<FakeReply::Kind> kinds,
+                                      unsigned seed, double slow_s) {
+  std::lock_guard lock(mu_);
+  fault_rate_ = kinds.empty() ? 0 : rate;
+  fault_kinds_ = std::move(kinds);
+  fault_rng_.seed(seed);
+  slow_s_ = slow_s;
+}
+
+std::map<std::string, int> FakeVlmServer::fault_counts() const {
+  std::lock_guard lock(mu_);
+  return fault_counts_;
+}
+
+std::string FakeVlmServer::kind_name(FakeReply::Kind kind) {
+  switch (kind) {
+    case FakeReply::kAnswer:
+      return "answer";
+    case FakeReply::kStatus429:
+      return "429";
+    case FakeReply::kStatus500:
+      return "500";
+    case FakeReply::kDrop:
+      return "drop";
+    case FakeReply::kSlow:
+      return "slow";
+    case FakeReply::kTruncated:
+      return "truncated";
+    case FakeReply::kHtml:
+      return "html";
+    case FakeReply::kEmptyChoices:
+      return "empty-choices";
+    case FakeReply::kLength:
+      return "length";
+    case FakeReply::kStatus400:
+      return "400";
+  }
+  return "?";
+}
+
 void FakeVlmServer::set_delay(double seconds) {
   std::lock_guard lock(mu_);
   delay_s_ = seconds;
@@ -311,6 +351,13 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
     if (problem.empty() && !script_.empty()) {
       reply = script_.front();
       script_.pop_front();
+    } else if (problem.empty() && fault_rate_ > 0 &&
+               std::uniform_real_distribution<double>(0, 1)(fault_rng_) < fault_rate_) {
+      reply.kind = fault_kinds_[std::uniform_int_distribution<std::size_t>(
+          0, fault_kinds_.size() - 1)(fault_rng_)];
+      reply.delay_s = slow_s_;
+      reply.retry_after_s = 1;
+      ++fault_counts_[kind_name(reply.kind)];
     }
     delay = delay_s_;
   }

@@ -14,10 +14,12 @@
 #include <condition_variable>
 #include <deque>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <random>
 #include <string>
 #include <thread>
 #include <vector>
@@ -88,7 +90,14 @@ class FakeVlmServer {
   int port() const { return port_; }
 
   void script(std::vector<FakeReply> replies);  // appended to the queue
-  void set_delay(double seconds);               // added before every answer
+  // After the script runs out, each request is answered with a fault with probability
+  // `rate`, its kind drawn uniformly from `kinds` (seeded: the same sequence of draws every
+  // run). A kSlow fault waits `slow_s`.
+  void set_random_faults(double rate, std::vector<FakeReply::Kind> kinds, unsigned seed,
+                         double slow_s);
+  std::map<std::string, int> fault_counts() const;  // by kind name, injected so far
+  static std::string kind_name(FakeReply::Kind kind);
+  void set_delay(double seconds);  // added before every answer
   void set_expectations(FakeExpectations expect);
 
   std::vector<SeenRequest> requests() const;
@@ -115,6 +124,10 @@ class FakeVlmServer {
   std::deque<FakeReply> script_;
   double delay_s_ = 0;
   std::vector<SeenRequest> seen_;
+  double fault_rate_ = 0, slow_s_ = 0;
+  std::vector<FakeReply::Kind> fault_kinds_;
+  std::mt19937 fault_rng_;
+  std::map<std::string, int> fault_counts_;
   int in_flight_ = 0, max_in_flight_ = 0;
 };
 

@@ -9,6 +9,7 @@
 #include <cstring>
 #include <fstream>
 #include <iostream>
+#include <sstream>
 #include <string>
 
 #include "fake_vlm_server.hpp"
@@ -17,6 +18,9 @@ int main(int argc, char** argv) {
   rar::test::FakeExpectations expect;
   double delay_ms = 0;
   std::string port_file;
+  double fault_rate = 0, slow_s = 3;
+  std::string fault_list = "429,500,drop,slow,truncated,html,empty-choices,length";
+  unsigned seed = 1;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -32,8 +36,18 @@ int main(int argc, char** argv) {
       expect.model = value();
     else if (a == "--port-file")
       port_file = value();
+    else if (a == "--fault-rate")
+      fault_rate = std::stod(value());
+    else if (a == "--faults")
+      fault_list = value();
+    else if (a == "--seed")
+      seed = static_cast<unsigned>(std::stoul(value()));
+    else if (a == "--slow-s")
+      slow_s = std::stod(value());
     else {
-      std::cerr << "usage: fake-vlm-server [--delay-ms N] [--model NAME] [--port-file PATH]\n";
+      std::cerr << "usage: fake-vlm-server [--delay-ms N] [--model NAME] [--port-file PATH]\n"
+                   "         [--fault-rate R [--faults 429,500,drop,slow,truncated,html,"
+                   "empty-choices,length] [--seed N] [--slow-s S]]\n";
       return 2;
     }
   }
@@ -44,11 +58,32 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);  // before the server threads start
   rar::test::FakeVlmServer server(expect, /*keep_alive=*/true);
   server.set_delay(delay_ms / 1000.0);
+  if (fault_rate > 0) {
+    std::vector<rar::test::FakeReply::Kind> kinds;
+    std::stringstream list(fault_list);
+    for (std::string name; std::getline(list, name, ',');) {
+      bool known = false;
+      for (int k = rar::test::FakeReply::kAnswer; k <= rar::test::FakeReply::kStatus400; ++k) {
+        auto kind = static_cast<rar::test::FakeReply::Kind>(k);
+        if (rar::test::FakeVlmServer::kind_name(kind) == name) {
+          kinds.push_back(kind);
+          known = true;
+        }
+      }
+      if (!known) {
+        std::cerr << "fake-vlm-server: unknown fault '" << name << "'\n";
+        return 2;
+      }
+    }
+    server.set_random_faults(fault_rate, kinds, seed, slow_s);
+  }
   if (!port_file.empty()) std::ofstream(port_file) << server.port() << "\n";
   std::cout << "listening on " << server.base_url() << std::endl;
   int sig = 0;
   sigwait(&signals, &sig);
   std::cout << "served " << server.request_count() << " requests, " << server.invalid_count()
-            << " refused" << std::endl;
+            << " refused";
+  for (const auto& [kind, n] : server.fault_counts()) std::cout << ", " << kind << " " << n;
+  std::cout << std::endl;
   return 0;
 }
