@@ -43,10 +43,16 @@ std::vector<json> item_lines(const fs::path& results) {
 // ---------------------------------------------------------------------------------------
 // The file-to-CLI cases of cases.json.
 
-class CorpusCase : public ::testing::TestWithParam<json> {};
+std::vector<json> corpus_cases() {
+  json doc = json::parse(slurp(kCorpus / "cases.json"));
+  return doc["cases"].get<std::vector<json>>();
+}
+
+// Parameterized by the case's index in cases.json (short test names in ctest's output).
+class CorpusCase : public ::testing::TestWithParam<std::size_t> {};
 
 TEST_P(CorpusCase, GivesTheDocumentedErrorAndExitCode) {
-  const json& c = GetParam();
+  const json c = corpus_cases().at(GetParam());
   rar::test::TempDir tmp;
   const fs::path input = kCorpus / c["input"].get<std::string>();
   ASSERT_TRUE(fs::exists(input)) << input;
@@ -70,19 +76,16 @@ TEST_P(CorpusCase, GivesTheDocumentedErrorAndExitCode) {
   EXPECT_EQ(r.out.find("terminate called"), std::string::npos) << r.out;
 }
 
-std::vector<json> corpus_cases() {
-  json doc = json::parse(slurp(kCorpus / "cases.json"));
-  return doc["cases"].get<std::vector<json>>();
-}
-
-std::string case_name(const ::testing::TestParamInfo<json>& info) {
-  std::string n = info.param["input"].get<std::string>() + "_" + std::to_string(info.index);
+std::string case_name(const ::testing::TestParamInfo<std::size_t>& info) {
+  std::string n =
+      corpus_cases().at(info.param)["input"].get<std::string>() + "_" + std::to_string(info.index);
   for (char& ch : n)
     if (!std::isalnum(static_cast<unsigned char>(ch))) ch = '_';
   return n;
 }
 
-INSTANTIATE_TEST_SUITE_P(BadInputs, CorpusCase, ::testing::ValuesIn(corpus_cases()), case_name);
+INSTANTIATE_TEST_SUITE_P(BadInputs, CorpusCase,
+                         ::testing::Range<std::size_t>(0, corpus_cases().size()), case_name);
 
 TEST(BadInputsCorpus, EveryFileIsUsedByATest) {
   std::set<std::string> used;
