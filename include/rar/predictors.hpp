@@ -9,6 +9,7 @@
 
 #include <filesystem>
 #include <limits>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -41,6 +42,14 @@ struct PredictorOptions {
 // object is thread-safe and remembers per-item work: keep one for all items of a run.
 std::unique_ptr<Predictor> make_predictor(const std::string& name,
                                           const PredictorOptions& options = {});
+
+// Every item's prediction by the predictor `name`, keyed by item id: the one loop that
+// `score` and `report` use for their floors. With options.cache_dir set (the work dir),
+// the mesh-based predictors reuse what `run` and `predictors` computed there.
+std::map<std::string, Prediction> predict_items(const std::string& name,
+                                                const std::vector<const Item*>& items,
+                                                const Dataset& dataset,
+                                                const PredictorOptions& options = {});
 
 // The trivial floors, usable directly.
 EdgeSet complete_graph(int parts_ct);

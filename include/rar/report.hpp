@@ -20,6 +20,7 @@
 
 #include "rar/dataset.hpp"
 #include "rar/metrics.hpp"
+#include "rar/predictors.hpp"
 
 namespace rar {
 
@@ -80,9 +81,9 @@ struct Run {
 // is skipped with a warning; any other bad line throws DataError naming file, line, field.
 std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset);
 
-// The predictions of an offline predictor (rar::make_predictor) on `items`, as a Run.
+// The predictions of an offline predictor (rar::predict_items) on `items`, as a Run.
 Run predictor_run(const std::string& name, const Dataset& dataset,
-                  const std::vector<const Item*>& items);
+                  const std::vector<const Item*>& items, const PredictorOptions& options = {});
 
 // ---------------------------------------------------------------------------------------
 // Confidence intervals and paired tests (docs/METRICS.md, "Confidence intervals and

@@ -113,7 +113,9 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
       spdlog::info("floor '{}' is already a run; not repeated", name);
       continue;
     }
-    runs.push_back(predictor_run(name, ds, items));
+    PredictorOptions po;
+    po.cache_dir = g.work;  // the cache `run` and `predictors` fill
+    runs.push_back(predictor_run(name, ds, items, po));
     ++floors;
   }
   ReportOptions ro;

@@ -60,15 +60,6 @@ Scoreboard score_file(const std::string& spec, const Dataset& ds,
   return b;
 }
 
-Scoreboard score_predictor(const std::string& name, const Dataset& ds,
-                           const std::vector<const Item*>& items) {
-  auto predictor = make_predictor(name);
-  std::map<std::string, Prediction> preds;
-  for (const Item* item : items)
-    preds[item->id()] = Prediction{item->id(), predictor->predict(*item, ds)};
-  return score_method(name, items, preds);
-}
-
 void run_score(const GlobalOptions& g, const ScoreOptions& o) {
   TableFormat format = parse_table_format(o.format);
   Dataset ds = Dataset::load(data_dir(g));
@@ -78,7 +69,9 @@ void run_score(const GlobalOptions& g, const ScoreOptions& o) {
   for (const auto& name : split(o.floors)) {
     if (!is_predictor(name))
       throw CLI::ValidationError("--floors", "unknown predictor '" + name + "'");
-    floors.push_back(score_predictor(name, ds, items));
+    PredictorOptions po;
+    po.cache_dir = g.work;  // the cache `run` and `predictors` fill
+    floors.push_back(score_method(name, items, predict_items(name, items, ds, po)));
   }
   auto tables = results_tables(methods, floors);
   std::vector<Scoreboard> all = methods;

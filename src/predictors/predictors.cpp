@@ -102,4 +102,15 @@ std::unique_ptr<Predictor> make_predictor(const std::string& name,
   throw std::invalid_argument("unknown predictor '" + name + "' (valid: " + valid + ")");
 }
 
+std::map<std::string, Prediction> predict_items(const std::string& name,
+                                                const std::vector<const Item*>& items,
+                                                const Dataset& dataset,
+                                                const PredictorOptions& options) {
+  auto predictor = make_predictor(name, options);
+  std::map<std::string, Prediction> out;
+  for (const Item* item : items)
+    out[item->id()] = Prediction{item->id(), predictor->predict(*item, dataset)};
+  return out;
+}
+
 }  // namespace rar

@@ -174,11 +174,9 @@ std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dat
 }
 
 Run predictor_run(const std::string& name, const Dataset& dataset,
-                  const std::vector<const Item*>& items) {
-  auto predictor = make_predictor(name);
+                  const std::vector<const Item*>& items, const PredictorOptions& options) {
   Run run{name, name};
-  for (const Item* item : items)
-    run.predictions[item->id()] = Prediction{item->id(), predictor->predict(*item, dataset)};
+  run.predictions = predict_items(name, items, dataset, options);
   return run;
 }
 
