@@ -125,7 +125,8 @@ int run_retrieve(const RetrieveFlags& f, const GlobalOptions& g) {
     try {
       if (options.query == RagQuery::overview && f.method != "bm25") {
         const PartsOverview ov = render_parts_overview(*item, g.work);
-        for (const std::string& w : ov.warnings) spdlog::warn("{}", w);
+        for (const std::string& w : ov.warnings)  // cached: warned about when drawn
+          spdlog::log(ov.cached ? spdlog::level::debug : spdlog::level::warn, "{}", w);
         target.overview_image = ov.image;
       }
       const auto hits = retriever->retrieve(target, k);

@@ -26,7 +26,10 @@ class StageMaterials : public MaterialSource {
     std::lock_guard lock(e.mu);
     if (!e.overview_done) {
       PartsOverview o = render_parts_overview(item, options_.work_dir);
-      for (const std::string& w : o.warnings) spdlog::warn("{}", w);
+      // Placeholder tiles were warned about when the overview was drawn (`prepare` lists
+      // them again, `dataset validate` names the files); a cached one does not repeat them.
+      for (const std::string& w : o.warnings)
+        spdlog::log(o.cached ? spdlog::level::debug : spdlog::level::warn, "{}", w);
       e.overview = o.image;
       e.overview_done = true;
     }
