@@ -66,7 +66,7 @@ class PromptSet {
   // Reads every template the methods use from `dir`; throws rar::DataError naming a
   // missing or unreadable file.
   static PromptSet load(const std::filesystem::path& dir);
-  // The templates dir to use when none is given: $RAR_PROMPTS_DIR, else the source tree's.
+  // The templates dir to use when none is given: rar::default_prompts_dir() (util.hpp).
   static std::filesystem::path default_dir();
 
   // Fills {{name}} placeholders. Throws std::invalid_argument naming the template and the

@@ -128,8 +128,7 @@ class Retriever {
 // unusable checkpoint.
 std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalOptions& options);
 
-// The default text-query template file: $RAR_PROMPTS_DIR/clip_query.txt, else the
-// source tree's prompts/clip_query.txt.
+// The default text-query template file: clip_query.txt in rar::default_prompts_dir().
 std::filesystem::path default_clip_query_template_path();
 
 // Fills {category} and {name} in a template (other text is kept as is).

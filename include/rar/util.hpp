@@ -54,6 +54,12 @@ class DurableLog {
   std::string error_;
 };
 
+// Where prompt templates are looked for when no flag names a directory: $RAR_PROMPTS_DIR;
+// else prompts/ beside the running executable, or ../share/rar-eval/prompts from it (an
+// installed copy); else the source tree the binary was built from. The first that exists
+// is returned (the last candidate when none does, so that errors name a real path).
+std::filesystem::path default_prompts_dir();
+
 // Runs body(i) for i in [0, n) on at most `workers` threads (0 = hardware concurrency).
 // The first exception thrown by any body is rethrown after all threads stop.
 void parallel_for(std::size_t n, unsigned workers, const std::function<void(std::size_t)>& body);

@@ -311,7 +311,8 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
       ->check(CLI::IsMember({"auto", "bar", "plain"}));
   cmd->add_option(
       "--prompts", f->prompts,
-      "Prompt templates dir (default: $RAR_PROMPTS_DIR, else the source tree's prompts/)");
+      "Prompt templates dir (default: $RAR_PROMPTS_DIR, else prompts/ beside the binary or in "
+      "../share/rar-eval/, else the source tree's)");
   cmd->add_option("--base-url", e.base_url,
                   "OpenAI-compatible base URL, e.g. https://api.openai.com/v1");
   cmd->add_option("--model", e.model, "Model name (Azure: also the default deployment)");

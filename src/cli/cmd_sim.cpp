@@ -230,8 +230,8 @@ void add_sim_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--cache", o->cache, "SQLite response cache for --closed-loop")
       ->type_name("FILE");
   cmd->add_option("--prompts", o->prompts,
-                  "Prompt templates dir (default $RAR_PROMPTS_DIR, else "
-                  "the source tree's prompts/)")
+                  "Prompt templates dir (default $RAR_PROMPTS_DIR, else prompts/ beside the "
+                  "binary or in ../share/rar-eval/, else the source tree's)")
       ->type_name("DIR");
   cmd->add_option("--max-pages", o->max_pages, "Send at most N manual pages (0 = all)")
       ->capture_default_str();

@@ -6,6 +6,7 @@
 
 #include <atomic>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
 #include <fstream>
@@ -148,6 +149,21 @@ void DurableLog::append(std::string_view line) {
   }
   if (!error_.empty())
     throw std::runtime_error("cannot append to " + path_.string() + ": " + error_);
+}
+
+std::filesystem::path default_prompts_dir() {
+  if (const char* env = std::getenv("RAR_PROMPTS_DIR"); env && *env) return env;
+  std::vector<std::filesystem::path> candidates;
+  std::error_code ec;
+  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    candidates.push_back(exe.parent_path() / "prompts");
+    candidates.push_back(exe.parent_path().parent_path() / "share" / "rar-eval" / "prompts");
+  }
+  candidates.emplace_back(RAR_SOURCE_PROMPTS_DIR);
+  for (const auto& dir : candidates)
+    if (std::filesystem::is_directory(dir, ec)) return dir;
+  return candidates.back();
 }
 
 void parallel_for(std::size_t n, unsigned workers, const std::function<void(std::size_t)>& body) {

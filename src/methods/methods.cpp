@@ -65,10 +65,7 @@ std::string MethodConfig::id() const {
   return method + "/k=" + std::to_string(k) + "/" + to_string(scope);
 }
 
-fs::path PromptSet::default_dir() {
-  if (const char* env = std::getenv("RAR_PROMPTS_DIR"); env && *env) return env;
-  return RAR_DEFAULT_PROMPTS_DIR;
-}
+fs::path PromptSet::default_dir() { return default_prompts_dir(); }
 
 PromptSet PromptSet::load(const fs::path& dir) {
   PromptSet set;

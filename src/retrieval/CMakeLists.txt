@@ -28,5 +28,4 @@ target_link_libraries(rar_retrieval PRIVATE ${CMAKE_DL_LIBS} faiss ICU::uc ZLIB:
                       rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs
                       nlohmann_json::nlohmann_json spdlog::spdlog)
 target_compile_definitions(rar_retrieval PRIVATE
-  RAR_PROMPTS_DIR="${PROJECT_SOURCE_DIR}/prompts"
   RAR_TORCH_PLUGIN_BUILD_PATH="$<TARGET_FILE:rar_clip_torch>")

@@ -156,8 +156,7 @@ std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalO
 }
 
 std::filesystem::path default_clip_query_template_path() {
-  auto dir = env_path("RAR_PROMPTS_DIR");
-  return (dir.empty() ? std::filesystem::path(RAR_PROMPTS_DIR) : dir) / "clip_query.txt";
+  return default_prompts_dir() / "clip_query.txt";
 }
 
 std::string fill_query_template(const std::string& tmpl, const ItemDocument& target) {

@@ -1,6 +1,7 @@
 // DurableLog: concurrent appends (group commit) keep every line whole and once.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -61,6 +62,15 @@ TEST(DurableLog, EndsALineTornByACrashBeforeAppending) {
   { std::ofstream(path) << "{\"a\":1}\n{\"b\":"; }  // what kill -9 mid-write leaves
   { rar::DurableLog(path).append("{\"c\":3}"); }
   EXPECT_EQ(rar::read_file(path), "{\"a\":1}\n{\"b\":\n{\"c\":3}\n");
+}
+
+TEST(DefaultPromptsDir, EnvironmentFirstElseADirectoryThatHoldsTheTemplates) {
+  ::setenv("RAR_PROMPTS_DIR", "/somewhere/prompts", 1);
+  EXPECT_EQ(rar::default_prompts_dir(), "/somewhere/prompts");
+  ::unsetenv("RAR_PROMPTS_DIR");
+  // The test binary has no prompts/ beside it: the source tree's.
+  EXPECT_TRUE(std::filesystem::exists(rar::default_prompts_dir() / "system.txt"))
+      << rar::default_prompts_dir();
 }
 
 }  // namespace
