@@ -5,6 +5,7 @@
 
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <set>
 
 #include "fake_vlm_server.hpp"
@@ -111,11 +112,13 @@ TEST(BadInputsCorpus, EveryFileIsUsedByATest) {
 
 class CorruptAssets : public ::testing::Test {
  protected:
+  void SetUp() override {
+    RAR_REQUIRE_REAL_DATA(dir);
+    real = dir;
+  }
   // Builds the data dir with `file` (relative to Chair/klappsta's pdfs/ or parts/ dir)
-  // replaced by corpus file `bad`.
-  bool build(const std::string& kind, const std::string& file, const std::string& bad) {
-    real = rar::test::real_data_dir();
-    if (real.empty()) return false;
+  // replaced by the file `bad`.
+  void build(const std::string& kind, const std::string& file, const fs::path& bad) {
     data = tmp.path() / "data";
     json all = json::parse(slurp(real / "main_data.json")), keep = json::array();
     for (const json& it : all)
@@ -133,9 +136,8 @@ class CorruptAssets : public ::testing::Test {
       fs::copy(real / k / "Chair" / "klappsta", data / k / "Chair" / "klappsta",
                fs::copy_options::recursive);
     }
-    fs::copy_file(kCorpus / bad, data / kind / "Chair" / "klappsta" / file,
+    fs::copy_file(bad, data / kind / "Chair" / "klappsta" / file,
                   fs::copy_options::overwrite_existing);
-    return true;
   }
   rar::test::CommandResult prepare() {
     return rar_eval("--data " + quoted(data) + " --work " + quoted(tmp.path() / "work") +
@@ -159,10 +161,7 @@ TEST_F(CorruptAssets, ABrokenManualIsADataErrorAndTheOtherManualIsRendered) {
     SCOPED_TRACE(bad);
     rar::test::TempDir fresh;
     std::swap(tmp, fresh);
-    if (!build("pdfs", "0.pdf", bad)) {
-      if (rar::test::in_ci()) FAIL() << "real dataset missing in CI";
-      GTEST_SKIP() << "real dataset not found";
-    }
+    build("pdfs", "0.pdf", kCorpus / bad);
     auto r = prepare();
     EXPECT_EQ(r.exit_code, 3) << r.out;
     EXPECT_NE(r.out.find("Chair/klappsta: manual " + (data / "pdfs/Chair/klappsta/0.pdf").string()),
@@ -175,30 +174,43 @@ TEST_F(CorruptAssets, ABrokenManualIsADataErrorAndTheOtherManualIsRendered) {
 }
 
 TEST_F(CorruptAssets, AValidHandWrittenPdfRendersOnePage) {
-  if (!build("pdfs", "0.pdf", "pdf/valid-one-page.pdf")) {
-    if (rar::test::in_ci()) FAIL() << "real dataset missing in CI";
-    GTEST_SKIP() << "real dataset not found";
-  }
+  build("pdfs", "0.pdf", kCorpus / "pdf/valid-one-page.pdf");
   auto r = prepare();
   EXPECT_EQ(r.exit_code, 0) << r.out;
   EXPECT_EQ(count_files("pages", ".png"), 9) << r.out;  // 8 of applaro + 1
 }
 
+// Broken meshes, written at test time (a few bytes each; OBJ text is easier to read here
+// than in files).
+std::string broken_mesh(const std::string& kind) {
+  if (kind == "truncated")  // a cube cut short, mid-face
+    return "# a cube cut short\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\n"
+           "f 1 2 3\nf 1 3 4\nf 5 6";
+  if (kind == "face-index-out-of-range") return "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99\n";
+  if (kind == "nan-vertices") return "v nan 0 0\nv 1 inf 0\nv 0 1 0\nf 1 2 3\n";
+  if (kind == "garbage") {  // 4 KB of seeded random bytes
+    std::mt19937 rng(7);
+    std::string bytes(4096, '\0');
+    for (char& b : bytes) b = static_cast<char>(rng() & 0xFF);
+    return bytes;
+  }
+  return "";  // empty
+}
+
 TEST_F(CorruptAssets, ABrokenMeshBecomesANamedPlaceholderTile) {
   const std::map<std::string, std::string> cases = {
-      {"obj/truncated.obj", ""},
-      {"obj/garbage.obj", "no triangles"},
-      {"obj/empty.obj", "cannot be read: OBJ-file is too small"},
-      {"obj/nan-vertices.obj", "non-finite vertex coordinate"},
-      {"obj/face-index-out-of-range.obj", "cannot be read: OBJ: vertex index out of range"}};
+      {"truncated", ""},
+      {"garbage", "no triangles"},
+      {"empty", "cannot be read: OBJ-file is too small"},
+      {"nan-vertices", "non-finite vertex coordinate"},
+      {"face-index-out-of-range", "cannot be read: OBJ: vertex index out of range"}};
   for (const auto& [bad, why] : cases) {
     SCOPED_TRACE(bad);
     rar::test::TempDir fresh;
     std::swap(tmp, fresh);
-    if (!build("parts", "01.obj", bad)) {
-      if (rar::test::in_ci()) FAIL() << "real dataset missing in CI";
-      GTEST_SKIP() << "real dataset not found";
-    }
+    const fs::path mesh = tmp.path() / (bad + ".obj");
+    std::ofstream(mesh, std::ios::binary) << broken_mesh(bad);
+    build("parts", "01.obj", mesh);
     auto r = prepare();
     // A mesh cut at a line boundary still has whole triangles and is drawn (OBJ has no end
     // marker to tell it from a smaller mesh); anything else is a named placeholder tile.
@@ -222,10 +234,12 @@ TEST_F(CorruptAssets, ABrokenMeshBecomesANamedPlaceholderTile) {
 
 class BadModelOutput : public ::testing::Test {
  protected:
+  void SetUp() override {
+    RAR_REQUIRE_REAL_DATA(dir);
+    real = dir;
+  }
   // Runs zero-shot on two items, one at a time, the first answered with `first`.
   std::vector<json> run(rar::test::FakeReply first) {
-    real = rar::test::real_data_dir();
-    if (real.empty()) return {};
     server.script({first});
     out = tmp.path() / "out";
     last = rar_eval("--data " + quoted(real) + " --work " + quoted(tmp.path() / "work") +
@@ -248,15 +262,8 @@ class BadModelOutput : public ::testing::Test {
   rar::test::CommandResult last;
 };
 
-#define REQUIRE_REAL()                                              \
-  if (real.empty()) {                                               \
-    if (rar::test::in_ci()) FAIL() << "real dataset missing in CI"; \
-    GTEST_SKIP() << "real dataset not found";                       \
-  }
-
 TEST_F(BadModelOutput, EmptyAnswerIsAParseErrorWithItsReason) {
   auto lines = run({rar::test::FakeReply::kAnswer, " "});
-  REQUIRE_REAL();
   EXPECT_EQ(last.exit_code, 0) << last.out;
   ASSERT_FALSE(lines.empty()) << last.out;
   EXPECT_EQ(lines[0]["status"], "parse_error") << lines[0].dump();
@@ -270,7 +277,6 @@ TEST_F(BadModelOutput, HugeAnswerIsParsedAndStoredWhole) {
   for (std::size_t i = 80; i < text.size(); i += 81) text[i] = ' ';
   text += " so part_0 and part_1 connect.";
   auto lines = run({rar::test::FakeReply::kAnswer, text});
-  REQUIRE_REAL();
   EXPECT_EQ(last.exit_code, 0) << last.out.substr(0, 2000);
   ASSERT_FALSE(lines.empty());
   EXPECT_EQ(lines[0]["status"], "ok") << lines[0]["reason"];
@@ -281,7 +287,6 @@ TEST_F(BadModelOutput, HugeAnswerIsParsedAndStoredWhole) {
 
 TEST_F(BadModelOutput, NonUtf8BodyIsRetriedThenRecordedFailedWithItsReason) {
   auto lines = run({rar::test::FakeReply::kAnswer, slurp(kCorpus / "model-output/non-utf8.txt")});
-  REQUIRE_REAL();
   EXPECT_EQ(last.exit_code, 0) << last.out;
   ASSERT_FALSE(lines.empty()) << last.out;
   // The server's body is not JSON (invalid UTF-8 in a string): a glitch, asked again, and
@@ -294,7 +299,6 @@ TEST_F(BadModelOutput, NonUtf8BodyIsRetriedThenRecordedFailedWithItsReason) {
 TEST_F(BadModelOutput, PairsInProseOutOfRangeAreDroppedAndCounted) {
   auto lines =
       run({rar::test::FakeReply::kAnswer, slurp(kCorpus / "model-output/prose-pairs.txt")});
-  REQUIRE_REAL();
   ASSERT_FALSE(lines.empty()) << last.out;
   EXPECT_EQ(lines[0]["status"], "ok") << lines[0].dump();
   EXPECT_EQ(lines[0]["edges"], json::parse("[[0,2],[1,3]]")) << lines[0].dump();
@@ -309,7 +313,6 @@ TEST_F(BadModelOutput, PairsInProseOutOfRangeAreDroppedAndCounted) {
 
 TEST_F(BadModelOutput, TornResultsLineIsAskedAgainOnResume) {
   auto lines = run({});
-  REQUIRE_REAL();
   ASSERT_EQ(lines.size(), 2u) << last.out;
   const std::string whole = slurp(out / "tables.md");
   std::string text = slurp(out / "results.jsonl");
