@@ -112,8 +112,9 @@ std::string ascii_for_toml(std::string_view text, const std::string& source) {
   out.reserve(text.size());
   int line = 1, column = 1;
   std::size_t i = 0;
-  enum class In { kNothing, kComment, kBasic, kLiteral, kMultiBasic, kMultiLiteral };
-  In in = In::kNothing;
+  enum class In { kNothing, kComment, kString } in = In::kNothing;
+  std::string_view close;  // what ends the string we are in: " ' """ or '''
+  bool basic = false;      // a "basic" string (escapes, and non-ASCII turned into them)
   auto fail = [&](const std::string& why) {
     throw DataError(fmt::format("{}:{}:{}: {}", source, line, column, why));
   };
@@ -129,13 +130,6 @@ std::string ascii_for_toml(std::string_view text, const std::string& source) {
       }
     }
   };
-  // An escape in a basic string: \" must not end it. The escaped byte must be ASCII.
-  auto escape = [&] {
-    return in == In::kBasic || in == In::kMultiBasic
-               ? text[i] == '\\' && i + 1 < text.size() &&
-                     static_cast<unsigned char>(text[i + 1]) < 0x80
-               : false;
-  };
   while (i < text.size()) {
     const unsigned char c = static_cast<unsigned char>(text[i]);
     if (c >= 0x80) {
@@ -143,7 +137,7 @@ std::string ascii_for_toml(std::string_view text, const std::string& source) {
       if (n == 0) fail("not UTF-8 text");
       if (in == In::kComment)
         out += ' ';
-      else if (in == In::kBasic || in == In::kMultiBasic)
+      else if (in == In::kString && basic)
         out += cp <= 0xFFFF ? fmt::format("\\u{:04X}", static_cast<unsigned>(cp))
                             : fmt::format("\\U{:08X}", static_cast<unsigned>(cp));
       else if (in == In::kNothing)
@@ -156,45 +150,28 @@ std::string ascii_for_toml(std::string_view text, const std::string& source) {
       ++column;
       continue;
     }
-    switch (in) {
-      case In::kNothing:
-        if (c == '#') {
-          in = In::kComment;
-        } else if (at("\"\"\"") || at("'''")) {
-          in = c == '"' ? In::kMultiBasic : In::kMultiLiteral;
-          take(3);
-          continue;
-        } else if (c == '"' || c == '\'') {
-          in = c == '"' ? In::kBasic : In::kLiteral;
-        }
-        take(1);
-        break;
-      case In::kComment:
-        if (c == '\n') in = In::kNothing;
-        take(1);
-        break;
-      case In::kBasic:
-      case In::kLiteral:
-        if (escape()) {
-          take(2);
-          break;
-        }
-        if (c == (in == In::kBasic ? '"' : '\'') || c == '\n') in = In::kNothing;
-        take(1);
-        break;
-      case In::kMultiBasic:
-      case In::kMultiLiteral:
-        if (escape()) {
-          take(2);
-          break;
-        }
-        if (at(in == In::kMultiBasic ? "\"\"\"" : "'''")) {
-          in = In::kNothing;
-          take(3);
-          break;
-        }
-        take(1);
-        break;
+    if (in == In::kNothing) {
+      if (c == '#') {
+        in = In::kComment;
+      } else if (c == '"' || c == '\'') {
+        in = In::kString;
+        basic = c == '"';
+        close = at("\"\"\"") ? "\"\"\"" : at("'''") ? "'''" : basic ? "\"" : "'";
+        take(close.size());
+        continue;
+      }
+      take(1);
+    } else if (in == In::kComment) {
+      if (c == '\n') in = In::kNothing;
+      take(1);
+    } else if (basic && c == '\\' && i + 1 < text.size() &&
+               static_cast<unsigned char>(text[i + 1]) < 0x80) {
+      take(2);  // an escape: \" does not end the string
+    } else if (at(close) || (close.size() == 1 && c == '\n')) {
+      in = In::kNothing;
+      take(at(close) ? close.size() : 1);
+    } else {
+      take(1);
     }
   }
   return out;
