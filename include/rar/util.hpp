@@ -1,4 +1,4 @@
-// Small pieces every stage shares: content hashes, whole-file I/O, durable appends and a
+// Small pieces every stage shares: content hashes, whole-file I/O, a durable append log and a
 // bounded parallel loop. Kept here so that no stage writes its own.
 #pragma once
 
@@ -23,9 +23,6 @@ std::string read_file(const std::filesystem::path& path);
 // Writes through a temporary file in the same directory and renames it into place, so a
 // reader never sees a half-written file. Creates parent directories.
 void write_file_atomic(const std::filesystem::path& path, std::string_view bytes);
-
-// Appends one line (a '\n' is added) and fsyncs, so a crash loses at most this line.
-void append_line_durable(const std::filesystem::path& path, std::string_view line);
 
 // An append-only file of lines written by many threads. append() returns once its line is
 // written and fsynced; lines appended while a flush is under way go to disk together in

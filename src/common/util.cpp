@@ -96,15 +96,6 @@ int open_for_append(const std::filesystem::path& path) {
 
 }  // namespace
 
-void append_line_durable(const std::filesystem::path& path, std::string_view line) {
-  int fd = open_for_append(path);
-  std::string buf(line);
-  buf.push_back('\n');
-  std::string error = write_all_and_sync(fd, buf);
-  ::close(fd);
-  if (!error.empty()) throw std::runtime_error("cannot append to " + path.string() + ": " + error);
-}
-
 DurableLog::DurableLog(const std::filesystem::path& path)
     : path_(path), fd_(open_for_append(path)) {
   // A crash mid-append leaves a last line without its newline; end it, so that the first

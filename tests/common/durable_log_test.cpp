@@ -45,7 +45,7 @@ TEST(DurableLog, ConcurrentAppendsKeepEveryLineWholeAndOnce) {
 TEST(DurableLog, AppendsToWhatIsThereAndNamesAFileItCannotOpen) {
   rar::test::TempDir dir;
   const auto path = dir.path() / "log.jsonl";
-  rar::append_line_durable(path, "first");
+  { rar::DurableLog(path).append("first"); }
   { rar::DurableLog(path).append("second"); }
   EXPECT_EQ(rar::read_file(path), "first\nsecond\n");
   try {
