@@ -1,4 +1,4 @@
-// One HTTP POST over libcurl, cancellable, with the headers the retry logic needs.
+// One HTTP POST or GET over libcurl, cancellable, with the headers the retry logic needs.
 #pragma once
 
 #include <atomic>
@@ -11,6 +11,9 @@ struct HttpResponse {
   bool transport_ok = false;  // false: no complete HTTP response (network error, timeout)
   bool cancelled = false;
   bool tls_rejected = false;  // the server's certificate failed verification: never retried
+  bool timed_out = false;     // a timeout (connect, whole request or idle) ended the transfer
+  bool connected = false;     // the connection (TCP and TLS) was made and the request sent
+  bool idle_timeout = false;  // timed out because nothing arrived for idle_timeout_s
   long status = 0;
   std::string body;
   std::string error;          // curl's description when !transport_ok
@@ -21,8 +24,12 @@ struct HttpResponse {
 struct HttpRequest {
   std::string url;
   std::vector<std::string> headers;  // "Name: value"
-  std::string body;
+  std::string body;                  // POST only
+  // With idle_timeout false, timeout_s bounds the whole request. With idle_timeout true
+  // there is no total limit: the transfer is aborted when no byte is sent or received for
+  // timeout_s (a streamed answer that keeps coming is never cut).
   double timeout_s = 300;
+  bool idle_timeout = false;
   double connect_timeout_s = 15;
   std::string ca_bundle;  // PEM file of trusted CAs; empty = the system store
   bool verify_tls = true;
@@ -31,5 +38,8 @@ struct HttpRequest {
 // Posts `request`. `cancel` is polled during the transfer; when it turns true the transfer
 // is aborted and the response is marked cancelled. Thread-safe (one curl handle per thread).
 HttpResponse http_post(const HttpRequest& request, const std::atomic<bool>& cancel);
+
+// The same as a GET of request.url (request.body is not sent).
+HttpResponse http_get(const HttpRequest& request, const std::atomic<bool>& cancel);
 
 }  // namespace rar::vlm_detail
