@@ -56,18 +56,50 @@ bool near(const json& v, double want) {
   return v.is_number() && std::fabs(v.get<double>() - want) < 1e-9;
 }
 
+// What a reply says about itself besides the text.
+struct Meta {
+  std::optional<std::string> model;  // nullopt: no "model" field
+  std::string fingerprint;
+  long cached_tokens = -1;
+};
+
+long completion_tokens(const std::string& text) { return static_cast<long>(text.size() / 4 + 1); }
+
+json usage_json(long prompt_tokens, long completion, const Meta& meta) {
+  json u{{"prompt_tokens", prompt_tokens},
+         {"completion_tokens", completion},
+         {"total_tokens", prompt_tokens + completion}};
+  if (meta.cached_tokens >= 0) u["prompt_tokens_details"] = {{"cached_tokens", meta.cached_tokens}};
+  return u;
+}
+
+void add_identity(json& body, const Meta& meta) {
+  if (meta.model) body["model"] = *meta.model;
+  if (!meta.fingerprint.empty()) body["system_fingerprint"] = meta.fingerprint;
+}
+
 json completion(const std::string& text, const std::string& finish, long prompt_tokens,
-                const std::string& model);
+                const Meta& meta) {
+  json body{{"id", "chatcmpl-fake"},
+            {"object", "chat.completion"},
+            {"choices",
+             {{{"index", 0},
+               {"message", {{"role", "assistant"}, {"content", text}}},
+               {"finish_reason", finish}}}},
+            {"usage", usage_json(prompt_tokens, completion_tokens(text), meta)}};
+  add_identity(body, meta);
+  return body;
+}
 
 // The completion as sent. Text that is not UTF-8 goes out raw inside the JSON string, the
 // way a server with a broken encoder sends it (nlohmann would refuse to write it).
 std::string completion_body(const std::string& text, const std::string& finish, long prompt_tokens,
-                            const std::string& model) {
+                            const Meta& meta) {
   try {
-    return completion(text, finish, prompt_tokens, model).dump();
+    return completion(text, finish, prompt_tokens, meta).dump();
   } catch (const json::type_error&) {
     const std::string marker = "\x01raw-content\x01";
-    std::string body = completion(marker, finish, prompt_tokens, model).dump();
+    std::string body = completion(marker, finish, prompt_tokens, meta).dump();
     std::string escaped;
     for (char c : text) {
       if (c == '"' || c == '\\') escaped += '\\';
@@ -80,19 +112,46 @@ std::string completion_body(const std::string& text, const std::string& finish, 
   }
 }
 
-json completion(const std::string& text, const std::string& finish, long prompt_tokens,
-                const std::string& model) {
-  return {{"id", "chatcmpl-fake"},
-          {"object", "chat.completion"},
-          {"model", model},
-          {"choices",
-           {{{"index", 0},
-             {"message", {{"role", "assistant"}, {"content", text}}},
-             {"finish_reason", finish}}}},
-          {"usage",
-           {{"prompt_tokens", prompt_tokens},
-            {"completion_tokens", static_cast<long>(text.size() / 4 + 1)},
-            {"total_tokens", prompt_tokens + static_cast<long>(text.size() / 4 + 1)}}}};
+std::string sse(const json& chunk) {
+  return "data: " + chunk.dump(-1, ' ', false, json::error_handler_t::replace) + "\n\n";
+}
+
+json chunk_json(json choices, const Meta& meta) {
+  json c{{"id", "chatcmpl-fake"},
+         {"object", "chat.completion.chunk"},
+         {"created", 1700000000},
+         {"choices", std::move(choices)}};
+  add_identity(c, meta);
+  return c;
+}
+
+// The events of a streamed answer, OpenAI style: the text in pieces of about 8 bytes (cut
+// on UTF-8 character boundaries), the finish_reason, the usage when asked for, [DONE].
+std::vector<std::string> stream_events(const std::string& text, const std::string& finish,
+                                       long prompt_tokens, const Meta& meta, bool include_usage) {
+  std::vector<std::string> events;
+  events.push_back(": fake-vlm stream\n\nevent: chunk\n" +
+                   sse(chunk_json({{{"index", 0},
+                                    {"delta", {{"role", "assistant"}, {"content", ""}}},
+                                    {"finish_reason", nullptr}}},
+                                  meta)));
+  for (std::size_t i = 0; i < text.size();) {
+    std::size_t n = std::min<std::size_t>(8, text.size() - i);
+    while (i + n < text.size() && (static_cast<unsigned char>(text[i + n]) & 0xC0) == 0x80) ++n;
+    events.push_back(sse(chunk_json(
+        {{{"index", 0}, {"delta", {{"content", text.substr(i, n)}}}, {"finish_reason", nullptr}}},
+        meta)));
+    i += n;
+  }
+  events.push_back(sse(
+      chunk_json({{{"index", 0}, {"delta", json::object()}, {"finish_reason", finish}}}, meta)));
+  if (include_usage) {
+    json last = chunk_json(json::array(), meta);
+    last["usage"] = usage_json(prompt_tokens, completion_tokens(text), meta);
+    events.push_back(sse(last));
+  }
+  events.push_back("data: [DONE]\n\n");
+  return events;
 }
 
 }  // namespace
@@ -160,6 +219,41 @@ FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive, const Fak
     handle(req.path, auth, req.body, &res);
   };
   server_->Post("/v1/chat/completions", handler);
+  server_->Get("/v1/models", [this](const httplib::Request& req, httplib::Response& res) {
+    FakeExpectations expect;
+    {
+      std::lock_guard lock(mu_);
+      ++models_requests_;
+      expect = expect_;
+    }
+    if (!expect.models_endpoint) {
+      res.status = 404;
+      res.set_content("404 page not found", "text/plain");
+      return;
+    }
+    if (expect.models_status != 0) {
+      res.status = expect.models_status;
+      res.set_content(expect.models_body,
+                      expect.models_body.rfind('{', 0) == 0 ? "application/json" : "text/html");
+      return;
+    }
+    std::string auth = req.get_header_value("Authorization");
+    if (expect.api_key && auth != "Bearer " + *expect.api_key) {
+      res.status = 401;
+      res.set_content(json{{"error",
+                            {{"message", "Incorrect API key provided"},
+                             {"type", "invalid_request_error"},
+                             {"code", "invalid_api_key"}}}}
+                          .dump(),
+                      "application/json");
+      return;
+    }
+    res.set_content(
+        json{{"object", "list"},
+             {"data", {{{"id", expect.model}, {"object", "model"}, {"owned_by", "fake"}}}}}
+            .dump(),
+        "application/json");
+  });
   server_->Post(R"(/openai/deployments/([^/]+)/chat/completions)", handler);
   port_ = server_->bind_to_any_port("127.0.0.1");
   if (port_ <= 0) throw std::runtime_error("fake VLM server: cannot bind 127.0.0.1");
@@ -223,6 +317,8 @@ std::string FakeVlmServer::kind_name(FakeReply::Kind kind) {
       return "length";
     case FakeReply::kStatus400:
       return "400";
+    case FakeReply::kStreamError:
+      return "stream-error";
   }
   return "?";
 }
@@ -245,6 +341,11 @@ std::vector<SeenRequest> FakeVlmServer::requests() const {
 int FakeVlmServer::request_count() const {
   std::lock_guard lock(mu_);
   return static_cast<int>(seen_.size());
+}
+
+int FakeVlmServer::models_request_count() const {
+  std::lock_guard lock(mu_);
+  return models_requests_;
 }
 
 int FakeVlmServer::max_in_flight() const {
@@ -300,7 +401,8 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
       problem = "temperature is not " + std::to_string(expect.temperature);
     if (!near(body.value("top_p", json()), expect.top_p))
       problem = "top_p is not " + std::to_string(expect.top_p);
-    if (!near(body.value("max_tokens", json()), expect.max_tokens))
+    if (!near(body.value("max_tokens", json()), expect.max_tokens) &&
+        !near(body.value("max_tokens", json()), 1))  // a one-token probe
       problem = "max_tokens is not " + std::to_string(expect.max_tokens);
     json& messages = body["messages"];
     if (!messages.is_array() || messages.empty()) {
@@ -335,9 +437,11 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
   if (problem.empty() && expect.images && seen.images != *expect.images)
     problem = "request has " + std::to_string(seen.images) + " images, expected " +
               std::to_string(*expect.images);
+  bool unauthorized = false;
   if (problem.empty() && expect.api_key) {
     std::string want = expect.azure ? *expect.api_key : "Bearer " + *expect.api_key;
-    if (auth != want) problem = "missing or wrong credentials";
+    unauthorized = auth != want;
+    if (unauthorized) problem = "missing or wrong credentials";
   }
   seen.valid = problem.empty();
   seen.problem = problem;
@@ -362,7 +466,7 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
     delay = delay_s_;
   }
   if (!problem.empty()) {
-    res.status = 400;
+    res.status = unauthorized ? 401 : 400;
     res.set_content(
         json{{"error", {{"message", problem}, {"type", "invalid_request_error"}}}}.dump(),
         "application/json");
@@ -373,23 +477,68 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
 
   long prompt_tokens = static_cast<long>(seen.user_text.size() / 4) + 85L * seen.images;
   std::string text = reply.text.empty() ? default_answer(seen.user_text) : reply.text;
-  std::string model = expect.model;
+  Meta meta;
+  meta.model = reply.served_model ? *reply.served_model : expect.model;
+  if (meta.model->empty()) meta.model.reset();
+  meta.fingerprint = reply.system_fingerprint;
+  meta.cached_tokens = reply.cached_tokens;
+  const bool stream = body.is_object() && body.value("stream", json(false)) == json(true);
+  const bool include_usage =
+      stream && body.contains("stream_options") && body["stream_options"].is_object() &&
+      body["stream_options"].value("include_usage", json(false)) == json(true);
+
+  // A streamed answer: the events, with the reply's pauses, then the end of the body.
+  auto send_stream = [&](std::vector<std::string> events) {
+    res.set_chunked_content_provider("text/event-stream", [this, events = std::move(events), reply](
+                                                              size_t, httplib::DataSink& sink) {
+      for (std::size_t i = 0; i < events.size(); ++i) {
+        if (i > 0 && reply.chunk_interval_s > 0 && !wait(reply.chunk_interval_s)) return false;
+        if (reply.stall_after_chunks >= 0 && static_cast<int>(i) == reply.stall_after_chunks &&
+            !wait(reply.stall_s))
+          return false;
+        if (!sink.write(events[i].data(), events[i].size())) return false;
+      }
+      sink.done();
+      return true;
+    });
+  };
+
   switch (reply.kind) {
     case FakeReply::kAnswer:
     case FakeReply::kSlow:
-      res.set_content(completion_body(text, "stop", prompt_tokens, model), "application/json");
+      if (stream) {
+        send_stream(stream_events(text, "stop", prompt_tokens, meta, include_usage));
+        return;
+      }
+      res.set_content(completion_body(text, "stop", prompt_tokens, meta), "application/json");
       return;
-    case FakeReply::kLength:
-      res.set_content(
-          completion(text.substr(0, text.size() / 2), "length", prompt_tokens, model).dump(),
-          "application/json");
+    case FakeReply::kLength: {
+      std::string cut = text.substr(0, text.size() / 2);
+      if (stream) {
+        send_stream(stream_events(cut, "length", prompt_tokens, meta, include_usage));
+        return;
+      }
+      res.set_content(completion(cut, "length", prompt_tokens, meta).dump(), "application/json");
       return;
+    }
     case FakeReply::kStatus429:
       res.status = 429;
       res.set_header("Retry-After", std::to_string(static_cast<int>(reply.retry_after_s)));
       res.set_content(R"({"error": {"message": "Rate limit reached", "type": "rate_limit"}})",
                       "application/json");
       return;
+    case FakeReply::kStreamError:
+      if (stream) {
+        std::vector<std::string> events = stream_events(text, "stop", prompt_tokens, meta, false);
+        events.resize(2);
+        events.push_back(sse({{"error",
+                               {{"code", 500},
+                                {"message", "The server had an error while streaming"},
+                                {"type", "server_error"}}}}));
+        send_stream(std::move(events));
+        return;
+      }
+      [[fallthrough]];
     case FakeReply::kStatus500:
       res.status = 500;
       res.set_content(R"({"error": {"message": "The server had an error", "type": "server"}})",
@@ -405,7 +554,14 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
                                [](size_t, size_t, httplib::DataSink&) { return false; });
       return;
     case FakeReply::kTruncated: {
-      std::string full = completion(text, "stop", prompt_tokens, model).dump();
+      if (stream) {  // half the events, then a clean end without the last chunks
+        std::vector<std::string> events =
+            stream_events(text, "stop", prompt_tokens, meta, include_usage);
+        events.resize(events.size() / 2);
+        send_stream(std::move(events));
+        return;
+      }
+      std::string full = completion(text, "stop", prompt_tokens, meta).dump();
       res.set_content(full.substr(0, full.size() / 2), "application/json");
       return;
     }
@@ -414,6 +570,10 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
                       "text/html");
       return;
     case FakeReply::kEmptyChoices:
+      if (stream) {
+        send_stream({sse(chunk_json(json::array(), meta)), "data: [DONE]\n\n"});
+        return;
+      }
       res.set_content(R"({"id": "x", "object": "chat.completion", "choices": []})",
                       "application/json");
       return;

@@ -3,12 +3,21 @@
 //
 // It checks every request the way a strict server would (path, model, sampling parameters,
 // message shape, every image a base64 data URL that decodes to a real image, optionally
-// the number of images and the credentials) and answers 400 to one that fails, recording
-// the problem. Answers come from a script of replies and faults played in order; when the
-// script is empty, from the default answerer, which reads only the request: it echoes a
+// the number of images and the credentials) and answers 400 (401 for credentials) to one
+// that fails, recording the problem. Answers come from a script of replies and faults
+// played in order; when the script is empty, from the default answerer, which reads only the
+// request: it echoes a
 // {"connections": ...} document found in the user message (what the oracle method sends),
 // else answers a chain over the parts the prompt names plus one pair chosen by a hash of
 // the text, so that different items get different, reproducible answers.
+//
+// A request with "stream": true is answered with server-sent events the way OpenAI sends
+// them: a comment line, chunks of choices[0].delta.content, a chunk with the
+// finish_reason, a chunk with "choices": [] and the usage (when stream_options asks for
+// include_usage), then "data: [DONE]". GET /v1/models lists the expected model (404 when
+// models_endpoint is off; 401 when the credentials are wrong). Wrong credentials on a
+// completion are a 401 too. A one-token probe (max_tokens 1, what check_endpoint sends)
+// is accepted whatever max_tokens is expected.
 #pragma once
 
 #include <condition_variable>
@@ -42,11 +51,21 @@ struct FakeReply {
     kEmptyChoices,  // 200 with "choices": []
     kLength,        // 200, text cut short, finish_reason "length"
     kStatus400,     // 400, a request the server refuses (not retryable)
+    kStreamError,   // streamed: one chunk, then data: {"error": ...} (code 500); else as 500
   };
   Kind kind = kAnswer;
   std::string text;
   double retry_after_s = 1;
   double delay_s = 0;
+  // The response's "model": unset = the expected model; "" = no "model" field.
+  std::optional<std::string> served_model;
+  std::string system_fingerprint;  // sent when not empty
+  long cached_tokens = -1;         // >= 0: usage.prompt_tokens_details.cached_tokens
+  // Streamed answers: the pause before each chunk after the first, and a longer pause of
+  // stall_s after stall_after_chunks chunks (< 0: none).
+  double chunk_interval_s = 0;
+  int stall_after_chunks = -1;
+  double stall_s = 0;
 };
 
 struct FakeExpectations {
@@ -57,6 +76,9 @@ struct FakeExpectations {
   std::optional<int> images;           // exact image count of every request
   std::optional<std::string> api_key;  // "Authorization: Bearer <key>" required
   bool azure = false;                  // expect the Azure path and api-key header instead
+  bool models_endpoint = true;         // false: GET /v1/models answers 404
+  int models_status = 0;               // != 0: GET /v1/models answers this with models_body
+  std::string models_body;             // (as text/html unless it starts with '{')
 };
 
 struct SeenRequest {
@@ -103,7 +125,8 @@ class FakeVlmServer {
   std::vector<SeenRequest> requests() const;
   int request_count() const;
   int invalid_count() const;
-  int max_in_flight() const;  // most requests handled at the same time
+  int max_in_flight() const;         // most requests handled at the same time
+  int models_request_count() const;  // GET /v1/models requests (not in requests())
 
   // The default answerer's text for a request body.
   static std::string default_answer(const std::string& user_text);
@@ -129,6 +152,7 @@ class FakeVlmServer {
   std::mt19937 fault_rng_;
   std::map<std::string, int> fault_counts_;
   int in_flight_ = 0, max_in_flight_ = 0;
+  int models_requests_ = 0;
 };
 
 }  // namespace rar::test

@@ -47,7 +47,7 @@ int main(int argc, char** argv) {
     else {
       std::cerr << "usage: fake-vlm-server [--delay-ms N] [--model NAME] [--port-file PATH]\n"
                    "         [--fault-rate R [--faults 429,500,drop,slow,truncated,html,"
-                   "empty-choices,length] [--seed N] [--slow-s S]]\n";
+                   "empty-choices,length,stream-error] [--seed N] [--slow-s S]]\n";
       return 2;
     }
   }
@@ -63,7 +63,7 @@ int main(int argc, char** argv) {
     std::stringstream list(fault_list);
     for (std::string name; std::getline(list, name, ',');) {
       bool known = false;
-      for (int k = rar::test::FakeReply::kAnswer; k <= rar::test::FakeReply::kStatus400; ++k) {
+      for (int k = rar::test::FakeReply::kAnswer; k <= rar::test::FakeReply::kStreamError; ++k) {
         auto kind = static_cast<rar::test::FakeReply::Kind>(k);
         if (rar::test::FakeVlmServer::kind_name(kind) == name) {
           kinds.push_back(kind);
