@@ -6,9 +6,13 @@
 //     bodies, honouring Retry-After; a bounded number of requests in flight and optional
 //     requests-per-minute / tokens-per-minute limits;
 //   - a SQLite response cache keyed by the SHA-256 of the canonical request (model,
-//     parameters, messages, the bytes of every image); only successes are stored, a hit is
-//     marked and never reported as model latency;
-//   - finish_reason, token usage and cost (from a price table) recorded per call.
+//     parameters, messages, the bytes of every image); only successes are stored, and not
+//     answers cut by max_tokens (finish_reason "length"); a hit is marked and never
+//     reported as model latency;
+//   - finish_reason, token usage (cached prompt tokens too), the model that answered and
+//     cost (from a price table) recorded per call;
+//   - optional streaming (server-sent events), where the timeout is an idle timeout;
+//   - a pre-flight check of the endpoint (check_endpoint) that fails fast.
 // The API key is read from the environment variable the options name and is never written
 // anywhere: not to logs, results, the cache or error messages.
 //
@@ -38,6 +42,10 @@ struct ImageOptions {
 struct Price {
   double input_per_mtok = 0;
   double output_per_mtok = 0;
+  // Prompt tokens the server answered from its prompt cache
+  // (usage.prompt_tokens_details.cached_tokens); < 0: no cached rate, they cost
+  // input_per_mtok like the others.
+  double cached_input_per_mtok = -1;
 };
 
 struct EndpointOptions {
@@ -56,15 +64,22 @@ struct EndpointOptions {
   std::optional<long> seed;
   bool json_schema = true;  // send the request's response_format when it has one
 
-  double timeout_s = 300;         // whole request
+  // Without stream, timeout_s bounds the whole request (a generation that takes longer
+  // times out on every retry). With stream it is an idle timeout: the request is aborted
+  // when no byte arrives for timeout_s, however long the answer keeps coming.
+  double timeout_s = 300;
   double connect_timeout_s = 15;  // TCP + TLS connect
+  // Ask for the answer as server-sent events ("stream": true, with
+  // "stream_options": {"include_usage": true}). The answer, and the cache key, are the
+  // same as without.
+  bool stream = false;
   // TLS. The server's certificate and host name are always checked, against the system's
   // CA store unless ca_bundle names a PEM file of CAs to trust instead (a private server
   // behind a company CA). insecure turns both checks off, for a self-signed test server
   // only; the client warns about it when it is made, and the run records it.
   std::string ca_bundle;
   bool insecure = false;
-  int max_retries = 6;            // retries after the first attempt
+  int max_retries = 6;  // retries after the first attempt
   double backoff_initial_s = 1.0;
   double backoff_max_s = 60.0;
   double retry_after_max_s = 600;  // a longer Retry-After is clamped to this
@@ -103,8 +118,9 @@ struct ChatRequest {
 };
 
 struct Usage {
-  long prompt_tokens = 0;
+  long prompt_tokens = 0;  // all of them, cached ones included
   long completion_tokens = 0;
+  long cached_prompt_tokens = 0;  // usage.prompt_tokens_details.cached_tokens; 0 if absent
 };
 
 struct ChatResult {
@@ -112,15 +128,41 @@ struct ChatResult {
   std::string text;           // the answer's message content
   std::string finish_reason;  // "stop", "length", ...
   Usage usage;
-  double cost_usd = 0;       // list price of this answer (also for cache hits)
-  bool cost_known = false;   // the model is in the price table
-  bool cached = false;       // served from the response cache
-  double latency_s = 0;      // the answering attempt's model latency; 0 for cache hits
-  double elapsed_s = 0;      // wall time inside complete(), waits and retries included
+  // The response's "model" (which model answered, e.g. a dated snapshot of the one asked
+  // for, or the file a local server loaded); empty when the server does not say.
+  std::string served_model;
+  std::string system_fingerprint;  // the response's system_fingerprint, when present
+  // List price of this answer (also for cache hits): the price of served_model when the
+  // table has it; else, when served_model is empty or starts with the requested model's
+  // name (a dated snapshot), the requested model's price; else unknown.
+  double cost_usd = 0;
+  bool cost_known = false;  // a price applied (see cost_usd)
+  bool cached = false;      // served from the response cache
+  // Seconds. latency_s: the model latency of the attempt that answered (request sent to
+  // last byte), 0 for cache hits and failures. elapsed_s: wall time inside complete(),
+  // rate-limit waits, retries and backoff included; set on every path (answer, error,
+  // cancellation, cache hit).
+  double latency_s = 0;
+  double elapsed_s = 0;
   int attempts = 0;          // HTTP attempts made (0 for cache hits)
   int http_status = 0;       // of the last attempt
   std::string request_hash;  // SHA-256 of the canonical request (the cache key)
   std::string error;         // why it failed (ok == false); never contains the key
+  // The answer was cut by max_tokens. It is still an answer (ok), but it is not cached,
+  // so that asking again (with a larger --max-tokens, say) reaches the model.
+  bool truncated() const { return finish_reason == "length"; }
+};
+
+// What check_endpoint found.
+struct EndpointCheck {
+  bool ok = false;
+  int http_status = 0;  // of the last request
+  std::string how;      // "GET /models" or "one-token completion"
+  // The ids GET /models listed (may be empty); after the completion fallback, the
+  // model that answered it, when the server said.
+  std::vector<std::string> models;
+  std::string error;   // why not ok; never contains the key
+  double seconds = 0;  // wall time of the check
 };
 
 class VlmClient {
@@ -136,6 +178,14 @@ class VlmClient {
   // failures: they come back as ok == false with the reason. Throws std::runtime_error for
   // local problems (an image file that cannot be read or decoded).
   ChatResult complete(const ChatRequest& request);
+
+  // A quick pre-flight check that the endpoint answers and takes the key, before a run.
+  // GET {base_url}/models with the same credentials (Azure: straight to the completion);
+  // a 404/405 or a 200 that is not JSON falls back to one tiny completion ("Reply with
+  // OK.", max_tokens 1, never cached). No retries: connection refused comes back at once;
+  // each request is bounded by the connect timeout and ~15 s in all. Never throws for
+  // API or network failures.
+  EndpointCheck check_endpoint();
 
   // The SHA-256 of the canonical request, without sending it.
   std::string request_hash(const ChatRequest& request);

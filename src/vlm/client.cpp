@@ -1,8 +1,11 @@
 #include <openssl/evp.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
+#include <cstdio>
 #include <cstdlib>
 #include <deque>
 #include <mutex>
@@ -55,15 +58,195 @@ std::string excerpt(const std::string& body) {
   return out;
 }
 
+std::string seconds_text(double s) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", s);
+  return text;
+}
+
+// The message of an OpenAI-style error object ({"message": ...}, or anything else).
+std::string error_message(const json& e) {
+  if (e.is_object() && e.contains("message") && e["message"].is_string())
+    return e["message"].get<std::string>();
+  if (e.is_string()) return e.get<std::string>();
+  return e.dump();
+}
+
+// The error message of a non-200 body: its error object's message, else an excerpt.
+std::string body_message(const std::string& text) {
+  json body = json::parse(text, nullptr, false);
+  if (!body.is_discarded() && body.is_object() && body.contains("error"))
+    return excerpt(error_message(body["error"]));
+  return excerpt(text);
+}
+
+bool retryable_status(long status) { return status == 429 || status == 408 || status >= 500; }
+
 // What one HTTP attempt amounted to.
 struct Attempt {
   enum Kind { kOk, kRetryable, kFatal, kCancelled } kind = kFatal;
   std::string error;
-  std::string text, finish_reason, model;
+  std::string text, finish_reason, served_model, system_fingerprint;
   Usage usage;
 };
 
-Attempt classify(const HttpResponse& r) {
+void read_usage(const json& u, Usage* usage) {
+  if (!u.is_object()) return;
+  if (u.contains("prompt_tokens") && u["prompt_tokens"].is_number())
+    usage->prompt_tokens = u["prompt_tokens"].get<long>();
+  if (u.contains("completion_tokens") && u["completion_tokens"].is_number())
+    usage->completion_tokens = u["completion_tokens"].get<long>();
+  usage->cached_prompt_tokens = 0;
+  if (u.contains("prompt_tokens_details") && u["prompt_tokens_details"].is_object()) {
+    const json& d = u["prompt_tokens_details"];
+    if (d.contains("cached_tokens") && d["cached_tokens"].is_number())
+      usage->cached_prompt_tokens = d["cached_tokens"].get<long>();
+  }
+}
+
+// The text of a message's (or a delta's) content: a string, or a list of text parts.
+std::string content_text(const json& content) {
+  if (content.is_string()) return content.get<std::string>();
+  std::string text;
+  if (content.is_array())  // some servers answer with content parts
+    for (const json& part : content)
+      if (part.is_object() && part.value("type", "") == "text" && part.contains("text") &&
+          part["text"].is_string())
+        text += part["text"].get<std::string>();
+  return text;
+}
+
+// model and system_fingerprint, from a completion or a stream chunk.
+void read_identity(const json& body, Attempt* a) {
+  if (body.contains("model") && body["model"].is_string() && !body["model"].empty())
+    a->served_model = body["model"];
+  if (body.contains("system_fingerprint") && body["system_fingerprint"].is_string() &&
+      !body["system_fingerprint"].empty())
+    a->system_fingerprint = body["system_fingerprint"];
+}
+
+// An error object inside a 200 (in a stream): retryable when its code says so.
+void stream_error(const json& e, Attempt* a) {
+  long code = 0;
+  if (e.is_object() && e.contains("code") && e["code"].is_number_integer())
+    code = e["code"].get<long>();
+  bool server_side =
+      e.is_object() && e.value("type", json()).is_string() && e.value("type", "") == "server_error";
+  a->kind = retryable_status(code) || server_side ? Attempt::kRetryable : Attempt::kFatal;
+  a->error = "API error in the stream" + (code ? " (code " + std::to_string(code) + ")" : "") +
+             ": " + excerpt(error_message(e));
+}
+
+// A 200 completion body (not streamed).
+void read_completion(const std::string& text, Attempt* a) {
+  a->kind = Attempt::kRetryable;  // a 200 with a garbled body is a server glitch: try again
+  json body = json::parse(text, nullptr, false);
+  if (body.is_discarded() || !body.is_object()) {
+    a->error = "HTTP 200 with a body that is not a JSON object: " + excerpt(text);
+    return;
+  }
+  if (body.contains("error") && !body.contains("choices")) {
+    a->error = "HTTP 200 with an error: " + excerpt(error_message(body["error"]));
+    return;
+  }
+  if (!body.contains("choices") || !body["choices"].is_array() || body["choices"].empty()) {
+    a->error = "HTTP 200 with no choices: " + excerpt(text);
+    return;
+  }
+  const json& choice = body["choices"][0];
+  if (!choice.is_object() || !choice.contains("message") || !choice["message"].is_object()) {
+    a->error = "HTTP 200 with a choice that has no message: " + excerpt(text);
+    return;
+  }
+  a->text = content_text(choice["message"].value("content", json()));
+  if (choice.contains("finish_reason") && choice["finish_reason"].is_string())
+    a->finish_reason = choice["finish_reason"].get<std::string>();
+  if (body.contains("usage")) read_usage(body["usage"], &a->usage);
+  read_identity(body, a);
+  a->kind = Attempt::kOk;
+}
+
+// A 200 streamed body: server-sent events, one JSON chunk per event's data, then
+// "data: [DONE]". Comments (":..."), blank lines and other fields (event:, id:, retry:)
+// carry nothing for us.
+void read_stream(const std::string& text, Attempt* a) {
+  a->kind = Attempt::kRetryable;
+  bool done = false, any_choice = false;
+  int events = 0;
+  std::string data;  // the data lines of the current event
+  bool has_data = false;
+  auto dispatch = [&]() -> bool {  // false: stop (an error)
+    if (!has_data) return true;
+    has_data = false;
+    std::string payload = std::move(data);
+    data.clear();
+    ++events;
+    if (payload == "[DONE]") {
+      done = true;
+      return true;
+    }
+    json chunk = json::parse(payload, nullptr, false);
+    if (chunk.is_discarded() || !chunk.is_object()) {
+      a->error = "HTTP 200 stream with an event that is not a JSON object: " + excerpt(payload);
+      return false;
+    }
+    if (chunk.contains("error")) {
+      stream_error(chunk["error"], a);
+      return false;
+    }
+    read_identity(chunk, a);
+    if (chunk.contains("usage") && chunk["usage"].is_object())
+      read_usage(chunk["usage"], &a->usage);
+    if (chunk.contains("choices") && chunk["choices"].is_array() && !chunk["choices"].empty()) {
+      const json& choice = chunk["choices"][0];
+      if (!choice.is_object()) return true;
+      any_choice = true;
+      if (choice.contains("delta") && choice["delta"].is_object() &&
+          choice["delta"].contains("content"))
+        a->text += content_text(choice["delta"]["content"]);
+      if (choice.contains("finish_reason") && choice["finish_reason"].is_string())
+        a->finish_reason = choice["finish_reason"].get<std::string>();
+    }
+    return true;
+  };
+  std::size_t pos = 0;
+  while (pos < text.size() && !done) {
+    std::size_t eol = text.find('\n', pos);
+    std::string line = text.substr(pos, eol == std::string::npos ? std::string::npos : eol - pos);
+    pos = eol == std::string::npos ? text.size() : eol + 1;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) {
+      if (!dispatch()) return;
+      continue;
+    }
+    if (line[0] == ':') continue;
+    std::size_t colon = line.find(':');
+    std::string field = line.substr(0, colon);
+    if (field != "data") continue;
+    std::string value = colon == std::string::npos ? "" : line.substr(colon + 1);
+    if (!value.empty() && value[0] == ' ') value.erase(0, 1);
+    if (has_data) data += '\n';
+    data += value;
+    has_data = true;
+  }
+  if (!done && !dispatch()) return;
+  if (events == 0) {
+    a->error =
+        "HTTP 200 with a body that is neither a completion nor an event stream: " + excerpt(text);
+    return;
+  }
+  if (!any_choice) {
+    a->error = "HTTP 200 stream with no choices: " + excerpt(text);
+    return;
+  }
+  if (!done && a->finish_reason.empty()) {
+    a->error = "HTTP 200 stream that ended before its last chunk (no finish_reason, no [DONE])";
+    return;
+  }
+  a->kind = Attempt::kOk;
+}
+
+Attempt classify(const HttpResponse& r, bool stream, const EndpointOptions& opt) {
   Attempt a;
   if (r.cancelled) {
     a.kind = Attempt::kCancelled;
@@ -78,58 +261,54 @@ Attempt classify(const HttpResponse& r) {
   }
   if (!r.transport_ok) {
     a.kind = Attempt::kRetryable;
-    a.error = "network error: " + r.error;
+    if (r.timed_out && !r.connected)
+      a.error = "network error: no connection within " + seconds_text(opt.connect_timeout_s) +
+                " s (--connect-timeout): " + r.error;
+    else if (r.timed_out && r.idle_timeout)
+      a.error = "timed out: no data for " + seconds_text(opt.timeout_s) +
+                " s (with --stream, --timeout is the idle time between chunks; a server that "
+                "takes longer to read the prompt needs a larger one)";
+    else if (r.timed_out)
+      a.error = "timed out after " + seconds_text(opt.timeout_s) +
+                " s (--timeout, the whole request); a generation longer than that times out "
+                "on every retry: raise --timeout or use --stream, where --timeout is the "
+                "idle time between chunks";
+    else
+      a.error = "network error: " + r.error;
     return a;
   }
-  json body = json::parse(r.body, nullptr, false);
   if (r.status != 200) {
-    std::string message;
-    if (!body.is_discarded() && body.is_object() && body.contains("error")) {
-      const json& e = body["error"];
-      message = e.is_object() && e.contains("message") && e["message"].is_string()
-                    ? e["message"].get<std::string>()
-                    : e.dump();
-    } else {
-      message = excerpt(r.body);
-    }
-    a.kind = (r.status == 429 || r.status == 408 || r.status >= 500) ? Attempt::kRetryable
-                                                                     : Attempt::kFatal;
-    a.error = "HTTP " + std::to_string(r.status) + ": " + excerpt(message);
+    a.kind = retryable_status(r.status) ? Attempt::kRetryable : Attempt::kFatal;
+    a.error = "HTTP " + std::to_string(r.status) + ": " + body_message(r.body);
     return a;
   }
-  a.kind = Attempt::kRetryable;  // a 200 with a garbled body is a server glitch: try again
-  if (body.is_discarded() || !body.is_object()) {
-    a.error = "HTTP 200 with a body that is not a JSON object: " + excerpt(r.body);
-    return a;
-  }
-  if (!body.contains("choices") || !body["choices"].is_array() || body["choices"].empty()) {
-    a.error = "HTTP 200 with no choices: " + excerpt(r.body);
-    return a;
-  }
-  const json& choice = body["choices"][0];
-  if (!choice.is_object() || !choice.contains("message") || !choice["message"].is_object()) {
-    a.error = "HTTP 200 with a choice that has no message: " + excerpt(r.body);
-    return a;
-  }
-  const json& content = choice["message"].value("content", json());
-  if (content.is_string()) {
-    a.text = content.get<std::string>();
-  } else if (content.is_array()) {  // some servers answer with content parts
-    for (const json& part : content)
-      if (part.is_object() && part.value("type", "") == "text") a.text += part.value("text", "");
-  }
-  if (choice.contains("finish_reason") && choice["finish_reason"].is_string())
-    a.finish_reason = choice["finish_reason"].get<std::string>();
-  if (body.contains("usage") && body["usage"].is_object()) {
-    const json& u = body["usage"];
-    if (u.contains("prompt_tokens") && u["prompt_tokens"].is_number())
-      a.usage.prompt_tokens = u["prompt_tokens"].get<long>();
-    if (u.contains("completion_tokens") && u["completion_tokens"].is_number())
-      a.usage.completion_tokens = u["completion_tokens"].get<long>();
-  }
-  if (body.contains("model") && body["model"].is_string()) a.model = body["model"];
-  a.kind = Attempt::kOk;
+  // A server may ignore "stream" and answer with one JSON document.
+  std::size_t first = r.body.find_first_not_of(" \t\r\n");
+  if (stream && !(first != std::string::npos && r.body[first] == '{'))
+    read_stream(r.body, &a);
+  else
+    read_completion(r.body, &a);
   return a;
+}
+
+// The price that applies to an answer that says it came from `served` when opt.model was
+// asked for: served's own price; else, when served is empty or a dated snapshot of the
+// requested model ("gpt-4o-2024-08-06" for "gpt-4o"), the requested model's; else none.
+std::optional<Price> price_for(const EndpointOptions& opt, const std::string& served) {
+  if (!served.empty())
+    if (auto it = opt.prices.find(served); it != opt.prices.end()) return it->second;
+  if (served.empty() || served.rfind(opt.model, 0) == 0)
+    if (auto it = opt.prices.find(opt.model); it != opt.prices.end()) return it->second;
+  return std::nullopt;
+}
+
+double cost_of(const Price& p, const Usage& u) {
+  long cached = std::clamp(u.cached_prompt_tokens, 0L, std::max(0L, u.prompt_tokens));
+  double cached_rate = p.cached_input_per_mtok >= 0 ? p.cached_input_per_mtok : p.input_per_mtok;
+  return (static_cast<double>(u.prompt_tokens - cached) * p.input_per_mtok +
+          static_cast<double>(cached) * cached_rate +
+          static_cast<double>(u.completion_tokens) * p.output_per_mtok) /
+         1e6;
 }
 
 }  // namespace
@@ -179,7 +358,15 @@ struct VlmClient::Impl {
   void release(long id, long actual_tokens);
   bool sleep_for(double seconds);  // false when cancelled
   double backoff(int retry, double retry_after);
+  std::string base() const;  // base_url without trailing slashes
+  // A request to `url` with the credentials and TLS settings.
+  vlm_detail::HttpRequest http_request_to(std::string url) const;
+  // The chat-completions POST of `body`.
   vlm_detail::HttpRequest http_request(const std::string& body) const;
+  // Why an endpoint check's request got no HTTP response.
+  std::string transport_problem(const HttpResponse& r, const std::string& url,
+                                const std::string& what) const;
+  std::string key_problem(long status, const std::string& body) const;
 };
 
 ImagePtr VlmClient::Impl::image(const std::filesystem::path& path) {
@@ -248,6 +435,12 @@ json VlmClient::Impl::canonical(const ChatRequest& req, const std::vector<ImageP
     messages.push_back(std::move(msg));
   }
   body["messages"] = std::move(messages);
+  // How the answer travels is not part of the question: the cache key is the same with
+  // and without streaming.
+  if (wire && opt.stream) {
+    body["stream"] = true;
+    body["stream_options"] = {{"include_usage", true}};
+  }
   return body;
 }
 
@@ -316,27 +509,65 @@ double VlmClient::Impl::backoff(int retry, double retry_after) {
   return delay;
 }
 
-vlm_detail::HttpRequest VlmClient::Impl::http_request(const std::string& body) const {
+std::string VlmClient::Impl::base() const {
+  std::string b = opt.base_url;
+  while (!b.empty() && b.back() == '/') b.pop_back();
+  return b;
+}
+
+vlm_detail::HttpRequest VlmClient::Impl::http_request_to(std::string url) const {
   vlm_detail::HttpRequest r;
-  std::string base = opt.base_url;
-  while (!base.empty() && base.back() == '/') base.pop_back();
-  if (opt.azure) {
-    std::string deployment = opt.azure_deployment.empty() ? opt.model : opt.azure_deployment;
-    r.url = base + "/openai/deployments/" + deployment +
-            "/chat/completions?api-version=" + opt.azure_api_version;
-    if (!api_key.empty()) r.headers.push_back("api-key: " + api_key);
-  } else {
-    r.url = base + "/chat/completions";
-    if (!api_key.empty()) r.headers.push_back("Authorization: Bearer " + api_key);
-  }
-  r.headers.push_back("Content-Type: application/json");
-  r.headers.push_back("Expect:");  // no 100-continue round trip for large bodies
-  r.body = body;
+  r.url = std::move(url);
+  if (!api_key.empty())
+    r.headers.push_back(opt.azure ? "api-key: " + api_key : "Authorization: Bearer " + api_key);
   r.timeout_s = opt.timeout_s;
   r.connect_timeout_s = opt.connect_timeout_s;
   r.ca_bundle = opt.ca_bundle;
   r.verify_tls = !opt.insecure;
   return r;
+}
+
+vlm_detail::HttpRequest VlmClient::Impl::http_request(const std::string& body) const {
+  std::string url;
+  if (opt.azure) {
+    std::string deployment = opt.azure_deployment.empty() ? opt.model : opt.azure_deployment;
+    url = base() + "/openai/deployments/" + deployment +
+          "/chat/completions?api-version=" + opt.azure_api_version;
+  } else {
+    url = base() + "/chat/completions";
+  }
+  vlm_detail::HttpRequest r = http_request_to(std::move(url));
+  r.headers.push_back("Content-Type: application/json");
+  r.headers.push_back("Expect:");  // no 100-continue round trip for large bodies
+  if (opt.stream) r.headers.push_back("Accept: text/event-stream");
+  r.body = body;
+  r.idle_timeout = opt.stream;
+  return r;
+}
+
+std::string VlmClient::Impl::transport_problem(const HttpResponse& r, const std::string& url,
+                                               const std::string& what) const {
+  if (r.cancelled) return "cancelled";
+  if (r.tls_rejected)
+    return "TLS: the server's certificate was not accepted (" + r.error +
+           "); trust its CA with --ca-bundle FILE";
+  if (r.connected)
+    return what + " got no complete answer from " + url + ": " + r.error +
+           (r.timed_out ? " (the check waits at most ~15 s)" : "");
+  return "cannot connect to " + url + ": " + r.error +
+         "; is the server running and --base-url right?";
+}
+
+std::string VlmClient::Impl::key_problem(long status, const std::string& body) const {
+  std::string head = "HTTP " + std::to_string(status) + "): " + body_message(body);
+  if (!api_key.empty())
+    return "the server rejected the API key (" + head + "; check --api-key-env " + opt.api_key_env +
+           " (the variable that holds the key)";
+  if (opt.api_key_env.empty())
+    return "the server wants an API key and none was sent (" + head +
+           "; name the environment variable that holds it with --api-key-env VAR";
+  return "the server wants an API key and none was sent (" + head + "; the variable " +
+         opt.api_key_env + " named by --api-key-env is not set";
 }
 
 VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesystem::path work_dir)
@@ -393,42 +624,138 @@ std::string VlmClient::request_hash(const ChatRequest& request) {
   return sha256_hex(impl_->canonical(request, imgs, false).dump());
 }
 
+EndpointCheck VlmClient::check_endpoint() {
+  Impl& im = *impl_;
+  const auto start = Clock::now();
+  constexpr double kCheckLimitS = 15;
+  const double limit = std::min(im.opt.timeout_s, kCheckLimitS);
+  EndpointCheck check;
+  auto done = [&]() -> EndpointCheck {
+    check.error = im.redact(check.error);
+    check.seconds = seconds_since(start);
+    return std::move(check);
+  };
+  auto bounded = [&](vlm_detail::HttpRequest r) {
+    r.timeout_s = limit;
+    r.idle_timeout = false;
+    r.connect_timeout_s = std::min(im.opt.connect_timeout_s, limit);
+    return r;
+  };
+
+  if (!im.opt.azure) {
+    check.how = "GET /models";
+    vlm_detail::HttpRequest get = bounded(im.http_request_to(im.base() + "/models"));
+    HttpResponse r = vlm_detail::http_get(get, im.cancel);
+    check.http_status = static_cast<int>(r.status);
+    if (!r.transport_ok) {
+      check.error = im.transport_problem(r, get.url, "GET /models");
+      return done();
+    }
+    if (r.status == 401 || r.status == 403) {
+      check.error = im.key_problem(r.status, r.body);
+      return done();
+    }
+    if (r.status == 200) {
+      json body = json::parse(r.body, nullptr, false);
+      if (!body.is_discarded()) {
+        check.ok = true;
+        if (body.is_object() && body.contains("data") && body["data"].is_array())
+          for (const json& m : body["data"])
+            if (m.is_object() && m.contains("id") && m["id"].is_string())
+              check.models.push_back(m["id"]);
+        return done();
+      }
+      // A 200 that is not JSON (a web UI or a proxy page): ask for a completion instead.
+    } else if (r.status != 404 && r.status != 405) {
+      check.error = "GET /models: HTTP " + std::to_string(r.status) + ": " + body_message(r.body);
+      return done();
+    }
+  }
+
+  // One tiny completion, never cached: the endpoint works if it answers at all.
+  check.how = "one-token completion";
+  json body;
+  if (!im.opt.azure) body["model"] = im.opt.model;
+  body["temperature"] = im.opt.temperature;
+  body["max_tokens"] = 1;
+  body["top_p"] = im.opt.top_p;
+  if (im.opt.seed) body["seed"] = *im.opt.seed;
+  body["messages"] = json::array({{{"role", "user"}, {"content", "Reply with OK."}}});
+  vlm_detail::HttpRequest post = bounded(im.http_request(body.dump()));
+  std::erase(post.headers, std::string("Accept: text/event-stream"));  // not streamed
+  HttpResponse r = vlm_detail::http_post(post, im.cancel);
+  check.http_status = static_cast<int>(r.status);
+  if (!r.transport_ok) {
+    check.error = im.transport_problem(r, post.url, "the one-token completion");
+    return done();
+  }
+  if (r.status == 401 || r.status == 403) {
+    check.error = im.key_problem(r.status, r.body);
+    return done();
+  }
+  Attempt a = classify(r, false, im.opt);
+  check.ok = a.kind == Attempt::kOk;
+  if (!check.ok) check.error = "one-token completion: " + a.error;
+  if (check.ok && !a.served_model.empty()) check.models.push_back(a.served_model);
+  return done();
+}
+
 ChatResult VlmClient::complete(const ChatRequest& request) {
   Impl& im = *impl_;
-  auto start = Clock::now();
+  const auto start = Clock::now();
   ChatResult result;
+  // Every return goes through here: elapsed_s is set on every path.
+  auto done = [&]() -> ChatResult {
+    result.elapsed_s = seconds_since(start);
+    return std::move(result);
+  };
   std::vector<ImagePtr> imgs;
   for (const Message& m : request.messages)
     for (const ContentPart& p : m.content)
       if (p.is_image()) imgs.push_back(im.image(p.image));
   result.request_hash = sha256_hex(im.canonical(request, imgs, false).dump());
 
-  auto price = [&](const Usage& u) {
-    if (auto it = im.opt.prices.find(im.opt.model); it != im.opt.prices.end()) {
+  auto price = [&] {
+    if (auto p = price_for(im.opt, result.served_model)) {
       result.cost_known = true;
-      result.cost_usd = (u.prompt_tokens * it->second.input_per_mtok +
-                         u.completion_tokens * it->second.output_per_mtok) /
-                        1e6;
+      result.cost_usd = cost_of(*p, result.usage);
     }
   };
 
   if (im.cache && im.cache_opt.mode == CacheMode::kUse) {
     if (auto stored = im.cache->get(result.request_hash)) {
       json a = json::parse(*stored, nullptr, false);
+      auto str = [&](const char* key) {
+        return a.contains(key) && a[key].is_string() ? a[key].get<std::string>() : std::string();
+      };
+      auto num = [&](const char* key) {
+        return a.contains(key) && a[key].is_number_integer() ? a[key].get<long>() : 0L;
+      };
       if (a.is_object() && a.contains("text") && a["text"].is_string()) {
-        result.ok = true;
-        result.cached = true;
-        result.text = a["text"];
-        result.finish_reason = a.value("finish_reason", "");
-        result.usage.prompt_tokens = a.value("prompt_tokens", 0L);
-        result.usage.completion_tokens = a.value("completion_tokens", 0L);
-        result.http_status = 200;
-        price(result.usage);
-        result.elapsed_s = seconds_since(start);
-        return result;
+        if (str("finish_reason") == "length") {
+          // Written by a version that cached cut answers: ask again.
+          spdlog::debug(
+              "response cache entry {} is a cut answer (finish_reason length); asking "
+              "the model again",
+              result.request_hash.substr(0, 12));
+        } else {
+          result.ok = true;
+          result.cached = true;
+          result.text = a["text"];
+          result.finish_reason = str("finish_reason");
+          result.usage.prompt_tokens = num("prompt_tokens");
+          result.usage.completion_tokens = num("completion_tokens");
+          result.usage.cached_prompt_tokens = num("cached_prompt_tokens");
+          result.served_model = str("served_model");
+          result.system_fingerprint = str("system_fingerprint");
+          result.http_status = 200;
+          price();
+          return done();
+        }
+      } else {
+        spdlog::warn("response cache entry {} is unreadable; asking the model again",
+                     result.request_hash.substr(0, 12));
       }
-      spdlog::warn("response cache entry {} is unreadable; asking the model again",
-                   result.request_hash.substr(0, 12));
     }
   }
 
@@ -442,7 +769,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
       break;
     }
     HttpResponse r = vlm_detail::http_post(im.http_request(body), im.cancel);
-    Attempt a = classify(r);
+    Attempt a = classify(r, im.opt.stream, im.opt);
     im.release(id, a.kind == Attempt::kOk ? a.usage.prompt_tokens + a.usage.completion_tokens : 0);
     ++result.attempts;
     result.http_status = static_cast<int>(r.status);
@@ -451,17 +778,22 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
       result.text = std::move(a.text);
       result.finish_reason = std::move(a.finish_reason);
       result.usage = a.usage;
+      result.served_model = std::move(a.served_model);
+      result.system_fingerprint = std::move(a.system_fingerprint);
       result.latency_s = r.seconds;
-      price(result.usage);
-      if (im.cache && im.cache_opt.mode != CacheMode::kOff) {
+      price();
+      // A cut answer is an answer, but not one to keep: asking again may do better.
+      if (im.cache && im.cache_opt.mode != CacheMode::kOff && !result.truncated()) {
         json stored{{"text", result.text},
                     {"finish_reason", result.finish_reason},
                     {"prompt_tokens", result.usage.prompt_tokens},
-                    {"completion_tokens", result.usage.completion_tokens}};
+                    {"completion_tokens", result.usage.completion_tokens},
+                    {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
+                    {"served_model", result.served_model},
+                    {"system_fingerprint", result.system_fingerprint}};
         im.cache->put(result.request_hash, im.opt.model, stored.dump());
       }
-      result.elapsed_s = seconds_since(start);
-      return result;
+      return done();
     }
     last_error = im.redact(a.error);
     if (a.kind != Attempt::kRetryable) break;
@@ -479,8 +811,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
   }
   result.ok = false;
   result.error = last_error;
-  result.elapsed_s = seconds_since(start);
-  return result;
+  return done();
 }
 
 }  // namespace rar

@@ -1,7 +1,12 @@
 // VlmClient against the fake server over real HTTP on 127.0.0.1: answers, every scripted
-// fault, the cache, credentials, limits and cancellation.
+// fault, the cache, credentials, limits and cancellation; the served model, cut answers,
+// prompt-cache pricing, streaming (SSE, idle timeout) and the endpoint pre-flight check.
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <cstdlib>
@@ -15,6 +20,7 @@
 #include "fake_vlm_server.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
+#include "vlm/cache.hpp"
 
 namespace rar {
 namespace {
@@ -470,6 +476,433 @@ TEST(ClientTls, VerifiesByDefaultTrustsACaBundleAndWarnsWhenInsecure) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("nope.pem"), std::string::npos) << e.what();
   }
+}
+
+}  // namespace
+}  // namespace rar
+
+// Served model, cut answers, prompt caching, latency, streaming and the pre-flight check.
+namespace rar {
+namespace {
+
+// A port on 127.0.0.1 where nothing listens: bound, then closed.
+int closed_port() {
+  int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  addr.sin_port = 0;
+  socklen_t len = sizeof addr;
+  if (fd < 0 || ::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 ||
+      ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len) != 0)
+    throw std::runtime_error("cannot bind a socket on 127.0.0.1");
+  ::close(fd);
+  return ntohs(addr.sin_port);
+}
+
+bool contains(const std::string& text, const std::string& part) {
+  return text.find(part) != std::string::npos;
+}
+
+TEST_F(ClientTest, ServedModelAndFingerprintAreRecordedAndRestoredFromTheCache) {
+  server.script({{.kind = FakeReply::kAnswer,
+                  .served_model = "fake-vlm-2024-08-06",
+                  .system_fingerprint = "fp_44709d6fcb"}});
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(endpoint(), cache, dir.path() / "work");
+  ChatResult first = client.complete(request());
+  ASSERT_TRUE(first.ok) << first.error;
+  EXPECT_EQ(first.served_model, "fake-vlm-2024-08-06");
+  EXPECT_EQ(first.system_fingerprint, "fp_44709d6fcb");
+  VlmClient again(endpoint(), cache, dir.path() / "work");
+  ChatResult hit = again.complete(request());
+  ASSERT_TRUE(hit.cached);
+  EXPECT_EQ(hit.served_model, "fake-vlm-2024-08-06");
+  EXPECT_EQ(hit.system_fingerprint, "fp_44709d6fcb");
+  EXPECT_EQ(server.request_count(), 1);
+
+  // A server that does not say: both empty.
+  server.script({{.kind = FakeReply::kAnswer, .served_model = ""}});
+  ChatResult silent = client.complete(request("no model field"));
+  ASSERT_TRUE(silent.ok) << silent.error;
+  EXPECT_EQ(silent.served_model, "");
+  EXPECT_EQ(silent.system_fingerprint, "");
+}
+
+TEST_F(ClientTest, PriceFollowsTheServedModel) {
+  EndpointOptions e = endpoint();
+  e.prices["fake-vlm"] = {2.0, 8.0};
+  e.prices["fake-vlm-mini"] = {0.5, 1.0};
+  e.prices["other-model"] = {3.0, 12.0};
+  VlmClient client(e, {}, dir.path() / "work");
+  struct Case {
+    std::string served;  // what the response's "model" says ("" = absent)
+    bool known;
+    double input, output;
+  };
+  const std::vector<Case> cases = {
+      {"fake-vlm", true, 2.0, 8.0},             // the model asked for
+      {"", true, 2.0, 8.0},                     // the server does not say
+      {"fake-vlm-2024-08-06", true, 2.0, 8.0},  // a dated snapshot of it
+      {"fake-vlm-mini", true, 0.5, 1.0},        // in the table: its own price
+      {"other-model", true, 3.0, 12.0},         // another model, in the table
+      {"unknown-model", false, 0, 0},           // another model, not in the table
+  };
+  for (std::size_t i = 0; i < cases.size(); ++i) {
+    const Case& c = cases[i];
+    server.script({{.kind = FakeReply::kAnswer, .served_model = c.served}});
+    ChatResult r = client.complete(request("pricing " + std::to_string(i)));
+    ASSERT_TRUE(r.ok) << r.error;
+    EXPECT_EQ(r.served_model, c.served);
+    EXPECT_EQ(r.cost_known, c.known) << c.served;
+    double want = (r.usage.prompt_tokens * c.input + r.usage.completion_tokens * c.output) / 1e6;
+    EXPECT_DOUBLE_EQ(r.cost_usd, c.known ? want : 0.0) << c.served;
+  }
+}
+
+TEST_F(ClientTest, CachedPromptTokensArePricedAtTheCachedRate) {
+  EndpointOptions e = endpoint();
+  e.prices["fake-vlm"] = {2.5, 10.0, 1.25};
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(e, cache, dir.path() / "work");
+  server.script({{.kind = FakeReply::kAnswer, .cached_tokens = 128}});
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << r.error;
+  ASSERT_GT(r.usage.prompt_tokens, 128);
+  EXPECT_EQ(r.usage.cached_prompt_tokens, 128);
+  const double want =
+      ((r.usage.prompt_tokens - 128) * 2.5 + 128 * 1.25 + r.usage.completion_tokens * 10.0) / 1e6;
+  EXPECT_DOUBLE_EQ(r.cost_usd, want);
+  ChatResult hit = client.complete(request());
+  ASSERT_TRUE(hit.cached);
+  EXPECT_EQ(hit.usage.cached_prompt_tokens, 128);
+  EXPECT_DOUBLE_EQ(hit.cost_usd, want);
+
+  // Without a cached rate they cost the input rate.
+  EndpointOptions plain = endpoint();
+  plain.prices["fake-vlm"] = {2.5, 10.0};
+  VlmClient no_rate(plain, {}, dir.path() / "work");
+  server.script({{.kind = FakeReply::kAnswer, .cached_tokens = 128}});
+  ChatResult p = no_rate.complete(request());
+  ASSERT_TRUE(p.ok) << p.error;
+  EXPECT_EQ(p.usage.cached_prompt_tokens, 128);
+  EXPECT_DOUBLE_EQ(p.cost_usd,
+                   (p.usage.prompt_tokens * 2.5 + p.usage.completion_tokens * 10.0) / 1e6);
+}
+
+TEST_F(ClientTest, LengthCutAnswerIsReturnedButNotCached) {
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(endpoint(), cache, dir.path() / "work");
+  server.script({{FakeReply::kLength}});
+  ChatResult cut = client.complete(request());
+  ASSERT_TRUE(cut.ok) << cut.error;
+  EXPECT_TRUE(cut.truncated());
+  ChatResult again = client.complete(request());  // asks the model again
+  ASSERT_TRUE(again.ok) << again.error;
+  EXPECT_FALSE(again.cached);
+  EXPECT_FALSE(again.truncated());
+  EXPECT_EQ(server.request_count(), 2);
+  EXPECT_TRUE(client.complete(request()).cached);  // the full answer is kept
+  EXPECT_EQ(server.request_count(), 2);
+}
+
+TEST_F(ClientTest, CachedCutAnswerOfAnOlderVersionIsNotAHit) {
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(endpoint(), cache, dir.path() / "work");
+  {
+    vlm_detail::ResponseCache old(cache.path);
+    old.put(client.request_hash(request()), "fake-vlm",
+            R"({"text": "{\"connections\": [", "finish_reason": "length",)"
+            R"( "prompt_tokens": 10, "completion_tokens": 4096})");
+  }
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << r.error;
+  EXPECT_FALSE(r.cached);
+  EXPECT_EQ(r.finish_reason, "stop");
+  EXPECT_EQ(server.request_count(), 1);
+  EXPECT_TRUE(client.complete(request()).cached);  // replaced by the full answer
+}
+
+TEST_F(ClientTest, ElapsedIsSetOnEveryPath) {
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(endpoint(), cache, dir.path() / "work");
+  ChatResult ok = client.complete(request());
+  ASSERT_TRUE(ok.ok);
+  EXPECT_GT(ok.elapsed_s, 0);
+  EXPECT_GE(ok.elapsed_s, ok.latency_s);
+  ChatResult hit = client.complete(request());
+  ASSERT_TRUE(hit.cached);
+  EXPECT_GT(hit.elapsed_s, 0);
+  EXPECT_EQ(hit.latency_s, 0);
+  server.script({{FakeReply::kStatus400}});
+  ChatResult error = client.complete(request("refused"));
+  ASSERT_FALSE(error.ok);
+  EXPECT_GT(error.elapsed_s, 0);
+  client.cancel();
+  ChatResult cancelled = client.complete(request("cancelled"));
+  EXPECT_EQ(cancelled.error, "cancelled");
+  EXPECT_GT(cancelled.elapsed_s, 0);
+}
+
+TEST_F(ClientTest, TimeoutWithoutStreamSaysSoAndPointsAtStream) {
+  EndpointOptions e = endpoint();
+  e.timeout_s = 0.4;
+  e.max_retries = 0;
+  server.script({{FakeReply::kSlow, "", 0, 3}});
+  VlmClient client(e, {}, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_FALSE(r.ok);
+  EXPECT_TRUE(contains(r.error, "timed out after 0.4 s (--timeout, the whole request)")) << r.error;
+  EXPECT_TRUE(contains(r.error, "--stream")) << r.error;
+}
+
+EndpointOptions streaming(EndpointOptions e) {
+  e.stream = true;
+  return e;
+}
+
+TEST_F(ClientTest, StreamAssemblesContentUsageAndFinishReason) {
+  server.script({{.kind = FakeReply::kAnswer,
+                  .served_model = "fake-vlm-2024-08-06",
+                  .system_fingerprint = "fp_stream",
+                  .cached_tokens = 64}});
+  VlmClient client(streaming(endpoint()), {}, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << r.error;
+  EXPECT_EQ(r.text,
+            FakeVlmServer::default_answer("Parts: part_0 part_1 part_2 part_3\noverview\n"));
+  EXPECT_EQ(r.finish_reason, "stop");
+  EXPECT_EQ(r.served_model, "fake-vlm-2024-08-06");
+  EXPECT_EQ(r.system_fingerprint, "fp_stream");
+  EXPECT_EQ(r.usage.cached_prompt_tokens, 64);
+  ASSERT_EQ(server.request_count(), 1);
+  const nlohmann::json sent = server.requests()[0].body;
+  EXPECT_EQ(sent.value("stream", false), true);
+  EXPECT_EQ(sent["stream_options"].value("include_usage", false), true);
+
+  // The same usage as the answer without streaming, and the same cache key.
+  VlmClient plain(endpoint(), {}, dir.path() / "work");
+  ChatResult p = plain.complete(request());
+  ASSERT_TRUE(p.ok) << p.error;
+  EXPECT_EQ(p.text, r.text);
+  EXPECT_EQ(p.usage.prompt_tokens, r.usage.prompt_tokens);
+  EXPECT_EQ(p.usage.completion_tokens, r.usage.completion_tokens);
+  EXPECT_EQ(p.request_hash, r.request_hash);
+  EXPECT_FALSE(server.requests()[1].body.contains("stream"));
+}
+
+TEST_F(ClientTest, StreamedCutAnswerIsMarkedLengthAndNotCached) {
+  server.script({{FakeReply::kLength}});
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(streaming(endpoint()), cache, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << r.error;
+  EXPECT_EQ(r.finish_reason, "length");
+  EXPECT_FALSE(client.complete(request()).cached);
+  EXPECT_EQ(server.request_count(), 2);
+}
+
+TEST_F(ClientTest, StreamIdleTimeoutDoesNotCutASteadyStream) {
+  EndpointOptions e = streaming(endpoint());
+  e.timeout_s = 0.5;
+  e.max_retries = 0;
+  // ~13 chunks 0.1 s apart: the answer takes longer than the timeout, but never pauses
+  // for as long.
+  server.script({{.kind = FakeReply::kAnswer, .chunk_interval_s = 0.1}});
+  VlmClient client(e, {}, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << r.error;
+  EXPECT_EQ(r.attempts, 1);
+  EXPECT_GT(r.latency_s, e.timeout_s);
+  EXPECT_EQ(r.text,
+            FakeVlmServer::default_answer("Parts: part_0 part_1 part_2 part_3\noverview\n"));
+}
+
+TEST_F(ClientTest, StalledStreamFailsWithAnIdleTimeout) {
+  EndpointOptions e = streaming(endpoint());
+  e.timeout_s = 0.5;
+  e.max_retries = 0;
+  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 3, .stall_s = 20}});
+  VlmClient client(e, {}, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_FALSE(r.ok);
+  EXPECT_TRUE(contains(r.error, "timed out: no data for 0.5 s")) << r.error;
+  EXPECT_LT(r.elapsed_s, 10);
+
+  // Retried like any timeout: the next attempt streams normally.
+  e.max_retries = 1;
+  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 3, .stall_s = 20}});
+  VlmClient retrying(e, {}, dir.path() / "work");
+  ChatResult ok = retrying.complete(request());
+  ASSERT_TRUE(ok.ok) << ok.error;
+  EXPECT_EQ(ok.attempts, 2);
+}
+
+TEST_F(ClientTest, ErrorEventInAStreamIsAnApiError) {
+  EndpointOptions e = streaming(endpoint());
+  e.max_retries = 0;
+  server.script({{FakeReply::kStreamError}});
+  VlmClient client(e, {}, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_FALSE(r.ok);
+  EXPECT_TRUE(contains(r.error, "API error in the stream (code 500)")) << r.error;
+  EXPECT_TRUE(contains(r.error, "while streaming")) << r.error;
+}
+
+class StreamFaultTest : public ClientTest, public ::testing::WithParamInterface<FaultCase> {};
+
+TEST_P(StreamFaultTest, RetriedThenOk) {
+  server.script({{GetParam().kind, "", 0, 0}});
+  VlmClient client(streaming(endpoint()), {}, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << GetParam().name << ": " << r.error;
+  EXPECT_EQ(r.attempts, 2) << GetParam().name;
+  EXPECT_EQ(r.finish_reason, "stop");
+}
+
+INSTANTIATE_TEST_SUITE_P(Faults, StreamFaultTest,
+                         ::testing::Values(FaultCase{"429", FakeReply::kStatus429},
+                                           FaultCase{"500", FakeReply::kStatus500},
+                                           FaultCase{"drop", FakeReply::kDrop},
+                                           FaultCase{"truncated", FakeReply::kTruncated},
+                                           FaultCase{"html", FakeReply::kHtml},
+                                           FaultCase{"empty", FakeReply::kEmptyChoices},
+                                           FaultCase{"error_event", FakeReply::kStreamError}),
+                         [](const auto& info) { return std::string(info.param.name); });
+
+TEST_F(ClientTest, CancelStopsAStream) {
+  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 2, .stall_s = 20}});
+  EndpointOptions e = streaming(endpoint());
+  e.timeout_s = 30;
+  VlmClient client(e, {}, dir.path() / "work");
+  std::thread canceller([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    client.cancel();
+  });
+  ChatResult r = client.complete(request());
+  canceller.join();
+  EXPECT_FALSE(r.ok);
+  EXPECT_EQ(r.error, "cancelled");
+  EXPECT_LT(r.elapsed_s, 10);
+}
+
+TEST_F(ClientTest, CheckEndpointListsTheModels) {
+  VlmClient client(endpoint(), {}, dir.path() / "work");
+  EndpointCheck c = client.check_endpoint();
+  EXPECT_TRUE(c.ok) << c.error;
+  EXPECT_EQ(c.how, "GET /models");
+  EXPECT_EQ(c.http_status, 200);
+  EXPECT_EQ(c.models, std::vector<std::string>{"fake-vlm"});
+  EXPECT_EQ(server.models_request_count(), 1);
+  EXPECT_EQ(server.request_count(), 0);  // no completion was needed
+}
+
+TEST_F(ClientTest, CheckEndpointReportsARejectedKeyWithoutPrintingIt) {
+  const std::string key = "sk-wrong-0123456789abcdef";
+  ::setenv("RAR_TEST_CHECK_KEY", key.c_str(), 1);
+  server.set_expectations({.api_key = std::string("sk-right-key")});
+  EndpointOptions e = endpoint();
+  e.api_key_env = "RAR_TEST_CHECK_KEY";
+  VlmClient client(e, {}, dir.path() / "work");
+  EndpointCheck c = client.check_endpoint();
+  ::unsetenv("RAR_TEST_CHECK_KEY");
+  EXPECT_FALSE(c.ok);
+  EXPECT_EQ(c.http_status, 401);
+  EXPECT_TRUE(contains(c.error, "the server rejected the API key (HTTP 401)")) << c.error;
+  EXPECT_TRUE(contains(c.error, "--api-key-env RAR_TEST_CHECK_KEY")) << c.error;
+  EXPECT_FALSE(contains(c.error, key)) << c.error;
+  EXPECT_EQ(server.request_count(), 0);
+}
+
+TEST(ClientCheck, ConnectionRefusedIsReportedAtOnce) {
+  EndpointOptions e;
+  e.base_url = "http://127.0.0.1:" + std::to_string(closed_port()) + "/v1";
+  e.model = "m";
+  e.api_key_env = "";
+  e.max_retries = 6;
+  e.backoff_initial_s = 5;  // a retried failure would take far longer than the bound below
+  TempDir work;
+  VlmClient client(e, {}, work.path());
+  auto start = std::chrono::steady_clock::now();
+  EndpointCheck c = client.check_endpoint();
+  double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_FALSE(c.ok);
+  EXPECT_TRUE(contains(c.error, "cannot connect to " + e.base_url + "/models")) << c.error;
+  EXPECT_TRUE(contains(c.error, "--base-url")) << c.error;
+  EXPECT_LT(wall, 5);
+  EXPECT_LT(c.seconds, 5);
+}
+
+TEST_F(ClientTest, CheckEndpointFallsBackToACompletionWithoutModels) {
+  server.set_expectations({.models_endpoint = false});
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(endpoint(), cache, dir.path() / "work");
+  EndpointCheck c = client.check_endpoint();
+  EXPECT_TRUE(c.ok) << c.error;
+  EXPECT_EQ(c.how, "one-token completion");
+  EXPECT_EQ(server.models_request_count(), 1);
+  ASSERT_EQ(server.request_count(), 1);
+  const test::SeenRequest probe = server.requests()[0];
+  EXPECT_TRUE(probe.valid) << probe.problem;
+  EXPECT_EQ(probe.body["max_tokens"], 1);
+  EXPECT_FALSE(probe.body.contains("response_format"));
+  EXPECT_EQ(probe.user_text, "Reply with OK.");
+  // Never cached: asking the same thing through complete() reaches the server.
+  ChatRequest same;
+  same.messages.push_back({"user", {{"Reply with OK.", {}}}});
+  EXPECT_FALSE(client.complete(same).cached);
+  EXPECT_EQ(server.request_count(), 2);
+}
+
+TEST_F(ClientTest, CheckEndpointFallsBackWhenModelsIsAWebPage) {
+  server.set_expectations(
+      {.models_status = 200, .models_body = "<!doctype html><title>llama.cpp</title>"});
+  VlmClient client(endpoint(), {}, dir.path() / "work");
+  EndpointCheck c = client.check_endpoint();
+  EXPECT_TRUE(c.ok) << c.error;
+  EXPECT_EQ(c.how, "one-token completion");
+  EXPECT_EQ(server.request_count(), 1);
+}
+
+TEST_F(ClientTest, CheckEndpointReportsOtherStatusesWithTheBody) {
+  server.set_expectations(
+      {.models_status = 503,
+       .models_body =
+           R"({"error": {"code": 503, "message": "Loading model", "type": "unavailable_error"}})"});
+  VlmClient client(endpoint(), {}, dir.path() / "work");
+  EndpointCheck c = client.check_endpoint();
+  EXPECT_FALSE(c.ok);
+  EXPECT_EQ(c.http_status, 503);
+  EXPECT_TRUE(contains(c.error, "HTTP 503")) << c.error;
+  EXPECT_TRUE(contains(c.error, "Loading model")) << c.error;
+  EXPECT_EQ(server.request_count(), 0);
+}
+
+TEST_F(ClientTest, CheckEndpointFallbackJudgesTheKeyToo) {
+  ::setenv("RAR_TEST_CHECK_KEY2", "sk-wrong-key-abcdef", 1);
+  server.set_expectations({.api_key = std::string("sk-right-key"), .models_endpoint = false});
+  EndpointOptions e = endpoint();
+  e.api_key_env = "RAR_TEST_CHECK_KEY2";
+  VlmClient client(e, {}, dir.path() / "work");
+  EndpointCheck c = client.check_endpoint();
+  ::unsetenv("RAR_TEST_CHECK_KEY2");
+  EXPECT_FALSE(c.ok);
+  EXPECT_EQ(c.how, "one-token completion");
+  EXPECT_EQ(c.http_status, 401);
+  EXPECT_TRUE(contains(c.error, "rejected the API key")) << c.error;
+}
+
+TEST_F(ClientTest, CheckEndpointOnAzureGoesStraightToACompletion) {
+  server.set_expectations({.azure = true});
+  EndpointOptions e = endpoint();
+  e.base_url = server.root_url();
+  e.azure = true;
+  VlmClient client(e, {}, dir.path() / "work");
+  EndpointCheck c = client.check_endpoint();
+  EXPECT_TRUE(c.ok) << c.error;
+  EXPECT_EQ(c.how, "one-token completion");
+  EXPECT_EQ(server.models_request_count(), 0);
+  EXPECT_EQ(server.request_count(), 1);
 }
 
 }  // namespace
