@@ -4,7 +4,7 @@
 // baseline. Everything is deterministic: the same inputs and seed give byte-identical files.
 //
 // Typical use (what `rar-eval report` does):
-//   std::vector<Run> runs = read_runs("results/", dataset);       // one Run per config
+//   std::vector<Run> runs = read_all_runs({"results/"}, dataset);  // one Run per config
 //   runs.push_back(predictor_run("complete", dataset, items));     // the floors
 //   Report r = build_report(runs, n_floors, items, options);       // rescored, CIs, tests
 //   write_report(r, "out/");                                        // md + csv + json + png
@@ -60,11 +60,15 @@ nlohmann::json scoreboards_json(const std::vector<Scoreboard>& boards);
 
 // One run configuration's predictions, validated against the dataset. Stored metrics are
 // never trusted: a report rescores `predictions` against the ground truth.
+//
+// The items a run was run on are the keys of `predictions`: every item with a line for its
+// config (ok or failed), or for a predictions file every item it names.
 struct Run {
   std::string config;     // label shown in tables, plots and baselines
   std::string method;     // "method" field; the config label for a plain predictions file
   int k = 0;              // retrieved examples ("k"), 0 when not given
   std::string retrieval;  // "within" / "cross", empty when not given
+  std::string source;     // the run it was read from: results dir name, else the file stem
   std::map<std::string, Prediction> predictions;  // by item id; failed items are empty
   std::vector<std::string> failed_items;          // status not "ok": scored as empty
   std::vector<std::string> unknown_items;         // not in the dataset: ignored
@@ -80,6 +84,14 @@ struct Run {
 // (config, item) replaces an earlier one (resumed runs). An unparsable last line (a crash)
 // is skipped with a warning; any other bad line throws DataError naming file, line, field.
 std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset);
+
+// The runs of several paths (`report --results A --results B ...`), in order. The configs of
+// the first path keep their labels; every config of a later path is labelled by its run,
+// "<config> [<source>]" (e.g. "zero-shot [runB]"), unless the label already is the source
+// (a plain predictions file). A label still taken gets "[<path as given>]" instead, then
+// " #<position of the path>", so no two runs share a label.
+std::vector<Run> read_all_runs(const std::vector<std::filesystem::path>& paths,
+                               const Dataset& dataset);
 
 // The predictions of an offline predictor (rar::predict_items) on `items`, as a Run.
 Run predictor_run(const std::string& name, const Dataset& dataset,
@@ -121,7 +133,8 @@ std::vector<double> metric_values(const std::vector<ItemScore>& scores, Metric m
 struct PairedTest {
   std::string a, b;
   Metric metric = Metric::kF1;
-  int items = 0;
+  int items = 0;  // the items both methods have; 0: no common item, so no test (the rest unset)
+  bool tested() const { return items > 0; }
   double mean_a = 0, mean_b = 0;
   Interval difference;  // mean of a - b
   double p_value = 1;
@@ -133,35 +146,53 @@ PairedTest paired_test(const std::vector<double>& a, const std::vector<double>& 
 // The report.
 
 struct MethodReport {
-  Scoreboard board;  // board.method is the config label
+  Scoreboard board;  // board.method is the config label; board.items: what it is scored on
   bool floor = false;
-  std::string method;  // the Run's method, k and retrieval
+  std::string method;  // the Run's method, k, retrieval and source
   int k = 0;
-  std::string retrieval;
-  std::vector<std::string> failed_items;
-  std::map<Metric, Interval> overall;  // macro figures with intervals
+  std::string retrieval, source;
+  std::vector<std::string> failed_items;   // scored items whose status was not ok
+  std::vector<std::string> missing_items;  // ItemSet::kUnion: items it has no line for
+  std::map<Metric, Interval> overall;      // macro figures with intervals
   std::map<std::string, Interval> f1_by_bucket, f1_by_category;
   std::string paper_key;  // key of data/paper_results.json main_results, or empty
 };
 
+// Which items each method is scored on (`report --item-set`).
+enum class ItemSet {
+  kOwn,           // each method on the items it was run on (default)
+  kIntersection,  // every method on the items all runs have
+  kUnion,         // every method on all the report's items; those it lacks count as empty
+};
+ItemSet parse_item_set(const std::string& s);  // "own", "intersection", "union"; throws
+                                               // invalid_argument
+std::string item_set_name(ItemSet s);
+
 struct ReportOptions {
   BootstrapOptions bootstrap;
+  ItemSet item_set = ItemSet::kOwn;
   nlohmann::json paper;  // data/paper_results.json, or null to leave the paper out
   std::string title = "rar-eval report";
 };
 
 struct Report {
   std::string title;
-  int items = 0;
+  ItemSet item_set = ItemSet::kOwn;
+  int items = 0;  // the report's items: those given, or for kIntersection those common to all
+  std::map<std::string, int> items_by_bucket, items_by_category;  // the report's items
   std::vector<MethodReport> methods;  // runs in the order given, then floors
-  std::vector<PairedTest> paired;     // F1 and MCC for every pair of methods
+  std::vector<PairedTest> paired;     // F1, exact and MCC for every pair, on its common items
   std::vector<Table> tables;          // what report.md shows, in order
   BootstrapOptions bootstrap;
   nlohmann::json paper;
 };
 
-// Scores every run on `items` (a run's missing items count as empty predictions) and
-// computes the intervals, paired tests and tables. The last `floors` runs are the floors.
+// Scores every run on its items among `items` as options.item_set says (kOwn: the items it
+// has; kIntersection: the items every run has; kUnion: all of `items`, the ones it lacks
+// scored as empty predictions and listed as missing) and computes the intervals, the paired
+// tests (each pair on the items both have) and the tables. The last `floors` runs are the
+// floors. Throws DataError when a run has none of the items it would be scored on (or, for
+// kIntersection, when no item is common to all runs).
 Report build_report(const std::vector<Run>& runs, std::size_t floors,
                     const std::vector<const Item*>& items, const ReportOptions& options);
 

@@ -1,7 +1,9 @@
 // rar-eval report: turn runs into the report a researcher reads (tables beside the paper,
 // intervals, paired tests, plots) and, for CI, gate them against a committed baseline.
+#include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <iostream>
 #include <set>
 
@@ -16,7 +18,8 @@ namespace {
 
 struct ReportCliOptions {
   std::vector<std::filesystem::path> results;
-  std::string items;  // empty: the items the runs cover (all when there are none)
+  std::string items;             // empty: the items the runs cover (all when there are none)
+  std::string item_set = "own";  // which of them each method is scored on
   std::string floors = "complete,chain,star";
   std::filesystem::path out = "rar-report";
   int resamples = 10000;
@@ -65,44 +68,72 @@ nlohmann::json load_paper(const std::string& flag) {
   return nullptr;
 }
 
-// The runs of every --results path; a label seen twice gets its path appended.
-std::vector<Run> load_runs(const std::vector<std::filesystem::path>& paths, const Dataset& ds) {
-  std::vector<Run> runs;
-  std::set<std::string> labels;
-  for (const auto& p : paths)
-    for (auto& run : read_runs(p, ds)) {
-      if (!labels.insert(run.config).second) {
-        run.config += " @ " + p.string();
-        labels.insert(run.config);
-      }
-      if (!run.failed_items.empty())
-        spdlog::warn("{}: {} items failed (scored as empty predictions)", run.config,
-                     run.failed_items.size());
-      runs.push_back(std::move(run));
-    }
-  return runs;
-}
-
-// The items of the report: --items, else those any run covers, in dataset order.
+// The items of the report: --items, else those any run covers, in dataset order; for
+// --item-set intersection only those every run has (the floors are predicted on these).
 std::vector<const Item*> report_items(const Dataset& ds, const std::vector<Run>& runs,
-                                      const std::string& flag) {
-  if (!flag.empty() || runs.empty()) return ds.select(flag);
+                                      const std::string& flag, ItemSet set) {
   std::vector<const Item*> items;
-  for (const auto& it : ds.items())
-    for (const auto& run : runs)
-      if (run.predictions.count(it.id())) {
-        items.push_back(&it);
-        break;
-      }
-  return items;
+  if (!flag.empty() || runs.empty()) {
+    items = ds.select(flag);
+  } else {
+    for (const auto& it : ds.items())
+      for (const auto& run : runs)
+        if (run.predictions.count(it.id())) {
+          items.push_back(&it);
+          break;
+        }
+  }
+  if (set != ItemSet::kIntersection || runs.empty()) return items;
+  std::vector<const Item*> common;
+  for (const Item* it : items)
+    if (std::all_of(runs.begin(), runs.end(),
+                    [&](const Run& r) { return r.predictions.count(it->id()) > 0; }))
+      common.push_back(it);
+  if (common.empty())
+    throw DataError(
+        fmt::format("--item-set intersection: no item of the report's {} is common to all {} runs "
+                    "(--item-set own scores each run on its own items)",
+                    items.size(), runs.size()));
+  return common;
 }
 
 void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
   if (o.resamples < 1) throw CLI::ValidationError("--resamples", "must be at least 1");
+  const ItemSet item_set = parse_item_set(o.item_set);  // the flag's check admits only these
   Dataset ds = Dataset::load(data_dir(g));
-  std::vector<Run> runs = load_runs(o.results, ds);
-  auto items = report_items(ds, runs, o.items);
+  std::vector<Run> runs;
+  std::set<std::string> selected;  // --items
+  if (!o.items.empty())
+    for (const Item* it : ds.select(o.items)) selected.insert(it->id());
+  for (auto& run : read_all_runs(o.results, ds)) {
+    // With --items, a run may have none of them: say so and leave it out.
+    if (!o.items.empty()) {
+      if (std::none_of(run.predictions.begin(), run.predictions.end(),
+                       [&](const auto& p) { return selected.count(p.first) > 0; })) {
+        spdlog::warn("{}: no line for any of --items {}; left out of the report", run.config,
+                     o.items);
+        continue;
+      }
+    }
+    runs.push_back(std::move(run));
+  }
+  if (!o.results.empty() && !o.items.empty() && runs.empty())
+    throw DataError("no run has a line for any of --items " + o.items);
+  auto items = report_items(ds, runs, o.items, item_set);
   if (items.empty()) throw DataError("the runs cover no item of the dataset");
+  for (const auto& run : runs) {
+    std::set<std::string> in_report;
+    for (const Item* it : items) in_report.insert(it->id());
+    std::size_t own = 0, failed = 0;
+    for (const Item* it : items) own += run.predictions.count(it->id());
+    for (const auto& f : run.failed_items) failed += in_report.count(f);
+    if (failed > 0)
+      spdlog::warn("{}: {} items failed (scored as empty predictions)", run.config, failed);
+    if (own < items.size())
+      spdlog::info("{}: {} of the report's {} items{}", run.config, own, items.size(),
+                   item_set == ItemSet::kUnion ? "; the others are scored as empty (missing)"
+                                               : "; scored on those");
+  }
   std::size_t floors = 0;
   for (const auto& name : split_names(o.floors)) {
     if (!is_predictor(name))
@@ -119,6 +150,7 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
     ++floors;
   }
   ReportOptions ro;
+  ro.item_set = item_set;
   ro.bootstrap.resamples = o.resamples;
   ro.bootstrap.seed = o.seed;
   ro.paper = load_paper(o.paper);
@@ -157,7 +189,11 @@ void add_report_command(CLI::App& app, GlobalOptions& g) {
       "bootstrap intervals for every macro figure, paired tests between methods, PNG plots, "
       "report.md + report.csv + numbers.csv + report.json in --out, beside the trivial floors.\n"
       "Every run is rescored from its predicted edges; items whose status is not ok count as "
-      "empty predictions and are listed.\n"
+      "empty predictions and are listed. Each method is scored on the items it was run on "
+      "(--item-set own), on the items all runs have (intersection), or on every item of the "
+      "report, those it lacks scored as empty and listed as missing (union); paired tests "
+      "compare two methods on the items both have. Methods of a second or later --results "
+      "are labelled by their run: 'zero-shot [runB]'.\n"
       "Regression gate: with --baseline FILE, exits with code 1 naming each table cell (table, "
       "method, metric, value, baseline, allowed drop) that fell more than --max-drop below the "
       "baseline, or that is missing. Write a baseline with --write-baseline FILE.");
@@ -166,8 +202,14 @@ void add_report_command(CLI::App& app, GlobalOptions& g) {
                   "file (repeatable)")
       ->type_name("PATH");
   cmd->add_option("--items", o->items,
-                  "Comma-separated Category/name ids or categories, or all (default: the items "
-                  "the runs cover; all without runs)");
+                  "The report's items: comma-separated Category/name ids or categories, or all "
+                  "(default: the items any run covers; all without runs); see --item-set");
+  cmd->add_option("--item-set", o->item_set,
+                  "Which items each method is scored on: own (the items it was run on), "
+                  "intersection (those all runs have) or union (all the report's items; those "
+                  "a run lacks are scored as empty and counted as Missing)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"own", "intersection", "union"}));
   cmd->add_option("--floors", o->floors, "Offline predictors scored beside (or none)")
       ->capture_default_str();
   cmd->add_option("-o,--out", o->out, "Directory for report.md, CSV, JSON and plots")

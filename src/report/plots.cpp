@@ -31,6 +31,13 @@ Rgb floor_colour(std::size_t i) {
   return greys[i % std::size(greys)];
 }
 
+// "102 items", or when methods are scored on fewer (--item-set own), that they are.
+std::string items_caption(const Report& r) {
+  bool same = true;
+  for (const auto& m : r.methods) same &= m.board.overall.items == r.items;
+  return fmt::format("{} items{}", r.items, same ? "" : ", each method on those it was run on");
+}
+
 // Colours by position among methods and among floors, in report order.
 std::vector<Rgb> colours(const Report& r) {
   std::vector<Rgb> out;
@@ -171,9 +178,8 @@ void bar_chart(const Report& r, const std::vector<Group>& groups,
                const std::string& title, const std::string& xlabel,
                const std::filesystem::path& file) {
   Canvas c;
-  c.title(title,
-          fmt::format("{} items; whiskers: {:.0f}% bootstrap interval over the group's items",
-                      r.items, 100 * r.bootstrap.level));
+  c.title(title, fmt::format("{}; whiskers: {:.0f}% bootstrap interval over the group's items",
+                             items_caption(r), 100 * r.bootstrap.level));
   c.y_axis("F1 (macro over items)");
   const auto cols = colours(r);
   const double gw = (c.x1() - c.x0()) / std::max<std::size_t>(1, groups.size());
@@ -229,8 +235,8 @@ void marker(cairo_t* cr, double x, double y, bool hollow_diamond) {
 void precision_recall_plot(const Report& r, const std::filesystem::path& file) {
   Canvas c;
   c.title("Precision against recall per method",
-          fmt::format("{} items; bars: {:.0f}% bootstrap intervals; dashed: F1 iso-lines", r.items,
-                      100 * r.bootstrap.level));
+          fmt::format("{}; bars: {:.0f}% bootstrap intervals; dashed: F1 iso-lines",
+                      items_caption(r), 100 * r.bootstrap.level));
   c.y_axis("Precision (macro)");
   cairo_t* cr = c.cr();
   auto xmap = [&](double v) { return c.x0() + v * (c.x1() - c.x0()); };
@@ -314,7 +320,7 @@ bool k_plot(const Report& r, const std::filesystem::path& file) {
 
   Canvas c;
   c.title("Effect of the number of retrieved examples k",
-          fmt::format("{} items; whiskers: {:.0f}% bootstrap intervals", r.items,
+          fmt::format("{}; whiskers: {:.0f}% bootstrap intervals", items_caption(r),
                       100 * r.bootstrap.level));
   c.y_axis("F1 (macro over items)");
   cairo_t* cr = c.cr();
@@ -380,11 +386,10 @@ std::vector<std::pair<std::string, std::string>> write_plots(const Report& r,
   std::vector<std::pair<std::string, std::string>> out;
   if (r.methods.empty()) return out;
 
-  std::vector<Group> buckets;
-  for (const auto& b : part_bucket_names()) {
-    auto it = r.methods.front().board.by_bucket.find(b);
-    if (it != r.methods.front().board.by_bucket.end()) buckets.push_back({b, it->second.items});
-  }
+  std::vector<Group> buckets;  // the report's items per group (a method may have fewer)
+  for (const auto& b : part_bucket_names())
+    if (auto it = r.items_by_bucket.find(b); it != r.items_by_bucket.end())
+      buckets.push_back({b, it->second});
   bar_chart(
       r, buckets,
       [](const MethodReport& m, const std::string& g) -> const Interval* {
@@ -395,7 +400,7 @@ std::vector<std::pair<std::string, std::string>> write_plots(const Report& r,
   out.push_back({"f1_by_parts.png", "F1 by part-count bucket per method, with intervals."});
 
   std::vector<Group> cats;
-  for (const auto& [cat, a] : r.methods.front().board.by_category) cats.push_back({cat, a.items});
+  for (const auto& [cat, n] : r.items_by_category) cats.push_back({cat, n});
   std::stable_sort(cats.begin(), cats.end(),
                    [](const Group& a, const Group& b) { return a.count > b.count; });
   bar_chart(

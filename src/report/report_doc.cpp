@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <optional>
 #include <set>
+#include <stdexcept>
 #include <tuple>
 
 #include "rar/report.hpp"
@@ -62,14 +63,36 @@ std::map<std::string, Interval> f1_intervals(const std::vector<ItemScore>& items
 }
 
 std::vector<std::string> categories_by_count(const Report& r) {
-  std::map<std::string, int> count;
-  if (!r.methods.empty())
-    for (const auto& [cat, a] : r.methods.front().board.by_category) count[cat] = a.items;
+  const std::map<std::string, int>& count = r.items_by_category;
   std::vector<std::string> cats;
   for (const auto& [k, v] : count) cats.push_back(k);
   std::stable_sort(cats.begin(), cats.end(),
                    [&](const auto& a, const auto& b) { return count.at(a) > count.at(b); });
   return cats;
+}
+
+// What the report's items are and what each method is scored on, for report.md and notes.
+std::string item_set_note(const Report& r) {
+  switch (r.item_set) {
+    case ItemSet::kOwn:
+      return fmt::format(
+          "Item set: own (--item-set own): each method is scored on the items it was run on "
+          "(those its results have a line for; for a predictions file, those it names), out "
+          "of the report's {} items; the Items column says how many.",
+          r.items);
+    case ItemSet::kIntersection:
+      return fmt::format(
+          "Item set: intersection (--item-set intersection): every method is scored on the {} "
+          "items all runs have.",
+          r.items);
+    case ItemSet::kUnion:
+      return fmt::format(
+          "Item set: union (--item-set union): every method is scored on all {} items; items "
+          "a run has no line for are scored as empty predictions, like failures, and counted "
+          "in the Missing column.",
+          r.items);
+  }
+  return "";
 }
 
 std::string bootstrap_note(const Report& r) {
@@ -86,6 +109,8 @@ Table main_table(const Report& r) {
     if (paper && m != Metric::kMcc) t.columns.push_back("Paper " + metric_label(m));
   }
   t.columns.push_back("Failed");
+  const bool union_set = r.item_set == ItemSet::kUnion;
+  if (union_set) t.columns.push_back("Missing");
   for (const auto& mr : r.methods) {
     std::vector<std::string> row{mr.board.method, std::to_string(mr.board.overall.items)};
     for (Metric m : all_metrics()) {
@@ -96,11 +121,19 @@ Table main_table(const Report& r) {
                           : paper_cell(r.paper, {"main_results", mr.paper_key, metric_key(m)}, m));
     }
     row.push_back(std::to_string(mr.failed_items.size()));
+    if (union_set) row.push_back(std::to_string(mr.missing_items.size()));
     t.rows.push_back(row);
   }
-  t.note = "Macro averages over items, rescored from the predicted edges. " + bootstrap_note(r) +
-           " MCC: Matthews correlation over all n(n-1)/2 candidate pairs (the paper has none). " +
-           "Failed: items whose status was not ok, scored as empty predictions.";
+  t.note =
+      "Macro averages over the items each method is scored on (Items), rescored from the "
+      "predicted edges. " +
+      item_set_note(r) + " " + bootstrap_note(r) +
+      " MCC: Matthews correlation over all n(n-1)/2 candidate pairs (the paper has none). " +
+      "Failed: of those items, the ones whose status was not ok, scored as empty "
+      "predictions." +
+      (union_set ? " Missing: of those items, the ones the run has no line for, scored as "
+                   "empty predictions."
+                 : "");
   if (paper)
     t.note += " Paper: the published GPT-4o figures (data/paper_results.json) on its 102 items.";
   std::string floors;
@@ -119,24 +152,34 @@ Table group_table(const Report& r, const std::string& id, const std::string& tit
   Table t{id, title, {key, "Count"}};
   for (const auto& mr : r.methods) t.columns.push_back(mr.board.method + " F1");
   if (paper_method) t.columns.push_back("Paper F1 (" + paper_method->get<std::string>() + ")");
+  bool partial = false;
   for (const auto& g : groups) {
     std::vector<std::string> row{g};
-    int count = 0;
-    for (const auto& mr : r.methods) {
-      const auto& agg = buckets ? mr.board.by_bucket : mr.board.by_category;
-      if (auto it = agg.find(g); it != agg.end()) count = std::max(count, it->second.items);
-    }
+    const auto& counts = buckets ? r.items_by_bucket : r.items_by_category;
+    const auto c = counts.find(g);
+    const int count = c == counts.end() ? 0 : c->second;
     row.push_back(std::to_string(count));
     for (const auto& mr : r.methods) {
       const auto& ci = buckets ? mr.f1_by_bucket : mr.f1_by_category;
+      const auto& agg = buckets ? mr.board.by_bucket : mr.board.by_category;
       auto it = ci.find(g);
-      row.push_back(it == ci.end() ? "-" : with_interval(it->second, Metric::kF1));
+      auto n = agg.find(g);
+      std::string v = it == ci.end() ? "-" : with_interval(it->second, Metric::kF1);
+      if (it != ci.end() && n != agg.end() && n->second.items != count) {
+        v += fmt::format(" (n={})", n->second.items);  // a method scored on fewer items
+        partial = true;
+      }
+      row.push_back(v);
     }
     if (paper_method)
       row.push_back(paper_cell(r.paper, {paper_section, paper_groups, g, "f1"}, Metric::kF1));
     t.rows.push_back(row);
   }
   t.note = bootstrap_note(r) + " A group of 2 items has a wide interval; read it as such.";
+  if (partial)
+    t.note +=
+        " Count: the report's items in the group; (n=...): the items of the group a "
+        "method is scored on, when fewer; -: none.";
   return t;
 }
 
@@ -168,7 +211,7 @@ std::optional<Table> k_table(const Report& r) {
   const json* pk = paper_at(r.paper, {"k_ablation"});
   Table t{"k_ablation",
           "Effect of the number of retrieved examples k (paper Table 6)",
-          {"Config", "k"}};
+          {"Config", "k", "Items"}};
   const std::vector<Metric> ms{Metric::kF1, Metric::kPrecision, Metric::kRecall, Metric::kExact,
                                Metric::kMcc};
   for (Metric m : ms) {
@@ -178,7 +221,8 @@ std::optional<Table> k_table(const Report& r) {
   for (const auto* mr : rows) {
     const bool comparable = pk && mr->method == (*pk)["method"].get<std::string>() &&
                             (mr->retrieval.empty() || mr->retrieval == (*pk)["retrieval"]);
-    std::vector<std::string> row{mr->board.method, std::to_string(mr->k)};
+    std::vector<std::string> row{mr->board.method, std::to_string(mr->k),
+                                 std::to_string(mr->board.overall.items)};
     for (Metric m : ms) {
       row.push_back(with_interval(mr->overall.at(m), m));
       if (pk && m != Metric::kMcc)
@@ -200,9 +244,10 @@ const PairedTest* find_paired(const Report& r, const std::string& a, const std::
 
 // Within vs cross category retrieval (paper Table 7) for each (method, k) run both ways.
 std::optional<Table> retrieval_table(const Report& r) {
-  Table t{"retrieval_strategy",
-          "Within- vs cross-category retrieval (paper Table 7)",
-          {"Config", "Strategy", "F1 [95% CI]", "Paper F1", "Exact [95% CI]", "Paper Exact"}};
+  Table t{
+      "retrieval_strategy",
+      "Within- vs cross-category retrieval (paper Table 7)",
+      {"Config", "Strategy", "Items", "F1 [95% CI]", "Paper F1", "Exact [95% CI]", "Paper Exact"}};
   const json* ps = paper_at(r.paper, {"retrieval_strategy"});
   for (const auto& w : r.methods) {
     if (w.floor || w.retrieval != "within") continue;
@@ -212,7 +257,7 @@ std::optional<Table> retrieval_table(const Report& r) {
           ps && w.method == (*ps)["method"].get<std::string>() && w.k == (*ps)["k"].get<int>();
       for (const auto* mr : {&w, &c})
         t.rows.push_back(
-            {mr->board.method, mr->retrieval,
+            {mr->board.method, mr->retrieval, std::to_string(mr->board.overall.items),
              with_interval(mr->overall.at(Metric::kF1), Metric::kF1),
              comparable ? paper_cell(*ps, {mr->retrieval, "f1"}, Metric::kF1) : "-",
              with_interval(mr->overall.at(Metric::kExact), Metric::kExact),
@@ -226,53 +271,65 @@ std::optional<Table> retrieval_table(const Report& r) {
                                            : fmt::format("{:+.3f}", d);
       };
       auto diff = [](const PairedTest* p, Metric m) -> std::string {
-        if (!p) return "-";
+        if (!p || !p->tested()) return "-";
         const double s = m == Metric::kExact ? 100 : 1;
         const char* f = m == Metric::kExact ? "{:+.1f}% [{:+.1f}%, {:+.1f}%] p={:.3f}"
                                             : "{:+.3f} [{:+.3f}, {:+.3f}] p={:.3f}";
         return fmt::format(fmt::runtime(f), s * p->difference.estimate, s * p->difference.low,
                            s * p->difference.high, p->p_value);
       };
-      t.rows.push_back({"", "cross - within", diff(f1, Metric::kF1), paper_diff("f1"),
-                        diff(ex, Metric::kExact), paper_diff("exact")});
+      t.rows.push_back({"", "cross - within", std::to_string(f1 ? f1->items : 0),
+                        diff(f1, Metric::kF1), paper_diff("f1"), diff(ex, Metric::kExact),
+                        paper_diff("exact")});
     }
   }
   if (t.rows.empty()) return std::nullopt;
   t.note = bootstrap_note(r) +
-           " Differences: paired over the same items; p from a paired "
+           " Differences: paired over the items both configs have (Items); p from a paired "
            "sign-flip permutation test.";
   return t;
 }
 
 Table paired_table(const Report& r) {
   Table t{"paired_tests",
-          "Paired tests between methods (same items)",
-          {"A", "B", "Metric", "A mean", "B mean", "A - B [95% CI]", "p (two-sided)", "Items"}};
-  for (const auto& p : r.paired)
-    t.rows.push_back({p.a, p.b, metric_label(p.metric), fmt3(p.mean_a), fmt3(p.mean_b),
+          "Paired tests between methods (on the items both have)",
+          {"A", "B", "Metric", "Items", "A mean", "B mean", "A - B [95% CI]", "p (two-sided)"}};
+  bool untested = false;
+  for (const auto& p : r.paired) {
+    if (!p.tested()) {
+      untested = true;
+      t.rows.push_back({p.a, p.b, metric_label(p.metric), "0", "-", "-", "-", "-"});
+      continue;
+    }
+    t.rows.push_back({p.a, p.b, metric_label(p.metric), std::to_string(p.items), fmt3(p.mean_a),
+                      fmt3(p.mean_b),
                       fmt::format("{:+.3f} [{:+.3f}, {:+.3f}]", p.difference.estimate,
                                   p.difference.low, p.difference.high),
-                      fmt::format("{:.4f}", p.p_value), std::to_string(p.items)});
+                      fmt::format("{:.4f}", p.p_value)});
+  }
   t.note = fmt::format(
-      "Difference interval: paired percentile bootstrap over items; p: paired sign-flip "
-      "permutation test ({} random sign assignments; the smallest reportable p is {:.4f}). "
-      "No correction for multiple comparisons.",
+      "Each pair is compared on the items both methods were scored on and have a line for "
+      "(Items; missing items are never paired), so A mean and B mean can differ from the main "
+      "table. Difference interval: paired percentile bootstrap over those items; p: paired "
+      "sign-flip permutation test ({} random sign assignments; the smallest reportable p is "
+      "{:.4f}). No correction for multiple comparisons.",
       r.bootstrap.resamples, 1.0 / (1 + r.bootstrap.resamples));
+  if (untested) t.note += " Items 0: the two runs share no item; no test.";
   return t;
 }
 
-std::optional<Table> failed_table(const Report& r) {
-  Table t{"failed_items",
-          "Items that failed (scored as empty predictions)",
-          {"Method", "Failed", "Items"}};
+// The items of each method listed by `member` (failed or missing), the first ten by name.
+std::optional<Table> item_list_table(const Report& r, const std::string& id,
+                                     const std::string& title, const std::string& column,
+                                     std::vector<std::string> MethodReport::*member) {
+  Table t{id, title, {"Method", column, "Items"}};
   for (const auto& mr : r.methods) {
-    if (mr.failed_items.empty()) continue;
+    const auto& items = mr.*member;
+    if (items.empty()) continue;
     std::string list;
-    for (std::size_t i = 0; i < mr.failed_items.size() && i < 10; ++i)
-      list += (i ? ", " : "") + mr.failed_items[i];
-    if (mr.failed_items.size() > 10)
-      list += fmt::format(", ... ({} more)", mr.failed_items.size() - 10);
-    t.rows.push_back({mr.board.method, std::to_string(mr.failed_items.size()), list});
+    for (std::size_t i = 0; i < items.size() && i < 10; ++i) list += (i ? ", " : "") + items[i];
+    if (items.size() > 10) list += fmt::format(", ... ({} more)", items.size() - 10);
+    t.rows.push_back({mr.board.method, std::to_string(items.size()), list});
   }
   if (t.rows.empty()) return std::nullopt;
   return t;
@@ -297,7 +354,14 @@ std::vector<Table> report_tables(const Report& r) {
   if (auto s = retrieval_table(r)) out.push_back(*s);
   if (r.methods.size() > 1) out.push_back(paired_table(r));
   if (const Table* v = base_table("validation")) out.push_back(*v);
-  if (auto f = failed_table(r)) out.push_back(*f);
+  if (auto f = item_list_table(r, "failed_items", "Items that failed (scored as empty predictions)",
+                               "Failed", &MethodReport::failed_items))
+    out.push_back(*f);
+  if (auto m = item_list_table(r, "missing_items",
+                               "Items a run has no line for (--item-set union: scored as empty "
+                               "predictions)",
+                               "Missing", &MethodReport::missing_items))
+    out.push_back(*m);
   return out;
 }
 
@@ -307,23 +371,68 @@ json interval_json(const Interval& i) {
 
 }  // namespace
 
+ItemSet parse_item_set(const std::string& s) {
+  if (s == "own") return ItemSet::kOwn;
+  if (s == "intersection") return ItemSet::kIntersection;
+  if (s == "union") return ItemSet::kUnion;
+  throw std::invalid_argument("unknown item set '" + s + "' (expected own, intersection or union)");
+}
+
+std::string item_set_name(ItemSet s) {
+  switch (s) {
+    case ItemSet::kOwn:
+      return "own";
+    case ItemSet::kIntersection:
+      return "intersection";
+    case ItemSet::kUnion:
+      return "union";
+  }
+  return "";
+}
+
 Report build_report(const std::vector<Run>& runs, std::size_t floors,
                     const std::vector<const Item*>& items, const ReportOptions& options) {
   Report r;
   r.title = options.title;
-  r.items = static_cast<int>(items.size());
+  r.item_set = options.item_set;
   r.bootstrap = options.bootstrap;
   r.paper = options.paper;
+  // The items a run has (a line for its config, or named by its predictions file).
+  auto has = [](const Run& run, const Item* it) { return run.predictions.count(it->id()) > 0; };
+  std::vector<const Item*> report_items = items;
+  if (options.item_set == ItemSet::kIntersection) {
+    report_items.clear();
+    for (const Item* it : items)
+      if (std::all_of(runs.begin(), runs.end(), [&](const Run& run) { return has(run, it); }))
+        report_items.push_back(it);
+    if (report_items.empty() && !runs.empty())
+      throw DataError(fmt::format(
+          "--item-set intersection: no item of the report's {} is common to all {} runs",
+          items.size(), runs.size()));
+  }
+  r.items = static_cast<int>(report_items.size());
+  for (const Item* it : report_items) {
+    ++r.items_by_bucket[part_bucket(it->parts_ct)];
+    ++r.items_by_category[it->category];
+  }
   for (std::size_t i = 0; i < runs.size(); ++i) {
     const Run& run = runs[i];
+    std::vector<const Item*> scored;
+    for (const Item* it : report_items)
+      if (options.item_set == ItemSet::kUnion || has(run, it)) scored.push_back(it);
+    if (std::none_of(scored.begin(), scored.end(), [&](const Item* it) { return has(run, it); }))
+      throw DataError(fmt::format("run '{}' has none of the report's {} items", run.config,
+                                  report_items.size()));
     MethodReport mr;
-    mr.board = score_method(run.config, items, run.predictions);
+    mr.board = score_method(run.config, scored, run.predictions);
     mr.floor = i + floors >= runs.size();
     mr.method = run.method;
     mr.k = run.k;
     mr.retrieval = run.retrieval;
+    mr.source = run.source;
+    mr.missing_items = mr.board.missing_items;
     std::set<std::string> in_report;
-    for (const Item* it : items) in_report.insert(it->id());
+    for (const Item* it : scored) in_report.insert(it->id());
     for (const auto& f : run.failed_items)
       if (in_report.count(f)) mr.failed_items.push_back(f);
     for (Metric m : all_metrics())
@@ -337,10 +446,22 @@ Report build_report(const std::vector<Run>& runs, std::size_t floors,
     r.methods.push_back(std::move(mr));
   }
   for (std::size_t a = 0; a < r.methods.size(); ++a)
-    for (std::size_t b = a + 1; b < r.methods.size(); ++b)
+    for (std::size_t b = a + 1; b < r.methods.size(); ++b) {
+      // The items both have, in report order; an item missing from either is never paired.
+      std::map<std::string, const ItemScore*> of_b;
+      for (const auto& s : r.methods[b].board.items)
+        if (!s.missing) of_b[s.item] = &s;
+      std::vector<ItemScore> common_a, common_b;
+      for (const auto& s : r.methods[a].board.items)
+        if (auto it = of_b.find(s.item); !s.missing && it != of_b.end()) {
+          common_a.push_back(s);
+          common_b.push_back(*it->second);
+        }
       for (Metric m : {Metric::kF1, Metric::kExact, Metric::kMcc}) {
-        PairedTest t = paired_test(metric_values(r.methods[a].board.items, m),
-                                   metric_values(r.methods[b].board.items, m), options.bootstrap);
+        PairedTest t;
+        if (!common_a.empty())
+          t = paired_test(metric_values(common_a, m), metric_values(common_b, m),
+                          options.bootstrap);
         t.a = r.methods[a].board.method;
         t.b = r.methods[b].board.method;
         t.metric = m;
@@ -354,6 +475,7 @@ Report build_report(const std::vector<Run>& runs, std::size_t floors,
           r.paired.push_back(rev);
         }
       }
+    }
   r.tables = report_tables(r);
   return r;
 }
@@ -361,6 +483,7 @@ Report build_report(const std::vector<Run>& runs, std::size_t floors,
 json report_json(const Report& r) {
   json j = {{"format_version", kReportFormatVersion},
             {"title", r.title},
+            {"item_set", item_set_name(r.item_set)},
             {"items", r.items},
             {"bootstrap",
              {{"resamples", r.bootstrap.resamples},
@@ -376,6 +499,7 @@ json report_json(const Report& r) {
     m["method"] = mr.method;
     m["k"] = mr.k;
     m["retrieval"] = mr.retrieval;
+    m["source"] = mr.source;
     m["floor"] = mr.floor;
     m["failed_items"] = mr.failed_items;
     m["paper_key"] = mr.paper_key;
@@ -385,15 +509,15 @@ json report_json(const Report& r) {
       m["f1_intervals_by_category"][g] = interval_json(i);
     j["methods"].push_back(m);
   }
-  for (const auto& p : r.paired)
+  for (const auto& p : r.paired)  // an untested pair (no common item) has nulls
     j["paired"].push_back({{"a", p.a},
                            {"b", p.b},
                            {"metric", metric_key(p.metric)},
                            {"items", p.items},
-                           {"mean_a", p.mean_a},
-                           {"mean_b", p.mean_b},
-                           {"difference", interval_json(p.difference)},
-                           {"p_value", p.p_value}});
+                           {"mean_a", p.tested() ? json(p.mean_a) : json()},
+                           {"mean_b", p.tested() ? json(p.mean_b) : json()},
+                           {"difference", p.tested() ? interval_json(p.difference) : json()},
+                           {"p_value", p.tested() ? json(p.p_value) : json()}});
   j["tables"] = json::parse(render_tables(r.tables, TableFormat::kJson))["tables"];
   j["paper"] = r.paper;
   return j;
@@ -420,6 +544,8 @@ std::string report_numbers_csv(const Report& r) {
       line("main_results", m, metric_key(k), mr.overall.at(k).estimate, mr.overall.at(k));
     line("main_results", m, "items", mr.board.overall.items, std::nullopt);
     line("main_results", m, "failed", mr.failed_items.size(), std::nullopt);
+    if (r.item_set == ItemSet::kUnion)
+      line("main_results", m, "missing", mr.missing_items.size(), std::nullopt);
     line("error_analysis", m, "tp", mr.board.overall.tp, std::nullopt);
     line("error_analysis", m, "fp", mr.board.overall.fp, std::nullopt);
     line("error_analysis", m, "fn", mr.board.overall.fn, std::nullopt);
@@ -428,6 +554,8 @@ std::string report_numbers_csv(const Report& r) {
   }
   for (const auto& p : r.paired) {
     std::string row = p.a + " vs " + p.b;
+    line("paired_tests", row, metric_key(p.metric) + " items", p.items, std::nullopt);
+    if (!p.tested()) continue;
     line("paired_tests", row, metric_key(p.metric) + " difference", p.difference.estimate,
          p.difference);
     line("paired_tests", row, metric_key(p.metric) + " p_value", p.p_value, std::nullopt);
@@ -444,7 +572,8 @@ void write_report(const Report& r, const std::filesystem::path& dir) {
     (mr.floor ? floors : runs) +=
         ((mr.floor ? floors : runs).empty() ? "" : ", ") + mr.board.method;
   md += (runs.empty() ? "none (floors only)" : runs) +
-        ". Floors: " + (floors.empty() ? "none" : floors) + ".\n\n";
+        ". Floors: " + (floors.empty() ? "none" : floors) + ".\n\n" + item_set_note(r) +
+        " Paired tests compare two methods on the items both have.\n\n";
   md +=
       "Every figure is rescored here from the predicted edges against the dataset's ground "
       "truth. " +

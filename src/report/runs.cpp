@@ -119,9 +119,14 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
   std::ifstream in(file, std::ios::binary);
   if (!in) throw DataError(fmt::format("{}: cannot open results file", file.string()));
   std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  // A directory run (DIR/results.jsonl) is named after DIR for plain predictions.
-  std::string stem = file.filename() == "results.jsonl" ? file.parent_path().filename().string()
-                                                        : file.stem().string();
+  // A directory run (DIR/results.jsonl) is named after DIR (also when given as "."), any
+  // other file after its stem: the label of plain predictions and the source of every run.
+  std::string stem = file.filename() == "results.jsonl"
+                         ? std::filesystem::weakly_canonical(std::filesystem::absolute(file))
+                               .parent_path()
+                               .filename()
+                               .string()
+                         : file.stem().string();
   std::vector<Run> runs;
   std::map<std::string, std::size_t> slot;
   std::map<std::string, std::set<std::string>> failed, unknown;
@@ -134,7 +139,7 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
     if (j.is_object() && j.contains("type") && j["type"] != "item") return;
     Line l = parse_results_line(j, where, stem);
     auto [it, fresh] = slot.try_emplace(l.config, runs.size());
-    if (fresh) runs.push_back(Run{l.config, l.method, l.k, l.retrieval});
+    if (fresh) runs.push_back(Run{l.config, l.method, l.k, l.retrieval, stem});
     Run& run = runs[it->second];
     const Item* item = ds.find(l.item);
     if (!item) {
@@ -173,9 +178,26 @@ std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dat
   return read_runs_file(path, dataset);
 }
 
+std::vector<Run> read_all_runs(const std::vector<std::filesystem::path>& paths,
+                               const Dataset& dataset) {
+  std::vector<Run> runs;
+  std::set<std::string> labels;
+  for (std::size_t i = 0; i < paths.size(); ++i)
+    for (auto& run : read_runs(paths[i], dataset)) {
+      const std::string config = run.config;
+      if (i > 0 && config != run.source) run.config = fmt::format("{} [{}]", config, run.source);
+      if (labels.count(run.config)) run.config = fmt::format("{} [{}]", config, paths[i].string());
+      if (labels.count(run.config)) run.config += fmt::format(" #{}", i + 1);
+      labels.insert(run.config);
+      runs.push_back(std::move(run));
+    }
+  return runs;
+}
+
 Run predictor_run(const std::string& name, const Dataset& dataset,
                   const std::vector<const Item*>& items, const PredictorOptions& options) {
   Run run{name, name};
+  run.source = name;
   run.predictions = predict_items(name, items, dataset, options);
   return run;
 }

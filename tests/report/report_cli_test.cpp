@@ -4,7 +4,9 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "support.hpp"
 
@@ -135,6 +137,241 @@ TEST(ReportCli, ReportFilesAreCompleteAndDeterministic) {
   EXPECT_EQ(j["methods"][0]["config"], "few");
   EXPECT_DOUBLE_EQ(j["methods"][0]["overall"]["f1"].get<double>(),
                    (1.0 + 2 * (1 / m) / (1 + 1 / m)) / 2);
+}
+
+namespace {
+
+using Edge = std::pair<int, int>;
+
+// The ground truth of the real data, by item id, and the ids in dataset order.
+struct Truth {
+  std::vector<std::string> ids;
+  std::map<std::string, std::set<Edge>> edges;
+  std::map<std::string, int> parts;
+};
+Truth truth_of(const std::filesystem::path& data) {
+  Truth t;
+  for (const auto& it : nlohmann::json::parse(slurp(data / "main_data.json"))) {
+    std::string id = it["category"].get<std::string>() + "/" + it["name"].get<std::string>();
+    t.ids.push_back(id);
+    t.parts[id] = it["parts_ct"];
+    for (const auto& c : it["connection_relation"]) {
+      int a = c[0], b = c[1];
+      t.edges[id].insert({std::min(a, b), std::max(a, b)});
+    }
+  }
+  return t;
+}
+
+// F1 of one item from its definition: P = TP / |predicted|, R = TP / |true|, F1 = 2PR/(P+R)
+// (0 when nothing is predicted or nothing is right). Written here, not taken from rar::.
+double hand_f1(const std::set<Edge>& predicted, const std::set<Edge>& truth) {
+  double tp = 0;
+  for (const auto& e : predicted) tp += truth.count(e);
+  if (predicted.empty() || tp == 0) return 0;
+  const double p = tp / predicted.size(), r = tp / truth.size();
+  return 2 * p * r / (p + r);
+}
+
+double mean(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return s / v.size();
+}
+
+// A runner results line ({"type": "item", ...}, src/runner/runner.cpp run_one), whose stored
+// metrics lie (the report must rescore the edges).
+std::string item_line(const std::string& config, const std::string& id, const std::string& status,
+                      const std::set<Edge>& edges) {
+  nlohmann::json e = nlohmann::json::array();
+  for (const auto& [a, b] : edges) e.push_back({a, b});
+  nlohmann::json j = {{"type", "item"},   {"version", 1},
+                      {"config", config}, {"method", config},
+                      {"item", id},       {"category", id.substr(0, id.find('/'))},
+                      {"status", status}, {"reason", status == "ok" ? "" : "HTTP 500: planted"},
+                      {"edges", e},       {"metrics", {{"f1", 1.0}}}};
+  return j.dump() + "\n";
+}
+
+const nlohmann::json* method_of(const nlohmann::json& report, const std::string& config) {
+  for (const auto& m : report["methods"])
+    if (m["config"] == config) return &m;
+  return nullptr;
+}
+
+// The cell of the report.json table `id` in the row whose first column is `row`.
+std::string table_cell(const nlohmann::json& report, const std::string& id,
+                       const std::string& first_column, const std::string& row,
+                       const std::string& column) {
+  for (const auto& t : report["tables"]) {
+    if (t["id"] != id) continue;
+    for (const auto& r : t["rows"])
+      if (r.value(first_column, "") == row)
+        return r.contains(column) ? r[column].get<std::string>() : "<no column " + column + ">";
+  }
+  return "<no row " + row + " in " + id + ">";
+}
+
+const nlohmann::json* paired_of(const nlohmann::json& report, const std::string& a,
+                                const std::string& b, const std::string& metric) {
+  for (const auto& p : report["paired"])
+    if (p["a"] == a && p["b"] == b && p["metric"] == metric) return &p;
+  return nullptr;
+}
+
+}  // namespace
+
+// Two runs over different items of the real data: A on 3 items, B on 5, 2 of them shared,
+// both with a config "zero-shot". Each method must be scored on what it was run on (the
+// defect: A was scored over the union of 6, its 3 unrun items as empty predictions), B's
+// label must say its run, and the paired test must be on the 2 shared items. The expected
+// figures are computed here from the edges and the ground truth.
+TEST(ReportCli, TwoRunsOverDifferentItemsEachScoredOnItsOwn) {
+  RAR_REQUIRE_REAL_DATA(data);
+  const Truth truth = truth_of(data);
+  std::vector<std::string> ids;  // six items with >= 3 connections, in dataset order
+  for (const auto& id : truth.ids)
+    if (truth.edges.at(id).size() >= 3 && ids.size() < 6) ids.push_back(id);
+  ASSERT_EQ(ids.size(), 6u);
+  const std::vector<std::string> a_items(ids.begin(), ids.begin() + 3);  // ids 0-2
+  const std::vector<std::string> b_items(ids.begin() + 1, ids.end());    // ids 1-5
+  const std::vector<std::string> shared{ids[1], ids[2]};
+  const std::string b_failed = ids[5];  // only B has it; its status is api_error
+
+  // A: the true edges but the last, plus one false pair. B: the first true edge plus the
+  // false pair.
+  auto false_pair = [&](const std::string& id) {
+    for (int i = 0; i < truth.parts.at(id); ++i)
+      for (int j = i + 1; j < truth.parts.at(id); ++j)
+        if (!truth.edges.at(id).count({i, j})) return Edge{i, j};
+    return Edge{0, 0};
+  };
+  std::map<std::string, std::set<Edge>> pred_a, pred_b;
+  for (const auto& id : a_items) {
+    pred_a[id] = truth.edges.at(id);
+    pred_a[id].erase(std::prev(pred_a[id].end()));
+    pred_a[id].insert(false_pair(id));
+  }
+  for (const auto& id : b_items) pred_b[id] = {*truth.edges.at(id).begin(), false_pair(id)};
+
+  TempDir dir;
+  std::filesystem::create_directories(dir.path() / "runA");
+  std::filesystem::create_directories(dir.path() / "runB");
+  {
+    std::ofstream a(dir.path() / "runA/results.jsonl");
+    a << R"({"type": "run", "version": 1, "started_at": "2024-01-01T00:00:00Z"})"
+      << "\n";
+    for (const auto& id : a_items) a << item_line("zero-shot", id, "ok", pred_a[id]);
+    std::ofstream b(dir.path() / "runB/results.jsonl");
+    b << R"({"type": "run", "version": 1, "started_at": "2024-01-02T00:00:00Z"})"
+      << "\n";
+    for (const auto& id : b_items)
+      b << item_line("zero-shot", id, id == b_failed ? "api_error" : "ok", pred_b[id]);
+  }
+
+  // The figures by hand: per item, then macro means over the right item sets.
+  auto f1s = [&](const std::map<std::string, std::set<Edge>>& pred,
+                 const std::vector<std::string>& items, const std::string& failed = "") {
+    std::vector<double> v;
+    for (const auto& id : items)
+      v.push_back(id == failed ? 0.0 : hand_f1(pred.at(id), truth.edges.at(id)));
+    return v;
+  };
+  const std::vector<double> a_own = f1s(pred_a, a_items), b_own = f1s(pred_b, b_items, b_failed);
+  const std::vector<double> a_shared = f1s(pred_a, shared), b_shared = f1s(pred_b, shared);
+  for (double f : a_own) ASSERT_GT(f, 0.0);  // every item of A counts
+  const std::string label_b = "zero-shot [runB]";
+
+  auto report = [&](const std::string& flags, const std::string& out) {
+    auto r = rar_eval("--data " + q(data) + " -q report --floors complete --resamples 200 -r " +
+                      q(dir.path() / "runA") + " -r " + q(dir.path() / "runB") + flags + " --out " +
+                      q(dir.path() / out));
+    EXPECT_EQ(r.exit_code, 0) << r.out;
+    return nlohmann::json::parse(slurp(dir.path() / out / "report.json"));
+  };
+
+  {  // Default: --item-set own.
+    const auto j = report("", "own");
+    EXPECT_EQ(j["item_set"], "own");
+    EXPECT_EQ(j["items"], 6);  // the union of the runs' items
+    const auto* a = method_of(j, "zero-shot");
+    const auto* b = method_of(j, label_b);
+    ASSERT_TRUE(a && b) << j["methods"].dump();
+    EXPECT_EQ((*b)["source"], "runB");
+    EXPECT_EQ((*a)["overall"]["items"], 3);
+    EXPECT_NEAR((*a)["overall"]["f1"].get<double>(), mean(a_own), 1e-12);
+    EXPECT_EQ((*b)["overall"]["items"], 5);
+    EXPECT_NEAR((*b)["overall"]["f1"].get<double>(), mean(b_own), 1e-12);
+    EXPECT_EQ((*b)["failed_items"], nlohmann::json::array({b_failed}));
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Items"), "3");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Failed"), "0");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Items"), "5");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), "1");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "complete", "Items"), "6");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Missing"),
+              "<no column Missing>");
+    // The paired test is on the 2 shared items, and says so.
+    const auto* p = paired_of(j, "zero-shot", label_b, "f1");
+    ASSERT_TRUE(p);
+    EXPECT_EQ((*p)["items"], 2);
+    EXPECT_NEAR((*p)["mean_a"].get<double>(), mean(a_shared), 1e-12);
+    EXPECT_NEAR((*p)["mean_b"].get<double>(), mean(b_shared), 1e-12);
+    EXPECT_NEAR((*p)["difference"]["estimate"].get<double>(), mean(a_shared) - mean(b_shared),
+                1e-12);
+    bool row = false;
+    for (const auto& t : j["tables"])
+      if (t["id"] == "paired_tests")
+        for (const auto& r : t["rows"])
+          if (r["A"] == "zero-shot" && r["B"] == label_b && r["Metric"] == "F1") {
+            row = true;
+            EXPECT_EQ(r["Items"], "2");
+          }
+    EXPECT_TRUE(row);
+    EXPECT_EQ((*paired_of(j, "zero-shot", "complete", "f1"))["items"], 3);
+    EXPECT_EQ((*paired_of(j, label_b, "complete", "f1"))["items"], 5);
+    const std::string md = slurp(dir.path() / "own/report.md");
+    EXPECT_NE(md.find("Item set: own"), std::string::npos);
+    EXPECT_NE(md.find("| " + label_b + " | 5 |"), std::string::npos) << md;
+  }
+  {  // --item-set intersection: everyone on the 2 shared items, the floor too.
+    const auto j = report(" --item-set intersection", "intersection");
+    EXPECT_EQ(j["item_set"], "intersection");
+    EXPECT_EQ(j["items"], 2);
+    for (const std::string m : {"zero-shot", "zero-shot [runB]", "complete"})
+      EXPECT_EQ((*method_of(j, m))["overall"]["items"], 2) << m;
+    EXPECT_NEAR((*method_of(j, "zero-shot"))["overall"]["f1"].get<double>(), mean(a_shared), 1e-12);
+    EXPECT_NEAR((*method_of(j, label_b))["overall"]["f1"].get<double>(), mean(b_shared), 1e-12);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), "0");
+    EXPECT_EQ((*paired_of(j, "zero-shot", label_b, "f1"))["items"], 2);
+    EXPECT_NE(slurp(dir.path() / "intersection/report.md").find("Item set: intersection"),
+              std::string::npos);
+  }
+  {  // --item-set union: everyone on all 6; what a run lacks is empty and counted Missing.
+    const auto j = report(" --item-set union", "union");
+    EXPECT_EQ(j["item_set"], "union");
+    EXPECT_EQ(j["items"], 6);
+    const auto* a = method_of(j, "zero-shot");
+    const auto* b = method_of(j, label_b);
+    ASSERT_TRUE(a && b);
+    EXPECT_EQ((*a)["overall"]["items"], 6);
+    EXPECT_NEAR((*a)["overall"]["f1"].get<double>(), (a_own[0] + a_own[1] + a_own[2]) / 6, 1e-12);
+    EXPECT_EQ((*b)["overall"]["items"], 6);
+    EXPECT_NEAR((*b)["overall"]["f1"].get<double>(), mean(b_own) * 5 / 6, 1e-12);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Missing"), "3");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Failed"), "0");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Missing"), "1");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), "1");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "complete", "Missing"), "0");
+    EXPECT_EQ(table_cell(j, "missing_items", "Method", "zero-shot", "Missing"), "3");
+    // Missing items are never paired: still the 2 shared items.
+    EXPECT_EQ((*paired_of(j, "zero-shot", label_b, "f1"))["items"], 2);
+    EXPECT_NEAR((*paired_of(j, "zero-shot", label_b, "f1"))["mean_a"].get<double>(), mean(a_shared),
+                1e-12);
+    EXPECT_NE(slurp(dir.path() / "union/report.md").find("Item set: union"), std::string::npos);
+  }
+  auto bad = rar_eval("--data " + q(data) + " report --item-set everything -r " +
+                      q(dir.path() / "runA") + " --out " + q(dir.path() / "bad"));
+  EXPECT_EQ(bad.exit_code, 2) << bad.out;
 }
 
 TEST(ReportCli, HelpSaysTheGateExitCode) {

@@ -150,6 +150,87 @@ TEST(ReadRuns, BadInputNamesFileLineAndField) {
   EXPECT_THROW(read_runs(dir.path() / "empty-dir", ds), DataError);
 }
 
+TEST(ReadRuns, ConfigsOfALaterRunAreLabelledByItsRun) {
+  Dataset ds = dataset();
+  TempDir dir;
+  const std::string zs =
+      R"({"type": "item", "config": "zero-shot", "item": "Chair/a", "status": "ok", "edges": [[0, 1]]})"
+      "\n";
+  write(
+      dir.path() / "runA/results.jsonl",
+      zs +
+          R"({"type": "item", "config": "chain", "item": "Chair/a", "status": "ok", "edges": []})" +
+          "\n");
+  write(dir.path() / "runB/results.jsonl", zs);
+  write(dir.path() / "other/runB/results.jsonl", zs);  // a second run named runB
+  write(dir.path() / "mine.jsonl", "{\"item\": \"Chair/a\", \"connections\": [[0, 1]]}\n");
+  const std::vector<std::filesystem::path> paths{
+      dir.path() / "runA", dir.path() / "runB", dir.path() / "other/runB",
+      dir.path() / "mine.jsonl", dir.path() / "other/runB"};
+  auto runs = read_all_runs(paths, ds);
+  std::vector<std::string> labels, sources;
+  for (const auto& r : runs) {
+    labels.push_back(r.config);
+    sources.push_back(r.source);
+  }
+  EXPECT_EQ(labels, (std::vector<std::string>{
+                        "zero-shot", "chain", "zero-shot [runB]",
+                        "zero-shot [" + (dir.path() / "other/runB").string() + "]",
+                        "mine",  // a predictions file's label already is its run
+                        "zero-shot [" + (dir.path() / "other/runB").string() + "] #5"}));
+  EXPECT_EQ(sources, (std::vector<std::string>{"runA", "runA", "runB", "runB", "mine", "runB"}));
+  EXPECT_EQ(runs[2].method, "zero-shot");  // the label changes, the method does not
+}
+
+TEST(BuildReport, EachRunIsScoredOnItsOwnItemsAndPairsOnTheCommonOnes) {
+  Dataset ds = dataset();
+  auto only = [&](const std::string& config, const std::vector<std::string>& ids) {
+    rar::Run run{config, config};
+    for (const auto& id : ids) run.predictions[id] = Prediction{id, ds.find(id)->connections};
+    return run;
+  };
+  // A is perfect on its 2 items, C on its 1; they share none.
+  std::vector<rar::Run> runs{only("A", {"Chair/a", "Chair/b"}), only("C", {"Table/d"})};
+  ReportOptions o;
+  o.bootstrap.resamples = 100;
+  Report r = build_report(runs, 0, all_items(ds), o);
+  EXPECT_EQ(r.item_set, ItemSet::kOwn);
+  EXPECT_EQ(r.methods[0].board.overall.items, 2);
+  EXPECT_DOUBLE_EQ(r.methods[0].overall.at(Metric::kF1).estimate, 1.0);  // not 2/5
+  EXPECT_EQ(r.methods[1].board.overall.items, 1);
+  ASSERT_EQ(r.paired.size(), 3u);
+  for (const auto& p : r.paired) {
+    EXPECT_EQ(p.items, 0);
+    EXPECT_FALSE(p.tested());
+  }
+  const Table* paired = find_table(r, "paired_tests");
+  ASSERT_TRUE(paired);
+  EXPECT_EQ(cell(*paired, "A", "Items"), "0");
+  EXPECT_EQ(cell(*paired, "A", "p (two-sided)"), "-");
+  EXPECT_TRUE(report_json(r)["paired"][0]["p_value"].is_null());
+  // Count is the report's items in a group; a method scored on fewer says how many.
+  const Table* parts = find_table(r, "by_parts");
+  ASSERT_TRUE(parts);
+  EXPECT_EQ(cell(*parts, "1-5", "Count"), "3");
+  EXPECT_EQ(cell(*parts, "1-5", "A F1").substr(0, 5), "1.000");
+  EXPECT_NE(cell(*parts, "1-5", "A F1").find("(n=2)"), std::string::npos);
+  EXPECT_EQ(cell(*parts, "1-5", "C F1"), "-");
+
+  o.item_set = ItemSet::kIntersection;
+  EXPECT_THROW(build_report(runs, 0, all_items(ds), o), DataError);
+  o.item_set = ItemSet::kUnion;
+  Report u = build_report(runs, 0, all_items(ds), o);
+  EXPECT_EQ(u.methods[0].board.overall.items, 5);
+  EXPECT_DOUBLE_EQ(u.methods[0].overall.at(Metric::kF1).estimate, 0.4);
+  EXPECT_EQ(u.methods[0].missing_items.size(), 3u);
+  EXPECT_EQ(cell(*find_table(u, "main_results"), "A", "Missing"), "3");
+  EXPECT_EQ(u.paired[0].items, 0);  // missing items are never paired
+
+  EXPECT_EQ(parse_item_set("union"), ItemSet::kUnion);
+  EXPECT_EQ(item_set_name(ItemSet::kIntersection), "intersection");
+  EXPECT_THROW(parse_item_set("all"), std::invalid_argument);
+}
+
 TEST(BuildReport, RescoresEdgesAndScoresFailuresAsEmpty) {
   Dataset ds = dataset();
   TempDir dir;
