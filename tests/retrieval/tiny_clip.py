@@ -14,6 +14,7 @@ Each call imports torch (seconds), so the tests batch their work into few calls.
 """
 import os
 import sys
+import tempfile
 
 import numpy as np
 import torch
@@ -81,8 +82,25 @@ def preprocess(rgb, w, h):
 
 
 def save_atomic(module, path):
-    module.save(path + ".tmp")
-    os.replace(path + ".tmp", path)  # tests in parallel processes may race to write
+    """Writes path whole or not at all. Test processes running in parallel may write the
+    same file at once, so each writer saves to its own temporary file in the same directory
+    (never a shared fixed name) and renames it over path; the last rename wins, and every
+    one of them installs a complete file."""
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".",
+                               prefix=os.path.basename(path) + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it 0600; keep what a plain save gives
+        module.save(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
 
 
 def main():
