@@ -6,6 +6,8 @@
 //   strict     the whole answer is that JSON document
 //   fenced     a ```json fenced code block holds it
 //   balanced   the first balanced {...} object in the text that holds it
+//   partial    a {"connections": [...] document that never closes (an answer cut at the
+//              token limit): the entries that are complete before the cut
 //   prose      pairs written in words: "part_3 and part_5", "(part_1, part_2)", ...
 // The pairs found are checked against the item's part count with rar::validate_prediction:
 // out-of-range ids, self-loops and duplicates are dropped and counted.
@@ -18,9 +20,9 @@
 
 namespace rar {
 
-enum class ParseStrategy { kStrict, kFenced, kBalanced, kProse, kNone };
+enum class ParseStrategy { kStrict, kFenced, kBalanced, kPartial, kProse, kNone };
 
-// "strict", "fenced", "balanced", "prose", "none" (as written in results files).
+// "strict", "fenced", "balanced", "partial", "prose", "none" (as written in results files).
 std::string to_string(ParseStrategy s);
 
 struct ParseResult {
@@ -30,6 +32,8 @@ struct ParseResult {
   std::string error;          // why nothing could be parsed (strategy kNone)
 
   bool ok() const { return strategy != ParseStrategy::kNone; }
+  // True when only the complete entries of a cut document were recovered.
+  bool partial() const { return strategy == ParseStrategy::kPartial; }
   // True when the answer was not the strict document the prompt asked for.
   bool needed_fallback() const { return ok() && strategy != ParseStrategy::kStrict; }
 };

@@ -103,8 +103,8 @@ std::vector<std::string_view> fenced_blocks(std::string_view text) {
   return blocks;
 }
 
-// Length of the balanced {...} object starting at text[start] == '{', honouring JSON
-// strings and escapes; 0 when it never closes.
+// Length of the balanced {...} object (or [...] list) starting at text[start], honouring
+// JSON strings and escapes; 0 when it never closes.
 std::size_t balanced_length(std::string_view text, std::size_t start) {
   int depth = 0;
   bool in_string = false, escaped = false;
@@ -120,8 +120,8 @@ std::size_t balanced_length(std::string_view text, std::size_t start) {
       continue;
     }
     if (c == '"') in_string = true;
-    if (c == '{') ++depth;
-    if (c == '}' && --depth == 0) return i - start + 1;
+    if (c == '{' || c == '[') ++depth;
+    if ((c == '}' || c == ']') && --depth == 0) return i - start + 1;
   }
   return 0;
 }
@@ -134,6 +134,42 @@ std::optional<Extracted> first_balanced(std::string_view text) {
     if (auto found = extract_text(text.substr(pos, len))) return found;
   }
   return std::nullopt;
+}
+
+// The complete entries of a {"connections": [ ... document that is cut before it closes,
+// as a model's answer is when it hits the token limit: each entry ({...} or [...]) that
+// closes before the cut is kept; the entry the cut falls in is dropped. nullopt when the
+// text holds no such opening or no complete entry.
+std::optional<Extracted> cut_document(std::string_view text) {
+  std::size_t key = text.find("\"connections\"");
+  if (key == std::string_view::npos) return std::nullopt;
+  std::size_t pos = key + 13;
+  auto skip_space = [&] {
+    while (pos < text.size() && std::isspace(static_cast<unsigned char>(text[pos]))) ++pos;
+  };
+  skip_space();
+  if (pos >= text.size() || text[pos] != ':') return std::nullopt;
+  ++pos;
+  skip_space();
+  if (pos >= text.size() || text[pos] != '[') return std::nullopt;
+  ++pos;
+  json entries = json::array();
+  while (true) {
+    skip_space();
+    if (pos < text.size() && text[pos] == ',') {
+      ++pos;
+      continue;
+    }
+    if (pos >= text.size() || (text[pos] != '{' && text[pos] != '[')) break;
+    std::size_t len = balanced_length(text, pos);
+    if (len == 0) break;  // the cut falls inside this entry
+    json entry = json::parse(text.substr(pos, len), nullptr, /*allow_exceptions=*/false);
+    if (entry.is_discarded()) break;
+    entries.push_back(std::move(entry));
+    pos += len;
+  }
+  if (entries.empty()) return std::nullopt;
+  return extract(json{{"connections", std::move(entries)}});
 }
 
 // A mention of a part in prose: "part_3", "part 3", "part3", "Part_3".
@@ -227,6 +263,8 @@ std::string to_string(ParseStrategy s) {
       return "fenced";
     case ParseStrategy::kBalanced:
       return "balanced";
+    case ParseStrategy::kPartial:
+      return "partial";
     case ParseStrategy::kProse:
       return "prose";
     case ParseStrategy::kNone:
@@ -246,6 +284,7 @@ ParseResult parse_connections(std::string_view text, const std::string& item_id,
     if (found) result.strategy = ParseStrategy::kFenced;
   }
   if (!found && (found = first_balanced(text))) result.strategy = ParseStrategy::kBalanced;
+  if (!found && (found = cut_document(text))) result.strategy = ParseStrategy::kPartial;
   if (!found && (found = prose_pairs(text))) result.strategy = ParseStrategy::kProse;
   if (!found) {
     result.error = trim(text).empty()

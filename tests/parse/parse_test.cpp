@@ -88,6 +88,28 @@ TEST(Parse, IdsAsStringsAndIntegralFloats) {
   EXPECT_TRUE(r.prediction.edges.empty());
 }
 
+// An answer cut at the token limit: the entries that closed before the cut are kept, the
+// one the cut falls in is not, and a brace inside a string does not count.
+TEST(Parse, CutDocumentKeepsTheCompleteEntries) {
+  ParseResult r = parse_connections(
+      R"({"connections": [{"part1": 0, "part2": 1}, [2, 3] , {"part1": "p}", "part2": 9}, )"
+      R"({"part1": 4, "pa)",
+      "Chair/a", 6);
+  EXPECT_EQ(r.strategy, ParseStrategy::kPartial);
+  EXPECT_TRUE(r.partial());
+  EXPECT_TRUE(r.needed_fallback());
+  EXPECT_EQ(r.prediction.edges, (EdgeSet{{0, 1}, {2, 3}}));
+  EXPECT_EQ(r.malformed_entries, 1);  // the entry with "p}" as a part id
+
+  // Cut inside the first entry: nothing complete, and the JSON keys are not read as prose.
+  ParseResult none = parse_connections(R"({"connections": [{"part1": 0, "part2)", "Chair/a", 6);
+  EXPECT_FALSE(none.ok());
+  // A complete document is never "partial".
+  EXPECT_EQ(parse_connections(R"({"connections": [[0, 1]]})", "Chair/a", 6).strategy,
+            ParseStrategy::kStrict);
+  EXPECT_EQ(to_string(ParseStrategy::kPartial), "partial");
+}
+
 TEST(Parse, NothingUsable) {
   for (std::string_view text : {"", "   ", "<html><body>502 Bad Gateway</body></html>",
                                 "{\"connections\": [", "{\"edges\": [[0, 1]]}"}) {
@@ -97,18 +119,20 @@ TEST(Parse, NothingUsable) {
   }
 }
 
-TEST(Parse, TruncatedDocumentFallsBackToProseWhenPossible) {
-  // finish_reason "length" cuts the JSON; the pairs written before the cut are not JSON, and
-  // no prose connectors exist, so nothing parses rather than something made up.
+TEST(Parse, TruncatedDocumentKeepsWhatClosedBeforeTheCut) {
+  // finish_reason "length" cuts the JSON: the entry written before the cut is recovered,
+  // the one the cut falls in is not made up.
   ParseResult r =
       parse_connections(R"({"connections": [{"part1": 0, "part2": 1}, {"part1)", "Chair/a", 4);
-  EXPECT_FALSE(r.ok());
+  EXPECT_EQ(r.strategy, ParseStrategy::kPartial);
+  EXPECT_EQ(r.prediction.edges, (EdgeSet{{0, 1}}));
 }
 
 TEST(Parse, StrategyNames) {
   EXPECT_EQ(to_string(ParseStrategy::kStrict), "strict");
   EXPECT_EQ(to_string(ParseStrategy::kFenced), "fenced");
   EXPECT_EQ(to_string(ParseStrategy::kBalanced), "balanced");
+  EXPECT_EQ(to_string(ParseStrategy::kPartial), "partial");
   EXPECT_EQ(to_string(ParseStrategy::kProse), "prose");
   EXPECT_EQ(to_string(ParseStrategy::kNone), "none");
 }
