@@ -27,6 +27,9 @@ struct ConfigSetting {
 struct ModelPrice {
   double input_per_mtok = 0;   // USD per million prompt tokens
   double output_per_mtok = 0;  // USD per million completion tokens
+  // USD per million prompt tokens the server served from its prompt cache
+  // (usage.prompt_tokens_details.cached_tokens); < 0: not given, they cost input_per_mtok.
+  double cached_input_per_mtok = -1;
 };
 
 struct RunConfigFile {

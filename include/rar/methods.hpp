@@ -42,12 +42,33 @@ struct MethodConfig {
   std::string id() const;
 };
 
+// An item lacks what a method needs, and asking again will not change that (its manual has
+// no readable pages, no overview could be drawn): the runner records the pair `skipped`.
+class MissingMaterial : public DataError {
+ public:
+  using DataError::DataError;
+};
+
+// A local problem that stops a whole config rather than one item (a retriever that cannot
+// be built, a missing CLIP checkpoint). The message names the flag that fixes it. The
+// run's pre-flight reports it before any request; met during a run it is a setup_error,
+// which is asked again on resume.
+class SetupError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 // Where retrieved material comes from: rendered pages and overviews (assets stage) and the
 // two retrievers (retrieval stage). Implementations must be safe to call from several
-// threads. Failures for one item throw rar::DataError naming the item and what is missing.
+// threads. Failures for one item throw rar::MissingMaterial naming the item and what is
+// missing; anything else that fails is a setup problem.
 class MaterialSource {
  public:
   virtual ~MaterialSource() = default;
+  // Pre-flight: makes ready what `config` needs for every item (a retriever, its weights)
+  // so that a run fails before its first request, not on every pair. Throws SetupError
+  // naming the flag. The default has nothing to prepare.
+  virtual void prepare(const MethodConfig& config) { (void)config; }
   // The labelled parts-overview image of an item.
   virtual std::filesystem::path overview_image(const Item& item) = 0;
   // Every page image of an item's manuals, in order (page 0 is the cover).
@@ -93,9 +114,9 @@ struct BuiltRequest {
 class RequestBuilder {
  public:
   RequestBuilder(const PromptSet& prompts, MaterialSource& materials);
-  // Builds the request of `config` for `target`. Throws rar::DataError when material the
-  // method needs is missing (no manual pages, no overview), std::invalid_argument for an
-  // unknown method.
+  // Builds the request of `config` for `target`. Throws rar::MissingMaterial when material
+  // the method needs is missing (no manual pages, no overview), std::invalid_argument for
+  // an unknown method.
   BuiltRequest build(const MethodConfig& config, const Item& target) const;
 
  private:

@@ -3,9 +3,9 @@
 // A run is a set of run configs (a VLM method with its k / retrieval scope, or an offline
 // predictor) times a list of items. Each finished (config, item) is one line of
 // <out>/results.jsonl (docs/FORMATS.md), appended and fsynced as soon as it is known, so a
-// crash loses at most what was in flight and a re-run resumes: pairs already finished (ok,
-// parse_error, skipped) are not asked again; api_error pairs are retried. Every invocation
-// first appends a "run" line holding its effective configuration.
+// crash loses at most what was in flight and a re-run resumes: pairs with a final status
+// are not asked again, the others are (see is_final_status). Every invocation first
+// appends a "run" line holding its effective configuration.
 // Tables are computed from the results file alone, in dataset order, so the same answers
 // give byte-identical tables however the run was interrupted, resumed or sharded.
 #pragma once
@@ -16,6 +16,7 @@
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,37 @@
 namespace rar {
 
 inline constexpr int kResultsFormatVersion = 1;
+
+// The status of an item line (docs/FORMATS.md). Final, never asked again on resume:
+//   ok           an answer that parsed (or an offline prediction)
+//   parse_error  a complete answer that holds no connection list
+//   skipped      the item lacks what the method needs (rar::MissingMaterial: a manual
+//                with no readable pages); asking again cannot change that
+// Not final, asked again on resume because asking again can change them:
+//   truncated    the answer was cut at --max-tokens (finish_reason length); scored on
+//                the complete entries it holds (parse strategy "partial"), never cached
+//   api_error    the server refused or did not answer, after the retries
+//   setup_error  a local problem (a retriever that could not be built, an unreadable
+//                image), not the item's fault
+bool is_final_status(const std::string& status);
+
+// The identity of a run's answers: every setting that shapes a request or the material
+// in it. Two invocations may share a results file only when their fingerprints match, so
+// that one table never mixes answers asked differently. The method's own parameters (k,
+// scope) are in its config id instead.
+struct RunFingerprint {
+  std::string model;
+  double temperature = 0, top_p = 1;
+  int max_tokens = 0;
+  std::optional<long> seed;
+  bool json_schema = true;
+  ImageOptions images;
+  int dpi = 0;
+  std::string rag_retriever, rag_query;
+  std::string clip_model;      // the checkpoint file's path, when rag-images uses CLIP
+  std::string prompts_digest;  // PromptSet::digest(): every template's wording
+  std::string hex() const;     // SHA-256 of all of the above
+};
 
 // One run config: a VLM method config, or an offline predictor (method = predictor name).
 struct RunConfig {
@@ -75,18 +107,35 @@ struct RunnerOptions {
   std::string fingerprint;
   bool progress_bar = false;  // redraw one status line (a terminal) instead of log lines
   bool quiet = false;
+  // The circuit breaker: this many pairs in a row ending in api_error stop the run (what
+  // is done is kept; a re-run resumes). 0 = never stop.
+  int max_consecutive_api_errors = 5;
 };
 
+// What one invocation did. Token and cost figures have one basis each (docs/VLM.md):
+// "billed" counts the answers this invocation got from the server (what it was charged
+// for); cache hits are counted apart, at list price, and were not charged now.
 struct RunTotals {
   int planned = 0;  // (config, item) pairs in this invocation
-  int resumed = 0;  // already finished in the results file, skipped
-  int done = 0;     // finished now
-  int ok = 0, parse_errors = 0, api_errors = 0, skipped = 0;
-  long prompt_tokens = 0, completion_tokens = 0;
-  double cost_usd = 0;  // of answers not served from the cache
-  int cached = 0;
-  bool interrupted = false;
+  int resumed = 0;  // already final in the results file, not asked again
+  int done = 0;     // written now
+  int ok = 0, parse_errors = 0, truncated = 0, api_errors = 0, setup_errors = 0, skipped = 0;
+  int billed_answers = 0;  // answers from the server now (not the cache)
+  long billed_prompt_tokens = 0, billed_cached_prompt_tokens = 0, billed_completion_tokens = 0;
+  double billed_cost_usd = 0;  // at list price; only models in the price table
+  int cache_hits = 0;
+  double cache_hits_cost_usd = 0;   // list price of the cache hits, not charged now
+  std::vector<double> latencies_s;  // model latency of each billed answer
+  double wall_s = 0;                // this invocation's run loop
+  bool interrupted = false;         // a signal, or the circuit breaker
+  std::string breaker;              // why the circuit breaker stopped the run; empty if not
+  // Pairs that asking again can change (api_error, setup_error): a run with any is not a
+  // success.
+  int unfinished_failures() const { return api_errors + setup_errors; }
 };
+
+// The q-quantile (0..1) of `values` by linear interpolation; 0 when empty.
+double quantile(std::vector<double> values, double q);
 
 class Runner {
  public:
@@ -94,9 +143,9 @@ class Runner {
   Runner(const Dataset& dataset, RunnerOptions options, VlmClient* client,
          MaterialSource* materials, const PromptSet* prompts);
 
-  // Runs every unfinished (config, item) pair. Returns early, with everything finished so
-  // far written, when `stop` turns true. Throws rar::DataError when the results file was
-  // written with another fingerprint.
+  // Runs every (config, item) pair without a final status. Returns early, with everything
+  // finished so far written, when `stop` turns true or the circuit breaker trips. Throws
+  // rar::DataError when the results file was written with another fingerprint.
   RunTotals run(const std::vector<RunConfig>& configs, const std::vector<const Item*>& items,
                 const std::atomic<bool>& stop);
 
@@ -113,8 +162,9 @@ class Runner {
   std::map<std::string, std::unique_ptr<Predictor>> predictors_;
 };
 
-// The last line per (config, item) of one or more results files, skipping a torn last line
-// (a crash mid-write) with a warning. Keys are "config\titem".
+// The line that counts per (config, item) of a results file: the last one, except that a
+// final status is never replaced by a later non-final one. A malformed line (a crash
+// mid-write) is skipped with a warning. Keys are "config\titem".
 struct ResultsFile {
   std::map<std::string, nlohmann::json> items;
   std::vector<nlohmann::json> runs;  // the "run" lines, in file order

@@ -16,6 +16,7 @@
 #include "rar/dataset.hpp"
 #include "rar/methods.hpp"
 #include "rar/predictors.hpp"
+#include "rar/retrieval.hpp"
 #include "rar/runner.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
@@ -37,6 +38,7 @@ struct RunFlags {
   std::string methods;  // empty: offline predictors when no endpoint
   bool no_prepare = false;
   std::string items = "all";
+  int limit = 0;  // the first N selected items; 0 = all
   std::string ks = "3";
   std::string retrieval = "within";
   std::string shard;
@@ -51,6 +53,7 @@ struct RunFlags {
   EndpointOptions endpoint;
   long seed = -1;
   bool no_json_schema = false;
+  int max_consecutive_errors = 5;
 };
 
 std::vector<std::string> split_list(const std::string& s) {
@@ -78,7 +81,7 @@ void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& end
     throw CLI::ValidationError(e.what());
   }
   for (const auto& [model, p] : cfg.prices)
-    endpoint.prices[model] = Price{p.input_per_mtok, p.output_per_mtok};
+    endpoint.prices[model] = Price{p.input_per_mtok, p.output_per_mtok, p.cached_input_per_mtok};
   for (const ConfigSetting& s : cfg.settings) {
     const std::string where = fmt::format("{}:{}: {}", file.string(), s.line, s.key);
     CLI::Option* opt = cmd.get_option_no_throw("--" + s.key);
@@ -119,9 +122,63 @@ json effective_config(CLI::App& cmd, const EndpointOptions& endpoint) {
   }
   json prices = json::object();
   for (const auto& [model, p] : endpoint.prices)
-    prices[model] = {{"input_per_mtok", p.input_per_mtok}, {"output_per_mtok", p.output_per_mtok}};
+    prices[model] = {{"input_per_mtok", p.input_per_mtok},
+                     {"output_per_mtok", p.output_per_mtok},
+                     {"cached_input_per_mtok",
+                      p.cached_input_per_mtok < 0 ? json() : json(p.cached_input_per_mtok)}};
   cfg["prices"] = prices;
   return cfg;
+}
+
+// Pre-flight, before the first request and before the results file is touched: the
+// endpoint answers (GET /models, else a one-token completion) and every selected config
+// has what it needs (retrievers built, CLIP weights loaded). Fails in seconds, naming the
+// flag: a dead endpoint as a runtime error (exit 1), a setup problem as a usage error
+// (exit 2).
+void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
+               bool quiet) {
+  EndpointCheck check = client.check_endpoint();
+  if (!check.ok)
+    throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
+                             "): " + check.error + "; nothing was run");
+  if (!quiet)
+    spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url, check.seconds,
+                 check.models.empty() ? "" : " (serves " + check.models.front() + ")");
+  for (const RunConfig& c : configs) {
+    if (c.offline) continue;
+    try {
+      materials.prepare(c.method);
+    } catch (const SetupError& e) {
+      throw CLI::ValidationError(c.id() + ": " + e.what());
+    }
+  }
+}
+
+// The last lines of `run`: what this invocation did, on one basis per figure.
+void print_run_summary(const RunTotals& t, const fs::path& out) {
+  std::cout << fmt::format(
+      "\n{} of {} (config, item) pairs done now, {} resumed; ok {}, parse errors {}, truncated "
+      "{}, API errors {}, setup errors {}, skipped {}\n",
+      t.done, t.planned, t.resumed, t.ok, t.parse_errors, t.truncated, t.api_errors, t.setup_errors,
+      t.skipped);
+  if (t.billed_answers + t.cache_hits > 0) {
+    std::cout << fmt::format(
+        "billed now: {} answers from the server, {} prompt tokens ({} of them cached by the "
+        "server) + {} completion tokens, ${:.4f} at list price; {} cache hits (list price "
+        "${:.4f}, not billed now)\n",
+        t.billed_answers, t.billed_prompt_tokens, t.billed_cached_prompt_tokens,
+        t.billed_completion_tokens, t.billed_cost_usd, t.cache_hits, t.cache_hits_cost_usd);
+  }
+  std::cout << fmt::format(
+      "model latency p50 {:.2f} s, p95 {:.2f} s over {} answers; wall time "
+      "{:.1f} s\n",
+      quantile(t.latencies_s, 0.5), quantile(t.latencies_s, 0.95), t.latencies_s.size(), t.wall_s);
+  if (t.truncated > 0)
+    std::cout << t.truncated
+              << " answers were cut at --max-tokens: scored on what they hold, asked again on "
+                 "resume (raise --max-tokens to let them finish)\n";
+  std::cout << "results: " << (out / "results.jsonl").string()
+            << ", tables: " << (out / "tables.md").string() << "\n";
 }
 
 void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
@@ -131,12 +188,21 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   if (f.no_cache && f.refresh)
     throw CLI::ValidationError("--no-cache and --refresh exclude each other");
 
+  std::pair<int, int> shard{0, 1};
+  if (!f.shard.empty()) {
+    try {
+      shard = parse_shard(f.shard);
+    } catch (const std::invalid_argument& e) {
+      throw CLI::ValidationError(e.what());
+    }
+  }
   Dataset ds = Dataset::load(data_dir(g));
   std::vector<const Item*> items = ds.select(f.items);
+  if (f.limit > 0 && items.size() > static_cast<std::size_t>(f.limit))
+    items.resize(static_cast<std::size_t>(f.limit));
   if (!f.shard.empty()) {
-    auto [i, n] = parse_shard(f.shard);
-    items = shard_items(items, i, n);
-    spdlog::info("shard {}/{}: {} items", i, n, items.size());
+    items = shard_items(items, shard.first, shard.second);
+    spdlog::info("shard {}/{}: {} items", shard.first, shard.second, items.size());
   }
 
   const bool have_endpoint = !f.endpoint.base_url.empty();
@@ -198,18 +264,27 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
     mo.clip_model = f.clip_model;
     mo.clip_vocab = f.clip_vocab;
     materials = make_stage_materials(ds, mo);
+    preflight(*client, *materials, configs, g.quiet);
     const EndpointOptions& e = f.endpoint;
-    fingerprint = sha256_hex(json{
-        {"model", e.model},
-        {"temperature", e.temperature},
-        {"max_tokens", e.max_tokens},
-        {"top_p", e.top_p},
-        {"seed", e.seed ? json(*e.seed) : json()},
-        {"images", {e.images.format, e.images.max_side, e.images.quality, e.images.detail}},
-        {"dpi", f.dpi},
-        {"rag", {f.rag_retriever, f.rag_query}},
-        {"prompts",
-         prompts->digest()}}.dump());
+    RunFingerprint fp;
+    fp.model = e.model;
+    fp.temperature = e.temperature;
+    fp.top_p = e.top_p;
+    fp.max_tokens = e.max_tokens;
+    fp.seed = e.seed;
+    fp.json_schema = e.json_schema;
+    fp.images = e.images;
+    fp.dpi = f.dpi;
+    bool rag = false;
+    for (const RunConfig& c : configs) rag |= !c.offline && c.method.method == "rag-images";
+    if (rag) {
+      fp.rag_retriever = f.rag_retriever;
+      fp.rag_query = f.rag_query;
+      if (f.rag_retriever == "clip")
+        fp.clip_model = (f.clip_model.empty() ? default_clip_model_path() : f.clip_model).string();
+    }
+    fp.prompts_digest = prompts->digest();
+    fingerprint = fp.hex();
   }
 
   RunnerOptions ro;
@@ -221,6 +296,7 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   ro.effective_config["work"] = g.work.string();
   ro.fingerprint = fingerprint;
   ro.quiet = g.quiet;
+  ro.max_consecutive_api_errors = f.max_consecutive_errors;
   ro.progress_bar = f.progress == "bar" || (f.progress == "auto" && ::isatty(STDERR_FILENO));
 
   // SIGINT/SIGTERM: stop taking new items, cancel what is in flight, keep what is done.
@@ -268,17 +344,20 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   for (const RunConfig& c : configs) ids.push_back(c.id());
   write_tables(f.out, results, ids, items, ds);
   std::cout << read_file(f.out / "tables.md");
-  std::cout << fmt::format(
-      "\n{} of {} (config, item) pairs done now, {} resumed; ok {}, parse errors {}, API "
-      "errors {}, skipped {}; {} cache hits; tokens {} prompt + {} completion; spent ${:.4f}\n",
-      t.done, t.planned, t.resumed, t.ok, t.parse_errors, t.api_errors, t.skipped, t.cached,
-      t.prompt_tokens, t.completion_tokens, t.cost_usd);
-  std::cout << "results: " << (f.out / "results.jsonl").string()
-            << ", tables: " << (f.out / "tables.md").string() << "\n";
+  print_run_summary(t, f.out);
+  if (!t.breaker.empty())
+    throw std::runtime_error("stopped: " + t.breaker +
+                             ". Finished results are kept; fix the endpoint, then run the same "
+                             "command to resume");
   if (t.interrupted) {
     std::cout << "interrupted: run the same command again to resume\n";
     throw std::runtime_error("interrupted by signal; finished results are kept");
   }
+  if (t.unfinished_failures() > 0)
+    throw std::runtime_error(fmt::format(
+        "{} API errors and {} setup errors: those pairs are not final; run the same command "
+        "to ask them again",
+        t.api_errors, t.setup_errors));
 }
 
 }  // namespace
@@ -299,7 +378,12 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
                   "Comma list of methods (zero-shot, cover-page, rag-images, full-manual, "
                   "oracle, all) and/or offline predictors (complete, chain, star, ...); "
                   "default: the offline predictors");
-  cmd->add_option("--items", f->items, "Comma list of Category/name, or all");
+  cmd->add_option("--items", f->items,
+                  "Comma list of Category/name items and/or whole categories (Chair,Table), or "
+                  "all");
+  cmd->add_option("--limit", f->limit,
+                  "Only the first N of the selected items, in dataset order (0: all)")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--k", f->ks, "rag-images: comma list of k (retrieved examples)");
   cmd->add_option("--retrieval", f->retrieval, "rag-images: comma list of within, cross");
   cmd->add_option("--shard", f->shard, "Run only shard i of n (0-based), e.g. 0/4")
@@ -328,7 +412,11 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--seed", f->seed, "Sampling seed sent to the server (-1: none)");
   cmd->add_flag("--no-json-schema", f->no_json_schema,
                 "Do not send the JSON-schema response_format (for servers that reject it)");
-  cmd->add_option("--timeout", e.timeout_s, "Seconds per HTTP request");
+  cmd->add_option("--timeout", e.timeout_s,
+                  "Seconds per HTTP request; with --stream, the longest silence between chunks");
+  cmd->add_flag("--stream", e.stream,
+                "Stream answers (server-sent events, usage from the last chunk), so that a long "
+                "generation is not cut by --timeout");
   cmd->add_option("--connect-timeout", e.connect_timeout_s, "Seconds to connect");
   cmd->add_option("--ca-bundle", e.ca_bundle,
                   "PEM file of CA certificates to trust instead of the system store")
@@ -337,6 +425,10 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
                 "Do not verify the server's TLS certificate (self-signed test servers only; "
                 "warned about and recorded in the results)");
   cmd->add_option("--max-retries", e.max_retries, "Retries on 429/5xx/network errors");
+  cmd->add_option("--max-consecutive-errors", f->max_consecutive_errors,
+                  "Stop the run (keeping what is done) after this many pairs in a row end in "
+                  "an API error; 0: never")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--backoff-initial", e.backoff_initial_s, "First backoff, seconds (doubles)");
   cmd->add_option("--backoff-max", e.backoff_max_s, "Longest backoff, seconds");
   cmd->add_option("--concurrency", e.concurrency,

@@ -73,9 +73,12 @@ void read_prices(const std::string& source, const toml::node& node, RunConfigFil
         p.input_per_mtok = price_field(source, model, value, field);
       else if (field == "output_per_mtok")
         p.output_per_mtok = price_field(source, model, value, field);
+      else if (field == "cached_input_per_mtok")
+        p.cached_input_per_mtok = price_field(source, model, value, field);
       else
         shape_error(source, value, "prices." + model + "." + field,
-                    "unknown (a price has input_per_mtok and output_per_mtok)");
+                    "unknown (a price has input_per_mtok, output_per_mtok and optionally "
+                    "cached_input_per_mtok)");
     }
     out.prices[model] = p;
   }

@@ -305,9 +305,13 @@ std::vector<const Item*> Dataset::select(const std::string& ids) const {
     } else if (find(tok)) {
       wanted.insert(tok), any = true;
     }
-    if (!any)
-      throw DataError(
-          fmt::format("--items: unknown item '{}' (expected Category/name or a category)", tok));
+    if (!any) {
+      bool number = tok.find_first_not_of("0123456789") == std::string::npos;
+      throw DataError(fmt::format(
+          "--items: unknown item '{}' (expected Category/name or a category{})", tok,
+          number ? fmt::format("; for the first {} items in dataset order, --limit {}", tok, tok)
+                 : ""));
+    }
   }
   for (const auto& it : items_)
     if (wanted.count(it.id())) out.push_back(&it);

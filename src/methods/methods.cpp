@@ -27,13 +27,14 @@ void add_pages(Retrieved& r, const std::vector<fs::path>& pages) {
 std::vector<fs::path> pages_or_throw(MaterialSource& m, const Item& source, const Item& target) {
   std::vector<fs::path> pages = m.manual_pages(source);
   if (pages.empty())
-    throw DataError(target.id() + ": the manual of " + source.id() + " has no readable pages");
+    throw MissingMaterial(target.id() + ": the manual of " + source.id() +
+                          " has no readable pages");
   return pages;
 }
 
 const Item& manual_or_throw(MaterialSource& m, const Item& target) {
   const Item* found = m.find_manual(target);
-  if (!found) throw DataError(target.id() + ": document retrieval found no manual");
+  if (!found) throw MissingMaterial(target.id() + ": document retrieval found no manual");
   return *found;
 }
 
@@ -153,8 +154,8 @@ BuiltRequest RequestBuilder::build(const MethodConfig& config, const Item& targe
     if (config.k < 1) throw std::invalid_argument("rag-images needs k >= 1");
     std::vector<const Item*> similar = materials_.similar_items(target, config.k, config.scope);
     if (similar.empty())
-      throw DataError(target.id() + ": example retrieval (" + to_string(config.scope) +
-                      ") found no similar item");
+      throw MissingMaterial(target.id() + ": example retrieval (" + to_string(config.scope) +
+                            ") found no similar item");
     std::string k = std::to_string(similar.size());
     r.content.push_back({prompts_.render("rag_intro", {{"k", k}}), {}});
     for (std::size_t i = 0; i < similar.size(); ++i) {
@@ -178,7 +179,7 @@ BuiltRequest RequestBuilder::build(const MethodConfig& config, const Item& targe
   }
 
   fs::path overview = materials_.overview_image(target);
-  if (overview.empty()) throw DataError(target.id() + ": no parts overview image");
+  if (overview.empty()) throw MissingMaterial(target.id() + ": no parts overview image");
 
   BuiltRequest built;
   Message system{"system", {{prompts_.render("system", item_vars), {}}}};

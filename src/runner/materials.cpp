@@ -33,7 +33,8 @@ class StageMaterials : public MaterialSource {
       e.overview = o.image;
       e.overview_done = true;
     }
-    if (e.overview.empty()) throw DataError(item.id() + ": no parts overview could be rendered");
+    if (e.overview.empty())
+      throw MissingMaterial(item.id() + ": no parts overview could be rendered");
     return e.overview;
   }
 
@@ -43,20 +44,23 @@ class StageMaterials : public MaterialSource {
     for (const ManualPage& p : pages.pages) out.push_back(p.image);
     if (out.empty()) {
       std::string why = pages.errors.empty() ? "it has no manual" : pages.errors.front();
-      throw DataError(item.id() + ": no manual pages (" + why + ")");
+      throw MissingMaterial(item.id() + ": no manual pages (" + why + ")");
     }
     return out;
   }
 
+  void prepare(const MethodConfig& config) override {
+#ifdef RAR_HAVE_RETRIEVAL
+    if (config.method == "cover-page" || config.method == "full-manual") bm25();
+    if (config.method == "rag-images") faiss(config.scope);
+#else
+    (void)config;
+#endif
+  }
+
   const Item* find_manual(const Item& target) override {
 #ifdef RAR_HAVE_RETRIEVAL
-    std::call_once(bm25_once_, [&] {
-      RetrievalOptions o;
-      o.method = "bm25";
-      o.pages = PageScope::all;
-      bm25_ = make_retriever(corpus(false), o);
-    });
-    auto hits = bm25_->retrieve(document(target, false), 1);
+    auto hits = bm25().retrieve(document(target, false), 1);
     if (hits.empty()) return nullptr;
     return dataset_.find(hits.front().id);
 #else
@@ -67,28 +71,16 @@ class StageMaterials : public MaterialSource {
 
   std::vector<const Item*> similar_items(const Item& target, int k, RetrievalScope scope) override {
 #ifdef RAR_HAVE_RETRIEVAL
-    auto& slot = scope == RetrievalScope::kWithin ? faiss_within_ : faiss_cross_;
-    auto& once = scope == RetrievalScope::kWithin ? within_once_ : cross_once_;
-    std::call_once(once, [&] {
-      RetrievalOptions o;
-      o.method = options_.rag_retriever;
-      o.pages = PageScope::all;
-      o.query = parse_rag_query(options_.rag_query);
-      o.filter = scope == RetrievalScope::kWithin ? CategoryFilter::within : CategoryFilter::cross;
-      o.work_dir = options_.work_dir;  // the retrieval stage adds its own retrieval/
-      if (!options_.clip_model.empty()) o.clip_model = options_.clip_model;
-      if (!options_.clip_vocab.empty()) o.clip_vocab = options_.clip_vocab;
-      slot = make_retriever(corpus(true), o);
-    });
+    const Retriever& retriever = faiss(scope);
     ItemDocument query = document(target, true);
     if (options_.rag_query == "overview") query.overview_image = overview_image(target);
     std::vector<const Item*> out;
-    for (const RetrievedItem& hit : slot->retrieve(query, static_cast<std::size_t>(k)))
+    for (const RetrievedItem& hit : retriever.retrieve(query, static_cast<std::size_t>(k)))
       if (const Item* item = dataset_.find(hit.id)) out.push_back(item);
     return out;
 #else
     (void)target, (void)k, (void)scope;
-    throw DataError("rag-images needs the retrieval stage, which this build lacks");
+    throw SetupError("rag-images needs the retrieval stage, which this build lacks");
 #endif
   }
 
@@ -135,6 +127,49 @@ class StageMaterials : public MaterialSource {
       if (const ManualPage* cover = p.cover()) d.cover_image = cover->image;
     }
     return d;
+  }
+
+  const Retriever& bm25() {
+    std::call_once(bm25_once_, [&] {
+      RetrievalOptions o;
+      o.method = "bm25";
+      o.pages = PageScope::all;
+      bm25_ = make_retriever(corpus(false), o);
+    });
+    return *bm25_;
+  }
+
+  // The FAISS retriever of one scope, built once. A failure is a SetupError naming the
+  // flags; std::call_once tries again on the next call, so a resumed run asks again.
+  const Retriever& faiss(RetrievalScope scope) {
+    auto& slot = scope == RetrievalScope::kWithin ? faiss_within_ : faiss_cross_;
+    auto& once = scope == RetrievalScope::kWithin ? within_once_ : cross_once_;
+    std::call_once(once, [&] {
+      RetrievalOptions o;
+      o.method = options_.rag_retriever;
+      o.pages = PageScope::all;
+      o.query = parse_rag_query(options_.rag_query);
+      o.filter = scope == RetrievalScope::kWithin ? CategoryFilter::within : CategoryFilter::cross;
+      o.work_dir = options_.work_dir;  // the retrieval stage adds its own retrieval/
+      o.clip_model = options_.clip_model.empty() ? default_clip_model_path() : options_.clip_model;
+      o.clip_vocab = options_.clip_vocab.empty() ? default_clip_vocab_path() : options_.clip_vocab;
+      std::error_code ec;
+      // Checked before the corpus is rendered, so that a wrong path fails in a moment.
+      if (o.method == "clip" && !std::filesystem::is_regular_file(o.clip_model, ec))
+        throw SetupError("rag-images uses --rag-retriever clip, whose checkpoint " +
+                         o.clip_model.string() + " does not exist (" +
+                         (options_.clip_model.empty()
+                              ? "the default: $RAR_CLIP_MODEL, else rar-clip/"
+                              : "--clip-model") +
+                         "); fetch it with tools/fetch-clip.sh, give --clip-model FILE, or use "
+                         "--rag-retriever thumbnail (weights-free, not CLIP)");
+      try {
+        slot = make_retriever(corpus(true), o);
+      } catch (const std::exception& e) {
+        throw SetupError(std::string("rag-images (--rag-retriever ") + o.method + "): " + e.what());
+      }
+    });
+    return *slot;
   }
 
   Corpus corpus(bool with_pages) {

@@ -29,10 +29,7 @@ std::string key_of(const std::string& config, const std::string& item) {
   return config + "\t" + item;
 }
 
-bool finished(const json& line) {
-  std::string s = line.value("status", "");
-  return s == "ok" || s == "parse_error" || s == "skipped";
-}
+bool finished(const json& line) { return is_final_status(line.value("status", "")); }
 
 json edges_json(const EdgeSet& edges) {
   json out = json::array();
@@ -71,8 +68,8 @@ class Progress {
     if (quiet_) return;
     double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
     double eta = t.done > 0 ? elapsed / t.done * (total_ - t.done) : -1;
-    int failed = t.api_errors + t.parse_errors + t.skipped;
-    long tokens = t.prompt_tokens + t.completion_tokens;
+    int failed = t.done - t.ok;
+    long tokens = t.billed_prompt_tokens + t.billed_completion_tokens;
     if (!bar_) {
       std::string status = line.value("status", "");
       std::string extra = status == "ok"
@@ -89,7 +86,7 @@ class Progress {
     int filled = total_ > 0 ? width * t.done / total_ : width;
     std::fprintf(stderr, "\r\033[K[%s%s] %d/%d ok %d failed %d | %s tok | $%.2f | ETA %s",
                  std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(), t.done,
-                 total_, t.ok, failed, fmt::format("{}", tokens).c_str(), t.cost_usd,
+                 total_, t.ok, failed, fmt::format("{}", tokens).c_str(), t.billed_cost_usd,
                  human_seconds(eta).c_str());
     std::fflush(stderr);
     drawn_ = true;
@@ -105,7 +102,77 @@ class Progress {
 
 std::string fmt_cost(double usd) { return fmt::format("{:.4f}", usd); }
 
+// The request settings a results line records, as the client sent them.
+json params_json(const EndpointOptions& o) {
+  return {{"temperature", o.temperature},
+          {"max_tokens", o.max_tokens},
+          {"top_p", o.top_p},
+          {"seed", o.seed ? json(*o.seed) : json()},
+          {"json_schema", o.json_schema},
+          {"stream", o.stream}};
+}
+
+// A served model name that is the requested one, or a dated snapshot of it
+// (gpt-4o -> gpt-4o-2024-08-06), is not worth a warning.
+bool same_model(const std::string& requested, const std::string& served) {
+  return served.empty() || served == requested || served.rfind(requested + "-", 0) == 0;
+}
+
+// Adds one written line to the invocation's totals.
+void count_line(RunTotals& totals, const json& line) {
+  ++totals.done;
+  const std::string status = line.value("status", "");
+  if (status == "ok") ++totals.ok;
+  if (status == "parse_error") ++totals.parse_errors;
+  if (status == "truncated") ++totals.truncated;
+  if (status == "api_error") ++totals.api_errors;
+  if (status == "setup_error") ++totals.setup_errors;
+  if (status == "skipped") ++totals.skipped;
+  if (!line.contains("usage")) return;
+  const json& cost = line.value("cost_usd", json());
+  if (line.value("cached", false)) {
+    ++totals.cache_hits;
+    if (cost.is_number()) totals.cache_hits_cost_usd += cost.get<double>();
+    return;
+  }
+  if (status == "api_error") return;  // no answer, nothing billed
+  ++totals.billed_answers;
+  totals.billed_prompt_tokens += line["usage"].value("prompt_tokens", 0L);
+  totals.billed_cached_prompt_tokens += line["usage"].value("cached_prompt_tokens", 0L);
+  totals.billed_completion_tokens += line["usage"].value("completion_tokens", 0L);
+  if (cost.is_number()) totals.billed_cost_usd += cost.get<double>();
+  totals.latencies_s.push_back(line.value("latency_s", 0.0));
+}
+
 }  // namespace
+
+bool is_final_status(const std::string& status) {
+  return status == "ok" || status == "parse_error" || status == "skipped";
+}
+
+std::string RunFingerprint::hex() const {
+  return sha256_hex(json{
+      {"model", model},
+      {"temperature", temperature},
+      {"max_tokens", max_tokens},
+      {"top_p", top_p},
+      {"seed", seed ? json(*seed) : json()},
+      {"json_schema", json_schema},
+      {"images", {images.format, images.max_side, images.quality, images.detail}},
+      {"dpi", dpi},
+      {"rag", {rag_retriever, rag_query, clip_model}},
+      {"prompts",
+       prompts_digest}}.dump());
+}
+
+double quantile(std::vector<double> values, double q) {
+  if (values.empty()) return 0;
+  std::sort(values.begin(), values.end());
+  double pos = std::clamp(q, 0.0, 1.0) * static_cast<double>(values.size() - 1);
+  auto lo = static_cast<std::size_t>(pos);
+  std::size_t hi = std::min(lo + 1, values.size() - 1);
+  return values[lo] + (values[hi] - values[lo]) * (pos - static_cast<double>(lo));
+}
 
 std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
                                           const std::vector<int>& ks,
@@ -202,34 +269,37 @@ json Runner::run_one(const RunConfig& config, const Item& item) const {
     }
   }
   if (!client_ || !materials_ || !prompts_)
-    return finish("skipped", "no VLM endpoint configured", {});
+    return finish("setup_error", "no VLM endpoint configured", {});
 
   BuiltRequest built;
   try {
     built = RequestBuilder(*prompts_, *materials_).build(config.method, item);
-  } catch (const std::exception& e) {
+  } catch (const MissingMaterial& e) {  // the item lacks it: asking again will not help
     return finish("skipped", e.what(), {});
+  } catch (const std::exception& e) {
+    return finish("setup_error", e.what(), {});
   }
   line["images"] = built.images;
   line["retrieved"] = built.retrieved;
   ChatResult r;
   try {
     r = client_->complete(built.request);
-  } catch (const std::exception& e) {
-    return finish("skipped", e.what(), {});
+  } catch (const std::exception& e) {  // an image that cannot be read or encoded
+    return finish("setup_error", e.what(), {});
   }
   if (!r.ok && client_->cancelled()) return json{{"status", "cancelled"}};
   const EndpointOptions& o = client_->options();
   line["model"] = o.model;
+  line["served_model"] = r.served_model;
+  if (!r.system_fingerprint.empty()) line["system_fingerprint"] = r.system_fingerprint;
   line["request_hash"] = r.request_hash;
-  line["params"] = {{"temperature", o.temperature},
-                    {"max_tokens", o.max_tokens},
-                    {"top_p", o.top_p},
-                    {"seed", o.seed ? json(*o.seed) : json()}};
+  line["params"] = params_json(o);
   line["usage"] = {{"prompt_tokens", r.usage.prompt_tokens},
+                   {"cached_prompt_tokens", r.usage.cached_prompt_tokens},
                    {"completion_tokens", r.usage.completion_tokens}};
   line["cost_usd"] = r.cost_known ? json(r.cost_usd) : json();
   line["latency_s"] = r.latency_s;
+  line["elapsed_s"] = r.elapsed_s;
   line["cached"] = r.cached;
   line["attempts"] = r.attempts;
   line["finish_reason"] = r.finish_reason;
@@ -244,11 +314,21 @@ json Runner::run_one(const RunConfig& config, const Item& item) const {
                      {"self_loops", p.prediction.self_loops},
                      {"duplicates", p.prediction.duplicates},
                      {"malformed", p.malformed_entries}};
-  if (!p.ok()) {
-    std::string reason = p.error;
-    if (r.finish_reason == "length") reason += " (the answer was cut: finish_reason length)";
-    return finish("parse_error", reason, {});
+  // A cut answer is not final: asking again (more tokens, another sample) can complete it.
+  // What it holds is scored meanwhile. One whose document happens to be complete is ok.
+  if (r.truncated() && (!p.ok() || p.partial())) {
+    line["partial"] = p.partial();
+    std::size_t kept = p.prediction.edges.size();
+    return finish("truncated",
+                  fmt::format("the answer was cut at --max-tokens {} (finish_reason length); {}",
+                              o.max_tokens,
+                              p.partial() ? fmt::format("scored on the {} complete entries "
+                                                        "before the cut",
+                                                        kept)
+                                          : "nothing before the cut could be read"),
+                  p.prediction.edges);
   }
+  if (!p.ok()) return finish("parse_error", p.error, {});
   return finish("ok", "", p.prediction.edges);
 }
 
@@ -299,31 +379,42 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
 
   std::mutex mu;
   Progress progress(static_cast<int>(tasks.size()), options_.progress_bar, options_.quiet);
+  std::atomic<bool> tripped{false};  // the circuit breaker
+  int consecutive_api_errors = 0;
+  bool warned_model = false;
+  const auto started = Clock::now();
   parallel_for(tasks.size(), std::max(1u, options_.workers), [&](std::size_t i) {
-    if (stop) return;
+    if (stop || tripped) return;
     json line = run_one(*tasks[i].first, *tasks[i].second);
     if (line.value("status", "") == "cancelled") return;
     // Durable before it counts as done; outside `mu` (group commit). Text that is not UTF-8
     // (a server's error body, say) is written with U+FFFD rather than failing the line.
     log.append(line.dump(-1, ' ', false, json::error_handler_t::replace));
     std::lock_guard lock(mu);
-    ++totals.done;
-    std::string status = line["status"];
-    if (status == "ok") ++totals.ok;
-    if (status == "parse_error") ++totals.parse_errors;
-    if (status == "api_error") ++totals.api_errors;
-    if (status == "skipped") ++totals.skipped;
-    if (line.contains("usage")) {
-      totals.prompt_tokens += line["usage"].value("prompt_tokens", 0L);
-      totals.completion_tokens += line["usage"].value("completion_tokens", 0L);
+    count_line(totals, line);
+    const std::string status = line["status"];
+    consecutive_api_errors = status == "api_error" ? consecutive_api_errors + 1 : 0;
+    if (options_.max_consecutive_api_errors > 0 &&
+        consecutive_api_errors >= options_.max_consecutive_api_errors && !tripped) {
+      totals.breaker = fmt::format("{} pairs in a row ended in api_error (last: {})",
+                                   consecutive_api_errors, line.value("reason", ""));
+      tripped = true;
+      if (client_) client_->cancel();  // in-flight requests end now and are not written
     }
-    if (line.value("cached", false))
-      ++totals.cached;
-    else if (line.contains("cost_usd") && line["cost_usd"].is_number())
-      totals.cost_usd += line["cost_usd"].get<double>();
+    if (!warned_model && client_ && line.contains("served_model")) {
+      const std::string served = line["served_model"];
+      if (!same_model(client_->options().model, served)) {
+        warned_model = true;
+        spdlog::warn(
+            "the server answers as model '{}', not the requested '{}'; results record both, "
+            "and prices apply to the served model only",
+            served, client_->options().model);
+      }
+    }
     progress.update(totals, line);
   });
-  totals.interrupted = stop && totals.done + totals.resumed < totals.planned;
+  totals.wall_s = std::chrono::duration<double>(Clock::now() - started).count();
+  totals.interrupted = (stop || tripped) && totals.done + totals.resumed < totals.planned;
   return totals;
 }
 
@@ -367,19 +458,25 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
   Boards b;
   Table status{"run_status",
                "Run status, parse strategies, tokens and cost",
-               {"Config", "Items", "OK", "Parse error", "API error", "Skipped", "Missing", "Strict",
-                "Fenced", "Balanced", "Prose", "Fallback share", "Prompt tok.", "Completion tok.",
-                "Cost (USD)"},
+               {"Config", "Served model", "Items", "OK", "Parse error", "Truncated", "API error",
+                "Setup error", "Skipped", "Missing", "Strict", "Fenced", "Balanced", "Partial",
+                "Prose", "Fallback share", "Prompt tok. (all answers)",
+                "Completion tok. (all answers)", "List cost (USD, all answers)"},
                {},
-               "Cost is the list price of every answer (cache hits included), from the price "
-               "table; empty when the model has no price. Fallback share = answers that were "
-               "not the strict JSON document, over parsed answers."};
+               "Tokens and cost cover every answer in the table, from the server or the cache, "
+               "whenever it was asked; cost is the list price from the price table (cached "
+               "prompt tokens at its cached rate), empty when the served model has no price. "
+               "What an invocation was billed is in its last output line. Served model: the "
+               "`model` the server answered with. Fallback share = answers that were not the "
+               "strict JSON document, over parsed answers. Truncated answers (cut at "
+               "--max-tokens) are scored on their complete entries."};
   for (const std::string& id : config_ids) {
     std::map<std::string, Prediction> preds;
     std::map<std::string, int> count;
     long prompt = 0, completion = 0;
     double cost = 0;
     bool priced = false;
+    std::set<std::string> served;
     for (const Item* item : items) {
       auto it = results.items.find(key_of(id, item->id()));
       if (it == results.items.end()) {
@@ -391,6 +488,7 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
       ++count[st];
       if (line.contains("parse_strategy"))
         ++count["strategy:" + line["parse_strategy"].get<std::string>()];
+      if (const std::string m = line.value("served_model", ""); !m.empty()) served.insert(m);
       if (line.contains("usage")) {
         prompt += line["usage"].value("prompt_tokens", 0L);
         completion += line["usage"].value("completion_tokens", 0L);
@@ -399,7 +497,7 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
         cost += line["cost_usd"].get<double>();
         priced = true;
       }
-      if (st != "ok" && st != "parse_error") continue;
+      if (st != "ok" && st != "parse_error" && st != "truncated") continue;
       Prediction p;
       p.item = item->id();
       for (const json& e : line["edges"]) p.edges.emplace_back(e[0].get<int>(), e[1].get<int>());
@@ -408,14 +506,21 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
     Scoreboard board = score_method(id, items, preds);
     (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
     int parsed = count["strategy:strict"] + count["strategy:fenced"] + count["strategy:balanced"] +
-                 count["strategy:prose"];
+                 count["strategy:partial"] + count["strategy:prose"];
     int fallback = parsed - count["strategy:strict"];
     bool offline = is_predictor(id);
     auto num = [&](const std::string& k) { return std::to_string(count[k]); };
+    std::string served_models;
+    for (const std::string& m : served) served_models += (served_models.empty() ? "" : ", ") + m;
     status.rows.push_back(
-        {id, std::to_string(items.size()), num("ok"), num("parse_error"), num("api_error"),
-         num("skipped"), num("missing"), offline ? "-" : num("strategy:strict"),
-         offline ? "-" : num("strategy:fenced"), offline ? "-" : num("strategy:balanced"),
+        {id,
+         offline                 ? "-"
+         : served_models.empty() ? "?"
+                                 : served_models,
+         std::to_string(items.size()), num("ok"), num("parse_error"), num("truncated"),
+         num("api_error"), num("setup_error"), num("skipped"), num("missing"),
+         offline ? "-" : num("strategy:strict"), offline ? "-" : num("strategy:fenced"),
+         offline ? "-" : num("strategy:balanced"), offline ? "-" : num("strategy:partial"),
          offline ? "-" : num("strategy:prose"),
          offline || parsed == 0 ? "-" : percent1(static_cast<double>(fallback) / parsed),
          offline ? "-" : std::to_string(prompt), offline ? "-" : std::to_string(completion),

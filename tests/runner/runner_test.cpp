@@ -9,6 +9,7 @@
 
 #include <chrono>
 #include <fstream>
+#include <functional>
 #include <thread>
 
 #include "fake_vlm_server.hpp"
@@ -79,7 +80,9 @@ TEST_F(RunnerTest, EveryMethodEndToEnd) {
     EXPECT_EQ(l["version"], kResultsFormatVersion);
     if (l.value("offline", false)) continue;
     ++vlm_lines;
-    sent_images.insert(l["images"].get<int>());
+    // Two configs can build the same request (rag-images within and cross retrieving the
+    // same item): the later one is then a cache hit and never reaches the server.
+    if (!l["cached"].get<bool>()) sent_images.insert(l["images"].get<int>());
     EXPECT_EQ(l["parse_strategy"], "strict");
     EXPECT_EQ(l["model"], "fake-vlm");
     EXPECT_EQ(l["request_hash"].get<std::string>().size(), 64u);
@@ -136,35 +139,90 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
   }
   EXPECT_EQ(attempts, 4 + 7);  // every fault cost exactly one extra attempt
 
-  // Faults that do not heal: a refused request and a cut answer are recorded, not lost.
+  // Faults that do not heal: a refused request and a cut answer are recorded, not lost,
+  // and neither is final: the exit code says the run is not done.
   server.script({{FakeReply::kStatus400}, {FakeReply::kLength}});
   fs::path out2 = tmp.path() / "failed";
   auto r2 = test::rar_eval(args(out2, "--method cover-page --concurrency 1 --no-cache"));
-  ASSERT_EQ(r2.exit_code, 0) << r2.out;
+  ASSERT_EQ(r2.exit_code, 1) << r2.out;
+  EXPECT_NE(r2.out.find("API errors 1"), std::string::npos) << r2.out;
+  EXPECT_NE(r2.out.find("truncated 1"), std::string::npos) << r2.out;
   lines = item_lines(out2 / "results.jsonl");
   ASSERT_EQ(lines.size(), 4u);
   std::map<std::string, int> status;
   for (const json& l : lines) ++status[l["status"]];
   EXPECT_EQ(status["api_error"], 1);
-  EXPECT_EQ(status["parse_error"], 1);
+  EXPECT_EQ(status["truncated"], 1);
   EXPECT_EQ(status["ok"], 2);
   for (const json& l : lines) {
     if (l["status"] == "api_error")
       EXPECT_NE(l["reason"].get<std::string>().find("HTTP 400"), std::string::npos);
-    if (l["status"] == "parse_error") {
+    if (l["status"] == "truncated") {
       EXPECT_EQ(l["finish_reason"], "length");
       EXPECT_NE(l["reason"].get<std::string>().find("finish_reason length"), std::string::npos);
     }
   }
-  // Resuming retries the API error only.
+  // Resuming asks both again, and only them.
   int before = server.request_count();
   auto r3 = test::rar_eval(args(out2, "--method cover-page --no-cache"));
   ASSERT_EQ(r3.exit_code, 0) << r3.out;
-  EXPECT_EQ(server.request_count(), before + 1);
+  EXPECT_EQ(server.request_count(), before + 2);
   ResultsFile res = read_results(out2 / "results.jsonl");
   int ok = 0;
   for (const auto& [k, l] : res.items) ok += l["status"] == "ok";
-  EXPECT_EQ(ok, 3);
+  EXPECT_EQ(ok, 4);
+}
+
+// A cut answer never enters the response cache: a fresh --out with the same cache asks
+// the server again instead of replaying it.
+TEST_F(RunnerTest, CutAnswersAreNotCached) {
+  server.script({{FakeReply::kLength}});
+  auto r = test::rar_eval(args(tmp.path() / "a", "--method oracle --concurrency 1"));
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  int before = server.request_count();
+  auto again = test::rar_eval(args(tmp.path() / "b", "--method oracle --concurrency 1"));
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  EXPECT_EQ(server.request_count(), before + 1);  // 3 cache hits, the cut one asked again
+  ResultsFile res = read_results(tmp.path() / "b" / "results.jsonl");
+  int ok = 0;
+  for (const auto& [k, l] : res.items) ok += l["status"] == "ok";
+  EXPECT_EQ(ok, 4);
+}
+
+// The circuit breaker: N pairs in a row ending in api_error stop the run, keeping them.
+TEST_F(RunnerTest, ConsecutiveApiErrorsStopTheRun) {
+  server.script({{FakeReply::kStatus400}, {FakeReply::kStatus400}, {FakeReply::kStatus400}});
+  fs::path out = tmp.path() / "breaker";
+  auto r = test::rar_eval(
+      args(out, "--method zero-shot --concurrency 1 --no-cache --max-consecutive-errors 2"));
+  EXPECT_EQ(r.exit_code, 1) << r.out;
+  EXPECT_NE(r.out.find("2 pairs in a row ended in api_error"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("run the same command to resume"), std::string::npos) << r.out;
+  EXPECT_EQ(item_lines(out / "results.jsonl").size(), 2u);
+  // Resumed: the third scripted 400 meets the breaker's count from zero, the rest answer.
+  auto again = test::rar_eval(args(out, "--method zero-shot --concurrency 1 --no-cache"));
+  EXPECT_EQ(again.exit_code, 1) << again.out;  // one API error is left
+  ResultsFile res = read_results(out / "results.jsonl");
+  std::map<std::string, int> status;
+  for (const auto& [k, l] : res.items) ++status[l["status"]];
+  EXPECT_EQ(status["ok"], 3);
+  EXPECT_EQ(status["api_error"], 1);
+}
+
+// A dead endpoint is found by the pre-flight in a moment, before the results file exists.
+TEST_F(RunnerTest, PreflightFindsADeadEndpoint) {
+  int port;
+  {
+    FakeVlmServer gone;
+    port = gone.port();
+  }
+  std::string a = args(tmp.path() / "dead", "--method zero-shot");
+  a = a.replace(a.find(server.base_url()), server.base_url().size(),
+                "http://127.0.0.1:" + std::to_string(port) + "/v1");
+  auto r = test::rar_eval(a);
+  EXPECT_EQ(r.exit_code, 1) << r.out;
+  EXPECT_NE(r.out.find("pre-flight"), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(tmp.path() / "dead" / "results.jsonl"));
 }
 
 // Starts rar-eval in the background; returns its pid.
@@ -333,6 +391,52 @@ TEST(RunnerUnits, ConfigsShardsAndTornLines) {
   ResultsFile r = read_results(f);
   ASSERT_EQ(r.items.size(), 1u);
   EXPECT_EQ(r.items.begin()->second["status"], "ok");  // a later failure never replaces it
+}
+
+// Every setting that shapes a request is part of the run's fingerprint.
+TEST(RunnerUnits, EveryRequestSettingChangesTheFingerprint) {
+  RunFingerprint base;
+  base.model = "m";
+  base.max_tokens = 4096;
+  base.dpi = 100;
+  base.rag_retriever = "clip";
+  base.rag_query = "text";
+  base.clip_model = "rar-clip/ViT-B-32.pt";
+  base.prompts_digest = "abc";
+  const std::string h = base.hex();
+  EXPECT_EQ(h, RunFingerprint(base).hex());
+  std::vector<std::pair<std::string, std::function<void(RunFingerprint&)>>> changes = {
+      {"model", [](RunFingerprint& f) { f.model = "n"; }},
+      {"temperature", [](RunFingerprint& f) { f.temperature = 0.5; }},
+      {"top_p", [](RunFingerprint& f) { f.top_p = 0.9; }},
+      {"max_tokens", [](RunFingerprint& f) { f.max_tokens = 1024; }},
+      {"seed", [](RunFingerprint& f) { f.seed = 7; }},
+      {"json_schema", [](RunFingerprint& f) { f.json_schema = false; }},
+      {"image format", [](RunFingerprint& f) { f.images.format = "png"; }},
+      {"image max side", [](RunFingerprint& f) { f.images.max_side = 512; }},
+      {"image quality", [](RunFingerprint& f) { f.images.quality = 50; }},
+      {"image detail", [](RunFingerprint& f) { f.images.detail = "low"; }},
+      {"dpi", [](RunFingerprint& f) { f.dpi = 150; }},
+      {"retriever", [](RunFingerprint& f) { f.rag_retriever = "thumbnail"; }},
+      {"query", [](RunFingerprint& f) { f.rag_query = "overview"; }},
+      {"clip model", [](RunFingerprint& f) { f.clip_model = "other.pt"; }},
+      {"prompts", [](RunFingerprint& f) { f.prompts_digest = "abd"; }},
+  };
+  for (auto& [name, change] : changes) {
+    RunFingerprint f = base;
+    change(f);
+    EXPECT_NE(f.hex(), h) << name;
+  }
+  // k and scope are not in it: they are in the config id, so they never mix in one row.
+  EXPECT_NE(MethodConfig({"rag-images", 1, RetrievalScope::kWithin}).id(),
+            MethodConfig({"rag-images", 3, RetrievalScope::kWithin}).id());
+}
+
+TEST(RunnerUnits, Quantiles) {
+  EXPECT_EQ(quantile({}, 0.5), 0);
+  EXPECT_DOUBLE_EQ(quantile({3, 1, 2}, 0.5), 2);
+  EXPECT_DOUBLE_EQ(quantile({1, 2, 3, 4}, 0.5), 2.5);
+  EXPECT_DOUBLE_EQ(quantile({1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11}, 0.95), 10.5);
 }
 
 }  // namespace
