@@ -19,7 +19,7 @@ function(rar_test name)
 endfunction()
 
 # Each stage keeps its suites in tests/<stage>/CMakeLists.txt.
-foreach(stage IN LISTS RAR_STAGES ITEMS cli)
+foreach(stage IN LISTS RAR_STAGES ITEMS cli llama)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${stage}/CMakeLists.txt)
     add_subdirectory(${stage})
   endif()

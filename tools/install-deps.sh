@@ -24,7 +24,12 @@ PACKAGES=(
   libbullet-dev
   # reports: plots
   libcairo2-dev
+  # tests against a real llama.cpp llama-server (tools/build-llama-server.sh fetches its
+  # source with npm; tests/llama/llama-server-ctl.sh polls its /health with curl)
+  curl
 )
+# npm: the machine's own when it has one (a Node.js install outside dpkg), else Debian's.
+command -v npm >/dev/null 2>&1 || PACKAGES+=(npm)
 
 missing=()
 for p in "${PACKAGES[@]}"; do

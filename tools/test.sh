@@ -5,6 +5,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./tools/setup.sh
+# The real OpenAI-compatible server of tests/llama (built once per machine into a cache).
+RAR_LLAMA_SERVER=$(./tools/build-llama-server.sh)
+export RAR_LLAMA_SERVER
 
 # Sanitizer build: only the suites of the untrusted-input stages (dataset loader,
 # predictions/results reader, model-output parser, HTTP client, config reader, durable
