@@ -63,6 +63,9 @@ struct Line {
   std::string config, method, retrieval, item;
   int k = 0;
   bool ok = true;
+  // Scored on its edges: ok lines, and truncated ones (an answer cut at the token limit,
+  // scored on the complete entries it held; still counted as failed).
+  bool scored = true;
   std::vector<std::pair<long, long>> pairs;
 };
 
@@ -104,13 +107,15 @@ Line parse_results_line(const json& j, const std::string& where, const std::stri
     if (auto s = j.find("status"); s != j.end()) {
       if (!s->is_string()) throw DataError(at + ": field 'status': expected a string");
       l.ok = s->get<std::string>() == "ok";
+      l.scored = l.ok || s->get<std::string>() == "truncated";
     }
   }
-  if (!l.ok) return l;  // scored as an empty prediction whatever it holds
+  if (!l.scored) return l;  // scored as an empty prediction whatever it holds
   std::string field;
   const json* edges = find_field(j, {"connections", "edges", "predicted"}, &field);
   if (!edges)
-    throw DataError(at + ": status ok but no 'connections', 'edges' or 'predicted' field");
+    throw DataError(at +
+                    ": status ok or truncated but no 'connections', 'edges' or 'predicted' field");
   l.pairs = read_pairs(*edges, at + ": field '" + field + "'");
   return l;
 }

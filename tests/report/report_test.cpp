@@ -111,6 +111,22 @@ TEST(ReadRuns, GroupsRunnerLinesByConfigAndToleratesLayouts) {
   EXPECT_EQ(k1.out_of_range, 1);
 }
 
+// A truncated line (an answer cut at the token limit) is scored on the complete entries it
+// held, as the runner's tables score it, and still counts as failed: it is not final.
+TEST(ReadRuns, TruncatedLinesAreScoredOnTheirEdgesAndCountAsFailed) {
+  Dataset ds = dataset();
+  TempDir dir;
+  write(
+      dir.path() / "run" / "results.jsonl",
+      R"({"type": "item", "config": "zero-shot", "item": "Chair/a", "status": "truncated", "edges": [[0, 1]]}
+{"type": "item", "config": "zero-shot", "item": "Chair/b", "status": "api_error", "edges": []}
+)");
+  auto runs = read_runs(dir.path() / "run", ds);
+  ASSERT_EQ(runs.size(), 1u);
+  EXPECT_EQ(runs[0].predictions.at("Chair/a").edges, (EdgeSet{{0, 1}}));
+  EXPECT_EQ(runs[0].failed_items, (std::vector<std::string>{"Chair/a", "Chair/b"}));
+}
+
 TEST(ReadRuns, PlainPredictionsAreARunNamedAfterTheFile) {
   Dataset ds = dataset();
   TempDir dir;
