@@ -4,11 +4,14 @@
 // an input changes.
 #include <faiss/IndexFlat.h>
 #include <faiss/index_io.h>
+#include <fmt/format.h>
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
+#include <thread>
 
 #include "rar/dataset.hpp"
 #include "rar/util.hpp"
@@ -135,7 +138,11 @@ class FaissRetriever final : public Retriever {
     if (!vectors.empty()) index_->add(static_cast<Idx>(vectors.size()), flat.data());
     if (file.empty()) return;
     std::filesystem::create_directories(file.parent_path());
-    const std::filesystem::path tmp = file.string() + ".tmp";
+    // A temporary name of this writer's own: parallel processes (tests sharing a work dir,
+    // shards sharing one) may build the same index at once.
+    const std::filesystem::path tmp =
+        file.string() + fmt::format(".tmp.{}.{}", ::getpid(),
+                                    std::hash<std::thread::id>{}(std::this_thread::get_id()));
     faiss::write_index(index_.get(), tmp.c_str());
     std::filesystem::rename(tmp, file);
     nlohmann::json manifest = {{"version", 1},
