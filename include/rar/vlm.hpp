@@ -60,6 +60,10 @@ struct EndpointOptions {
 
   double temperature = 0.0;
   int max_tokens = 4096;
+  // The body field that carries max_tokens: "max_tokens", or "max_completion_tokens", which
+  // OpenAI's newer models (o-series, gpt-5) require instead. Not part of the cache key: the
+  // same limit under either name is the same request.
+  std::string max_tokens_field = "max_tokens";
   double top_p = 1.0;
   std::optional<long> seed;
   bool json_schema = true;  // send the request's response_format when it has one

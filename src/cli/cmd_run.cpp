@@ -408,6 +408,10 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--azure-api-version", e.azure_api_version, "Azure api-version");
   cmd->add_option("--temperature", e.temperature, "Sampling temperature");
   cmd->add_option("--max-tokens", e.max_tokens, "Answer token limit");
+  cmd->add_option("--max-tokens-field", e.max_tokens_field,
+                  "Request field for --max-tokens: max_tokens, or max_completion_tokens (newer "
+                  "OpenAI models reject max_tokens)")
+      ->check(CLI::IsMember({"max_tokens", "max_completion_tokens"}));
   cmd->add_option("--top-p", e.top_p, "Nucleus sampling");
   cmd->add_option("--seed", f->seed, "Sampling seed sent to the server (-1: none)");
   cmd->add_flag("--no-json-schema", f->no_json_schema,

@@ -407,7 +407,7 @@ json VlmClient::Impl::canonical(const ChatRequest& req, const std::vector<ImageP
   json body;
   if (!(wire && opt.azure)) body["model"] = opt.model;
   body["temperature"] = opt.temperature;
-  body["max_tokens"] = opt.max_tokens;
+  body[wire ? opt.max_tokens_field : std::string("max_tokens")] = opt.max_tokens;
   body["top_p"] = opt.top_p;
   if (opt.seed) body["seed"] = *opt.seed;
   if (opt.json_schema && req.response_format) body["response_format"] = *req.response_format;
@@ -583,6 +583,9 @@ VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesyst
       endpoint.images.detail != "auto")
     throw std::invalid_argument("--detail must be low, high or auto");
   if (endpoint.concurrency < 1) throw std::invalid_argument("--concurrency must be >= 1");
+  if (endpoint.max_tokens_field != "max_tokens" &&
+      endpoint.max_tokens_field != "max_completion_tokens")
+    throw std::invalid_argument("--max-tokens-field must be max_tokens or max_completion_tokens");
   if (!endpoint.ca_bundle.empty() && !std::filesystem::is_regular_file(endpoint.ca_bundle))
     throw std::invalid_argument("--ca-bundle " + endpoint.ca_bundle + ": no such file");
   if (endpoint.insecure)
@@ -677,7 +680,7 @@ EndpointCheck VlmClient::check_endpoint() {
   json body;
   if (!im.opt.azure) body["model"] = im.opt.model;
   body["temperature"] = im.opt.temperature;
-  body["max_tokens"] = 1;
+  body[im.opt.max_tokens_field] = 1;
   body["top_p"] = im.opt.top_p;
   if (im.opt.seed) body["seed"] = *im.opt.seed;
   body["messages"] = json::array({{{"role", "user"}, {"content", "Reply with OK."}}});

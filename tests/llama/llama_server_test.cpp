@@ -240,6 +240,21 @@ TEST_F(LlamaRun, CutAnswersAreAskedAgain) {
   EXPECT_EQ(l["edges"], uncut["edges"]);  // what the uncut answer had, from its one entry
 }
 
+// max_completion_tokens (what newer OpenAI models require) carries the limit just as well.
+TEST_F(LlamaRun, MaxCompletionTokensField) {
+  LlamaServer server(tmp.path() / "srv");
+  RAR_REQUIRE_LLAMA_SERVER(server);
+  fs::path out = tmp.path() / "mct";
+  auto r = run(server.url(), out,
+               "--method zero-shot --no-json-schema --no-cache --max-tokens 12 "
+               "--max-tokens-field max_completion_tokens",
+               "Bench/applaro");
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  json l = item_lines(out / "results.jsonl").at(0);
+  EXPECT_EQ(l["finish_reason"], "length") << l.dump();
+  EXPECT_EQ(l["usage"]["completion_tokens"], 12) << l.dump();
+}
+
 // Defect 2: a run cannot resume into results written with other request settings.
 TEST_F(LlamaRun, SchemaChoiceIsInTheFingerprint) {
   LlamaServer server(tmp.path() / "srv");
