@@ -1,18 +1,34 @@
 // OffscreenContext over OSMesa: Mesa's software rasterizer renders into a buffer we own.
 #include <GL/osmesa.h>
 
+#include <memory>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 #include "rar/assets.hpp"
 
 namespace rar {
+namespace {
 
+// Unbinds the context when it is current on this thread, then destroys it.
+struct ContextDeleter {
+  void operator()(OSMesaContext ctx) const {
+    if (OSMesaGetCurrentContext() == ctx) OSMesaMakeCurrent(nullptr, nullptr, 0, 0, 0);
+    OSMesaDestroyContext(ctx);
+  }
+};
+using ContextPtr = std::unique_ptr<std::remove_pointer_t<OSMesaContext>, ContextDeleter>;
+
+}  // namespace
+
+// Owns the context from its creation: a constructor that throws after it (too large a size,
+// make_current failing) destroys it with impl_.
 struct OffscreenContext::Impl {
-  OSMesaContext ctx = nullptr;
+  ContextPtr ctx;
   int width = 0, height = 0;
   std::vector<std::uint8_t> buffer;  // RGBA, bottom row first (OSMesa's default Y-up)
 };
@@ -23,20 +39,17 @@ OffscreenContext::OffscreenContext(int width, int height) : impl_(std::make_uniq
                                 std::to_string(width) + "x" + std::to_string(height));
   const int attribs[] = {
       OSMESA_FORMAT, OSMESA_RGBA, OSMESA_DEPTH_BITS, 24, OSMESA_PROFILE, OSMESA_COMPAT_PROFILE, 0};
-  impl_->ctx = OSMesaCreateContextAttribs(attribs, nullptr);
+  impl_->ctx.reset(OSMesaCreateContextAttribs(attribs, nullptr));
   if (!impl_->ctx) throw std::runtime_error("OSMesa cannot create an RGBA context");
   // Ask the driver for its limit on a 1x1 buffer before allocating the real one.
   std::uint8_t probe[4];
   GLint max_dims[2] = {0, 0};
-  if (OSMesaMakeCurrent(impl_->ctx, probe, GL_UNSIGNED_BYTE, 1, 1))
+  if (OSMesaMakeCurrent(impl_->ctx.get(), probe, GL_UNSIGNED_BYTE, 1, 1))
     glGetIntegerv(GL_MAX_VIEWPORT_DIMS, max_dims);
-  if (width > max_dims[0] || height > max_dims[1]) {
-    OSMesaMakeCurrent(nullptr, nullptr, 0, 0, 0);
-    OSMesaDestroyContext(impl_->ctx);
+  if (width > max_dims[0] || height > max_dims[1])
     throw std::runtime_error("OffscreenContext: " + std::to_string(width) + "x" +
                              std::to_string(height) + " exceeds OSMesa's maximum " +
                              std::to_string(max_dims[0]) + "x" + std::to_string(max_dims[1]));
-  }
   impl_->width = width;
   impl_->height = height;
   impl_->buffer.assign(static_cast<std::size_t>(width) * height * 4, 0);
@@ -44,18 +57,13 @@ OffscreenContext::OffscreenContext(int width, int height) : impl_(std::make_uniq
   glViewport(0, 0, width, height);
 }
 
-OffscreenContext::~OffscreenContext() {
-  if (impl_ && impl_->ctx) {
-    if (OSMesaGetCurrentContext() == impl_->ctx) OSMesaMakeCurrent(nullptr, nullptr, 0, 0, 0);
-    OSMesaDestroyContext(impl_->ctx);
-  }
-}
+OffscreenContext::~OffscreenContext() = default;
 
 int OffscreenContext::width() const { return impl_->width; }
 int OffscreenContext::height() const { return impl_->height; }
 
 void OffscreenContext::make_current() {
-  if (!OSMesaMakeCurrent(impl_->ctx, impl_->buffer.data(), GL_UNSIGNED_BYTE, impl_->width,
+  if (!OSMesaMakeCurrent(impl_->ctx.get(), impl_->buffer.data(), GL_UNSIGNED_BYTE, impl_->width,
                          impl_->height))
     throw std::runtime_error("OSMesaMakeCurrent failed");
 }

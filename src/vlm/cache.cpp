@@ -23,6 +23,8 @@ struct Statement {
 
 }  // namespace
 
+void ResponseCache::Close::operator()(sqlite3* db) const { sqlite3_close(db); }
+
 ResponseCache::ResponseCache(const std::filesystem::path& path) : path_(path) {
   if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
   // Create the file ourselves so that it is never, even briefly, readable by others.
@@ -30,14 +32,13 @@ ResponseCache::ResponseCache(const std::filesystem::path& path) : path_(path) {
   if (fd < 0) throw std::runtime_error("cannot create response cache " + path.string());
   ::fchmod(fd, 0600);
   ::close(fd);
-  if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_FULLMUTEX, nullptr) !=
-      SQLITE_OK) {
-    auto err = sql_error(path, db_, "open");
-    sqlite3_close(db_);
-    db_ = nullptr;
-    throw err;
-  }
-  sqlite3_busy_timeout(db_, 30000);
+  // sqlite3_open_v2 may hand back a handle even when it fails; db_ closes it either way.
+  sqlite3* db = nullptr;
+  int rc =
+      sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_FULLMUTEX, nullptr);
+  db_.reset(db);
+  if (rc != SQLITE_OK) throw sql_error(path, db_.get(), "open");
+  sqlite3_busy_timeout(db_.get(), 30000);
   const char* setup =
       "PRAGMA journal_mode=WAL;"
       "PRAGMA synchronous=NORMAL;"
@@ -47,33 +48,29 @@ ResponseCache::ResponseCache(const std::filesystem::path& path) : path_(path) {
       "  answer TEXT NOT NULL,"
       "  created_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%SZ','now')));";
   char* msg = nullptr;
-  if (sqlite3_exec(db_, setup, nullptr, nullptr, &msg) != SQLITE_OK) {
+  if (sqlite3_exec(db_.get(), setup, nullptr, nullptr, &msg) != SQLITE_OK) {
     std::string text = msg ? msg : "unknown error";
     sqlite3_free(msg);
-    sqlite3_close(db_);
-    db_ = nullptr;
     throw std::runtime_error("response cache " + path.string() + ": " + text +
                              " (not a rar-eval cache? use --cache to choose another file)");
   }
 }
 
-ResponseCache::~ResponseCache() {
-  if (db_) sqlite3_close(db_);
-}
+ResponseCache::~ResponseCache() = default;
 
 std::optional<std::string> ResponseCache::get(const std::string& key) {
   std::lock_guard lock(mu_);
   Statement s;
-  if (sqlite3_prepare_v2(db_, "SELECT answer FROM responses WHERE key = ?1", -1, &s.stmt,
+  if (sqlite3_prepare_v2(db_.get(), "SELECT answer FROM responses WHERE key = ?1", -1, &s.stmt,
                          nullptr) != SQLITE_OK)
-    throw sql_error(path_, db_, "prepare");
+    throw sql_error(path_, db_.get(), "prepare");
   sqlite3_bind_text(s.stmt, 1, key.data(), static_cast<int>(key.size()), SQLITE_TRANSIENT);
   int rc = sqlite3_step(s.stmt);
   if (rc == SQLITE_ROW) {
     const auto* text = reinterpret_cast<const char*>(sqlite3_column_text(s.stmt, 0));
     return std::string(text ? text : "", sqlite3_column_bytes(s.stmt, 0));
   }
-  if (rc != SQLITE_DONE) throw sql_error(path_, db_, "read");
+  if (rc != SQLITE_DONE) throw sql_error(path_, db_.get(), "read");
   return std::nullopt;
 }
 
@@ -81,15 +78,15 @@ void ResponseCache::put(const std::string& key, const std::string& model,
                         const std::string& answer) {
   std::lock_guard lock(mu_);
   Statement s;
-  if (sqlite3_prepare_v2(db_,
+  if (sqlite3_prepare_v2(db_.get(),
                          "INSERT OR REPLACE INTO responses (key, model, answer) "
                          "VALUES (?1, ?2, ?3)",
                          -1, &s.stmt, nullptr) != SQLITE_OK)
-    throw sql_error(path_, db_, "prepare");
+    throw sql_error(path_, db_.get(), "prepare");
   sqlite3_bind_text(s.stmt, 1, key.data(), static_cast<int>(key.size()), SQLITE_TRANSIENT);
   sqlite3_bind_text(s.stmt, 2, model.data(), static_cast<int>(model.size()), SQLITE_TRANSIENT);
   sqlite3_bind_text(s.stmt, 3, answer.data(), static_cast<int>(answer.size()), SQLITE_TRANSIENT);
-  if (sqlite3_step(s.stmt) != SQLITE_DONE) throw sql_error(path_, db_, "write");
+  if (sqlite3_step(s.stmt) != SQLITE_DONE) throw sql_error(path_, db_.get(), "write");
 }
 
 }  // namespace rar::vlm_detail

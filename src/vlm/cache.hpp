@@ -3,6 +3,7 @@
 #pragma once
 
 #include <filesystem>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -16,7 +17,7 @@ class ResponseCache {
   // Opens or creates the file with mode 0600 (an existing file is tightened to 0600).
   // Throws std::runtime_error naming the file.
   explicit ResponseCache(const std::filesystem::path& path);
-  ~ResponseCache();
+  ~ResponseCache();  // closes the database
   ResponseCache(const ResponseCache&) = delete;
   ResponseCache& operator=(const ResponseCache&) = delete;
 
@@ -26,8 +27,11 @@ class ResponseCache {
   void put(const std::string& key, const std::string& model, const std::string& answer);
 
  private:
+  struct Close {
+    void operator()(sqlite3* db) const;  // sqlite3_close
+  };
   std::filesystem::path path_;
-  sqlite3* db_ = nullptr;
+  std::unique_ptr<sqlite3, Close> db_;
   std::mutex mu_;
 };
 
