@@ -341,7 +341,7 @@ struct VlmClient::Impl {
   std::mt19937_64 rng{std::random_device{}()};
 
   std::mutex images_mu;
-  std::unordered_map<std::string, ImagePtr> images;  // by source key
+  std::unordered_map<std::string, ImagePtr> images;  // by content key (Impl::image)
 
   // Replaces every occurrence of the key, so that no error can carry it.
   std::string redact(std::string s) const {
@@ -371,31 +371,38 @@ struct VlmClient::Impl {
 
 ImagePtr VlmClient::Impl::image(const std::filesystem::path& path) {
   std::error_code ec;
-  auto abs = std::filesystem::absolute(path, ec);
-  auto size = std::filesystem::file_size(path, ec);
+  std::filesystem::file_size(path, ec);
   if (ec) throw std::runtime_error("cannot read image " + path.string() + ": " + ec.message());
-  auto mtime = std::filesystem::last_write_time(path, ec).time_since_epoch().count();
+  const std::string source = read_file(path);
+  // Encoded images are addressed by the content of their input and the encoding options,
+  // never by the file's path or timestamps: the same bytes anywhere share one encoding, and
+  // changed bytes never reuse a stale one. Hashing the source is cheap next to re-encoding.
   const ImageOptions& io = opt.images;
-  std::string key = abs.string() + "\n" + std::to_string(size) + "\n" + std::to_string(mtime) +
-                    "\n" + io.format + "\n" + std::to_string(io.max_side) + "\n" +
-                    std::to_string(io.quality);
+  const std::string source_hash = sha256_hex(source);
+  std::string key = sha256_hex(source_hash + "\n" + io.format + "\n" + std::to_string(io.max_side) +
+                               "\n" + std::to_string(io.quality));
   {
     std::lock_guard lock(images_mu);
     if (auto it = images.find(key); it != images.end()) return it->second;
   }
   // Re-encoding is the slow part of building a request, so encoded images are kept in the
-  // work dir under the hash of (source file identity, encoding options).
+  // work dir under that key.
   std::string ext = io.format == "png" ? ".png" : ".jpg";
-  auto stored = image_dir / (sha256_hex(key) + ext);
+  auto stored = image_dir / (key + ext);
   auto img = std::make_shared<EncodedImage>();
   img->mime = io.format == "png" ? "image/png" : "image/jpeg";
   if (std::filesystem::exists(stored, ec)) {
     img->bytes = read_file(stored);
+    img->sha256 = sha256_hex(img->bytes);
   } else {
     img->bytes = encode_image(path, io).second;
+    img->sha256 = sha256_hex(img->bytes);
+    // encode_image reads the file again: when it changed in between, the encoding is of
+    // other bytes than the key says, so it is sent (its own hash names it in the request)
+    // but neither stored nor kept.
+    if (sha256_file(path) != source_hash) return img;
     write_file_atomic(stored, img->bytes);
   }
-  img->sha256 = sha256_hex(img->bytes);
   std::lock_guard lock(images_mu);
   return images.emplace(key, img).first->second;
 }

@@ -8,6 +8,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -271,11 +272,63 @@ TEST_F(ClientTest, RequestHashCoversParametersTextAndImageBytes) {
   e.max_tokens = 1000;
   VlmClient other(e, {}, dir.path() / "work");
   EXPECT_NE(h, other.request_hash(request()));
-  // Same path, new pixels: a new hash (the file identity changes with its mtime and size).
-  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  // Same path, new pixels: a new hash.
   make_image(dir.path(), "a.png", 641, 480);
   VlmClient fresh(endpoint(), {}, dir.path() / "work");
   EXPECT_NE(h, fresh.request_hash(request()));
+  EXPECT_EQ(server.request_count(), 0);
+}
+
+// Encoded images are named by the content of the source file and the encoding options, not
+// by its path, size or mtime: the same bytes under two names share one encoding, and new
+// bytes of the same size under the same name with the mtime put back get a new one, in the
+// same client and in a fresh one.
+TEST_F(ClientTest, EncodedImagesAreKeyedByContent) {
+  auto encodings = [&] {
+    std::vector<std::string> names;
+    for (const auto& f : fs::directory_iterator(dir.path() / "work" / "vlm-images"))
+      names.push_back(f.path().filename().string());
+    std::sort(names.begin(), names.end());
+    return names;
+  };
+  auto one_image = [](const fs::path& p) {
+    ChatRequest r;
+    r.messages.push_back({"user", {{"Parts: part_0 part_1", {}}, {"", p}}});
+    return r;
+  };
+  // BMP: the file's size depends only on the picture's size, not on its pixels.
+  fs::path bmp = make_image(dir.path(), "x.bmp", 64, 48);
+  fs::path copy = dir.path() / "copy-of-x.bmp";
+  fs::copy_file(bmp, copy);
+  VlmClient client(endpoint(), {}, dir.path() / "work");
+  std::string h = client.request_hash(one_image(bmp));
+  EXPECT_EQ(h, client.request_hash(one_image(copy)));
+  auto first = encodings();
+  EXPECT_EQ(first.size(), 1u);
+
+  // Other pixels, same size, same path, same mtime.
+  std::string before = read_file(bmp);
+  auto mtime = fs::last_write_time(bmp);
+  cv::Mat other(48, 64, CV_8UC3, cv::Scalar(10, 200, 30));
+  ASSERT_TRUE(cv::imwrite(bmp.string(), other));
+  fs::last_write_time(bmp, mtime);
+  ASSERT_EQ(fs::file_size(bmp), before.size());
+  ASSERT_NE(read_file(bmp), before);
+  ASSERT_EQ(fs::last_write_time(bmp), mtime);
+  std::string changed = client.request_hash(one_image(bmp));
+  EXPECT_NE(h, changed);
+  EXPECT_EQ(encodings().size(), 2u);
+  VlmClient fresh(endpoint(), {}, dir.path() / "work");
+  EXPECT_EQ(changed, fresh.request_hash(one_image(bmp)));
+  EXPECT_EQ(h, fresh.request_hash(one_image(copy)));  // the copy still has the old bytes
+  EXPECT_EQ(encodings().size(), 2u);
+
+  // Other encoding options: another encoding of the same bytes.
+  EndpointOptions e = endpoint();
+  e.images.format = "png";
+  VlmClient png(e, {}, dir.path() / "work");
+  png.request_hash(one_image(copy));
+  EXPECT_EQ(encodings().size(), 3u);
   EXPECT_EQ(server.request_count(), 0);
 }
 
