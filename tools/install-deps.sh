@@ -8,9 +8,9 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config git ca-certificates xz-utils clang-format
   # hardening: libFuzzer and the sanitizer runtimes (tools/fuzz.sh)
   clang libclang-rt-14-dev
-  # foundation: flags, JSON, logging, tests
+  # foundation: flags, JSON, logging, tests, prompt templates (Mustache)
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev
-  libtomlplusplus-dev libssl-dev openssl
+  libtomlplusplus-dev libssl-dev openssl libkainjow-mustache-dev
   # assets: PDF pages (poppler), meshes (assimp), offscreen GL (OSMesa), images (OpenCV)
   libpoppler-cpp-dev poppler-utils libassimp-dev libosmesa6-dev libglu1-mesa-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev

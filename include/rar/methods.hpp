@@ -90,8 +90,9 @@ class PromptSet {
   // The templates dir to use when none is given: rar::default_prompts_dir() (util.hpp).
   static std::filesystem::path default_dir();
 
-  // Fills {{name}} placeholders. Throws std::invalid_argument naming the template and the
-  // placeholder when one has no value.
+  // Fills the template's {{name}} placeholders through rar::render_template (template.hpp:
+  // Mustache, values verbatim). Throws std::invalid_argument naming the template and the
+  // placeholder when one has no value, or for an unknown template.
   std::string render(const std::string& template_name,
                      const std::map<std::string, std::string>& values) const;
   const nlohmann::json& response_format() const { return response_format_; }

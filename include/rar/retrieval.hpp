@@ -91,7 +91,7 @@ struct RetrievalOptions {
   // clip / thumbnail (FAISS)
   RagQuery query = RagQuery::text;
   CategoryFilter filter = CategoryFilter::within;
-  std::string query_template;        // text query ({category}, {name}); empty = the
+  std::string query_template;        // text query ({{category}}, {{name}}); empty = the
                                      // default file (default_clip_query_template_path())
   std::filesystem::path clip_model;  // TorchScript checkpoint (tools/fetch-clip.sh)
   std::filesystem::path clip_vocab;  // bpe_simple_vocab_16e6.txt.gz
@@ -123,7 +123,8 @@ class Retriever {
 // Builds the retriever named by options.method over a copy of `corpus`. For "clip" and
 // "thumbnail" this embeds every cover image (or loads the saved index from
 // options.work_dir when the embedder and every cover file are unchanged). Throws
-// std::invalid_argument for an unknown method, rar::DataError for unusable inputs, and
+// std::invalid_argument for an unknown method or a text-query template with a placeholder
+// other than {{category}} and {{name}}, rar::DataError for unusable inputs, and
 // std::runtime_error naming --clip-model and tools/fetch-clip.sh for a missing or
 // unusable checkpoint.
 std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalOptions& options);
@@ -131,8 +132,12 @@ std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalO
 // The default text-query template file: clip_query.txt in rar::default_prompts_dir().
 std::filesystem::path default_clip_query_template_path();
 
-// Fills {category} and {name} in a template (other text is kept as is).
-std::string fill_query_template(const std::string& tmpl, const ItemDocument& target);
+// Fills {{category}} and {{name}} in a text-query template through rar::render_template
+// (template.hpp: Mustache, values verbatim) and drops the trailing newline of a template
+// file. Throws std::invalid_argument naming `template_name` and the placeholder for any
+// other placeholder; make_retriever checks the template this way before it embeds anything.
+std::string fill_query_template(const std::string& tmpl, const ItemDocument& target,
+                                const std::string& template_name = "text-query template");
 
 // ---------------------------------------------------------------------------------------
 // BM25 (exposed for tests and for anyone indexing other text)

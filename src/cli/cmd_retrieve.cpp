@@ -186,7 +186,7 @@ void add_retrieve_command(CLI::App& app, GlobalOptions& g) {
                   "CLIP BPE merges (default $RAR_CLIP_VOCAB, else ./rar-clip/)")
       ->type_name("FILE");
   cmd->add_option("--query-template", f->query_template,
-                  "Text-query template with {category} and {name} (default "
+                  "Text-query template with {{category}} and {{name}} (default "
                   "prompts/clip_query.txt)")
       ->type_name("FILE");
   cmd->add_option("--thumbnail-side", f->thumbnail_side, "Thumbnail embedder: side in pixels")

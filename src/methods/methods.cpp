@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <stdexcept>
 
+#include "rar/template.hpp"
 #include "rar/util.hpp"
 
 namespace rar {
@@ -103,25 +104,7 @@ std::string PromptSet::render(const std::string& template_name,
   auto it = templates_.find(template_name);
   if (it == templates_.end())
     throw std::invalid_argument("no prompt template '" + template_name + "'");
-  const std::string& t = it->second;
-  std::string out;
-  std::size_t pos = 0;
-  while (true) {
-    std::size_t open = t.find("{{", pos);
-    if (open == std::string::npos) break;
-    std::size_t close = t.find("}}", open + 2);
-    if (close == std::string::npos) break;
-    std::string key = t.substr(open + 2, close - open - 2);
-    auto v = values.find(key);
-    if (v == values.end())
-      throw std::invalid_argument("prompt template " + template_name + ".txt: no value for {{" +
-                                  key + "}}");
-    out.append(t, pos, open - pos);
-    out += v->second;
-    pos = close + 2;
-  }
-  out.append(t, pos, std::string::npos);
-  return out;
+  return render_template("prompt template " + template_name + ".txt", it->second, values);
 }
 
 RequestBuilder::RequestBuilder(const PromptSet& prompts, MaterialSource& materials)

@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "rar/dataset.hpp"
+#include "rar/template.hpp"
 #include "rar/util.hpp"
 #include "retrieval/internal.hpp"
 
@@ -137,14 +138,20 @@ std::vector<int> pages_of(const ItemDocument& doc, PageScope scope) {
 std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalOptions& given) {
   if (given.method == "bm25") return std::make_unique<Bm25Retriever>(corpus, given);
   RetrievalOptions options = given;
-  if (options.query == RagQuery::text && options.query_template.empty()) {
-    const std::filesystem::path file = default_clip_query_template_path();
-    try {
-      options.query_template = read_file(file);
-    } catch (const std::exception& e) {
-      throw DataError("text-query template " + file.string() + ": " + e.what() +
-                      " (set $RAR_PROMPTS_DIR or give --query-template)");
+  if (options.query == RagQuery::text) {
+    std::string name = "the text-query template (--query-template)";
+    if (options.query_template.empty()) {
+      const std::filesystem::path file = default_clip_query_template_path();
+      try {
+        options.query_template = read_file(file);
+      } catch (const std::exception& e) {
+        throw DataError("text-query template " + file.string() + ": " + e.what() +
+                        " (set $RAR_PROMPTS_DIR or give --query-template)");
+      }
+      name = "text-query template " + file.string();
     }
+    // A placeholder other than {{category}} and {{name}} fails here, before any embedding.
+    fill_query_template(options.query_template, ItemDocument{}, name);
   }
   if (options.method == "clip")
     return make_faiss_retriever(corpus, options,
@@ -159,19 +166,10 @@ std::filesystem::path default_clip_query_template_path() {
   return default_prompts_dir() / "clip_query.txt";
 }
 
-std::string fill_query_template(const std::string& tmpl, const ItemDocument& target) {
-  std::string out;
-  for (std::size_t i = 0; i < tmpl.size();) {
-    if (tmpl.compare(i, 10, "{category}") == 0) {
-      out += target.category;
-      i += 10;
-    } else if (tmpl.compare(i, 6, "{name}") == 0) {
-      out += target.name;
-      i += 6;
-    } else {
-      out += tmpl[i++];
-    }
-  }
+std::string fill_query_template(const std::string& tmpl, const ItemDocument& target,
+                                const std::string& template_name) {
+  std::string out =
+      render_template(template_name, tmpl, {{"category", target.category}, {"name", target.name}});
   // Template files end with a newline; the query is the text on its line.
   while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
   return out;

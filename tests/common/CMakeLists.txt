@@ -1,1 +1,1 @@
-rar_test(common_test NO_CLI SOURCES durable_log_test.cpp DEPS rar_common)
+rar_test(common_test NO_CLI SOURCES durable_log_test.cpp template_test.cpp DEPS rar_common)

@@ -103,9 +103,27 @@ TEST_F(MethodsTest, CrossCategoryRetrievalMayLeaveTheCategory) {
 TEST(Prompts, MissingPlaceholderValueAndMissingDir) {
   PromptSet p = PromptSet::load(PromptSet::default_dir());
   EXPECT_THROW(p.render("baseline", {{"category", "Chair"}}), std::invalid_argument);
+  try {
+    p.render("baseline", {{"category", "Chair"}});
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "prompt template baseline.txt: no value for {{name}}");
+  }
   EXPECT_THROW(p.render("no-such-template", {}), std::invalid_argument);
   EXPECT_THROW(PromptSet::load("/nonexistent/prompts"), DataError);
   EXPECT_EQ(p.digest().size(), 64u);
+}
+
+// Prompts are plain text: the oracle's JSON reaches the model as written, not HTML-escaped.
+TEST(Prompts, ValuesAreInsertedVerbatim) {
+  PromptSet p = PromptSet::load(PromptSet::default_dir());
+  const std::string doc = R"({"connections": [{"part1": 0, "part2": 2}], "note": "<a & b>"})";
+  const std::string oracle = p.render("oracle", {{"connections", doc}});
+  EXPECT_NE(oracle.find(doc), std::string::npos) << oracle;
+  EXPECT_EQ(oracle.find("&quot;"), std::string::npos) << oracle;
+  const std::string base = p.render(
+      "baseline",
+      {{"category", "Chair"}, {"name", "\"ek\" <&>"}, {"parts_ct", "3"}, {"last_part", "2"}});
+  EXPECT_NE(base.find("- Name: \"ek\" <&>"), std::string::npos) << base;
 }
 
 TEST(MethodConfig, Ids) {

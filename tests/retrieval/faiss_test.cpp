@@ -133,7 +133,7 @@ TEST_F(FaissThumbnail, ErrorsForWhatTheQueryLacks) {
     EXPECT_NE(std::string(e.what()).find("overview_image"), std::string::npos);
   }
   options.query = RagQuery::text;
-  options.query_template = "A {category} assembly manual cover page";
+  options.query_template = "A {{category}} assembly manual cover page";
   EXPECT_THROW(make_retriever(corpus, options), std::invalid_argument);  // no text encoder
   options.method = "nope";
   EXPECT_THROW(make_retriever(corpus, options), std::invalid_argument);
@@ -162,12 +162,36 @@ TEST(QueryTemplate, FillsCategoryAndName) {
   ItemDocument d;
   d.category = "Chair";
   d.name = "applaro";
-  EXPECT_EQ(fill_query_template("A {category} assembly manual cover page\n", d),
+  EXPECT_EQ(fill_query_template("A {{category}} assembly manual cover page\n", d),
             "A Chair assembly manual cover page");
-  EXPECT_EQ(fill_query_template("{name} of {category} {x}", d), "applaro of Chair {x}");
+  EXPECT_EQ(fill_query_template("{{name}} of {{category}} {x}", d), "applaro of Chair {x}");
+  d.name = R"(a "b" & <c>)";  // plain text, not HTML-escaped
+  EXPECT_EQ(fill_query_template("{{name}}", d), R"(a "b" & <c>)");
   // The shipped template is the paper's query.
   EXPECT_EQ(fill_query_template(read_file(default_clip_query_template_path()), d),
             "A Chair assembly manual cover page");
+}
+
+TEST(QueryTemplate, UnknownPlaceholderIsAnErrorNamingIt) {
+  ItemDocument d;
+  try {
+    fill_query_template("A {{colour}} {{category}}", d, "my-query.txt");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "my-query.txt: no value for {{colour}}");
+  }
+  // make_retriever checks the template before it embeds anything.
+  RetrievalOptions o;
+  o.method = "clip";
+  o.query = RagQuery::text;
+  o.query_template = "A {{colour}} cover page";
+  try {
+    make_retriever({}, o);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("no value for {{colour}}"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("--query-template"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
