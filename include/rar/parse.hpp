@@ -13,6 +13,7 @@
 // out-of-range ids, self-loops and duplicates are dropped and counted.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -37,6 +38,14 @@ struct ParseResult {
   // True when the answer was not the strict document the prompt asked for.
   bool needed_fallback() const { return ok() && strategy != ParseStrategy::kStrict; }
 };
+
+// The first balanced {...} in `text` that is a valid JSON object, as a view into `text`;
+// nullopt when there is none. Braces and brackets inside JSON strings do not count (the
+// same scan as the `balanced` strategy), so `{"note": "}", "next_part": 3}` is found whole.
+// A candidate that balances but does not parse is skipped and the search goes on from the
+// next '{' after its start. Never throws. For replies other than connection lists (the
+// closed loop's {"next_part": K}).
+std::optional<std::string_view> first_json_object(std::string_view text);
 
 // Parses `text` for item `item_id` with `parts_ct` parts. Never throws.
 // An answer that is a valid document with an empty list parses (to no edges).

@@ -255,6 +255,18 @@ std::optional<Extracted> prose_pairs(std::string_view text) {
 
 }  // namespace
 
+std::optional<std::string_view> first_json_object(std::string_view text) {
+  for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
+       pos = text.find('{', pos + 1)) {
+    const std::size_t len = balanced_length(text, pos);
+    if (len == 0) continue;
+    const std::string_view candidate = text.substr(pos, len);
+    const json j = json::parse(candidate, nullptr, /*allow_exceptions=*/false);
+    if (!j.is_discarded() && j.is_object()) return candidate;
+  }
+  return std::nullopt;
+}
+
 std::string to_string(ParseStrategy s) {
   switch (s) {
     case ParseStrategy::kStrict:

@@ -4,6 +4,6 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(BULLET REQUIRED IMPORTED_TARGET bullet)
 pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
 rar_stage(sim SOURCES world.cpp controller.cpp episode.cpp log.cpp render.cpp closed_loop.cpp
-          DEPS rar_common rar_dataset rar_metrics rar_assets rar_vlm rar_opencv_core rar_opencv_imgproc
+          DEPS rar_common rar_dataset rar_metrics rar_parse rar_assets rar_vlm rar_opencv_core rar_opencv_imgproc
                rar_opencv_imgcodecs PkgConfig::BULLET PkgConfig::OSMESA
                nlohmann_json::nlohmann_json fmt::fmt)

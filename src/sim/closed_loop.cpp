@@ -4,36 +4,17 @@
 
 #include <map>
 #include <nlohmann/json.hpp>
-#include <optional>
 #include <stdexcept>
 
+#include "rar/parse.hpp"
 #include "rar/sim.hpp"
+#include "rar/template.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
 
 namespace rar::sim {
 
 namespace {
-
-// Fills {{name}} placeholders; a placeholder without a value is an error naming it.
-std::string fill_template(const std::string& text, const std::string& source,
-                          const std::map<std::string, std::string>& values) {
-  std::string out;
-  std::size_t pos = 0;
-  while (true) {
-    const std::size_t open = text.find("{{", pos);
-    if (open == std::string::npos) break;
-    const std::size_t close = text.find("}}", open + 2);
-    if (close == std::string::npos) break;
-    const std::string key = text.substr(open + 2, close - open - 2);
-    const auto it = values.find(key);
-    if (it == values.end())
-      throw std::invalid_argument(source + ": placeholder {{" + key + "}} has no value");
-    out += text.substr(pos, open - pos) + it->second;
-    pos = close + 2;
-  }
-  return out + text.substr(pos);
-}
 
 std::string id_list(const std::vector<int>& ids) {
   if (ids.empty()) return "none";
@@ -42,42 +23,26 @@ std::string id_list(const std::vector<int>& ids) {
   return s;
 }
 
-// The first balanced {...} in the text that parses as a JSON object.
-std::optional<nlohmann::json> first_json_object(const std::string& text) {
-  for (std::size_t start = text.find('{'); start != std::string::npos;
-       start = text.find('{', start + 1)) {
-    int depth = 0;
-    for (std::size_t i = start; i < text.size(); ++i) {
-      if (text[i] == '{') ++depth;
-      if (text[i] == '}' && --depth == 0) {
-        auto j = nlohmann::json::parse(text.substr(start, i - start + 1), nullptr, false);
-        if (!j.is_discarded() && j.is_object()) return j;
-        break;
-      }
-    }
-  }
-  return std::nullopt;
-}
-
 }  // namespace
 
 Choice parse_next_part(const std::string& text) {
   Choice c;
   c.raw = text;
-  const auto j = first_json_object(text);
-  if (!j) {
+  const auto found = first_json_object(text);
+  if (!found) {
     c.error = "reply holds no JSON object";
     return c;
   }
-  if (j->contains("done") && (*j)["done"] == true) {
+  const auto j = nlohmann::json::parse(*found);  // first_json_object checked that it parses
+  if (j.contains("done") && j["done"] == true) {
     c.done = true;
     return c;
   }
-  if (!j->contains("next_part")) {
+  if (!j.contains("next_part")) {
     c.error = "reply has no \"next_part\"";
     return c;
   }
-  const auto& v = (*j)["next_part"];
+  const auto& v = j["next_part"];
   if (v.is_number_integer()) {
     c.part = v.get<int>();
   } else if (v.is_string()) {
@@ -124,15 +89,15 @@ Choice VlmChooser::next(const SceneState& scene) {
   for (int i = 0; i < m.item.parts_ct; ++i)
     if (!scene.world->is_placed(i)) remaining.push_back(i);
   const std::string prompt =
-      fill_template(m.prompt_template, m.material.prompt_file.string(),
-                    {{"category", m.item.category},
-                     {"name", m.item.name},
-                     {"parts_ct", std::to_string(m.item.parts_ct)},
-                     {"last_part", std::to_string(m.item.parts_ct - 1)},
-                     {"manual_pages", std::to_string(m.material.manual_pages.size())},
-                     {"placed", id_list(scene.placed)},
-                     {"remaining", id_list(remaining)},
-                     {"step", std::to_string(scene.step + 1)}});
+      render_template(m.material.prompt_file.string(), m.prompt_template,
+                      {{"category", m.item.category},
+                       {"name", m.item.name},
+                       {"parts_ct", std::to_string(m.item.parts_ct)},
+                       {"last_part", std::to_string(m.item.parts_ct - 1)},
+                       {"manual_pages", std::to_string(m.material.manual_pages.size())},
+                       {"placed", id_list(scene.placed)},
+                       {"remaining", id_list(remaining)},
+                       {"step", std::to_string(scene.step + 1)}});
   // A fresh screenshot per question; named by request number so retries never collide.
   const auto shot =
       m.material.screenshot_dir / fmt::format("screenshot-{:03d}.png", m.stats.requests);

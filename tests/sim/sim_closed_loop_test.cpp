@@ -3,7 +3,10 @@
 // crashes, and the robot still assembles what the valid replies name.
 #include <gtest/gtest.h>
 
+#include <stdexcept>
+
 #include "fake_vlm_server.hpp"
+#include "rar/parse.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
@@ -20,6 +23,79 @@ TEST(ParseNextPart, ReadsTheFormsModelsWrite) {
   EXPECT_FALSE(parse_next_part("part 3 please").error.empty());
   EXPECT_FALSE(parse_next_part(R"({"next_part": "leg"})").error.empty());
   EXPECT_FALSE(parse_next_part(R"({"part": 2})").error.empty());
+}
+
+// rar::first_json_object (parse.hpp), the one balanced-object finder, as parse_next_part
+// uses it: string-aware, skipping candidates that are not JSON objects.
+TEST(FirstJsonObject, FindsTheFirstObjectThatParses) {
+  auto found = [](std::string_view t) { return std::string(first_json_object(t).value_or("-")); };
+  EXPECT_EQ(found(R"(a {"k": 1} b {"k": 2})"), R"({"k": 1})");
+  EXPECT_EQ(found(R"(see {braces} and {"k": "}"} then)"), R"({"k": "}"})");
+  EXPECT_EQ(found(R"({"s": "a \" { b", "n": [1, {"x": 2}]})"),
+            R"({"s": "a \" { b", "n": [1, {"x": 2}]})");
+  EXPECT_EQ(found(R"(outer {not json {"inner": true}})"), R"({"inner": true})");
+  EXPECT_EQ(found("no object [1, 2]"), "-");
+  EXPECT_EQ(found(R"({"never": "closes")"), "-");
+  EXPECT_EQ(found(""), "-");
+}
+
+// Braces inside JSON strings do not end or open the object (rar::first_json_object).
+TEST(ParseNextPart, BracesInsideStringsDoNotConfuseIt) {
+  EXPECT_EQ(parse_next_part(R"(Next: {"why": "its } peg", "next_part": 4})").part, 4);
+  EXPECT_EQ(parse_next_part(R"({"why": "a { hole", "next_part": 5})").part, 5);
+  EXPECT_EQ(parse_next_part(R"(Use {braces} then {"next_part": 6} ok)").part, 6);
+  EXPECT_TRUE(parse_next_part(R"(x {"done": true, "note": "}}"})").done);
+}
+
+// The closed-loop prompt goes through rar::render_template: a placeholder without a value
+// fails before any request, naming the file and the placeholder, and values are verbatim.
+TEST(ClosedLoop, PromptPlaceholdersAreCheckedAndFilledVerbatim) {
+  rar::test::TempDir tmp;
+  rar::test::FakeExpectations expect;
+  expect.images = 1;  // the screenshot only
+  rar::test::FakeVlmServer server(expect);
+  server.script({{rar::test::FakeReply::kAnswer, R"({"next_part": 0})"}});
+  EndpointOptions e;
+  e.base_url = server.base_url();
+  e.model = "fake-vlm";
+  e.api_key_env = "";
+  e.backoff_initial_s = 0.01;
+  e.timeout_s = 20;
+  VlmClient client(e, {}, tmp.path() / "work");
+
+  Item item;
+  item.category = "Toy";
+  item.name = R"(a "b" <c> & d)";
+  item.parts_ct = 2;
+  WorldConfig wc;
+  wc.parts = 2;
+  World world(wc);
+  SceneState scene;
+  scene.world = &world;
+
+  ClosedLoopMaterial m;
+  m.screenshot_dir = tmp.path() / "shots";
+  m.prompt_file = tmp.path() / "bad.txt";
+  write_file_atomic(m.prompt_file, "Assemble {{name}} with {{tool}}.\n");
+  {
+    VlmChooser chooser(client, item, m, 64, 64);
+    try {
+      chooser.next(scene);
+      ADD_FAILURE() << "a placeholder without a value was filled";
+    } catch (const std::invalid_argument& err) {
+      EXPECT_EQ(std::string(err.what()), m.prompt_file.string() + ": no value for {{tool}}");
+    }
+  }
+  EXPECT_EQ(server.request_count(), 0);
+
+  m.prompt_file = tmp.path() / "good.txt";
+  write_file_atomic(m.prompt_file, "Assemble the {{category}} {{name}} (step {{step}}).\n");
+  VlmChooser chooser(client, item, m, 64, 64);
+  EXPECT_EQ(chooser.next(scene).part, 0);
+  ASSERT_EQ(server.requests().size(), 1u);
+  EXPECT_NE(server.requests()[0].user_text.find(R"(Assemble the Toy a "b" <c> & d (step 1).)"),
+            std::string::npos)
+      << server.requests()[0].user_text;
 }
 
 TEST(ClosedLoop, BadRepliesAreCountedAndTheAssemblyStillCompletes) {
