@@ -23,24 +23,10 @@
 #include "rar/dataset.hpp"
 #include "rar/methods.hpp"
 #include "rar/predictors.hpp"
+#include "rar/results.hpp"
 #include "rar/vlm.hpp"
 
 namespace rar {
-
-inline constexpr int kResultsFormatVersion = 1;
-
-// The status of an item line (docs/FORMATS.md). Final, never asked again on resume:
-//   ok           an answer that parsed (or an offline prediction)
-//   parse_error  a complete answer that holds no connection list
-//   skipped      the item lacks what the method needs (rar::MissingMaterial: a manual
-//                with no readable pages); asking again cannot change that
-// Not final, asked again on resume because asking again can change them:
-//   truncated    the answer was cut at --max-tokens (finish_reason length); scored on
-//                the complete entries it holds (parse strategy "partial"), never cached
-//   api_error    the server refused or did not answer, after the retries
-//   setup_error  a local problem (a retriever that could not be built, an unreadable
-//                image), not the item's fault
-bool is_final_status(const std::string& status);
 
 // The identity of a run's answers: every setting that shapes a request or the material
 // in it. Two invocations may share a results file only when their fingerprints match, so
@@ -86,7 +72,10 @@ std::pair<int, int> parse_shard(const std::string& spec);
 struct MaterialOptions {
   std::filesystem::path work_dir = "rar-work";
   int dpi = 100;                                 // page rendering
-  unsigned render_workers = 0;                   // 0 = hardware concurrency
+  // Page-rendering threads shared by every caller of the source (the runner's workers
+  // render from inside their pool): each render takes those free, at least one, so that
+  // N workers do not nest N times this. 0 = hardware concurrency.
+  unsigned render_workers = 0;
   std::string rag_retriever = "clip";            // "clip" | "thumbnail"
   std::string rag_query = "text";                // "text" (CLIP only) | "overview"
   std::filesystem::path clip_model, clip_vocab;  // empty = the retrieval stage's defaults
@@ -161,15 +150,6 @@ class Runner {
   // (shape-prior's training features) across the items of the run.
   std::map<std::string, std::unique_ptr<Predictor>> predictors_;
 };
-
-// The line that counts per (config, item) of a results file: the last one, except that a
-// final status is never replaced by a later non-final one. A malformed line (a crash
-// mid-write) is skipped with a warning. Keys are "config\titem".
-struct ResultsFile {
-  std::map<std::string, nlohmann::json> items;
-  std::vector<nlohmann::json> runs;  // the "run" lines, in file order
-};
-ResultsFile read_results(const std::filesystem::path& path);
 
 // Tables (Markdown) for `configs` over `items` from the results: the foundation's results
 // tables plus parse strategies, statuses, tokens and cost. Pure function of its inputs.

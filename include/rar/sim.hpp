@@ -202,9 +202,13 @@ Plan plan_from_connections(const Item& item, const EdgeSet& predicted, std::stri
 // optional) or whitespace/comma separated part ids. Without connections the ground truth
 // is used for attachment. Throws DataError naming file and field.
 Plan read_plan_file(const std::filesystem::path& path, const Item& item);
-// The line of a predictions/results JSONL (read as `rar-eval score` reads it) whose "item"
-// is item.id(): its connections become the plan via plan_from_connections.
-Plan plan_from_results(const std::filesystem::path& path, const Item& item);
+// The predicted connections of `item` become the plan (plan_from_connections). `path` is a
+// predictions JSONL (read as `rar-eval score` reads it) or a run's results.jsonl or its
+// directory (read by rar::read_results): there `config` picks the run config; empty means
+// the only one, else full-manual (the paper's method for robot execution). Throws
+// DataError naming the file, the item and what is missing.
+Plan plan_from_results(const std::filesystem::path& path, const Item& item,
+                       const std::string& config = "");
 
 // What a chooser sees before each step.
 struct SceneState {

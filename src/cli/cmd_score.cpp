@@ -9,6 +9,7 @@
 #include "rar/metrics.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
+#include "rar/results.hpp"
 #include "rar/util.hpp"
 
 namespace rar::cli {
@@ -35,11 +36,45 @@ std::vector<std::string> split(const std::string& s) {
   return out;
 }
 
-Scoreboard score_file(const std::string& spec, const Dataset& ds,
-                      const std::vector<const Item*>& items) {
+Scoreboard score_predictions(const std::string& name, const std::filesystem::path& file,
+                             std::map<std::string, Prediction> preds,
+                             const std::vector<const Item*>& items) {
+  Scoreboard b = score_method(name, items, preds);
+  if (!b.missing_items.empty())
+    spdlog::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(), name,
+                 b.missing_items.size());
+  return b;
+}
+
+// A run's results.jsonl (or its directory): one method per config, through the results
+// reader (rar/results.hpp), so that the same line counts as in the run's own tables.
+std::vector<Scoreboard> score_results(const std::string& name, const std::filesystem::path& file,
+                                      const std::vector<const Item*>& items) {
+  const ResultsFile results = read_results(file);
+  std::vector<Scoreboard> out;
+  for (const std::string& config : results.configs) {
+    std::map<std::string, Prediction> preds;
+    for (const Item* item : items)
+      if (const ResultLine* l = results.find(config, item->id());
+          l && (l->has_prediction() || l->status == "parse_error"))
+        preds[item->id()] = Prediction{item->id(), l->edges};
+    out.push_back(score_predictions(results.configs.size() == 1 ? name : name + ":" + config, file,
+                                    std::move(preds), items));
+  }
+  if (out.empty()) spdlog::warn("{}: a results file with no item lines", file.string());
+  return out;
+}
+
+std::vector<Scoreboard> score_file(const std::string& spec, const Dataset& ds,
+                                   const std::vector<const Item*>& items) {
   auto eq = spec.find('=');
   std::filesystem::path file = eq == std::string::npos ? spec : spec.substr(eq + 1);
   std::string name = eq == std::string::npos ? file.stem().string() : spec.substr(0, eq);
+  if (is_results_file(file)) {
+    if (eq == std::string::npos && file.filename() == "results.jsonl")
+      name = std::filesystem::absolute(file).parent_path().filename().string();
+    return score_results(name, file, items);
+  }
   std::map<std::string, Prediction> preds;
   for (const auto& raw : read_predictions(file)) {
     const Item* item = ds.find(raw.item);
@@ -53,11 +88,7 @@ Scoreboard score_file(const std::string& spec, const Dataset& ds,
                    file.string(), raw.item, p.out_of_range, p.self_loops, p.duplicates);
     preds[raw.item] = std::move(p);
   }
-  Scoreboard b = score_method(name, items, preds);
-  if (!b.missing_items.empty())
-    spdlog::warn("{}: {} items have no prediction and are scored as empty", file.string(),
-                 b.missing_items.size());
-  return b;
+  return {score_predictions(name, file, std::move(preds), items)};
 }
 
 void run_score(const GlobalOptions& g, const ScoreOptions& o) {
@@ -65,7 +96,8 @@ void run_score(const GlobalOptions& g, const ScoreOptions& o) {
   Dataset ds = Dataset::load(data_dir(g));
   auto items = ds.select(o.items);
   std::vector<Scoreboard> methods, floors;
-  for (const auto& spec : o.predictions) methods.push_back(score_file(spec, ds, items));
+  for (const auto& spec : o.predictions)
+    for (Scoreboard& b : score_file(spec, ds, items)) methods.push_back(std::move(b));
   for (const auto& name : split(o.floors)) {
     if (!is_predictor(name))
       throw CLI::ValidationError("--floors", "unknown predictor '" + name + "'");
@@ -97,10 +129,12 @@ void add_score_command(CLI::App& app, GlobalOptions& g) {
       "Score predictions against the ground truth with the paper's metrics (macro P/R/F1, exact "
       "match) plus MCC, by part count, by category and error analysis, beside the trivial floors.\n"
       "A predictions file is JSONL: {\"item\": \"Category/name\", \"connections\": [[i, j], ...]} "
-      "per line ({\"part1\": i, \"part2\": j} objects are accepted too). Items without a line "
-      "score as empty predictions.");
+      "per line ({\"part1\": i, \"part2\": j} objects are accepted too). A run's results.jsonl "
+      "(or its directory) is read as the run's tables read it, one method per config "
+      "(NAME:config when it has several). Items without a line score as empty predictions.");
   cmd->add_option("-p,--predictions", o->predictions,
-                  "Predictions JSONL, as FILE or NAME=FILE (repeatable); none = floors only")
+                  "Predictions JSONL or a run's results (file or dir), as FILE or NAME=FILE "
+                  "(repeatable); none = floors only")
       ->type_name("[NAME=]FILE");
   cmd->add_option("--items", o->items, "Comma-separated Category/name ids or categories, or all")
       ->capture_default_str();

@@ -26,6 +26,7 @@ struct SimOptions {
   std::string items;
   std::filesystem::path plan;
   std::filesystem::path results;
+  std::string run_config;  // which config of a run's results.jsonl
   std::filesystem::path out;
   unsigned seed = 1;
   double max_speed = 0.4;
@@ -92,7 +93,7 @@ sim::Episode run_closed_loop(const GlobalOptions& g, const SimOptions& o, const 
 
 sim::Plan plan_for(const SimOptions& o, const Item& item) {
   if (!o.plan.empty()) return sim::read_plan_file(o.plan, item);
-  if (!o.results.empty()) return sim::plan_from_results(o.results, item);
+  if (!o.results.empty()) return sim::plan_from_results(o.results, item, o.run_config);
   return sim::ground_truth_plan(item);
 }
 
@@ -203,8 +204,13 @@ void add_sim_command(CLI::App& app, GlobalOptions& g) {
                   "[...], \"connections\": [[i, j], ...]}")
       ->check(CLI::ExistingFile);
   cmd->add_option("--results", o->results,
-                  "Predictions/results JSONL; the item's predicted connections give the plan")
-      ->check(CLI::ExistingFile);
+                  "Predictions JSONL, or a run's results.jsonl (or its dir): the item's "
+                  "predicted connections give the plan")
+      ->check(CLI::ExistingPath);
+  cmd->add_option("--run-config", o->run_config,
+                  "With --results from rar-eval run: the run config whose predictions drive the "
+                  "robot (default: the only one, else full-manual)")
+      ->type_name("ID");
   cmd->add_option("--out", o->out, "Output dir (default <work>/sim)")->type_name("DIR");
   cmd->add_option("--seed", o->seed, "Storage layout seed")->capture_default_str();
   cmd->add_option("--max-speed", o->max_speed, "Robot speed limit, m/s")->capture_default_str();

@@ -1,1 +1,1 @@
-rar_stage(metrics SOURCES metrics.cpp DEPS rar_dataset nlohmann_json::nlohmann_json fmt::fmt spdlog::spdlog)
+rar_stage(metrics SOURCES metrics.cpp results.cpp DEPS rar_dataset nlohmann_json::nlohmann_json fmt::fmt spdlog::spdlog)

@@ -9,6 +9,7 @@
 
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
+#include "rar/results.hpp"
 
 namespace rar {
 using nlohmann::json;
@@ -120,6 +121,35 @@ Line parse_results_line(const json& j, const std::string& where, const std::stri
   return l;
 }
 
+// A run's results.jsonl, through the one results reader (rar/results.hpp): the line that
+// counts per (config, item) is the one the run's own tables count.
+std::vector<Run> read_runner_results(const std::filesystem::path& file, const Dataset& ds,
+                                     const std::string& stem) {
+  const ResultsFile results = read_results(file);
+  std::vector<Run> runs;
+  for (const std::string& config : results.configs) {
+    Run run{config, "", 0, "", stem};
+    for (const auto& [key, line] : results.lines) {
+      if (key.first != config) continue;
+      run.method = line.method, run.k = line.k, run.retrieval = line.retrieval;
+      const Item* item = ds.find(line.item);
+      if (!item) {
+        run.unknown_items.push_back(line.item);
+        continue;
+      }
+      RawPrediction raw{line.item, {}};
+      for (const Edge& e : line.edges) raw.pairs.emplace_back(e.first, e.second);
+      run.predictions[line.item] = validate_prediction(raw, item->parts_ct);
+      if (line.status != "ok") run.failed_items.push_back(line.item);
+    }
+    if (!run.unknown_items.empty())
+      spdlog::warn("{}: {}: {} items not in the dataset ignored (first: {})", file.string(),
+                   run.config, run.unknown_items.size(), run.unknown_items.front());
+    runs.push_back(std::move(run));
+  }
+  return runs;
+}
+
 std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset& ds) {
   std::ifstream in(file, std::ios::binary);
   if (!in) throw DataError(fmt::format("{}: cannot open results file", file.string()));
@@ -132,6 +162,7 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
                                .filename()
                                .string()
                          : file.stem().string();
+  if (is_results_file(file)) return read_runner_results(file, ds, stem);
   std::vector<Run> runs;
   std::map<std::string, std::size_t> slot;
   std::map<std::string, std::set<std::string>> failed, unknown;

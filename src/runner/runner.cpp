@@ -25,12 +25,6 @@ using json = nlohmann::json;
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-std::string key_of(const std::string& config, const std::string& item) {
-  return config + "\t" + item;
-}
-
-bool finished(const json& line) { return is_final_status(line.value("status", "")); }
-
 json edges_json(const EdgeSet& edges) {
   json out = json::array();
   for (const Edge& e : edges) out.push_back({e.first, e.second});
@@ -145,10 +139,6 @@ void count_line(RunTotals& totals, const json& line) {
 }
 
 }  // namespace
-
-bool is_final_status(const std::string& status) {
-  return status == "ok" || status == "parse_error" || status == "skipped";
-}
 
 std::string RunFingerprint::hex() const {
   return sha256_hex(json{
@@ -367,8 +357,8 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   for (const RunConfig& c : configs)
     for (const Item* item : items) {
       ++totals.planned;
-      auto it = existing.items.find(key_of(c.id(), item->id()));
-      if (it != existing.items.end() && finished(it->second))
+      const ResultLine* done = existing.find(c.id(), item->id());
+      if (done && done->is_final())
         ++totals.resumed;
       else
         tasks.emplace_back(&c, item);
@@ -418,34 +408,6 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   return totals;
 }
 
-ResultsFile read_results(const fs::path& path) {
-  ResultsFile out;
-  std::error_code ec;
-  if (!fs::exists(path, ec)) return out;
-  for_each_jsonl_line(
-      read_file(path), path.string(), MalformedLines::kSkip,
-      [&](json& line, const std::string& where) {
-        if (!line.is_object()) {
-          spdlog::warn("{}: not a JSON object; ignored", where);
-          return;
-        }
-        std::string type = line.value("type", "");
-        if (type == "run") {
-          out.runs.push_back(std::move(line));
-        } else if (type == "item" && line.contains("config") && line.contains("item")) {
-          std::string key = key_of(line["config"], line["item"]);
-          auto it = out.items.find(key);
-          // A finished answer is never replaced by a later failure of the
-          // same pair.
-          if (it == out.items.end() || !finished(it->second) || finished(line))
-            out.items[key] = std::move(line);
-        } else {
-          spdlog::warn("{}: unknown line type '{}'; ignored", where, type);
-        }
-      });
-  return out;
-}
-
 namespace {
 
 struct Boards {
@@ -478,13 +440,13 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
     bool priced = false;
     std::set<std::string> served;
     for (const Item* item : items) {
-      auto it = results.items.find(key_of(id, item->id()));
-      if (it == results.items.end()) {
+      const ResultLine* result = results.find(id, item->id());
+      if (!result) {
         ++count["missing"];
         continue;
       }
-      const json& line = it->second;
-      std::string st = line.value("status", "");
+      const json& line = result->fields;
+      const std::string& st = result->status;
       ++count[st];
       if (line.contains("parse_strategy"))
         ++count["strategy:" + line["parse_strategy"].get<std::string>()];
@@ -497,10 +459,10 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
         cost += line["cost_usd"].get<double>();
         priced = true;
       }
-      if (st != "ok" && st != "parse_error" && st != "truncated") continue;
+      if (!result->has_prediction() && st != "parse_error") continue;  // not answered
       Prediction p;
       p.item = item->id();
-      for (const json& e : line["edges"]) p.edges.emplace_back(e[0].get<int>(), e[1].get<int>());
+      p.edges = result->edges;
       preds[item->id()] = std::move(p);
     }
     Scoreboard board = score_method(id, items, preds);
@@ -564,7 +526,7 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
   for (const fs::path& in : inputs) {
     fs::path file = fs::is_directory(in) ? in / "results.jsonl" : in;
     if (!fs::exists(file)) throw DataError("merge: " + file.string() + " does not exist");
-    ResultsFile r = read_results(file);
+    const ResultsFile r = read_results(file);
     for (const json& run : r.runs) {
       std::string fp = run.value("fingerprint", "");
       if (!fp.empty() && !fingerprint.empty() && fp != fingerprint)
@@ -575,24 +537,15 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
       for (const json& c : run.value("configs", json::array()))
         if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
           config_order.push_back(c);
-      merged.runs.push_back(run);
     }
-    for (auto& [key, line] : r.items) {
-      auto it = merged.items.find(key);
-      if (it == merged.items.end() || !finished(it->second) || finished(line))
-        merged.items[key] = line;
-    }
+    merged.add(r);
   }
-  for (const auto& [key, line] : merged.items) {
-    std::string c = line["config"];
+  for (const std::string& c : merged.configs)
     if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
       config_order.push_back(c);
-  }
-  std::map<std::string, std::size_t> position;
-  for (std::size_t i = 0; i < dataset.items().size(); ++i) position[dataset.items()[i].id()] = i;
   std::vector<const Item*> items;
   std::set<std::string> present;
-  for (const auto& [key, line] : merged.items) present.insert(line["item"].get<std::string>());
+  for (const auto& [key, line] : merged.lines) present.insert(line.item);
   for (const Item& item : dataset.items())
     if (present.count(item.id())) items.push_back(&item);
   for (const std::string& id : present)
@@ -603,8 +556,8 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
   int lines = 0;
   for (const std::string& c : config_order)
     for (const Item* item : items)
-      if (auto it = merged.items.find(key_of(c, item->id())); it != merged.items.end()) {
-        text += it->second.dump() + "\n";
+      if (const ResultLine* line = merged.find(c, item->id())) {
+        text += line->to_json().dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
         ++lines;
       }
   fs::create_directories(out_dir);

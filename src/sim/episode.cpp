@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "rar/metrics.hpp"
+#include "rar/results.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 
@@ -149,7 +150,47 @@ Plan read_plan_file(const std::filesystem::path& path, const Item& item) {
   return plan;
 }
 
-Plan plan_from_results(const std::filesystem::path& path, const Item& item) {
+namespace {
+
+// The run config of a results file whose plans drive the robot.
+std::string pick_config(const ResultsFile& results, const std::filesystem::path& path,
+                        const std::string& wanted) {
+  auto has = [&](const std::string& c) {
+    return std::find(results.configs.begin(), results.configs.end(), c) != results.configs.end();
+  };
+  if (!wanted.empty() && has(wanted)) return wanted;
+  if (wanted.empty() && results.configs.size() == 1) return results.configs.front();
+  if (wanted.empty() && has("full-manual")) return "full-manual";
+  std::string list;
+  for (const std::string& c : results.configs) list += (list.empty() ? "" : ", ") + c;
+  throw DataError(
+      fmt::format("{}: {}; choose one with --run-config ({})", path.string(),
+                  wanted.empty() ? "several run configs" : "no run config '" + wanted + "'",
+                  list.empty() ? "none" : list));
+}
+
+}  // namespace
+
+Plan plan_from_results(const std::filesystem::path& path, const Item& item,
+                       const std::string& config) {
+  if (is_results_file(path)) {
+    const ResultsFile results = read_results(path);
+    const std::string chosen = pick_config(results, path, config);
+    const ResultLine* line = results.find(chosen, item.id());
+    if (!line)
+      throw DataError(fmt::format("{}: {}: no line for item {}", path.string(), chosen, item.id()));
+    if (!line->has_prediction())
+      throw DataError(fmt::format("{}: {}: item {} has status {} ({}): no plan", path.string(),
+                                  chosen, item.id(), line->status, line->reason));
+    for (const Edge& e : line->edges)
+      if (e.first < 0 || e.second >= item.parts_ct)
+        throw DataError(
+            fmt::format("{}: item {}: field edges: pair [{}, {}] names a part "
+                        "outside 0..{}",
+                        path.string(), item.id(), e.first, e.second, item.parts_ct - 1));
+    return plan_from_connections(item, line->edges,
+                                 "results:" + path.filename().string() + ":" + chosen);
+  }
   // The same reader as `rar-eval score`, so any file it scores can drive the robot.
   const auto lines = read_predictions(path);
   for (const RawPrediction& raw : lines) {

@@ -169,7 +169,7 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
   EXPECT_EQ(server.request_count(), before + 2);
   ResultsFile res = read_results(out2 / "results.jsonl");
   int ok = 0;
-  for (const auto& [k, l] : res.items) ok += l["status"] == "ok";
+  for (const auto& [k, l] : res.lines) ok += l.status == "ok";
   EXPECT_EQ(ok, 4);
 }
 
@@ -185,7 +185,7 @@ TEST_F(RunnerTest, CutAnswersAreNotCached) {
   EXPECT_EQ(server.request_count(), before + 1);  // 3 cache hits, the cut one asked again
   ResultsFile res = read_results(tmp.path() / "b" / "results.jsonl");
   int ok = 0;
-  for (const auto& [k, l] : res.items) ok += l["status"] == "ok";
+  for (const auto& [k, l] : res.lines) ok += l.status == "ok";
   EXPECT_EQ(ok, 4);
 }
 
@@ -204,7 +204,7 @@ TEST_F(RunnerTest, ConsecutiveApiErrorsStopTheRun) {
   EXPECT_EQ(again.exit_code, 1) << again.out;  // one API error is left
   ResultsFile res = read_results(out / "results.jsonl");
   std::map<std::string, int> status;
-  for (const auto& [k, l] : res.items) ++status[l["status"]];
+  for (const auto& [k, l] : res.lines) ++status[l.status];
   EXPECT_EQ(status["ok"], 3);
   EXPECT_EQ(status["api_error"], 1);
 }
@@ -223,6 +223,34 @@ TEST_F(RunnerTest, PreflightFindsADeadEndpoint) {
   EXPECT_EQ(r.exit_code, 1) << r.out;
   EXPECT_NE(r.out.find("pre-flight"), std::string::npos) << r.out;
   EXPECT_FALSE(fs::exists(tmp.path() / "dead" / "results.jsonl"));
+}
+
+// A run's results.jsonl is read by `score` and `sim --results` through the one results
+// reader: the same lines count as in the run's own tables.
+TEST_F(RunnerTest, ScoreAndSimReadTheRunsResults) {
+  fs::path out = tmp.path() / "read";
+  auto r = test::rar_eval(args(out, "--method oracle,chain --no-cache"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string global = "--data '" + data.string() + "' --work '" + RAR_TEST_WORK_DIR + "' ";
+  auto s = test::rar_eval(global + "score --items " + kItems + " --floors none -p run='" +
+                          (out / "results.jsonl").string() + "'");
+  ASSERT_EQ(s.exit_code, 0) << s.out;
+  // The fake server echoes the oracle's truth; chain is the offline floor.
+  EXPECT_NE(s.out.find("| run:oracle | 1.000 | 1.000 | 1.000 | 100.0% |"), std::string::npos)
+      << s.out;
+  EXPECT_NE(s.out.find("| run:chain |"), std::string::npos) << s.out;
+
+  auto several = test::rar_eval(global + "sim --item Bench/applaro --results '" +
+                                (out / "results.jsonl").string() + "' --out '" +
+                                (tmp.path() / "sim0").string() + "'");
+  EXPECT_EQ(several.exit_code, 3) << several.out;
+  EXPECT_NE(several.out.find("choose one with --run-config ("), std::string::npos) << several.out;
+  EXPECT_NE(several.out.find("oracle"), std::string::npos) << several.out;
+  auto sim = test::rar_eval(global + "sim --item Bench/applaro --results '" + out.string() +
+                            "' --run-config oracle --out '" + (tmp.path() / "sim").string() + "'");
+  ASSERT_EQ(sim.exit_code, 0) << sim.out;
+  EXPECT_NE(sim.out.find("| Bench/applaro | 4 |"), std::string::npos) << sim.out;
+  EXPECT_NE(sim.out.find("| Yes |"), std::string::npos) << sim.out;
 }
 
 // Starts rar-eval in the background; returns its pid.
@@ -322,9 +350,9 @@ TEST_F(RunnerTest, ConfigFileWithFlagsOverriding) {
   EXPECT_EQ(c["max-retries"], "2");     // from the file
   EXPECT_EQ(c["no-cache"], true);
   EXPECT_EQ(c["prices"]["fake-vlm"]["input_per_mtok"], 2.5);
-  for (const auto& [k, l] : res.items) {
-    EXPECT_EQ(l["method"], "zero-shot");
-    EXPECT_GT(l["cost_usd"].get<double>(), 0);
+  for (const auto& [k, l] : res.lines) {
+    EXPECT_EQ(l.method, "zero-shot");
+    EXPECT_GT(l.fields["cost_usd"].get<double>(), 0);
   }
   std::ofstream(cfg) << "metod = \"zero-shot\"\n";
   auto bad = test::rar_eval(args(tmp.path() / "bad", "--config '" + cfg.string() + "'"));
@@ -383,14 +411,14 @@ TEST(RunnerUnits, ConfigsShardsAndTornLines) {
 
   test::TempDir tmp;
   fs::path f = tmp.path() / "results.jsonl";
-  std::ofstream(f) << R"({"type":"item","config":"c","item":"A/x","status":"ok"})"
+  std::ofstream(f) << R"({"type":"item","config":"c","item":"A/x","status":"ok","edges":[]})"
                       "\n"
                    << R"({"type":"item","config":"c","item":"A/x","status":"api_error"})"
                       "\n"
                    << R"({"type":"item","config":"c","item":"A/y","sta)";
   ResultsFile r = read_results(f);
-  ASSERT_EQ(r.items.size(), 1u);
-  EXPECT_EQ(r.items.begin()->second["status"], "ok");  // a later failure never replaces it
+  ASSERT_EQ(r.lines.size(), 1u);
+  EXPECT_EQ(r.lines.begin()->second.status, "ok");  // a later failure never replaces it
 }
 
 // Every setting that shapes a request is part of the run's fingerprint.
