@@ -43,25 +43,35 @@ foreach(module core imgproc imgcodecs)
     INTERFACE_INCLUDE_DIRECTORIES ${OPENCV_INCLUDE_DIR})
 endforeach()
 
+# Third-party libraries that more than one directory links (the others are found where
+# they are used).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(BULLET REQUIRED IMPORTED_TARGET GLOBAL bullet)
+pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET GLOBAL osmesa)
+
 # Every stage is one static library: rar_<stage>, sources in src/<stage>, public header in
-# include/rar/<stage>.hpp. rar_stage(NAME SOURCES ... DEPS ...)
+# include/rar/<stage>.hpp. rar_stage(NAME SOURCES ... PUBLIC ... PRIVATE ...): a dependency
+# is PUBLIC only when include/rar/<stage>.hpp includes its headers (nlohmann/json, another
+# stage's header); everything the .cpp files alone use is PRIVATE, so that its include
+# directories and flags do not reach the stage's dependents (a static library still hands
+# its private libraries on to the final link, where --as-needed keeps only those used).
 function(rar_stage name)
-  cmake_parse_arguments(S "" "" "SOURCES;DEPS" ${ARGN})
+  cmake_parse_arguments(S "" "" "SOURCES;PUBLIC;PRIVATE;DEPS" ${ARGN})
+  if(S_DEPS)
+    message(FATAL_ERROR "rar_stage(${name}): DEPS is gone; say PUBLIC or PRIVATE")
+  endif()
   add_library(rar_${name} STATIC ${S_SOURCES})
   target_include_directories(rar_${name} PUBLIC ${PROJECT_SOURCE_DIR}/include
                                          PRIVATE ${PROJECT_SOURCE_DIR}/src)
-  target_link_libraries(rar_${name} PUBLIC ${S_DEPS})
+  target_link_libraries(rar_${name} PUBLIC ${S_PUBLIC} PRIVATE ${S_PRIVATE})
   target_compile_options(rar_${name} PRIVATE -Wall -Wextra -Wno-missing-field-initializers)
 endfunction()
 
-# Stages, in data-flow order. A stage directory joins the build when it exists, so stages
-# can be developed side by side.
+# Stages, in data-flow order (a stage's directory comes after those it links).
 set(RAR_STAGES common dataset config mesh metrics assets retrieval vlm parse methods predictors report
                runner sim)
 foreach(stage IN LISTS RAR_STAGES)
-  if(EXISTS ${PROJECT_SOURCE_DIR}/src/${stage}/CMakeLists.txt)
-    add_subdirectory(src/${stage})
-  endif()
+  add_subdirectory(src/${stage})
 endforeach()
 add_subdirectory(src/cli)
 

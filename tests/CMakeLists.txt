@@ -18,9 +18,12 @@ function(rar_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endfunction()
 
-# Each stage keeps its suites in tests/<stage>/CMakeLists.txt.
-foreach(stage IN LISTS RAR_STAGES ITEMS cli llama)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${stage}/CMakeLists.txt)
-    add_subdirectory(${stage})
-  endif()
+# The fake OpenAI-compatible server, used by the vlm, runner, sim and cli suites.
+add_subdirectory(fake_vlm_server)
+
+# Each stage keeps its suites in tests/<stage>/CMakeLists.txt (mesh is tested through
+# dataset and predictors); cli and llama run the binary.
+foreach(dir common dataset config metrics assets retrieval vlm parse methods predictors report
+            runner sim cli llama)
+  add_subdirectory(${dir})
 endforeach()

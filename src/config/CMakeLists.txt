@@ -1,4 +1,3 @@
 # config: the TOML run config reader (toml++, header-only). Small on purpose: the fuzz build
 # (tests/fuzz/fuzz_config.cpp) links only this and what it needs.
-rar_stage(config SOURCES config_file.cpp DEPS rar_dataset rar_common)
-target_link_libraries(rar_config PRIVATE fmt::fmt)
+rar_stage(config SOURCES config_file.cpp PRIVATE rar_dataset rar_common fmt::fmt)

@@ -1,1 +1,1 @@
-rar_stage(dataset SOURCES dataset.cpp DEPS nlohmann_json::nlohmann_json fmt::fmt)
+rar_stage(dataset SOURCES dataset.cpp PRIVATE nlohmann_json::nlohmann_json fmt::fmt)

@@ -1,2 +1,2 @@
 find_package(assimp REQUIRED)
-rar_stage(mesh SOURCES mesh.cpp DEPS assimp::assimp)
+rar_stage(mesh SOURCES mesh.cpp PRIVATE assimp::assimp)

@@ -1,1 +1,1 @@
-rar_stage(methods SOURCES methods.cpp DEPS rar_vlm rar_dataset rar_common nlohmann_json::nlohmann_json)
+rar_stage(methods SOURCES methods.cpp PUBLIC rar_dataset rar_vlm PRIVATE rar_common)

@@ -1,1 +1,2 @@
-rar_stage(metrics SOURCES metrics.cpp results.cpp DEPS rar_dataset nlohmann_json::nlohmann_json fmt::fmt spdlog::spdlog)
+rar_stage(metrics SOURCES metrics.cpp results.cpp PUBLIC rar_dataset nlohmann_json::nlohmann_json
+          PRIVATE fmt::fmt spdlog::spdlog)

@@ -1,1 +1,1 @@
-rar_stage(parse SOURCES parse.cpp DEPS rar_metrics nlohmann_json::nlohmann_json)
+rar_stage(parse SOURCES parse.cpp PUBLIC rar_metrics PRIVATE nlohmann_json::nlohmann_json)

@@ -1,8 +1,7 @@
-find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 file(GLOB RAR_REPORT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+# cairo: plots.cpp. rar_predictors for the floors a report prints (runs.cpp); its Bullet is
+# private to it and reaches a binary's link only as the library it is.
 rar_stage(report SOURCES ${RAR_REPORT_SOURCES}
-          DEPS rar_metrics rar_dataset rar_predictors rar_common nlohmann_json::nlohmann_json fmt::fmt
-               spdlog::spdlog)
-# cairo is private: only plots.cpp includes it.
-target_link_libraries(rar_report PRIVATE PkgConfig::CAIRO)
+          PUBLIC rar_dataset rar_metrics rar_predictors nlohmann_json::nlohmann_json
+          PRIVATE rar_common PkgConfig::CAIRO fmt::fmt spdlog::spdlog)

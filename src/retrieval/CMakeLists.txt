@@ -6,7 +6,6 @@ find_package(OpenMP REQUIRED)  # faiss-config names OpenMP::OpenMP_CXX but does 
 find_package(faiss REQUIRED)
 find_package(Torch REQUIRED)
 
-
 # libtorch lives in a plugin, librar_clip_torch.so next to rar-eval, opened with dlopen when
 # CLIP runs (torch_plugin_abi.h): linked into the executable, libtorch's ~280 shared
 # libraries cost about 0.45 s at every start of every command. torch_plugin.cpp is the only
@@ -18,14 +17,13 @@ target_compile_options(rar_clip_torch PRIVATE -Wall -Wextra -fvisibility=hidden)
 set_target_properties(rar_clip_torch PROPERTIES OUTPUT_NAME rar_clip_torch
                       LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
+# Heavy dependencies stay private: only faiss_retriever.cpp includes FAISS.
 rar_stage(retrieval
   SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder.cpp
           torch_plugin_loader.cpp faiss_retriever.cpp retriever.cpp corpus.cpp
-  DEPS rar_common rar_dataset rar_assets)
+  PRIVATE rar_common rar_dataset rar_assets ${CMAKE_DL_LIBS} faiss ICU::uc ZLIB::ZLIB
+          rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs nlohmann_json::nlohmann_json
+          spdlog::spdlog fmt::fmt)
 add_dependencies(rar_retrieval rar_clip_torch)
-# Heavy dependencies stay private: only faiss_retriever.cpp includes FAISS.
-target_link_libraries(rar_retrieval PRIVATE ${CMAKE_DL_LIBS} faiss ICU::uc ZLIB::ZLIB
-                      rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs
-                      nlohmann_json::nlohmann_json spdlog::spdlog)
 target_compile_definitions(rar_retrieval PRIVATE
   RAR_TORCH_PLUGIN_BUILD_PATH="$<TARGET_FILE:rar_clip_torch>")

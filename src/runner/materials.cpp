@@ -6,10 +6,8 @@
 #include <unordered_map>
 
 #include "rar/assets.hpp"
-#include "rar/runner.hpp"
-#ifdef RAR_HAVE_RETRIEVAL
 #include "rar/retrieval.hpp"
-#endif
+#include "rar/runner.hpp"
 
 namespace rar {
 namespace {
@@ -50,27 +48,17 @@ class StageMaterials : public MaterialSource {
   }
 
   void prepare(const MethodConfig& config) override {
-#ifdef RAR_HAVE_RETRIEVAL
     if (config.method == "cover-page" || config.method == "full-manual") bm25();
     if (config.method == "rag-images") faiss(config.scope);
-#else
-    (void)config;
-#endif
   }
 
   const Item* find_manual(const Item& target) override {
-#ifdef RAR_HAVE_RETRIEVAL
     auto hits = bm25().retrieve(document(target, false), 1);
     if (hits.empty()) return nullptr;
     return dataset_.find(hits.front().id);
-#else
-    // Without the retrieval stage, the paper's BM25 outcome (the exact manual) is assumed.
-    return &target;
-#endif
   }
 
   std::vector<const Item*> similar_items(const Item& target, int k, RetrievalScope scope) override {
-#ifdef RAR_HAVE_RETRIEVAL
     const Retriever& retriever = faiss(scope);
     ItemDocument query = document(target, true);
     if (options_.rag_query == "overview") query.overview_image = overview_image(target);
@@ -78,10 +66,6 @@ class StageMaterials : public MaterialSource {
     for (const RetrievedItem& hit : retriever.retrieve(query, static_cast<std::size_t>(k)))
       if (const Item* item = dataset_.find(hit.id)) out.push_back(item);
     return out;
-#else
-    (void)target, (void)k, (void)scope;
-    throw SetupError("rag-images needs the retrieval stage, which this build lacks");
-#endif
   }
 
  private:
@@ -113,7 +97,6 @@ class StageMaterials : public MaterialSource {
     return e.pages;
   }
 
-#ifdef RAR_HAVE_RETRIEVAL
   // A retrieval document; with_pages renders the item's pages for its cover and texts.
   ItemDocument document(const Item& item, bool with_pages) {
     ItemDocument d;
@@ -180,7 +163,6 @@ class StageMaterials : public MaterialSource {
 
   std::once_flag bm25_once_, within_once_, cross_once_;
   std::unique_ptr<Retriever> bm25_, faiss_within_, faiss_cross_;
-#endif
 
   const Dataset& dataset_;
   MaterialOptions options_;

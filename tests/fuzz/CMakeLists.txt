@@ -9,6 +9,6 @@ function(rar_fuzzer name)
 endfunction()
 
 rar_fuzzer(fuzz_dataset SOURCES fuzz_dataset.cpp DEPS rar_dataset)
-rar_fuzzer(fuzz_predictions SOURCES fuzz_predictions.cpp DEPS rar_metrics)
+rar_fuzzer(fuzz_predictions SOURCES fuzz_predictions.cpp DEPS rar_metrics spdlog::spdlog)
 rar_fuzzer(fuzz_parse SOURCES fuzz_parse.cpp DEPS rar_parse)
 rar_fuzzer(fuzz_config SOURCES fuzz_config.cpp DEPS rar_config)
