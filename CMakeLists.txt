@@ -75,6 +75,13 @@ foreach(stage IN LISTS RAR_STAGES)
 endforeach()
 add_subdirectory(src/cli)
 
+# cmake --install build --prefix DIR: DIR/bin/rar-eval, the CLIP plugin where the binary
+# looks for it (DIR/lib/rar-eval, src/retrieval/torch_plugin_loader.cpp) and the prompt
+# templates where default_prompts_dir() (src/common/util.cpp) looks: DIR/share/rar-eval.
+install(TARGETS rar-eval RUNTIME DESTINATION bin)
+install(TARGETS rar_clip_torch LIBRARY DESTINATION lib/rar-eval)
+install(DIRECTORY prompts/ DESTINATION share/rar-eval/prompts)
+
 if(RAR_FUZZ)
   add_subdirectory(tests/fuzz)
 elseif(RAR_BUILD_TESTS)
