@@ -2,8 +2,11 @@
 // document retrieval, FAISS example retrieval).
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <mutex>
+#include <thread>
 #include <unordered_map>
+#include <utility>
 
 #include "rar/assets.hpp"
 #include "rar/retrieval.hpp"
@@ -14,10 +17,47 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// The page-rendering threads of one MaterialSource, shared by everyone who asks it for
+// pages (the runner's workers): a render takes the threads free at that moment and gives
+// them back after; one that finds none renders on its own thread rather than wait, so an
+// item whose pages are cached is never held up. N workers rendering at once therefore use
+// at most budget + N - 1 threads, not N times the budget.
+class RenderBudget {
+ public:
+  explicit RenderBudget(unsigned threads) : free_(std::max(1u, threads)) {}
+
+  // The threads taken, at least one, until the lease ends.
+  class Lease {
+   public:
+    explicit Lease(RenderBudget& budget) : budget_(budget) {
+      std::lock_guard lock(budget_.mu_);
+      taken_ = std::exchange(budget_.free_, 0u);
+    }
+    ~Lease() {
+      std::lock_guard lock(budget_.mu_);
+      budget_.free_ += taken_;
+    }
+    Lease(const Lease&) = delete;
+    Lease& operator=(const Lease&) = delete;
+    unsigned threads() const { return std::max(1u, taken_); }
+
+   private:
+    RenderBudget& budget_;
+    unsigned taken_;
+  };
+
+ private:
+  std::mutex mu_;
+  unsigned free_;
+};
+
 class StageMaterials : public MaterialSource {
  public:
   StageMaterials(const Dataset& dataset, MaterialOptions options)
-      : dataset_(dataset), options_(std::move(options)) {}
+      : dataset_(dataset),
+        options_(std::move(options)),
+        render_budget_(options_.render_workers ? options_.render_workers
+                                               : std::thread::hardware_concurrency()) {}
 
   fs::path overview_image(const Item& item) override {
     Entry& e = entry(item);
@@ -89,7 +129,8 @@ class StageMaterials : public MaterialSource {
     if (!e.pages_done) {
       PageRenderOptions o;
       o.dpi = options_.dpi;
-      o.workers = options_.render_workers;
+      RenderBudget::Lease threads(render_budget_);
+      o.workers = threads.threads();
       e.pages = render_manual_pages(item, options_.work_dir, o);
       for (const std::string& err : e.pages.errors) spdlog::warn("{}", err);
       e.pages_done = true;
@@ -166,6 +207,7 @@ class StageMaterials : public MaterialSource {
 
   const Dataset& dataset_;
   MaterialOptions options_;
+  RenderBudget render_budget_;
   std::mutex mu_;
   std::unordered_map<std::string, std::unique_ptr<Entry>> entries_;
 };
