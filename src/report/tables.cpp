@@ -123,7 +123,27 @@ std::string render_tables(const std::vector<Table>& tables, TableFormat format) 
   return {};
 }
 
-std::vector<Table> dataset_tables(const Dataset& ds) {
+namespace {
+
+// A dataset table cell: its value for JSON (a number unrounded, a string, or null for an
+// empty cell) and its text for Markdown and CSV (reals rounded there only).
+struct Cell {
+  json value;
+  std::string text;
+};
+Cell integer(long v) { return {v, std::to_string(v)}; }
+Cell real(double v, int decimals) { return {v, fmt::format("{:.{}f}", v, decimals)}; }
+Cell label(const std::string& s) { return {s, s}; }
+Cell empty() { return {nullptr, ""}; }
+
+struct TypedTable {
+  std::string id, title;
+  std::vector<std::string> columns;
+  std::vector<std::vector<Cell>> rows;
+  std::string note;
+};
+
+std::vector<TypedTable> typed_dataset_tables(const Dataset& ds) {
   std::vector<int> parts, conns;
   std::map<std::string, std::vector<const Item*>> by_cat;
   std::map<std::string, int> cat_count, bucket_count;
@@ -145,46 +165,74 @@ std::vector<Table> dataset_tables(const Dataset& ds) {
   }
   Stats p = stats(parts), c = stats(conns);
 
-  Table totals{
+  TypedTable totals{
       "dataset_totals", "Dataset totals", {"Quantity", "Total", "Mean", "Std", "Min", "Max"}};
-  totals.rows.push_back({"Items", std::to_string(ds.items().size()), "", "", "", ""});
-  totals.rows.push_back({"Parts", std::to_string(p.sum), fmt::format("{:.2f}", p.mean),
-                         fmt::format("{:.2f}", p.sd), std::to_string(p.min),
-                         std::to_string(p.max)});
-  totals.rows.push_back({"Connections", std::to_string(c.sum), fmt::format("{:.2f}", c.mean),
-                         fmt::format("{:.2f}", c.sd), std::to_string(c.min),
-                         std::to_string(c.max)});
+  totals.rows.push_back({label("Items"), integer(static_cast<long>(ds.items().size())), empty(),
+                         empty(), empty(), empty()});
+  totals.rows.push_back({label("Parts"), integer(p.sum), real(p.mean, 2), real(p.sd, 2),
+                         integer(p.min), integer(p.max)});
+  totals.rows.push_back({label("Connections"), integer(c.sum), real(c.mean, 2), real(c.sd, 2),
+                         integer(c.min), integer(c.max)});
   totals.note = "Per-item mean and sample standard deviation (n - 1).";
 
-  Table cats{"dataset_by_category",
-             "Dataset statistics by category",
-             {"Category", "Count", "Avg Parts", "Avg Connections"}};
+  TypedTable cats{"dataset_by_category",
+                  "Dataset statistics by category",
+                  {"Category", "Count", "Avg Parts", "Avg Connections"}};
   for (const auto& cat : categories_by_count(cat_count)) {
     std::vector<int> cp, cc;
     for (const Item* it : by_cat[cat]) {
       cp.push_back(it->parts_ct);
       cc.push_back(static_cast<int>(it->connections.size()));
     }
-    cats.rows.push_back({cat, std::to_string(cat_count[cat]), fmt::format("{:.1f}", stats(cp).mean),
-                         fmt::format("{:.1f}", stats(cc).mean)});
+    cats.rows.push_back(
+        {label(cat), integer(cat_count[cat]), real(stats(cp).mean, 1), real(stats(cc).mean, 1)});
   }
 
-  Table buckets{"dataset_by_parts", "Items by number of parts", {"Parts", "Count"}};
+  TypedTable buckets{"dataset_by_parts", "Items by number of parts", {"Parts", "Count"}};
   for (const auto& b : part_bucket_names())
-    buckets.rows.push_back({b, std::to_string(bucket_count[b])});
+    buckets.rows.push_back({label(b), integer(bucket_count[b])});
 
-  Table assets{"dataset_assets", "Asset coverage", {"Quantity", "Value"}};
-  assets.rows.push_back({"Manual PDFs", std::to_string(manuals)});
-  assets.rows.push_back({"Items without a manual", std::to_string(no_manual)});
-  assets.rows.push_back({"Part meshes present", std::to_string(p.sum - missing_meshes)});
-  assets.rows.push_back({"Part meshes missing", std::to_string(missing_meshes)});
-  assets.rows.push_back({"Items with a missing mesh", std::to_string(missing_mesh_items)});
-  assets.rows.push_back({"Items with an unconnected part", std::to_string(isolated_items)});
+  TypedTable assets{"dataset_assets", "Asset coverage", {"Quantity", "Value"}};
+  assets.rows.push_back({label("Manual PDFs"), integer(manuals)});
+  assets.rows.push_back({label("Items without a manual"), integer(no_manual)});
+  assets.rows.push_back({label("Part meshes present"), integer(p.sum - missing_meshes)});
+  assets.rows.push_back({label("Part meshes missing"), integer(missing_meshes)});
+  assets.rows.push_back({label("Items with a missing mesh"), integer(missing_mesh_items)});
+  assets.rows.push_back({label("Items with an unconnected part"), integer(isolated_items)});
   return {totals, cats, buckets, assets};
 }
 
+}  // namespace
+
+std::vector<Table> dataset_tables(const Dataset& ds) {
+  std::vector<Table> out;
+  for (const auto& t : typed_dataset_tables(ds)) {
+    Table table{t.id, t.title, t.columns, {}, t.note};
+    for (const auto& r : t.rows) {
+      std::vector<std::string> row;
+      for (const auto& cell : r) row.push_back(cell.text);
+      table.rows.push_back(std::move(row));
+    }
+    out.push_back(std::move(table));
+  }
+  return out;
+}
+
+// The tables as tables_json lays them out, with numbers as JSON numbers (unrounded) and
+// empty cells as null.
 json dataset_stats_json(const Dataset& ds) {
-  json j = tables_json(dataset_tables(ds));
+  json j = {{"format_version", kReportFormatVersion}, {"tables", json::array()}};
+  for (const auto& t : typed_dataset_tables(ds)) {
+    json rows = json::array();
+    for (const auto& r : t.rows) {
+      json row = json::object();
+      for (std::size_t i = 0; i < t.columns.size() && i < r.size(); ++i)
+        row[t.columns[i]] = r[i].value;
+      rows.push_back(row);
+    }
+    j["tables"].push_back(
+        {{"id", t.id}, {"title", t.title}, {"columns", t.columns}, {"rows", rows}});
+  }
   json items = json::array();
   for (const auto& it : ds.items()) {
     items.push_back({{"item", it.id()},
