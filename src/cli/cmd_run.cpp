@@ -106,8 +106,29 @@ void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& end
   }
 }
 
-// Every flag of the run as it took effect, for the results file.
+// Every flag of the run as it took effect, for the results file: flags as booleans, options
+// declared as integers or reals (CLI11's type name INT, UINT or FLOAT) as JSON numbers, every
+// other option (text, paths, comma lists, i/n) as the string given.
 json effective_config(CLI::App& cmd, const EndpointOptions& endpoint) {
+  auto typed = [](const CLI::Option* opt, const std::string& value) -> json {
+    std::string type = opt->get_type_name();
+    type = type.substr(0, type.find(':'));  // validators append ":WHAT THEY CHECK"
+    try {
+      std::size_t end = 0;
+      if (type == "INT") {
+        long long i = std::stoll(value, &end);
+        if (end == value.size()) return i;
+      } else if (type == "UINT") {
+        unsigned long long u = std::stoull(value, &end);
+        if (end == value.size() && value.find('-') == std::string::npos) return u;
+      } else if (type == "FLOAT") {
+        double d = std::stod(value, &end);
+        if (end == value.size() && std::isfinite(d)) return d;
+      }
+    } catch (const std::logic_error&) {  // not a number after all: kept as given
+    }
+    return value;
+  };
   json cfg = json::object();
   for (const CLI::Option* opt : cmd.get_options()) {
     std::string name = opt->get_single_name();
@@ -115,9 +136,9 @@ json effective_config(CLI::App& cmd, const EndpointOptions& endpoint) {
     if (opt->count() > 0) {
       std::string joined;
       for (const std::string& r : opt->results()) joined += (joined.empty() ? "" : ",") + r;
-      cfg[name] = opt->get_expected_min() == 0 ? json(true) : json(joined);
+      cfg[name] = opt->get_expected_min() == 0 ? json(true) : typed(opt, joined);
     } else {
-      cfg[name] = opt->get_expected_min() == 0 ? json(false) : json(opt->get_default_str());
+      cfg[name] = opt->get_expected_min() == 0 ? json(false) : typed(opt, opt->get_default_str());
     }
   }
   json prices = json::object();
