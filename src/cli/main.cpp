@@ -26,6 +26,10 @@ int main(int argc, char** argv) {
       "predictors), scores them like the paper, and replays plans on a simulated Jetbot.",
       "rar-eval"};
   app.require_subcommand(1);
+  // Global flags are accepted after the subcommand too (`rar-eval score --data D ...`):
+  // subcommands made from here on inherit fallthrough, which hands the parent the options
+  // they do not know.
+  app.fallthrough();
   app.set_version_flag("--version", std::string("rar-eval 0.1.0"));
 
   GlobalOptions g;

@@ -20,9 +20,9 @@ TEST(Cli, DatasetStatsOnRealData) {
   EXPECT_NE(r.out.find("| Items | 102 |"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("| Parts | 754 | 7.39 |"), std::string::npos);
   EXPECT_NE(r.out.find("| Connections | 1131 | 11.09 |"), std::string::npos);
-  for (const char* row : {"| 1-5 | 33 |", "| 6-10 | 48 |", "| 11-15 | 19 |", "| 16+ | 2 |",
-                          "| Chair | 57 |", "| Part meshes missing | 22 |",
-                          "| Items with a missing mesh | 14 |"})
+  for (const char* row :
+       {"| 1-5 | 33 |", "| 6-10 | 48 |", "| 11-15 | 19 |", "| 16+ | 2 |", "| Chair | 57 |",
+        "| Part meshes missing | 22 |", "| Items with a missing mesh | 14 |"})
     EXPECT_NE(r.out.find(row), std::string::npos) << row;
 
   auto j = rar_eval(data_flag(dir) + "dataset stats --format json");
@@ -73,8 +73,9 @@ TEST(Cli, ScoresAPredictionsFileAndIsDeterministic) {
   rar::test::TempDir tmp;
   auto p = tmp.path() / "mine.jsonl";
   // Bench/applaro truth: (0,2) (0,3) (1,2) (1,3); predict two right, one wrong, one invalid.
-  std::ofstream(p) << R"({"item": "Bench/applaro", "connections": [{"part1": 2, "part2": 0}, [1, 3], [0, 1], [0, 9]]})"
-                   << "\n";
+  std::ofstream(p)
+      << R"({"item": "Bench/applaro", "connections": [{"part1": 2, "part2": 0}, [1, 3], [0, 1], [0, 9]]})"
+      << "\n";
   std::string args = data_flag(dir) + "score --items Bench/applaro --floors none -p " + p.string();
   auto a = rar_eval(args + " --out " + (tmp.path() / "o").string());
   ASSERT_EQ(a.exit_code, 0) << a.out;
@@ -99,6 +100,10 @@ TEST(Cli, ExitCodes) {
   std::ofstream(tmp.path() / "main_data.json") << "[{\"category\": \"Chair\",\n \"name\": 3}]";
   r = rar_eval(data_flag(tmp.path()) + "dataset stats");
   EXPECT_EQ(r.exit_code, 3);
+  EXPECT_NE(r.out.find("field 'name': expected a string"), std::string::npos) << r.out;
+  // Global flags work after the subcommand too: the same data error, found through --data.
+  r = rar_eval("dataset stats " + data_flag(tmp.path()));
+  EXPECT_EQ(r.exit_code, 3) << r.out;
   EXPECT_NE(r.out.find("field 'name': expected a string"), std::string::npos) << r.out;
   // Help teaches and exits 0.
   auto h = rar_eval("score --help");
