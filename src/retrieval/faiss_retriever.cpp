@@ -10,6 +10,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -59,7 +61,7 @@ class FaissRetriever final : public Retriever {
   std::vector<RetrievedItem> retrieve(const ItemDocument& target, std::size_t k) const override {
     const std::string query = query_for(target);
     std::vector<float> q = options_.query == RagQuery::text
-                               ? embedder_->embed_texts({query}).at(0)
+                               ? text_embedding(query)
                                : embedder_->embed_images({query}).at(0);
     if (static_cast<int>(q.size()) != index_->d)
       throw std::runtime_error("query embedding has " + std::to_string(q.size()) +
@@ -94,6 +96,19 @@ class FaissRetriever final : public Retriever {
   }
 
  private:
+  // A text query's embedding, computed once per distinct text: the text query names only
+  // the category, so 102 targets ask for about 6 texts, and each is a full CLIP text-encoder
+  // pass (seconds with real weights on a CPU).
+  std::vector<float> text_embedding(const std::string& text) const {
+    {
+      std::lock_guard lock(text_mu_);
+      if (auto it = text_cache_.find(text); it != text_cache_.end()) return it->second;
+    }
+    std::vector<float> v = embedder_->embed_texts({text}).at(0);
+    std::lock_guard lock(text_mu_);
+    return text_cache_.emplace(text, std::move(v)).first->second;
+  }
+
   void build_or_load() {
     std::string key_material = embedder_->fingerprint() + "\n";
     std::vector<std::filesystem::path> covers;
@@ -161,6 +176,8 @@ class FaissRetriever final : public Retriever {
   std::unique_ptr<Embedder> embedder_;
   std::vector<std::size_t> rows_;  // index row -> corpus position
   std::unique_ptr<faiss::IndexFlatL2> index_;
+  mutable std::mutex text_mu_;
+  mutable std::map<std::string, std::vector<float>> text_cache_;
 };
 
 }  // namespace

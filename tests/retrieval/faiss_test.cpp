@@ -9,6 +9,7 @@
 #include "rar/dataset.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/util.hpp"
+#include "retrieval/internal.hpp"
 #include "support.hpp"
 
 namespace rar {
@@ -143,6 +144,47 @@ TEST_F(FaissThumbnail, ItemsWithoutACoverAreLeftOutNotFatal) {
   corpus.push_back(doc("Chair", "c_nocover", tmp.path() / "missing.png"));
   const auto hits = make_retriever(corpus, options)->retrieve(target, 10);
   EXPECT_EQ(ids(hits), (std::vector<std::string>{"Chair/c_near", "Chair/c_far"}));
+}
+
+// An embedder with a text encoder that counts its calls: images as thumbnails, a text as
+// a constant vector of its length.
+class CountingEmbedder : public Embedder {
+ public:
+  explicit CountingEmbedder(int* text_calls)
+      : thumb_(make_thumbnail_embedder()), calls_(text_calls) {}
+  std::string name() const override { return "counting"; }
+  std::string fingerprint() const override { return "counting-" + thumb_->fingerprint(); }
+  int dim() const override { return thumb_->dim(); }
+  std::vector<std::vector<float>> embed_images(
+      const std::vector<std::filesystem::path>& images) const override {
+    return thumb_->embed_images(images);
+  }
+  bool supports_text() const override { return true; }
+  std::vector<std::vector<float>> embed_texts(
+      const std::vector<std::string>& texts) const override {
+    *calls_ += static_cast<int>(texts.size());
+    std::vector<std::vector<float>> out;
+    for (const std::string& t : texts)
+      out.emplace_back(static_cast<std::size_t>(dim()), static_cast<float>(t.size()));
+    return out;
+  }
+
+ private:
+  std::unique_ptr<Embedder> thumb_;
+  int* calls_;
+};
+
+// The text query names the category, so targets of one category share one embedding: the
+// text encoder runs once per distinct query text, not once per target.
+TEST_F(FaissThumbnail, TextQueriesAreEmbeddedOncePerDistinctText) {
+  int calls = 0;
+  options.query = RagQuery::text;
+  options.query_template = "A {{category}} assembly manual cover page";
+  auto r = make_faiss_retriever(corpus, options, std::make_unique<CountingEmbedder>(&calls));
+  const int after_build = calls;
+  for (const ItemDocument& d : corpus) r->retrieve(d, 2);  // 3 chairs, 2 tables
+  for (const ItemDocument& d : corpus) r->retrieve(d, 2);
+  EXPECT_EQ(calls - after_build, 2);  // "A Chair ..." and "A Table ..."
 }
 
 TEST(Thumbnail, IsMeanCentredGreyAndNamedAsNotClip) {
