@@ -1,4 +1,4 @@
-// The paper's prediction methods as request builders.
+// The paper's prediction methods as request builders, one registry entry each.
 //
 // Every method sends the same baseline (category, name, part count, the labelled parts
 // overview image), the same system instruction (identify each part in the overview, find
@@ -6,15 +6,19 @@
 // {"connections": [{"part1": i, "part2": j}]}. They differ ONLY in what they retrieve:
 //   zero-shot    nothing
 //   cover-page   the first page of the manual that document retrieval (BM25) finds
-//   full-manual  every page of that manual
 //   rag-images   the full manuals of the k items most similar to the target (CLIP/FAISS),
 //                within its category or across all, each labelled with its item's name
+//   full-manual  every page of that manual
 //   oracle       the ground-truth connections, as a document (the upper bound)
-// so there is one request builder and one retrieval hook per method. All wording lives in
-// prompts/*.txt with {{named}} placeholders; none is in C++.
+// so a method is a MethodSpec: a name, the parameters it takes, the prompt files it
+// renders and one retrieval hook. method_registry() lists them; the method names, config
+// ids, run-config expansion (rar/runner.hpp), the prompt files loaded and `run --method`'s
+// help all come from it. A new method is one entry in methods.cpp plus its prompt file.
+// All wording lives in prompts/*.txt with {{named}} placeholders; none is in C++.
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -29,16 +33,13 @@ enum class RetrievalScope { kWithin, kCross };
 std::string to_string(RetrievalScope s);                     // "within", "cross"
 RetrievalScope parse_retrieval_scope(const std::string& s);  // throws std::invalid_argument
 
-// The VLM methods, in report order.
-const std::vector<std::string>& method_names();
-bool is_method(const std::string& name);
-
-// One run configuration of a method. k and scope only matter for rag-images.
+// One run configuration of a method. k and scope only matter to a method that takes them.
 struct MethodConfig {
   std::string method;
   int k = 3;
   RetrievalScope scope = RetrievalScope::kWithin;
-  // Stable name used in results and tables: "full-manual", "rag-images/k=3/within".
+  // Stable name used in results and tables: the method's name, then "/k=K" when it takes k
+  // and "/SCOPE" when it takes a scope: "full-manual", "rag-images/k=3/within".
   std::string id() const;
 };
 
@@ -84,7 +85,8 @@ class MaterialSource {
 // The prompt templates of prompts/, loaded once.
 class PromptSet {
  public:
-  // Reads every template the methods use from `dir`; throws rar::DataError naming a
+  // Reads the shared templates (system, baseline, answer), every registered method's
+  // prompt_files and response_format.json from `dir`; throws rar::DataError naming a
   // missing or unreadable file.
   static PromptSet load(const std::filesystem::path& dir);
   // The templates dir to use when none is given: rar::default_prompts_dir() (util.hpp).
@@ -96,7 +98,7 @@ class PromptSet {
   std::string render(const std::string& template_name,
                      const std::map<std::string, std::string>& values) const;
   const nlohmann::json& response_format() const { return response_format_; }
-  // SHA-256 over all templates: changes when any wording changes.
+  // SHA-256 over all templates and the response format: changes when any wording changes.
   const std::string& digest() const { return digest_; }
 
  private:
@@ -104,6 +106,44 @@ class PromptSet {
   nlohmann::json response_format_;
   std::string digest_;
 };
+
+// What a method's retrieval hook adds to the user message, between the baseline (with the
+// overview image) and the answer instruction: text and images in order, and the ids of the
+// items whose material they hold.
+struct Retrieved {
+  std::vector<ContentPart> content;
+  std::vector<std::string> items;
+};
+
+// A retrieval hook: fills the retrieved content of `config` for `target`, rendering the
+// method's prompt files from `prompts` and fetching material from `materials`. Throws
+// rar::MissingMaterial when the target lacks what the method needs.
+using RetrievalHook = std::function<Retrieved(const PromptSet& prompts, MaterialSource& materials,
+                                              const MethodConfig& config, const Item& target)>;
+
+// One prompting method.
+struct MethodSpec {
+  std::string name;          // "rag-images": the config id's first part, the --method value
+  std::string summary;       // what it retrieves, one line for `run --help`
+  bool takes_k = false;      // --k multiplies its configs and is part of its config id
+  bool takes_scope = false;  // so does --retrieval (within / cross category)
+  // What it asks of the MaterialSource beyond pages and the overview, so that pre-flight
+  // can prepare it and the run's fingerprint can include the retriever's settings.
+  bool uses_document_retrieval = false;  // find_manual (BM25)
+  bool uses_example_retrieval = false;   // similar_items (CLIP or thumbnail FAISS)
+  // The templates it renders, without ".txt", beyond the shared system, baseline and
+  // answer; PromptSet::load reads them.
+  std::vector<std::string> prompt_files;
+  RetrievalHook retrieve;
+};
+
+// Every method, in report order (the order of `--method all`).
+const std::vector<MethodSpec>& method_registry();
+// The method named `name`, or nullptr.
+const MethodSpec* find_method(const std::string& name);
+// The registry's names, in its order, and whether `name` is one of them.
+const std::vector<std::string>& method_names();
+bool is_method(const std::string& name);
 
 // A request ready to send, with what went into it.
 struct BuiltRequest {
@@ -115,9 +155,10 @@ struct BuiltRequest {
 class RequestBuilder {
  public:
   RequestBuilder(const PromptSet& prompts, MaterialSource& materials);
-  // Builds the request of `config` for `target`. Throws rar::MissingMaterial when material
-  // the method needs is missing (no manual pages, no overview), std::invalid_argument for
-  // an unknown method.
+  // Builds the request of `config` for `target`: the shared messages around what the
+  // method's retrieval hook returns. Throws rar::MissingMaterial when material the method
+  // needs is missing (no manual pages, no overview), std::invalid_argument for an unknown
+  // method.
   BuiltRequest build(const MethodConfig& config, const Item& target) const;
 
  private:

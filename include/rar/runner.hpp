@@ -53,8 +53,10 @@ struct RunConfig {
   std::string id() const { return offline ? method.method : method.id(); }
 };
 
-// Every combination of methods x k x scopes (k and scope only multiply rag-images).
-// `names` may hold VLM methods, offline predictors and "all" (the five VLM methods).
+// Every combination of methods x k x scopes, k multiplying only the methods that take it
+// and scope only those that take a scope (MethodSpec::takes_k, takes_scope), in the order
+// given. `names` may hold VLM methods, offline predictors and "all" (every method of
+// rar::method_registry()).
 // Throws std::invalid_argument naming an unknown method.
 std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
                                           const std::vector<int>& ks,

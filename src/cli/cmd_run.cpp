@@ -395,10 +395,17 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
                   "TOML file whose keys are these flags' long names (flags override it); "
                   "[prices.\"MODEL\"] input_per_mtok/output_per_mtok give costs")
       ->check(CLI::ExistingFile);
-  cmd->add_option("--method", f->methods,
-                  "Comma list of methods (zero-shot, cover-page, rag-images, full-manual, "
-                  "oracle, all) and/or offline predictors (complete, chain, star, ...); "
-                  "default: the offline predictors");
+  cmd->add_option("--method", f->methods, [] {
+    std::string names, summaries;
+    for (const MethodSpec& m : method_registry()) {
+      names += m.name + ", ";
+      summaries += "\n  " + m.name + ": " + m.summary;
+    }
+    return "Comma list of methods (" + names +
+           "all) and/or offline predictors (complete, chain, star, ...); default: the offline "
+           "predictors. The methods retrieve:" +
+           summaries;
+  }());
   cmd->add_option("--items", f->items,
                   "Comma list of Category/name items and/or whole categories (Chair,Table), or "
                   "all");

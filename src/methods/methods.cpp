@@ -12,14 +12,14 @@ namespace {
 using json = nlohmann::json;
 namespace fs = std::filesystem;
 
-const char* kTemplates[] = {"system",    "baseline",    "cover_page", "full_manual",
-                            "rag_intro", "rag_example", "oracle",     "answer"};
+// The templates every request renders, whatever the method.
+const char* kSharedTemplates[] = {"system", "baseline", "answer"};
 
-// What a method's retrieval hook adds to the user message: text and images in order.
-struct Retrieved {
-  std::vector<ContentPart> content;
-  std::vector<std::string> items;
-};
+// The order PromptSet::digest() hashes templates in: these first (the order from before
+// the registry, so that earlier runs' fingerprints still match), then any other method's
+// prompt files in registry order.
+const char* kDigestOrder[] = {"system",    "baseline",    "cover_page", "full_manual",
+                              "rag_intro", "rag_example", "oracle",     "answer"};
 
 void add_pages(Retrieved& r, const std::vector<fs::path>& pages) {
   for (const fs::path& p : pages) r.content.push_back({"", p});
@@ -39,6 +39,73 @@ const Item& manual_or_throw(MaterialSource& m, const Item& target) {
   return *found;
 }
 
+// cover-page and full-manual: the manual document retrieval finds, its first `max_pages`
+// pages (all when 0), introduced by `template_name`.
+Retrieved manual_pages_of_found(const PromptSet& prompts, MaterialSource& materials,
+                                const Item& target, const std::string& template_name,
+                                std::size_t max_pages) {
+  Retrieved r;
+  const Item& manual = manual_or_throw(materials, target);
+  std::vector<fs::path> pages = pages_or_throw(materials, manual, target);
+  if (max_pages > 0 && pages.size() > max_pages) pages.resize(max_pages);
+  std::map<std::string, std::string> vars = {{"manual_category", manual.category},
+                                             {"manual_name", manual.name},
+                                             {"pages", std::to_string(pages.size())}};
+  r.content.push_back({prompts.render(template_name, vars), {}});
+  add_pages(r, pages);
+  r.items.push_back(manual.id());
+  return r;
+}
+
+Retrieved retrieve_nothing(const PromptSet&, MaterialSource&, const MethodConfig&, const Item&) {
+  return {};
+}
+
+Retrieved retrieve_cover_page(const PromptSet& prompts, MaterialSource& materials,
+                              const MethodConfig&, const Item& target) {
+  return manual_pages_of_found(prompts, materials, target, "cover_page", 1);
+}
+
+Retrieved retrieve_full_manual(const PromptSet& prompts, MaterialSource& materials,
+                               const MethodConfig&, const Item& target) {
+  return manual_pages_of_found(prompts, materials, target, "full_manual", 0);
+}
+
+Retrieved retrieve_similar_manuals(const PromptSet& prompts, MaterialSource& materials,
+                                   const MethodConfig& config, const Item& target) {
+  if (config.k < 1) throw std::invalid_argument(config.method + " needs k >= 1");
+  std::vector<const Item*> similar = materials.similar_items(target, config.k, config.scope);
+  if (similar.empty())
+    throw MissingMaterial(target.id() + ": example retrieval (" + to_string(config.scope) +
+                          ") found no similar item");
+  Retrieved r;
+  std::string k = std::to_string(similar.size());
+  r.content.push_back({prompts.render("rag_intro", {{"k", k}}), {}});
+  for (std::size_t i = 0; i < similar.size(); ++i) {
+    std::vector<fs::path> pages = pages_or_throw(materials, *similar[i], target);
+    r.content.push_back({prompts.render("rag_example", {{"rank", std::to_string(i + 1)},
+                                                        {"k", k},
+                                                        {"category", similar[i]->category},
+                                                        {"name", similar[i]->name},
+                                                        {"pages", std::to_string(pages.size())}}),
+                         {}});
+    add_pages(r, pages);
+    r.items.push_back(similar[i]->id());
+  }
+  return r;
+}
+
+Retrieved retrieve_ground_truth(const PromptSet& prompts, MaterialSource&, const MethodConfig&,
+                                const Item& target) {
+  json conns = json::array();
+  for (const Edge& e : target.connections)
+    conns.push_back({{"part1", e.first}, {"part2", e.second}});
+  Retrieved r;
+  r.content.push_back(
+      {prompts.render("oracle", {{"connections", json{{"connections", conns}}.dump()}}), {}});
+  return r;
+}
+
 }  // namespace
 
 std::string to_string(RetrievalScope s) {
@@ -51,20 +118,57 @@ RetrievalScope parse_retrieval_scope(const std::string& s) {
   throw std::invalid_argument("retrieval scope must be 'within' or 'cross', not '" + s + "'");
 }
 
+const std::vector<MethodSpec>& method_registry() {
+  static const std::vector<MethodSpec> registry = {
+      {.name = "zero-shot", .summary = "nothing", .retrieve = retrieve_nothing},
+      {.name = "cover-page",
+       .summary = "the cover page of the manual that document retrieval (BM25) finds",
+       .uses_document_retrieval = true,
+       .prompt_files = {"cover_page"},
+       .retrieve = retrieve_cover_page},
+      {.name = "rag-images",
+       .summary = "the full manuals of the k items most similar to the target (--k, --retrieval)",
+       .takes_k = true,
+       .takes_scope = true,
+       .uses_example_retrieval = true,
+       .prompt_files = {"rag_intro", "rag_example"},
+       .retrieve = retrieve_similar_manuals},
+      {.name = "full-manual",
+       .summary = "every page of the manual that document retrieval finds",
+       .uses_document_retrieval = true,
+       .prompt_files = {"full_manual"},
+       .retrieve = retrieve_full_manual},
+      {.name = "oracle",
+       .summary = "the ground-truth connections, as a document (the upper bound)",
+       .prompt_files = {"oracle"},
+       .retrieve = retrieve_ground_truth},
+  };
+  return registry;
+}
+
+const MethodSpec* find_method(const std::string& name) {
+  for (const MethodSpec& m : method_registry())
+    if (m.name == name) return &m;
+  return nullptr;
+}
+
 const std::vector<std::string>& method_names() {
-  static const std::vector<std::string> names = {"zero-shot", "cover-page", "rag-images",
-                                                 "full-manual", "oracle"};
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> n;
+    for (const MethodSpec& m : method_registry()) n.push_back(m.name);
+    return n;
+  }();
   return names;
 }
 
-bool is_method(const std::string& name) {
-  const auto& n = method_names();
-  return std::find(n.begin(), n.end(), name) != n.end();
-}
+bool is_method(const std::string& name) { return find_method(name) != nullptr; }
 
 std::string MethodConfig::id() const {
-  if (method != "rag-images") return method;
-  return method + "/k=" + std::to_string(k) + "/" + to_string(scope);
+  const MethodSpec* spec = find_method(method);
+  std::string id = method;
+  if (spec && spec->takes_k) id += "/k=" + std::to_string(k);
+  if (spec && spec->takes_scope) id += "/" + to_string(scope);
+  return id;
 }
 
 fs::path PromptSet::default_dir() { return default_prompts_dir(); }
@@ -85,8 +189,15 @@ PromptSet PromptSet::load(const fs::path& dir) {
                       e.what());
     }
   };
-  for (const char* name : kTemplates) {
-    std::string text = read(std::string(name) + ".txt");
+  std::vector<std::string> names(std::begin(kDigestOrder), std::end(kDigestOrder));
+  auto want = [&](const std::string& name) {
+    if (std::find(names.begin(), names.end(), name) == names.end()) names.push_back(name);
+  };
+  for (const char* name : kSharedTemplates) want(name);
+  for (const MethodSpec& m : method_registry())
+    for (const std::string& name : m.prompt_files) want(name);
+  for (const std::string& name : names) {
+    std::string text = read(name + ".txt");
     while (!text.empty() && text.back() == '\n') text.pop_back();
     set.templates_[name] = text;
   }
@@ -111,8 +222,8 @@ RequestBuilder::RequestBuilder(const PromptSet& prompts, MaterialSource& materia
     : prompts_(prompts), materials_(materials) {}
 
 BuiltRequest RequestBuilder::build(const MethodConfig& config, const Item& target) const {
-  if (!is_method(config.method))
-    throw std::invalid_argument("unknown method '" + config.method + "'");
+  const MethodSpec* spec = find_method(config.method);
+  if (!spec) throw std::invalid_argument("unknown method '" + config.method + "'");
   const std::map<std::string, std::string> item_vars = {
       {"category", target.category},
       {"name", target.name},
@@ -120,46 +231,7 @@ BuiltRequest RequestBuilder::build(const MethodConfig& config, const Item& targe
       {"last_part", std::to_string(std::max(0, target.parts_ct - 1))}};
 
   // The retrieval hook: the only thing in which the methods differ.
-  Retrieved r;
-  const std::string& m = config.method;
-  if (m == "cover-page" || m == "full-manual") {
-    const Item& manual = manual_or_throw(materials_, target);
-    std::vector<fs::path> pages = pages_or_throw(materials_, manual, target);
-    if (m == "cover-page") pages.resize(1);
-    std::map<std::string, std::string> vars = {{"manual_category", manual.category},
-                                               {"manual_name", manual.name},
-                                               {"pages", std::to_string(pages.size())}};
-    r.content.push_back(
-        {prompts_.render(m == "cover-page" ? "cover_page" : "full_manual", vars), {}});
-    add_pages(r, pages);
-    r.items.push_back(manual.id());
-  } else if (m == "rag-images") {
-    if (config.k < 1) throw std::invalid_argument("rag-images needs k >= 1");
-    std::vector<const Item*> similar = materials_.similar_items(target, config.k, config.scope);
-    if (similar.empty())
-      throw MissingMaterial(target.id() + ": example retrieval (" + to_string(config.scope) +
-                            ") found no similar item");
-    std::string k = std::to_string(similar.size());
-    r.content.push_back({prompts_.render("rag_intro", {{"k", k}}), {}});
-    for (std::size_t i = 0; i < similar.size(); ++i) {
-      std::vector<fs::path> pages = pages_or_throw(materials_, *similar[i], target);
-      r.content.push_back(
-          {prompts_.render("rag_example", {{"rank", std::to_string(i + 1)},
-                                           {"k", k},
-                                           {"category", similar[i]->category},
-                                           {"name", similar[i]->name},
-                                           {"pages", std::to_string(pages.size())}}),
-           {}});
-      add_pages(r, pages);
-      r.items.push_back(similar[i]->id());
-    }
-  } else if (m == "oracle") {
-    json conns = json::array();
-    for (const Edge& e : target.connections)
-      conns.push_back({{"part1", e.first}, {"part2", e.second}});
-    r.content.push_back(
-        {prompts_.render("oracle", {{"connections", json{{"connections", conns}}.dump()}}), {}});
-  }
+  Retrieved r = spec->retrieve(prompts_, materials_, config, target);
 
   fs::path overview = materials_.overview_image(target);
   if (overview.empty()) throw MissingMaterial(target.id() + ": no parts overview image");

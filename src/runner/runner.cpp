@@ -182,14 +182,19 @@ std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
   for (const std::string& n : expanded) {
     if (is_predictor(n)) {
       add({{n, 0, RetrievalScope::kWithin}, true});
-    } else if (n == "rag-images") {
-      if (ks.empty()) throw std::invalid_argument("rag-images needs at least one --k");
-      for (int k : ks) {
-        if (k < 1) throw std::invalid_argument("--k values must be >= 1");
-        for (RetrievalScope s : scopes) add({{n, k, s}, false});
+    } else if (const MethodSpec* spec = find_method(n)) {
+      // The parameters a method does not take keep MethodConfig's defaults.
+      std::vector<int> method_ks{MethodConfig{}.k};
+      std::vector<RetrievalScope> method_scopes{MethodConfig{}.scope};
+      if (spec->takes_k) {
+        if (ks.empty()) throw std::invalid_argument(n + " needs at least one --k");
+        for (int k : ks)
+          if (k < 1) throw std::invalid_argument("--k values must be >= 1");
+        method_ks = ks;
       }
-    } else if (is_method(n)) {
-      add({{n, 3, RetrievalScope::kWithin}, false});
+      if (spec->takes_scope) method_scopes = scopes;
+      for (int k : method_ks)
+        for (RetrievalScope s : method_scopes) add({{n, k, s}, false});
     } else {
       std::string valid;
       for (const auto& m : method_names()) valid += " " + m;

@@ -7,6 +7,7 @@
 #include <set>
 
 #include "rar/runner.hpp"
+#include "rar/util.hpp"
 #include "support.hpp"
 
 namespace rar {
@@ -128,8 +129,116 @@ TEST(Prompts, ValuesAreInsertedVerbatim) {
 
 TEST(MethodConfig, Ids) {
   EXPECT_EQ((MethodConfig{"full-manual"}).id(), "full-manual");
+  EXPECT_EQ((MethodConfig{"full-manual", 5, RetrievalScope::kCross}).id(), "full-manual");
   EXPECT_EQ((MethodConfig{"rag-images", 5, RetrievalScope::kCross}).id(), "rag-images/k=5/cross");
   EXPECT_THROW(parse_retrieval_scope("everywhere"), std::invalid_argument);
+}
+
+// The registry is the list of methods: names, report order, parameters, prompt files.
+TEST(MethodRegistry, FiveMethodsInReportOrder) {
+  const std::vector<std::string> names{"zero-shot", "cover-page", "rag-images", "full-manual",
+                                       "oracle"};
+  EXPECT_EQ(method_names(), names);
+  ASSERT_EQ(method_registry().size(), names.size());
+  for (const MethodSpec& m : method_registry()) {
+    EXPECT_EQ(find_method(m.name), &m);
+    EXPECT_TRUE(is_method(m.name));
+    EXPECT_FALSE(m.summary.empty()) << m.name;
+    EXPECT_TRUE(m.retrieve) << m.name;
+    // Only rag-images has parameters, and it alone retrieves examples.
+    EXPECT_EQ(m.takes_k, m.name == "rag-images") << m.name;
+    EXPECT_EQ(m.takes_scope, m.name == "rag-images") << m.name;
+    EXPECT_EQ(m.uses_example_retrieval, m.name == "rag-images") << m.name;
+    EXPECT_EQ(m.uses_document_retrieval, m.name == "cover-page" || m.name == "full-manual")
+        << m.name;
+  }
+  EXPECT_EQ(find_method("few-shot"), nullptr);
+  EXPECT_FALSE(is_method("chain"));  // a predictor, not a method
+}
+
+// Run configs multiply k and scope for the methods that take them, in the order given.
+TEST(MethodRegistry, ExpansionFollowsTheParametersAMethodTakes) {
+  auto configs = expand_run_configs({"oracle", "rag-images", "zero-shot"}, {1, 3},
+                                    {RetrievalScope::kWithin, RetrievalScope::kCross});
+  std::vector<std::string> ids;
+  for (const RunConfig& c : configs) ids.push_back(c.id());
+  EXPECT_EQ(ids, (std::vector<std::string>{"oracle", "rag-images/k=1/within",
+                                           "rag-images/k=1/cross", "rag-images/k=3/within",
+                                           "rag-images/k=3/cross", "zero-shot"}));
+  EXPECT_EQ(configs.front().method.k, 3);  // defaults where a method takes no k
+  try {
+    expand_run_configs({"rag-images"}, {}, {RetrievalScope::kWithin});
+    ADD_FAILURE() << "no --k accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "rag-images needs at least one --k");
+  }
+  EXPECT_THROW(expand_run_configs({"rag-images"}, {0}, {RetrievalScope::kWithin}),
+               std::invalid_argument);
+  EXPECT_NO_THROW(expand_run_configs({"zero-shot"}, {0}, {}));  // k is not zero-shot's
+}
+
+// The digest hashes the templates in the order from before the registry (then any later
+// method's), so runs started before it keep their fingerprint and resume.
+TEST(Prompts, DigestKeepsItsOrder) {
+  const fs::path dir = PromptSet::default_dir();
+  std::string all;
+  for (const char* name : {"system", "baseline", "cover_page", "full_manual", "rag_intro",
+                           "rag_example", "oracle", "answer"})
+    all += std::string(name) + ".txt\n" + read_file(dir / (std::string(name) + ".txt")) + "\n";
+  all += "response_format.json\n" + read_file(dir / "response_format.json") + "\n";
+  EXPECT_EQ(PromptSet::load(dir).digest(), sha256_hex(all));
+}
+
+// Item ids recorded as page "images": what the builder sends, without the dataset.
+class FakeMaterials : public MaterialSource {
+ public:
+  explicit FakeMaterials(std::vector<Item> items) : items_(std::move(items)) {}
+  fs::path overview_image(const Item& item) override { return item.name + "-overview.png"; }
+  std::vector<fs::path> manual_pages(const Item& item) override {
+    return {item.name + "-p0.png", item.name + "-p1.png", item.name + "-p2.png"};
+  }
+  const Item* find_manual(const Item& target) override { return &target; }
+  std::vector<const Item*> similar_items(const Item& target, int k, RetrievalScope) override {
+    std::vector<const Item*> out;
+    for (const Item& i : items_)
+      if (i.id() != target.id() && static_cast<int>(out.size()) < k) out.push_back(&i);
+    return out;
+  }
+
+ private:
+  std::vector<Item> items_;
+};
+
+// Every registered method builds through its hook: shared messages around what it retrieved.
+TEST(MethodRegistry, EveryMethodBuildsThroughItsHook) {
+  std::vector<Item> items(3);
+  for (int i = 0; i < 3; ++i) {
+    items[i].category = "Chair";
+    items[i].name = "c" + std::to_string(i);
+    items[i].parts_ct = 3;
+    items[i].connections = {{0, 1}, {1, 2}};
+  }
+  FakeMaterials materials(items);
+  PromptSet prompts = PromptSet::load(PromptSet::default_dir());
+  RequestBuilder builder(prompts, materials);
+  std::map<std::string, int> images = {
+      {"zero-shot", 1}, {"cover-page", 2}, {"rag-images", 7}, {"full-manual", 4}, {"oracle", 1}};
+  for (const MethodSpec& m : method_registry()) {
+    BuiltRequest b = builder.build({m.name, 2, RetrievalScope::kWithin}, items[0]);
+    EXPECT_EQ(b.images, images.at(m.name)) << m.name;
+    ASSERT_EQ(b.request.messages.size(), 2u);
+    const Message& user = b.request.messages[1];
+    EXPECT_EQ(user.content[1].image, "c0-overview.png") << m.name;
+    EXPECT_EQ(user.content.back().text,
+              prompts.render(
+                  "answer",
+                  {{"category", "Chair"}, {"name", "c0"}, {"parts_ct", "3"}, {"last_part", "2"}}))
+        << m.name;
+  }
+  EXPECT_EQ(builder.build({"rag-images", 2}, items[0]).retrieved,
+            (std::vector<std::string>{"Chair/c1", "Chair/c2"}));
+  EXPECT_THROW(builder.build({"rag-images", 0}, items[0]), std::invalid_argument);
+  EXPECT_THROW(builder.build({"few-shot"}, items[0]), std::invalid_argument);
 }
 
 }  // namespace
