@@ -13,6 +13,7 @@
 #include <map>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "rar/dataset.hpp"
@@ -49,11 +50,35 @@ struct ItemScore {
 
 ItemScore score_item(const Item& item, const EdgeSet& predicted);
 
+// ---------------------------------------------------------------------------------------
+// The metric table: the per-item metrics that the results tables (`score`, the runner's
+// tables.md), the report (main results, k ablation, paired tests, numbers.csv, report.json),
+// the regression gate, the bootstrap and the runner's per-item "metrics" iterate, in table
+// order. A new metric is one entry of metric_table() (src/metrics/metrics.cpp): its
+// per-item value from an ItemScore (tp, fp, fn, tn, parts_ct are there); its overall figure is
+// the macro mean over items, as every figure of the paper's tables.
+struct MetricSpec {
+  const char* key;    // "f1": JSON fields, CSV rows, baseline cells, the paper's figures
+  const char* label;  // "F1": column headers
+  double (*item_value)(const ItemScore&);  // per item; overall = mean over items
+  bool percent = false;                    // shown as a percentage (exact: "8.8%"), else 0.000
+  bool higher_is_better = true;            // the gate fails a drop, or when false a rise
+  bool binary = false;                     // per item a yes/no: per-item JSON writes a bool
+  bool in_paper = false;                   // the paper reports it: the report shows a Paper column
+  bool paired = false;                     // the report's paired tests compare methods on it
+};
+const std::vector<MetricSpec>& metric_table();
+const MetricSpec* find_metric(std::string_view key);  // nullptr when not in the table
+// Every metric of the table for one item, {key: value}, a binary one as a bool: the
+// per-item figures of `score --format json`, report.json and the results' "metrics".
+nlohmann::json item_metrics_json(const ItemScore& s);
+
 // Macro means over items, micro totals, and how many items they cover.
 struct Aggregate {
   int items = 0;
   double precision = 0, recall = 0, f1 = 0, exact = 0, mcc = 0;  // macro; exact is a share
   long tp = 0, fp = 0, fn = 0;                                   // micro totals
+  std::map<std::string, double> macro;  // every metric_table() figure, by key: macro mean
   long predicted() const { return tp + fp; }
   long truth() const { return tp + fn; }
 };

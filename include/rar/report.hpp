@@ -16,6 +16,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "rar/dataset.hpp"
@@ -117,13 +118,27 @@ struct BootstrapOptions {
 // intervals of different metrics over the same items use the same resamples.
 Interval bootstrap_mean(const std::vector<double>& values, const BootstrapOptions& options);
 
-// The macro figures of a scoreboard, each with its interval.
-enum class Metric { kF1, kPrecision, kRecall, kExact, kMcc };
-const std::vector<Metric>& all_metrics();  // in table order
-std::string metric_key(Metric m);          // "f1", "precision", "recall", "exact", "mcc"
-std::string metric_label(Metric m);        // "F1", "Prec.", "Recall", "Exact", "MCC"
-double metric_value(const ItemScore& s, Metric m);
-double metric_value(const Aggregate& a, Metric m);
+// A metric of metric_table() (rar/metrics.hpp), named by its key: the report iterates
+// all_metrics(), so a new metric needs nothing here. The constants name the metrics the
+// report refers to by name: F1 per group (paper Tables 3-4), F1 and exact in the retrieval
+// table (Table 7), precision and recall in the plots.
+struct Metric {
+  std::string_view key;
+  const MetricSpec& spec() const;  // throws std::out_of_range for a key not in the table
+  friend auto operator<=>(const Metric&, const Metric&) = default;
+  static const Metric kF1, kPrecision, kRecall, kExact, kMcc;
+};
+inline constexpr Metric Metric::kF1{"f1"};
+inline constexpr Metric Metric::kPrecision{"precision"};
+inline constexpr Metric Metric::kRecall{"recall"};
+inline constexpr Metric Metric::kExact{"exact"};
+inline constexpr Metric Metric::kMcc{"mcc"};
+
+const std::vector<Metric>& all_metrics();           // metric_table() in table order
+std::string metric_key(Metric m);                   // spec().key: "f1", "precision", ...
+std::string metric_label(Metric m);                 // spec().label: "F1", "Prec.", ...
+double metric_value(const ItemScore& s, Metric m);  // spec().item_value(s)
+double metric_value(const Aggregate& a, Metric m);  // a.macro[key]: the macro mean
 std::vector<double> metric_values(const std::vector<ItemScore>& scores, Metric m);
 
 // Paired comparison of two methods on the same items: the mean difference a - b with its
@@ -181,7 +196,8 @@ struct Report {
   int items = 0;  // the report's items: those given, or for kIntersection those common to all
   std::map<std::string, int> items_by_bucket, items_by_category;  // the report's items
   std::vector<MethodReport> methods;  // runs in the order given, then floors
-  std::vector<PairedTest> paired;     // F1, exact and MCC for every pair, on its common items
+  std::vector<PairedTest> paired;     // the paired metrics (F1, exact, MCC) for every pair,
+                                      // on its common items
   std::vector<Table> tables;          // what report.md shows, in order
   BootstrapOptions bootstrap;
   nlohmann::json paper;
@@ -225,26 +241,31 @@ struct Baseline {
   std::vector<BaselineCell> cells;
 };
 
-// The gated figures of a report: main_results (F1, Prec., Recall, Exact, MCC) and F1 by
-// part count and by category, for every method.
+// The gated figures of a report: main_results (every metric_table() metric, by key) and
+// F1 by part count and by category, for every method.
 Baseline baseline_of(const Report& r);
 nlohmann::json baseline_json(const Baseline& b);
 // Throws DataError naming the file and field of a malformed baseline.
 Baseline read_baseline(const std::filesystem::path& path);
 
-// A baseline cell the report fell below by more than the allowed drop, or could not find.
+// A baseline cell the report fell below by more than the allowed drop (or, for a metric
+// whose lower is better, rose above by more), or could not find.
 struct GateFailure {
   BaselineCell cell;
   bool missing = false;  // the report has no such cell
   double value = 0;      // the report's figure
   double max_drop = 0;
-  std::string message() const;  // names table, method, metric, value, baseline, allowed drop
+  bool higher_is_better = true;  // the cell's metric (MetricSpec::higher_is_better)
+  std::string message() const;   // names table, method, metric, value, baseline, allowed drop
 };
-// Compares every baseline cell with the report. An item-count mismatch is a failure too.
+// Compares every baseline cell with the report: a main_results cell in the direction of its
+// metric's higher_is_better, the per-group F1 cells as higher-is-better. An item-count
+// mismatch is a failure too.
 std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baseline, double max_drop);
 
 // Fixed-precision formatting used by every table.
-std::string fmt3(double x);      // 0.537
-std::string percent1(double x);  // 0.088 -> "8.8%"
+std::string fmt3(double x);                                // 0.537
+std::string percent1(double x);                            // 0.088 -> "8.8%"
+std::string format_metric(const MetricSpec& m, double x);  // percent1 when m.percent, else fmt3
 
 }  // namespace rar

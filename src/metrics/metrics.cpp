@@ -52,9 +52,57 @@ ItemScore score_item(const Item& item, const EdgeSet& predicted) {
   return s;
 }
 
+const std::vector<MetricSpec>& metric_table() {
+  static const std::vector<MetricSpec> table{
+      {.key = "f1",
+       .label = "F1",
+       .item_value = [](const ItemScore& s) { return s.f1; },
+       .in_paper = true,
+       .paired = true},
+      {.key = "precision",
+       .label = "Prec.",
+       .item_value = [](const ItemScore& s) { return s.precision; },
+       .in_paper = true},
+      {.key = "recall",
+       .label = "Recall",
+       .item_value = [](const ItemScore& s) { return s.recall; },
+       .in_paper = true},
+      {.key = "exact",
+       .label = "Exact",
+       .item_value = [](const ItemScore& s) { return s.exact ? 1.0 : 0.0; },
+       .percent = true,
+       .binary = true,
+       .in_paper = true,
+       .paired = true},
+      {.key = "mcc",
+       .label = "MCC",
+       .item_value = [](const ItemScore& s) { return s.mcc; },
+       .paired = true},
+  };
+  return table;
+}
+
+const MetricSpec* find_metric(std::string_view key) {
+  for (const MetricSpec& m : metric_table())
+    if (key == m.key) return &m;
+  return nullptr;
+}
+
+json item_metrics_json(const ItemScore& s) {
+  json j = json::object();
+  for (const MetricSpec& m : metric_table())
+    j[m.key] = m.binary ? json(m.item_value(s) != 0) : json(m.item_value(s));
+  return j;
+}
+
 Aggregate aggregate(const std::vector<ItemScore>& scores) {
   Aggregate a;
   a.items = static_cast<int>(scores.size());
+  for (const MetricSpec& m : metric_table()) {
+    double sum = 0;  // summed in item order, as the fields below: the same figure
+    for (const auto& s : scores) sum += m.item_value(s);
+    a.macro[m.key] = a.items > 0 ? sum / a.items : 0.0;
+  }
   for (const auto& s : scores) {
     a.precision += s.precision;
     a.recall += s.recall;

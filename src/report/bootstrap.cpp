@@ -66,75 +66,24 @@ Interval bootstrap_mean(const std::vector<double>& values, const BootstrapOption
   return r;
 }
 
+const MetricSpec& Metric::spec() const {
+  if (const MetricSpec* m = find_metric(key)) return *m;
+  throw std::out_of_range("no metric '" + std::string(key) + "' in the metric table");
+}
+
 const std::vector<Metric>& all_metrics() {
-  static const std::vector<Metric> m{Metric::kF1, Metric::kPrecision, Metric::kRecall,
-                                     Metric::kExact, Metric::kMcc};
-  return m;
+  static const std::vector<Metric> metrics = [] {
+    std::vector<Metric> m;
+    for (const MetricSpec& spec : metric_table()) m.push_back(Metric{spec.key});
+    return m;
+  }();
+  return metrics;
 }
 
-std::string metric_key(Metric m) {
-  switch (m) {
-    case Metric::kF1:
-      return "f1";
-    case Metric::kPrecision:
-      return "precision";
-    case Metric::kRecall:
-      return "recall";
-    case Metric::kExact:
-      return "exact";
-    case Metric::kMcc:
-      return "mcc";
-  }
-  return "";
-}
-
-std::string metric_label(Metric m) {
-  switch (m) {
-    case Metric::kF1:
-      return "F1";
-    case Metric::kPrecision:
-      return "Prec.";
-    case Metric::kRecall:
-      return "Recall";
-    case Metric::kExact:
-      return "Exact";
-    case Metric::kMcc:
-      return "MCC";
-  }
-  return "";
-}
-
-double metric_value(const ItemScore& s, Metric m) {
-  switch (m) {
-    case Metric::kF1:
-      return s.f1;
-    case Metric::kPrecision:
-      return s.precision;
-    case Metric::kRecall:
-      return s.recall;
-    case Metric::kExact:
-      return s.exact ? 1.0 : 0.0;
-    case Metric::kMcc:
-      return s.mcc;
-  }
-  return 0;
-}
-
-double metric_value(const Aggregate& a, Metric m) {
-  switch (m) {
-    case Metric::kF1:
-      return a.f1;
-    case Metric::kPrecision:
-      return a.precision;
-    case Metric::kRecall:
-      return a.recall;
-    case Metric::kExact:
-      return a.exact;
-    case Metric::kMcc:
-      return a.mcc;
-  }
-  return 0;
-}
+std::string metric_key(Metric m) { return m.spec().key; }
+std::string metric_label(Metric m) { return m.spec().label; }
+double metric_value(const ItemScore& s, Metric m) { return m.spec().item_value(s); }
+double metric_value(const Aggregate& a, Metric m) { return a.macro.at(m.spec().key); }
 
 std::vector<double> metric_values(const std::vector<ItemScore>& scores, Metric m) {
   std::vector<double> v;

@@ -38,12 +38,15 @@ Baseline baseline_of(const Report& r) {
 }
 
 json baseline_json(const Baseline& b) {
+  std::string keys;
+  for (const MetricSpec& m : metric_table())
+    keys += (keys.empty() ? "" : ", ") + std::string(m.key);
   json j = {{"format_version", kReportFormatVersion},
             {"items", b.items},
             {"note",
              "Regression baseline for rar-eval report --baseline: main_results cells are macro "
-             "figures (f1, precision, recall, exact, mcc); by_parts and by_category cells are "
-             "F1 per group."},
+             "figures (" +
+                 keys + "); by_parts and by_category cells are F1 per group."},
             {"cells", json::array()}};
   for (const auto& c : b.cells)
     j["cells"].push_back(
@@ -92,6 +95,11 @@ std::string GateFailure::message() const {
   if (missing)
     return fmt::format("table '{}', method '{}', {}: missing from this report (baseline {:.4f})",
                        cell.table, cell.row, cell.column, cell.value);
+  if (!higher_is_better)  // a metric whose lower is better: a rise is the regression
+    return fmt::format(
+        "table '{}', method '{}', {}: {:.4f} is {:.4f} above the baseline {:.4f} (lower is "
+        "better; allowed rise {:.4f})",
+        cell.table, cell.row, cell.column, value, value - cell.value, cell.value, max_drop);
   return fmt::format(
       "table '{}', method '{}', {}: {:.4f} is {:.4f} below the baseline {:.4f} (allowed drop "
       "{:.4f})",
@@ -111,9 +119,12 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
       failures.push_back({c, true, 0, max_drop});
       continue;
     }
+    // The per-group cells are F1; a main_results cell is its metric's.
+    const MetricSpec* m = c.table == "main_results" ? find_metric(c.column) : nullptr;
+    const bool higher = m ? m->higher_is_better : true;
     // A tiny tolerance so that a figure equal to the baseline up to rounding passes.
-    if (it->second < c.value - max_drop - 1e-9)
-      failures.push_back({c, false, it->second, max_drop});
+    if (higher ? it->second < c.value - max_drop - 1e-9 : it->second > c.value + max_drop + 1e-9)
+      failures.push_back({c, false, it->second, max_drop, higher});
   }
   return failures;
 }

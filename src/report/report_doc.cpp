@@ -17,12 +17,12 @@ using nlohmann::json;
 namespace {
 
 std::string with_interval(const Interval& i, Metric m) {
-  if (m == Metric::kExact)
-    return fmt::format("{} [{}, {}]", percent1(i.estimate), percent1(i.low), percent1(i.high));
-  return fmt::format("{} [{}, {}]", fmt3(i.estimate), fmt3(i.low), fmt3(i.high));
+  const MetricSpec& s = m.spec();
+  return fmt::format("{} [{}, {}]", format_metric(s, i.estimate), format_metric(s, i.low),
+                     format_metric(s, i.high));
 }
 
-std::string plain(double x, Metric m) { return m == Metric::kExact ? percent1(x) : fmt3(x); }
+std::string plain(double x, Metric m) { return format_metric(m.spec(), x); }
 
 // The paper's figure at j[path...], or "-" when it has none.
 const json* paper_at(const json& paper, std::initializer_list<std::string> path) {
@@ -106,7 +106,7 @@ Table main_table(const Report& r) {
   Table t{"main_results", "Main results (paper Table 2)", {"Method", "Items"}};
   for (Metric m : all_metrics()) {
     t.columns.push_back(metric_label(m) + " [95% CI]");
-    if (paper && m != Metric::kMcc) t.columns.push_back("Paper " + metric_label(m));
+    if (paper && m.spec().in_paper) t.columns.push_back("Paper " + metric_label(m));
   }
   t.columns.push_back("Failed");
   const bool union_set = r.item_set == ItemSet::kUnion;
@@ -115,7 +115,7 @@ Table main_table(const Report& r) {
     std::vector<std::string> row{mr.board.method, std::to_string(mr.board.overall.items)};
     for (Metric m : all_metrics()) {
       row.push_back(with_interval(mr.overall.at(m), m));
-      if (paper && m != Metric::kMcc)
+      if (paper && m.spec().in_paper)
         row.push_back(mr.paper_key.empty()
                           ? "-"
                           : paper_cell(r.paper, {"main_results", mr.paper_key, metric_key(m)}, m));
@@ -212,20 +212,18 @@ std::optional<Table> k_table(const Report& r) {
   Table t{"k_ablation",
           "Effect of the number of retrieved examples k (paper Table 6)",
           {"Config", "k", "Items"}};
-  const std::vector<Metric> ms{Metric::kF1, Metric::kPrecision, Metric::kRecall, Metric::kExact,
-                               Metric::kMcc};
-  for (Metric m : ms) {
+  for (Metric m : all_metrics()) {
     t.columns.push_back(metric_label(m) + " [95% CI]");
-    if (pk && m != Metric::kMcc) t.columns.push_back("Paper " + metric_label(m));
+    if (pk && m.spec().in_paper) t.columns.push_back("Paper " + metric_label(m));
   }
   for (const auto* mr : rows) {
     const bool comparable = pk && mr->method == (*pk)["method"].get<std::string>() &&
                             (mr->retrieval.empty() || mr->retrieval == (*pk)["retrieval"]);
     std::vector<std::string> row{mr->board.method, std::to_string(mr->k),
                                  std::to_string(mr->board.overall.items)};
-    for (Metric m : ms) {
+    for (Metric m : all_metrics()) {
       row.push_back(with_interval(mr->overall.at(m), m));
-      if (pk && m != Metric::kMcc)
+      if (pk && m.spec().in_paper)
         row.push_back(comparable ? paper_cell(*pk, {"k", std::to_string(mr->k), metric_key(m)}, m)
                                  : "-");
     }
@@ -259,28 +257,32 @@ std::optional<Table> retrieval_table(const Report& r) {
         t.rows.push_back(
             {mr->board.method, mr->retrieval, std::to_string(mr->board.overall.items),
              with_interval(mr->overall.at(Metric::kF1), Metric::kF1),
-             comparable ? paper_cell(*ps, {mr->retrieval, "f1"}, Metric::kF1) : "-",
+             comparable ? paper_cell(*ps, {mr->retrieval, metric_key(Metric::kF1)}, Metric::kF1)
+                        : "-",
              with_interval(mr->overall.at(Metric::kExact), Metric::kExact),
-             comparable ? paper_cell(*ps, {mr->retrieval, "exact"}, Metric::kExact) : "-"});
+             comparable
+                 ? paper_cell(*ps, {mr->retrieval, metric_key(Metric::kExact)}, Metric::kExact)
+                 : "-"});
       const PairedTest* f1 = find_paired(r, c.board.method, w.board.method, Metric::kF1);
       const PairedTest* ex = find_paired(r, c.board.method, w.board.method, Metric::kExact);
-      auto paper_diff = [&](const char* key) -> std::string {
+      auto paper_diff = [&](Metric m) -> std::string {
         if (!comparable) return "-";
+        const std::string key = metric_key(m);
         double d = (*ps)["cross"][key].get<double>() - (*ps)["within"][key].get<double>();
-        return key == std::string("exact") ? fmt::format("{:+.1f}%", 100 * d)
-                                           : fmt::format("{:+.3f}", d);
+        return m.spec().percent ? fmt::format("{:+.1f}%", 100 * d) : fmt::format("{:+.3f}", d);
       };
       auto diff = [](const PairedTest* p, Metric m) -> std::string {
         if (!p || !p->tested()) return "-";
-        const double s = m == Metric::kExact ? 100 : 1;
-        const char* f = m == Metric::kExact ? "{:+.1f}% [{:+.1f}%, {:+.1f}%] p={:.3f}"
-                                            : "{:+.3f} [{:+.3f}, {:+.3f}] p={:.3f}";
+        const bool percent = m.spec().percent;
+        const double s = percent ? 100 : 1;
+        const char* f = percent ? "{:+.1f}% [{:+.1f}%, {:+.1f}%] p={:.3f}"
+                                : "{:+.3f} [{:+.3f}, {:+.3f}] p={:.3f}";
         return fmt::format(fmt::runtime(f), s * p->difference.estimate, s * p->difference.low,
                            s * p->difference.high, p->p_value);
       };
       t.rows.push_back({"", "cross - within", std::to_string(f1 ? f1->items : 0),
-                        diff(f1, Metric::kF1), paper_diff("f1"), diff(ex, Metric::kExact),
-                        paper_diff("exact")});
+                        diff(f1, Metric::kF1), paper_diff(Metric::kF1), diff(ex, Metric::kExact),
+                        paper_diff(Metric::kExact)});
     }
   }
   if (t.rows.empty()) return std::nullopt;
@@ -457,7 +459,8 @@ Report build_report(const std::vector<Run>& runs, std::size_t floors,
           common_a.push_back(s);
           common_b.push_back(*it->second);
         }
-      for (Metric m : {Metric::kF1, Metric::kExact, Metric::kMcc}) {
+      for (Metric m : all_metrics()) {
+        if (!m.spec().paired) continue;
         PairedTest t;
         if (!common_a.empty())
           t = paired_test(metric_values(common_a, m), metric_values(common_b, m),

@@ -12,6 +12,9 @@ using nlohmann::json;
 
 std::string fmt3(double x) { return fmt::format("{:.3f}", x); }
 std::string percent1(double x) { return fmt::format("{:.1f}%", 100.0 * x); }
+std::string format_metric(const MetricSpec& m, double x) {
+  return m.percent ? percent1(x) : fmt3(x);
+}
 
 TableFormat parse_table_format(const std::string& s) {
   if (s == "md" || s == "markdown") return TableFormat::kMarkdown;
@@ -252,12 +255,15 @@ std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
   for (const auto& b : floors) all.push_back(&b);
   std::vector<Table> out;
 
-  Table main{
-      "main_results", "Main results", {"Method", "F1", "Prec.", "Recall", "Exact", "MCC", "Items"}};
+  Table main{"main_results", "Main results", {"Method"}};
+  for (const MetricSpec& m : metric_table()) main.columns.push_back(m.label);
+  main.columns.push_back("Items");
   for (const auto* b : all) {
-    const auto& a = b->overall;
-    main.rows.push_back({b->method, fmt3(a.f1), fmt3(a.precision), fmt3(a.recall),
-                         percent1(a.exact), fmt3(a.mcc), std::to_string(a.items)});
+    std::vector<std::string> row{b->method};
+    for (const MetricSpec& m : metric_table())
+      row.push_back(format_metric(m, b->overall.macro.at(m.key)));
+    row.push_back(std::to_string(b->overall.items));
+    main.rows.push_back(std::move(row));
   }
   main.note =
       "Macro averages over items. MCC: Matthews correlation over all n(n-1)/2 candidate pairs "
@@ -333,9 +339,9 @@ std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
 
 json scoreboards_json(const std::vector<Scoreboard>& boards) {
   auto agg = [](const Aggregate& a) {
-    return json{{"items", a.items},   {"f1", a.f1},       {"precision", a.precision},
-                {"recall", a.recall}, {"exact", a.exact}, {"mcc", a.mcc},
-                {"tp", a.tp},         {"fp", a.fp},       {"fn", a.fn}};
+    json j{{"items", a.items}, {"tp", a.tp}, {"fp", a.fp}, {"fn", a.fn}};
+    for (const MetricSpec& m : metric_table()) j[m.key] = a.macro.at(m.key);
+    return j;
   };
   json j = {{"format_version", kReportFormatVersion}, {"methods", json::array()}};
   for (const auto& b : boards) {
@@ -347,18 +353,16 @@ json scoreboards_json(const std::vector<Scoreboard>& boards) {
                     {"self_loops", b.self_loops},
                     {"duplicates", b.duplicates}};
     json items = json::array();
-    for (const auto& s : b.items)
-      items.push_back({{"item", s.item},
-                       {"parts", s.parts_ct},
-                       {"tp", s.tp},
-                       {"fp", s.fp},
-                       {"fn", s.fn},
-                       {"precision", s.precision},
-                       {"recall", s.recall},
-                       {"f1", s.f1},
-                       {"mcc", s.mcc},
-                       {"exact", s.exact},
-                       {"missing", s.missing}});
+    for (const auto& s : b.items) {
+      json item = item_metrics_json(s);
+      item.update({{"item", s.item},
+                   {"parts", s.parts_ct},
+                   {"tp", s.tp},
+                   {"fp", s.fp},
+                   {"fn", s.fn},
+                   {"missing", s.missing}});
+      items.push_back(std::move(item));
+    }
     m["items"] = items;
     j["methods"].push_back(m);
   }

@@ -31,9 +31,11 @@ json edges_json(const EdgeSet& edges) {
   return out;
 }
 
+// The counts and every metric of the metric table (rar/metrics.hpp).
 json metrics_json(const ItemScore& s) {
-  return {{"tp", s.tp},         {"fp", s.fp}, {"fn", s.fn},       {"precision", s.precision},
-          {"recall", s.recall}, {"f1", s.f1}, {"exact", s.exact}, {"mcc", s.mcc}};
+  json j = item_metrics_json(s);
+  j.update({{"tp", s.tp}, {"fp", s.fp}, {"fn", s.fn}});
+  return j;
 }
 
 std::string utc_now() {

@@ -179,3 +179,46 @@ TEST(Tables, DeterministicAndShapedLikeThePaper) {
   EXPECT_EQ(j["format_version"], kReportFormatVersion);
   EXPECT_EQ(scoreboards_json({m})["methods"][0]["missing_items"][0], "Table/b");
 }
+
+TEST(MetricTable, KeysLabelsAndOrderOfTheTables) {
+  std::vector<std::string> keys, labels;
+  for (const MetricSpec& m : metric_table()) {
+    keys.push_back(m.key);
+    labels.push_back(m.label);
+    EXPECT_EQ(find_metric(m.key), &m);
+  }
+  EXPECT_EQ(keys, (std::vector<std::string>{"f1", "precision", "recall", "exact", "mcc"}));
+  EXPECT_EQ(labels, (std::vector<std::string>{"F1", "Prec.", "Recall", "Exact", "MCC"}));
+  EXPECT_EQ(find_metric("no-such-metric"), nullptr);
+  EXPECT_TRUE(find_metric("exact")->percent);
+  EXPECT_FALSE(find_metric("f1")->percent);
+}
+
+TEST(MetricTable, MacroFiguresAreTheMeansOfTheItemValuesAndMatchTheFields) {
+  Item a = make_item("Chair", "a", 4, {{0, 1}, {1, 2}, {2, 3}});
+  Item b = make_item("Chair", "b", 3, {{0, 1}, {1, 2}});
+  std::vector<ItemScore> scores{score_item(a, {{0, 1}, {0, 2}, {1, 2}}),
+                                score_item(b, {{0, 1}, {1, 2}})};
+  Aggregate agg = aggregate(scores);
+  ASSERT_EQ(agg.macro.size(), metric_table().size());
+  for (const MetricSpec& m : metric_table())
+    EXPECT_EQ(agg.macro.at(m.key), (m.item_value(scores[0]) + m.item_value(scores[1])) / 2)
+        << m.key;
+  // The same bits as the named fields, so tables built from either are identical.
+  EXPECT_EQ(agg.macro.at("f1"), agg.f1);
+  EXPECT_EQ(agg.macro.at("precision"), agg.precision);
+  EXPECT_EQ(agg.macro.at("recall"), agg.recall);
+  EXPECT_EQ(agg.macro.at("exact"), agg.exact);
+  EXPECT_EQ(agg.macro.at("mcc"), agg.mcc);
+  EXPECT_EQ(agg.macro.at("exact"), 0.5);
+}
+
+TEST(MetricTable, PerItemJsonHasEveryMetricAndExactAsABool) {
+  Item it = make_item("Chair", "p", 3, {{0, 1}, {1, 2}});
+  nlohmann::json j = item_metrics_json(score_item(it, {{0, 1}, {1, 2}}));
+  EXPECT_EQ(j.size(), metric_table().size());
+  EXPECT_TRUE(j["exact"].is_boolean());
+  EXPECT_EQ(j["exact"], true);
+  EXPECT_EQ(j["f1"], 1.0);
+  EXPECT_EQ(j["mcc"], 1.0);
+}

@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 
 #include "rar/util.hpp"
@@ -411,6 +412,30 @@ TEST(Gate, PassesOnItsOwnBaselineAndTripsOnAPlantedDrop) {
   EXPECT_TRUE(check_baseline(worse, back, 0.5).empty());
   // A better figure never trips the gate.
   EXPECT_TRUE(check_baseline(good, baseline_of(worse), 0.0).empty());
+}
+
+TEST(Gate, CellsAndColumnsFollowTheMetricTable) {
+  Dataset ds = dataset();
+  ReportOptions o;
+  o.bootstrap.resamples = 100;
+  auto items = all_items(ds);
+  Report r = build_report({truth_run("m", ds)}, 0, items, o);
+  std::vector<std::string> gated, columns;
+  for (const auto& c : baseline_of(r).cells)
+    if (c.table == "main_results") gated.push_back(c.column);
+  for (const auto& c : r.tables.front().columns) columns.push_back(c);
+  std::vector<std::string> keys, want_columns{"Method", "Items"};
+  for (const MetricSpec& m : metric_table()) {
+    keys.push_back(m.key);
+    want_columns.push_back(std::string(m.label) + " [95% CI]");
+  }
+  want_columns.push_back("Failed");
+  std::sort(keys.begin(), keys.end());  // baseline cells are sorted
+  EXPECT_EQ(gated, keys);
+  EXPECT_EQ(columns, want_columns);  // no paper given: no Paper columns
+  // A metric whose lower is better fails on a rise, and says so.
+  GateFailure f{{"main_results", "m", "errors", 0.10}, false, 0.20, 0.01, false};
+  EXPECT_NE(f.message().find("0.1000 above the baseline 0.1000"), std::string::npos) << f.message();
 }
 
 TEST(Gate, MissingMethodAndOtherItemsFail) {
