@@ -73,7 +73,7 @@ std::pair<int, int> parse_shard(const std::string& spec);
 // found by the retrieval stage's FAISS retriever ("clip", or the weights-free "thumbnail").
 struct MaterialOptions {
   std::filesystem::path work_dir = "rar-work";
-  int dpi = 100;                                 // page rendering
+  int dpi = 100;  // page rendering
   // Page-rendering threads shared by every caller of the source (the runner's workers
   // render from inside their pool): each render takes those free, at least one, so that
   // N workers do not nest N times this. 0 = hardware concurrency.
@@ -82,6 +82,21 @@ struct MaterialOptions {
   std::string rag_query = "text";                // "text" (CLIP only) | "overview"
   std::filesystem::path clip_model, clip_vocab;  // empty = the retrieval stage's defaults
 };
+
+// The fingerprint of a run of `configs` with these settings (the example retriever only
+// counts when a config retrieves examples).
+RunFingerprint run_fingerprint(const EndpointOptions& endpoint, const MaterialOptions& materials,
+                               const std::vector<RunConfig>& configs,
+                               const std::string& prompts_digest);
+
+// Pre-flight, before the first request and before the results file is touched: the
+// endpoint answers (VlmClient::check_endpoint: GET /models, else a one-token completion),
+// then every VLM config gets ready what it needs (MaterialSource::prepare: retrievers
+// built, CLIP weights loaded). Fails in seconds: std::runtime_error for an endpoint that
+// does not answer, SetupError (naming the config and the flag) for a config that cannot
+// run.
+void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
+               bool quiet);
 
 // The MaterialSource of the assets and retrieval stages. Renders lazily, once per item,
 // thread-safe.
@@ -127,6 +142,10 @@ struct RunTotals {
 
 // The q-quantile (0..1) of `values` by linear interpolation; 0 when empty.
 double quantile(std::vector<double> values, double q);
+
+// The last lines of `rar-eval run`: what this invocation did (statuses, what it was billed,
+// its cache hits, model latency p50/p95, wall time), one basis per figure.
+std::string run_summary_text(const RunTotals& totals);
 
 class Runner {
  public:

@@ -16,7 +16,6 @@
 #include "rar/dataset.hpp"
 #include "rar/methods.hpp"
 #include "rar/predictors.hpp"
-#include "rar/retrieval.hpp"
 #include "rar/runner.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
@@ -151,53 +150,9 @@ json effective_config(CLI::App& cmd, const EndpointOptions& endpoint) {
   return cfg;
 }
 
-// Pre-flight, before the first request and before the results file is touched: the
-// endpoint answers (GET /models, else a one-token completion) and every selected config
-// has what it needs (retrievers built, CLIP weights loaded). Fails in seconds, naming the
-// flag: a dead endpoint as a runtime error (exit 1), a setup problem as a usage error
-// (exit 2).
-void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
-               bool quiet) {
-  EndpointCheck check = client.check_endpoint();
-  if (!check.ok)
-    throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
-                             "): " + check.error + "; nothing was run");
-  if (!quiet)
-    spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url, check.seconds,
-                 check.models.empty() ? "" : " (serves " + check.models.front() + ")");
-  for (const RunConfig& c : configs) {
-    if (c.offline) continue;
-    try {
-      materials.prepare(c.method);
-    } catch (const SetupError& e) {
-      throw CLI::ValidationError(c.id() + ": " + e.what());
-    }
-  }
-}
-
-// The last lines of `run`: what this invocation did, on one basis per figure.
+// The last lines of `run`, then where the files are.
 void print_run_summary(const RunTotals& t, const fs::path& out) {
-  std::cout << fmt::format(
-      "\n{} of {} (config, item) pairs done now, {} resumed; ok {}, parse errors {}, truncated "
-      "{}, API errors {}, setup errors {}, skipped {}\n",
-      t.done, t.planned, t.resumed, t.ok, t.parse_errors, t.truncated, t.api_errors, t.setup_errors,
-      t.skipped);
-  if (t.billed_answers + t.cache_hits > 0) {
-    std::cout << fmt::format(
-        "billed now: {} answers from the server, {} prompt tokens ({} of them cached by the "
-        "server) + {} completion tokens, ${:.4f} at list price; {} cache hits (list price "
-        "${:.4f}, not billed now)\n",
-        t.billed_answers, t.billed_prompt_tokens, t.billed_cached_prompt_tokens,
-        t.billed_completion_tokens, t.billed_cost_usd, t.cache_hits, t.cache_hits_cost_usd);
-  }
-  std::cout << fmt::format(
-      "model latency p50 {:.2f} s, p95 {:.2f} s over {} answers; wall time "
-      "{:.1f} s\n",
-      quantile(t.latencies_s, 0.5), quantile(t.latencies_s, 0.95), t.latencies_s.size(), t.wall_s);
-  if (t.truncated > 0)
-    std::cout << t.truncated
-              << " answers were cut at --max-tokens: scored on what they hold, asked again on "
-                 "resume (raise --max-tokens to let them finish)\n";
+  std::cout << "\n" << run_summary_text(t);
   std::cout << "results: " << (out / "results.jsonl").string()
             << ", tables: " << (out / "tables.md").string() << "\n";
 }
@@ -285,27 +240,12 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
     mo.clip_model = f.clip_model;
     mo.clip_vocab = f.clip_vocab;
     materials = make_stage_materials(ds, mo);
-    preflight(*client, *materials, configs, g.quiet);
-    const EndpointOptions& e = f.endpoint;
-    RunFingerprint fp;
-    fp.model = e.model;
-    fp.temperature = e.temperature;
-    fp.top_p = e.top_p;
-    fp.max_tokens = e.max_tokens;
-    fp.seed = e.seed;
-    fp.json_schema = e.json_schema;
-    fp.images = e.images;
-    fp.dpi = f.dpi;
-    bool rag = false;
-    for (const RunConfig& c : configs) rag |= !c.offline && c.method.method == "rag-images";
-    if (rag) {
-      fp.rag_retriever = f.rag_retriever;
-      fp.rag_query = f.rag_query;
-      if (f.rag_retriever == "clip")
-        fp.clip_model = (f.clip_model.empty() ? default_clip_model_path() : f.clip_model).string();
+    try {
+      preflight(*client, *materials, configs, g.quiet);
+    } catch (const SetupError& e) {  // a flag to change: a usage error
+      throw CLI::ValidationError(e.what());
     }
-    fp.prompts_digest = prompts->digest();
-    fingerprint = fp.hex();
+    fingerprint = run_fingerprint(f.endpoint, mo, configs, prompts->digest()).hex();
   }
 
   RunnerOptions ro;

@@ -88,8 +88,10 @@ class StageMaterials : public MaterialSource {
   }
 
   void prepare(const MethodConfig& config) override {
-    if (config.method == "cover-page" || config.method == "full-manual") bm25();
-    if (config.method == "rag-images") faiss(config.scope);
+    const MethodSpec* spec = find_method(config.method);
+    if (!spec) return;
+    if (spec->uses_document_retrieval) bm25();
+    if (spec->uses_example_retrieval) faiss(config.scope);
   }
 
   const Item* find_manual(const Item& target) override {

@@ -142,30 +142,6 @@ void count_line(RunTotals& totals, const json& line) {
 
 }  // namespace
 
-std::string RunFingerprint::hex() const {
-  return sha256_hex(json{
-      {"model", model},
-      {"temperature", temperature},
-      {"max_tokens", max_tokens},
-      {"top_p", top_p},
-      {"seed", seed ? json(*seed) : json()},
-      {"json_schema", json_schema},
-      {"images", {images.format, images.max_side, images.quality, images.detail}},
-      {"dpi", dpi},
-      {"rag", {rag_retriever, rag_query, clip_model}},
-      {"prompts",
-       prompts_digest}}.dump());
-}
-
-double quantile(std::vector<double> values, double q) {
-  if (values.empty()) return 0;
-  std::sort(values.begin(), values.end());
-  double pos = std::clamp(q, 0.0, 1.0) * static_cast<double>(values.size() - 1);
-  auto lo = static_cast<std::size_t>(pos);
-  std::size_t hi = std::min(lo + 1, values.size() - 1);
-  return values[lo] + (values[hi] - values[lo]) * (pos - static_cast<double>(lo));
-}
-
 std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
                                           const std::vector<int>& ks,
                                           const std::vector<RetrievalScope>& scopes) {

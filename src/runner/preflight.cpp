@@ -1,0 +1,112 @@
+// Before and after a run: its fingerprint, the pre-flight checks, and the summary of what
+// an invocation did.
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+
+#include "rar/retrieval.hpp"
+#include "rar/runner.hpp"
+#include "rar/util.hpp"
+
+namespace rar {
+
+using json = nlohmann::json;
+
+std::string RunFingerprint::hex() const {
+  return sha256_hex(json{
+      {"model", model},
+      {"temperature", temperature},
+      {"max_tokens", max_tokens},
+      {"top_p", top_p},
+      {"seed", seed ? json(*seed) : json()},
+      {"json_schema", json_schema},
+      {"images", {images.format, images.max_side, images.quality, images.detail}},
+      {"dpi", dpi},
+      {"rag", {rag_retriever, rag_query, clip_model}},
+      {"prompts",
+       prompts_digest}}.dump());
+}
+
+RunFingerprint run_fingerprint(const EndpointOptions& endpoint, const MaterialOptions& materials,
+                               const std::vector<RunConfig>& configs,
+                               const std::string& prompts_digest) {
+  RunFingerprint fp;
+  fp.model = endpoint.model;
+  fp.temperature = endpoint.temperature;
+  fp.top_p = endpoint.top_p;
+  fp.max_tokens = endpoint.max_tokens;
+  fp.seed = endpoint.seed;
+  fp.json_schema = endpoint.json_schema;
+  fp.images = endpoint.images;
+  fp.dpi = materials.dpi;
+  // The example retriever shapes only the configs that retrieve examples.
+  const bool examples = std::any_of(configs.begin(), configs.end(), [](const RunConfig& c) {
+    const MethodSpec* spec = c.offline ? nullptr : find_method(c.method.method);
+    return spec && spec->uses_example_retrieval;
+  });
+  if (examples) {
+    fp.rag_retriever = materials.rag_retriever;
+    fp.rag_query = materials.rag_query;
+    if (materials.rag_retriever == "clip")
+      fp.clip_model =
+          (materials.clip_model.empty() ? default_clip_model_path() : materials.clip_model)
+              .string();
+  }
+  fp.prompts_digest = prompts_digest;
+  return fp;
+}
+
+void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
+               bool quiet) {
+  const EndpointCheck check = client.check_endpoint();
+  if (!check.ok)
+    throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
+                             "): " + check.error + "; nothing was run");
+  if (!quiet)
+    spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url, check.seconds,
+                 check.models.empty() ? "" : " (serves " + check.models.front() + ")");
+  for (const RunConfig& c : configs) {
+    if (c.offline) continue;
+    try {
+      materials.prepare(c.method);
+    } catch (const SetupError& e) {
+      throw SetupError(c.id() + ": " + e.what());
+    }
+  }
+}
+
+double quantile(std::vector<double> values, double q) {
+  if (values.empty()) return 0;
+  std::sort(values.begin(), values.end());
+  double pos = std::clamp(q, 0.0, 1.0) * static_cast<double>(values.size() - 1);
+  auto lo = static_cast<std::size_t>(pos);
+  std::size_t hi = std::min(lo + 1, values.size() - 1);
+  return values[lo] + (values[hi] - values[lo]) * (pos - static_cast<double>(lo));
+}
+
+std::string run_summary_text(const RunTotals& t) {
+  std::string out = fmt::format(
+      "{} of {} (config, item) pairs done now, {} resumed; ok {}, parse errors {}, truncated "
+      "{}, API errors {}, setup errors {}, skipped {}\n",
+      t.done, t.planned, t.resumed, t.ok, t.parse_errors, t.truncated, t.api_errors, t.setup_errors,
+      t.skipped);
+  if (t.billed_answers + t.cache_hits > 0)
+    out += fmt::format(
+        "billed now: {} answers from the server, {} prompt tokens ({} of them cached by the "
+        "server) + {} completion tokens, ${:.4f} at list price; {} cache hits (list price "
+        "${:.4f}, not billed now)\n",
+        t.billed_answers, t.billed_prompt_tokens, t.billed_cached_prompt_tokens,
+        t.billed_completion_tokens, t.billed_cost_usd, t.cache_hits, t.cache_hits_cost_usd);
+  out += fmt::format(
+      "model latency p50 {:.2f} s, p95 {:.2f} s over {} answers; wall time {:.1f} s\n",
+      quantile(t.latencies_s, 0.5), quantile(t.latencies_s, 0.95), t.latencies_s.size(), t.wall_s);
+  if (t.truncated > 0)
+    out += fmt::format(
+        "{} answers were cut at --max-tokens: scored on what they hold, asked again on resume "
+        "(raise --max-tokens to let them finish)\n",
+        t.truncated);
+  return out;
+}
+
+}  // namespace rar
