@@ -125,6 +125,29 @@ struct PartsOverview {
 PartsOverview render_parts_overview(const Item& item, const std::filesystem::path& work_dir,
                                     const OverviewOptions& options = {});
 
+// The overviews of many items (what `rar-eval prepare` renders), items on a bounded pool of
+// `workers` threads (0 = hardware concurrency). An item whose overview cannot be made is
+// reported in its result and never stops the others.
+struct OverviewBatchOptions {
+  OverviewOptions overview;
+  unsigned workers = 0;
+  // Called after each item with (items done, items, items failed), from the worker
+  // threads, one call at a time. For progress display only.
+  std::function<void(int, int, int)> on_item;
+};
+
+struct OverviewResult {
+  PartsOverview overview;  // as render_parts_overview gives it; empty when the item failed
+  std::string error;       // "<item>: overview: <why>" when it failed
+  double seconds = 0;      // wall time spent on the item
+  bool ok() const { return error.empty(); }
+};
+
+// One result per item, in the order of `items`.
+std::vector<OverviewResult> render_overviews(const std::vector<const Item*>& items,
+                                             const std::filesystem::path& work_dir,
+                                             const OverviewBatchOptions& options = {});
+
 // ---------------------------------------------------------------------------------------
 // Offscreen OpenGL
 //

@@ -10,8 +10,11 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -430,6 +433,29 @@ PartsOverview render_parts_overview(const Item& item, const fs::path& work_dir,
   write_file_atomic(fs::path(out.image).replace_extension(".placeholders"), note);
   write_file_atomic(out.image, std::string(png.begin(), png.end()));
   return out;
+}
+
+std::vector<OverviewResult> render_overviews(const std::vector<const Item*>& items,
+                                             const fs::path& work_dir,
+                                             const OverviewBatchOptions& options) {
+  std::vector<OverviewResult> results(items.size());
+  std::atomic<int> done{0}, failed{0};
+  std::mutex progress_mutex;
+  parallel_for(items.size(), options.workers, [&](std::size_t i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    try {
+      results[i].overview = render_parts_overview(*items[i], work_dir, options.overview);
+    } catch (const std::exception& e) {
+      results[i].error = items[i]->id() + ": overview: " + e.what();
+      ++failed;
+    }
+    results[i].seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::lock_guard<std::mutex> lock(progress_mutex);
+    ++done;
+    if (options.on_item) options.on_item(done, static_cast<int>(items.size()), failed);
+  });
+  return results;
 }
 
 }  // namespace rar

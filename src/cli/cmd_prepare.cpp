@@ -3,15 +3,12 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
-#include <atomic>
 #include <chrono>
 #include <cstdio>
-#include <mutex>
 
 #include "cli/commands.hpp"
 #include "rar/assets.hpp"
 #include "rar/dataset.hpp"
-#include "rar/util.hpp"
 
 namespace rar::cli {
 namespace {
@@ -90,44 +87,32 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
   }
 
   if (o.overviews) {
-    OverviewOptions oo;
-    oo.tile_px = o.tile_px;
-    std::vector<PartsOverview> overviews(items.size());
-    std::vector<std::string> failures(items.size());
-    std::atomic<int> done{0}, failed{0};
-    std::mutex progress_mutex;
+    OverviewBatchOptions oo;
+    oo.overview.tile_px = o.tile_px;
+    oo.workers = o.jobs;
     ProgressLine progress("overviews", g.quiet);
+    oo.on_item = [&](int done, int total, int failed) { progress.update(done, total, failed); };
     const auto t0 = std::chrono::steady_clock::now();
-    std::vector<double> item_seconds(items.size(), 0);
-    parallel_for(items.size(), o.jobs, [&](std::size_t i) {
-      const auto t_item = std::chrono::steady_clock::now();
-      try {
-        overviews[i] = render_parts_overview(*items[i], g.work, oo);
-      } catch (const std::exception& e) {
-        failures[i] = items[i]->id() + ": overview: " + e.what();
-        ++failed;
-      }
-      item_seconds[i] = seconds_since(t_item);
-      std::lock_guard<std::mutex> lock(progress_mutex);
-      progress.update(++done, static_cast<int>(items.size()), failed);
-    });
+    const std::vector<OverviewResult> overviews = render_overviews(items, g.work, oo);
     const double t = seconds_since(t0);
-    int rendered = 0, cached = 0, placeholders = 0;
+    int rendered = 0, cached = 0, placeholders = 0, failed = 0;
     for (std::size_t i = 0; i < items.size(); ++i) {
-      if (!failures[i].empty()) {
-        spdlog::error("{}", failures[i]);
+      const OverviewResult& r = overviews[i];
+      if (!r.ok()) {
+        spdlog::error("{}", r.error);
+        ++failed;
         continue;
       }
-      for (const auto& w : overviews[i].warnings) spdlog::warn("{}", w);
-      (overviews[i].cached ? cached : rendered) += 1;
-      placeholders += static_cast<int>(overviews[i].placeholder_parts.size());
-      spdlog::debug("{}: overview {} ({:.3f} s{})", items[i]->id(), overviews[i].image.string(),
-                    item_seconds[i], overviews[i].cached ? ", cached" : "");
+      for (const auto& w : r.overview.warnings) spdlog::warn("{}", w);
+      (r.overview.cached ? cached : rendered) += 1;
+      placeholders += static_cast<int>(r.overview.placeholder_parts.size());
+      spdlog::debug("{}: overview {} ({:.3f} s{})", items[i]->id(), r.overview.image.string(),
+                    r.seconds, r.overview.cached ? ", cached" : "");
     }
     failed_items += failed;
     report.push_back(fmt::format(
         "overviews  {:7.2f} s  {} items ({} rendered, {} cached), {} placeholder tiles, {} failed",
-        t, items.size(), rendered, cached, placeholders, failed.load()));
+        t, items.size(), rendered, cached, placeholders, failed));
   }
 
   if (!g.quiet) {

@@ -1,5 +1,6 @@
 // rar-eval prepare end to end, on a two-item dataset: one real item (Chair/skogsta, the
-// smallest), and its copy with a truncated manual and a missing mesh.
+// smallest), and its copy with a truncated manual and a missing mesh; and render_overviews,
+// the overview batch it runs.
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
@@ -90,6 +91,53 @@ TEST(PrepareCommand, RendersEverythingReportsTheBrokenItemAndCachesTheRest) {
 
   EXPECT_EQ(rar_eval(args + " --format gif").exit_code, 2);
   EXPECT_EQ(rar_eval(args + " --items Chair/nonexistent").exit_code, 3);
+}
+
+// render_overviews, the batch `prepare` runs: one result per item in order, each item
+// reported once to on_item, the cache on a second call, and a failure kept to its item.
+// Items without meshes (placeholder tiles) need no dataset.
+TEST(RenderOverviews, OneResultPerItemInOrderEachReportedOnce) {
+  TempDir work;
+  std::vector<Item> made(3);
+  for (std::size_t k = 0; k < made.size(); ++k) {
+    made[k].category = "Toy";
+    made[k].name = "t" + std::to_string(k);
+    made[k].parts_ct = static_cast<int>(k) + 2;
+  }
+  const std::vector<const Item*> items{&made[0], &made[1], &made[2]};
+  OverviewBatchOptions o;
+  o.overview.tile_px = 64;
+  o.workers = 2;
+  std::vector<int> seen;
+  o.on_item = [&](int done, int total, int failed) {
+    EXPECT_EQ(total, 3);
+    EXPECT_EQ(failed, 0);
+    seen.push_back(done);
+  };
+  const auto first = render_overviews(items, work.path(), o);
+  EXPECT_EQ(seen, (std::vector<int>{1, 2, 3}));
+  ASSERT_EQ(first.size(), 3u);
+  for (std::size_t k = 0; k < first.size(); ++k) {
+    EXPECT_TRUE(first[k].ok()) << first[k].error;
+    EXPECT_EQ(first[k].overview.item, made[k].id());
+    EXPECT_FALSE(first[k].overview.cached);
+    EXPECT_EQ(first[k].overview.placeholder_parts.size(),
+              static_cast<std::size_t>(made[k].parts_ct));
+    EXPECT_TRUE(fs::exists(first[k].overview.image));
+  }
+  o.on_item = {};
+  for (const auto& r : render_overviews(items, work.path(), o)) EXPECT_TRUE(r.overview.cached);
+
+  // A work dir that cannot be written: every item fails, named, and none throws.
+  write_file_atomic(work.path() / "file", "x");
+  int last_failed = -1;
+  o.on_item = [&](int, int, int failed) { last_failed = failed; };
+  const auto bad = render_overviews(items, work.path() / "file", o);
+  EXPECT_EQ(last_failed, 3);
+  for (std::size_t k = 0; k < bad.size(); ++k) {
+    EXPECT_FALSE(bad[k].ok());
+    EXPECT_EQ(bad[k].error.rfind(made[k].id() + ": overview: ", 0), 0u) << bad[k].error;
+  }
 }
 
 }  // namespace
