@@ -10,6 +10,7 @@
 #include <iostream>
 
 #include "cli/commands.hpp"
+#include "cli/options.hpp"
 #include "rar/dataset.hpp"
 #include "rar/metrics.hpp"
 #include "rar/predictors.hpp"
@@ -29,19 +30,6 @@ struct PredictorsOptions {
   // score
   std::string methods = "geometric,shape-prior,complete,chain,star";
 };
-
-std::vector<std::string> split_list(const std::string& s) {
-  std::vector<std::string> out;
-  std::size_t pos = 0;
-  while (pos <= s.size()) {
-    const auto comma = s.find(',', pos);
-    std::string tok = s.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-    if (!tok.empty()) out.push_back(tok);
-    if (comma == std::string::npos) break;
-    pos = comma + 1;
-  }
-  return out;
-}
 
 ContactOptions contact_options(const GlobalOptions& g, const PredictorsOptions& o) {
   ContactOptions c;
@@ -177,18 +165,11 @@ void run_score(const GlobalOptions& g, const PredictorsOptions& o) {
   const auto items = ds.select(o.items);
   std::vector<Scoreboard> boards;
   for (const auto& name : split_list(o.methods)) {
-    std::unique_ptr<Predictor> p;
-    if (name == "geometric") {
-      p = make_geometric_predictor(kGeometricThreshold, contact_options(g, o));
-    } else if (name == "shape-prior") {
-      ShapePriorOptions s;
-      if (!o.no_cache) s.cache_dir = g.work;
-      p = make_shape_prior_predictor(s);
-    } else if (is_predictor(name)) {
-      p = make_predictor(name);
-    } else {
+    if (!is_predictor(name))
       throw CLI::ValidationError("--methods", "unknown predictor '" + name + "'");
-    }
+    PredictorOptions po;
+    if (!o.no_cache) po.cache_dir = g.work;
+    const std::unique_ptr<Predictor> p = make_predictor(name, po);
     const auto start = std::chrono::steady_clock::now();
     std::map<std::string, Prediction> preds;
     for (const Item* item : items) {

@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "cli/commands.hpp"
+#include "cli/options.hpp"
 #include "rar/dataset.hpp"
 #include "rar/metrics.hpp"
 #include "rar/predictors.hpp"
@@ -22,19 +23,6 @@ struct ScoreOptions {
   std::string format = "md";
   std::filesystem::path out;
 };
-
-std::vector<std::string> split(const std::string& s) {
-  std::vector<std::string> out;
-  std::size_t pos = 0;
-  while (pos <= s.size()) {
-    auto comma = s.find(',', pos);
-    std::string tok = s.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-    if (!tok.empty() && tok != "none") out.push_back(tok);
-    if (comma == std::string::npos) break;
-    pos = comma + 1;
-  }
-  return out;
-}
 
 Scoreboard score_predictions(const std::string& name, const std::filesystem::path& file,
                              std::map<std::string, Prediction> preds,
@@ -98,7 +86,8 @@ void run_score(const GlobalOptions& g, const ScoreOptions& o) {
   std::vector<Scoreboard> methods, floors;
   for (const auto& spec : o.predictions)
     for (Scoreboard& b : score_file(spec, ds, items)) methods.push_back(std::move(b));
-  for (const auto& name : split(o.floors)) {
+  for (const auto& name : split_list(o.floors)) {
+    if (name == "none") continue;
     if (!is_predictor(name))
       throw CLI::ValidationError("--floors", "unknown predictor '" + name + "'");
     PredictorOptions po;
