@@ -16,6 +16,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -377,6 +378,18 @@ struct ClosedLoopMaterial {
   std::filesystem::path parts_overview;             // the labelled overview image
   std::filesystem::path screenshot_dir;             // screenshot-NNN.png, one per request
 };
+
+// The paper's material for one item: the item's own full manual (what the paper's BM25
+// retrieval returns for it; its first max_pages pages, 0 = all) and its parts overview,
+// rendered or found in work_dir (rar/assets.hpp), the template sim_next_part.txt from
+// prompts_dir (empty: rar::default_prompts_dir()), screenshots into screenshot_dir. Throws
+// DataError naming the item when it has no readable manual page, or the template when it is
+// missing. Each of the overview's warnings (placeholder tiles) goes to on_warning.
+ClosedLoopMaterial closed_loop_material(
+    const Item& item, const std::filesystem::path& work_dir,
+    const std::filesystem::path& prompts_dir, int max_pages,
+    const std::filesystem::path& screenshot_dir,
+    const std::function<void(const std::string&)>& on_warning = {});
 
 // Before each step renders a screenshot, sends the prompt (prompts/sim_next_part.txt with
 // {{category}}, {{name}}, {{parts_ct}}, {{last_part}}, {{manual_pages}}, {{placed}},

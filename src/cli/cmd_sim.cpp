@@ -7,9 +7,8 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/commands.hpp"
-#include "rar/assets.hpp"
+#include "cli/options.hpp"
 #include "rar/dataset.hpp"
-#include "rar/methods.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
@@ -37,9 +36,7 @@ struct SimOptions {
   bool contact_sheet = false;
   // closed loop
   bool closed_loop = false;
-  std::string base_url;
-  std::string model;
-  std::string api_key_env = "OPENAI_API_KEY";
+  EndpointOptions endpoint;
   std::filesystem::path cache;
   std::filesystem::path prompts;
   int max_pages = 0;
@@ -52,39 +49,24 @@ std::string file_stem(const std::string& id) {
   return s;
 }
 
-// The paper's Reason-Act loop for one item: the item's own full manual (what the paper's
-// BM25 retrieval returns for it) and parts overview, a screenshot per question.
+// The paper's Reason-Act loop for one item, a screenshot per question.
 sim::Episode run_closed_loop(const GlobalOptions& g, const SimOptions& o, const Item& item,
                              const sim::EpisodeConfig& cfg, const std::filesystem::path& out,
                              sim::FrameSink* frames) {
-  ManualPages pages = render_manual_pages(item, g.work);
-  if (pages.pages.empty())
-    throw DataError("sim --closed-loop: item " + item.id() + ": no readable manual pages" +
-                    (pages.errors.empty() ? std::string() : ": " + pages.errors.front()));
-  PartsOverview overview = render_parts_overview(item, g.work);
-  for (const auto& w : overview.warnings) spdlog::warn("{}", w);
-  sim::ClosedLoopMaterial m;
-  m.prompt_file = (o.prompts.empty() ? PromptSet::default_dir() : o.prompts) / "sim_next_part.txt";
-  if (!std::filesystem::exists(m.prompt_file))
-    throw DataError("sim --closed-loop: prompt template " + m.prompt_file.string() + " not found");
-  for (const auto& p : pages.pages) {
-    if (o.max_pages > 0 && static_cast<int>(m.manual_pages.size()) >= o.max_pages) break;
-    m.manual_pages.push_back(p.image);
-  }
-  m.parts_overview = overview.image;
-  m.screenshot_dir = out / (file_stem(item.id()) + ".screenshots");
-
-  EndpointOptions e;
-  e.base_url = o.base_url;
-  e.model = o.model;
-  e.api_key_env = o.api_key_env;
-  e.concurrency = 1;
+  const sim::ClosedLoopMaterial m = sim::closed_loop_material(
+      item, g.work, o.prompts, o.max_pages, out / (file_stem(item.id()) + ".screenshots"),
+      [](const std::string& w) { spdlog::warn("{}", w); });
   CacheOptions cache;
   cache.path = o.cache;
-  VlmClient client(e, cache, g.work / "vlm");
-  sim::VlmChooser chooser(client, item, m);
-  sim::Episode ep =
-      sim::run_episode(item, chooser, item.connections, "closed_loop:" + o.model, cfg, frames);
+  std::unique_ptr<VlmClient> client;
+  try {
+    client = std::make_unique<VlmClient>(o.endpoint, cache, g.work / "vlm");
+  } catch (const std::invalid_argument& e) {  // a flag to change: a usage error
+    throw CLI::ValidationError(e.what());
+  }
+  sim::VlmChooser chooser(*client, item, m);
+  sim::Episode ep = sim::run_episode(item, chooser, item.connections,
+                                     "closed_loop:" + o.endpoint.model, cfg, frames);
   const auto& st = chooser.stats();
   spdlog::info("sim {}: closed loop: {} requests ({} failed), {} + {} tokens, ${:.4f}", item.id(),
                st.requests, st.failed, st.prompt_tokens, st.completion_tokens, st.cost_usd);
@@ -127,7 +109,7 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
     throw CLI::ValidationError("--plan", "a plan file is for one --item");
   if (o.closed_loop && (!o.plan.empty() || !o.results.empty()))
     throw CLI::ValidationError("--closed-loop", "the closed loop takes no --plan or --results");
-  if (o.closed_loop && (o.base_url.empty() || o.model.empty()))
+  if (o.closed_loop && (o.endpoint.base_url.empty() || o.endpoint.model.empty()))
     throw CLI::ValidationError("--closed-loop", "needs --base-url and --model");
   if (o.max_speed <= 0 || o.max_turn <= 0 || o.time_limit <= 0)
     throw CLI::ValidationError("--max-speed/--max-turn/--time-limit", "must be positive");
@@ -228,11 +210,9 @@ void add_sim_command(CLI::App& app, GlobalOptions& g) {
                 "The paper's Reason-Act loop: before each step the VLM gets a screenshot, the "
                 "item's manual pages and parts overview and names the next part "
                 "(prompts/sim_next_part.txt)");
-  cmd->add_option("--base-url", o->base_url,
-                  "OpenAI-compatible endpoint for --closed-loop, e.g. https://api.openai.com/v1");
-  cmd->add_option("--model", o->model, "Model for --closed-loop, e.g. gpt-4o");
-  cmd->add_option("--api-key-env", o->api_key_env, "Environment variable holding the API key")
-      ->capture_default_str();
+  // The endpoint flags of `run`; the loop asks one question at a time (concurrency 1).
+  o->endpoint.concurrency = 1;
+  add_endpoint_options(*cmd, o->endpoint);
   cmd->add_option("--cache", o->cache, "SQLite response cache for --closed-loop")
       ->type_name("FILE");
   cmd->add_option("--prompts", o->prompts,

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "rar/assets.hpp"
 #include "rar/parse.hpp"
 #include "rar/sim.hpp"
 #include "rar/template.hpp"
@@ -24,6 +25,30 @@ std::string id_list(const std::vector<int>& ids) {
 }
 
 }  // namespace
+
+ClosedLoopMaterial closed_loop_material(const Item& item, const std::filesystem::path& work_dir,
+                                        const std::filesystem::path& prompts_dir, int max_pages,
+                                        const std::filesystem::path& screenshot_dir,
+                                        const std::function<void(const std::string&)>& on_warning) {
+  const ManualPages pages = render_manual_pages(item, work_dir);
+  if (pages.pages.empty())
+    throw DataError("sim --closed-loop: item " + item.id() + ": no readable manual pages" +
+                    (pages.errors.empty() ? std::string() : ": " + pages.errors.front()));
+  const PartsOverview overview = render_parts_overview(item, work_dir);
+  if (on_warning)
+    for (const auto& w : overview.warnings) on_warning(w);
+  ClosedLoopMaterial m;
+  m.prompt_file = (prompts_dir.empty() ? default_prompts_dir() : prompts_dir) / "sim_next_part.txt";
+  if (!std::filesystem::exists(m.prompt_file))
+    throw DataError("sim --closed-loop: prompt template " + m.prompt_file.string() + " not found");
+  for (const auto& p : pages.pages) {
+    if (max_pages > 0 && static_cast<int>(m.manual_pages.size()) >= max_pages) break;
+    m.manual_pages.push_back(p.image);
+  }
+  m.parts_overview = overview.image;
+  m.screenshot_dir = screenshot_dir;
+  return m;
+}
 
 Choice parse_next_part(const std::string& text) {
   Choice c;

@@ -157,5 +157,52 @@ TEST(ClosedLoop, BadRepliesAreCountedAndTheAssemblyStillCompletes) {
   EXPECT_NE(seen.back().user_text.find("Not yet placed: 2"), std::string::npos);
 }
 
+// closed_loop_material: the item's own manual (the first max_pages pages), its overview and
+// the template, or a DataError naming the item or the template.
+TEST(ClosedLoopMaterial, TheItemsOwnManualItsOverviewAndTheTemplate) {
+  rar::test::TempDir tmp;
+  Item none;
+  none.category = "Toy";
+  none.name = "none";
+  none.parts_ct = 2;
+  try {
+    closed_loop_material(none, tmp.path() / "work", {}, 0, tmp.path() / "shots");
+    ADD_FAILURE() << "no DataError for an item without a manual";
+  } catch (const DataError& e) {
+    EXPECT_NE(std::string(e.what()).find("item Toy/none: no readable manual pages"),
+              std::string::npos)
+        << e.what();
+  }
+
+  RAR_REQUIRE_REAL_DATA(root);
+  const Dataset ds = Dataset::load(root);
+  const Item* item = ds.find("Bench/applaro");
+  ASSERT_NE(item, nullptr);
+  const ClosedLoopMaterial all =
+      closed_loop_material(*item, tmp.path() / "work", {}, 0, tmp.path() / "shots");
+  ASSERT_GT(all.manual_pages.size(), 2u);
+  std::vector<std::string> warnings;
+  const ClosedLoopMaterial two =
+      closed_loop_material(*item, tmp.path() / "work", {}, 2, tmp.path() / "shots",
+                           [&](const std::string& w) { warnings.push_back(w); });
+  EXPECT_EQ(two.manual_pages,
+            (std::vector<std::filesystem::path>{all.manual_pages[0], all.manual_pages[1]}));
+  EXPECT_TRUE(warnings.empty()) << warnings.front();
+  for (const auto& page : two.manual_pages) EXPECT_TRUE(std::filesystem::exists(page)) << page;
+  EXPECT_TRUE(std::filesystem::exists(two.parts_overview)) << two.parts_overview;
+  EXPECT_EQ(two.prompt_file, default_prompts_dir() / "sim_next_part.txt");
+  EXPECT_EQ(two.screenshot_dir, tmp.path() / "shots");
+
+  try {
+    closed_loop_material(*item, tmp.path() / "work", tmp.path() / "no-prompts", 0,
+                         tmp.path() / "shots");
+    ADD_FAILURE() << "no DataError for a missing template";
+  } catch (const DataError& e) {
+    EXPECT_NE(std::string(e.what()).find("no-prompts/sim_next_part.txt not found"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace rar::sim
