@@ -46,11 +46,13 @@ struct RunFingerprint {
   std::string hex() const;     // SHA-256 of all of the above
 };
 
-// One run config: a VLM method config, or an offline predictor (method = predictor name).
+// One run config as the flags name it: a method of the registry with its parameters, or
+// an offline predictor (method.method = the predictor's name). Which one follows from the
+// name.
 struct RunConfig {
   MethodConfig method;
-  bool offline = false;  // a rar::Predictor, no endpoint
-  std::string id() const { return offline ? method.method : method.id(); }
+  bool needs_endpoint() const { return is_method(method.method); }  // a VLM method
+  std::string id() const { return needs_endpoint() ? method.id() : method.method; }
 };
 
 // Every combination of methods x k x scopes, k multiplying only the methods that take it
@@ -147,9 +149,38 @@ double quantile(std::vector<double> values, double q);
 // its cache hits, model latency p50/p95, wall time), one basis per figure.
 std::string run_summary_text(const RunTotals& totals);
 
+// What the runner runs over items, as inspect_ai's solvers and lm-eval's tasks: a VLM method
+// config (build the request, ask the model, parse) or an offline predictor. The runner
+// only writes, counts and resumes what solvers return.
+class Solver {
+ public:
+  virtual ~Solver() = default;
+  // The config id in results and tables: "rag-images/k=3/within", "chain".
+  virtual std::string id() const = 0;
+  // Solves one item: fills `line` (which holds the config id and the item's fields) with the
+  // method, the status, reason, edges, metrics and the solver's own fields. Never throws for one
+  // item's failure: it is the line's status. Leaves status "cancelled" (a line not to write) when
+  // the run is being stopped. Thread-safe.
+  virtual void solve(const Item& item, nlohmann::json& line) const = 0;
+};
+
+// What solvers are made from. `client`, `materials` and `prompts` may be null when no
+// config needs an endpoint.
+struct SolverContext {
+  const Dataset& dataset;
+  VlmClient* client = nullptr;
+  MaterialSource* materials = nullptr;
+  const PromptSet* prompts = nullptr;
+  std::filesystem::path work_dir;  // offline predictors cache their mesh work here
+};
+
+// The solver of `config`: a method of the registry, or an offline predictor (made once
+// here, so that per-item work such as shape-prior's training is shared by every item).
+std::unique_ptr<Solver> make_solver(const RunConfig& config, const SolverContext& context);
+
 class Runner {
  public:
-  // `client`, `materials` and `prompts` may be null when every config is offline.
+  // `client`, `materials` and `prompts` may be null when no config needs an endpoint.
   Runner(const Dataset& dataset, RunnerOptions options, VlmClient* client,
          MaterialSource* materials, const PromptSet* prompts);
 
@@ -160,16 +191,11 @@ class Runner {
                 const std::atomic<bool>& stop);
 
  private:
-  nlohmann::json run_one(const RunConfig& config, const Item& item) const;
-
   const Dataset& dataset_;
   RunnerOptions options_;
   VlmClient* client_;
   MaterialSource* materials_;
   const PromptSet* prompts_;
-  // One per offline config, made before the workers start: each remembers per-item work
-  // (shape-prior's training features) across the items of the run.
-  std::map<std::string, std::unique_ptr<Predictor>> predictors_;
 };
 
 // Tables (Markdown) for `configs` over `items` from the results: the foundation's results

@@ -212,7 +212,7 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
     throw CLI::ValidationError(e.what());
   }
   bool needs_vlm = false;
-  for (const RunConfig& c : configs) needs_vlm |= !c.offline;
+  for (const RunConfig& c : configs) needs_vlm |= c.needs_endpoint();
   if (needs_vlm && (!have_endpoint || f.endpoint.model.empty()))
     throw CLI::ValidationError(
         "the VLM methods need an endpoint: --base-url URL and --model NAME (API key from the "

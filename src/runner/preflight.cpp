@@ -42,7 +42,7 @@ RunFingerprint run_fingerprint(const EndpointOptions& endpoint, const MaterialOp
   fp.dpi = materials.dpi;
   // The example retriever shapes only the configs that retrieve examples.
   const bool examples = std::any_of(configs.begin(), configs.end(), [](const RunConfig& c) {
-    const MethodSpec* spec = c.offline ? nullptr : find_method(c.method.method);
+    const MethodSpec* spec = find_method(c.method.method);
     return spec && spec->uses_example_retrieval;
   });
   if (examples) {
@@ -67,7 +67,7 @@ void preflight(VlmClient& client, MaterialSource& materials, const std::vector<R
     spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url, check.seconds,
                  check.models.empty() ? "" : " (serves " + check.models.front() + ")");
   for (const RunConfig& c : configs) {
-    if (c.offline) continue;
+    if (!c.needs_endpoint()) continue;
     try {
       materials.prepare(c.method);
     } catch (const SetupError& e) {

@@ -1,0 +1,183 @@
+// The run's tables (tables.md, tables.csv, summary.json) from its results file alone, and
+// the merge of shard results.
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <set>
+
+#include "rar/predictors.hpp"
+#include "rar/report.hpp"
+#include "rar/runner.hpp"
+#include "rar/util.hpp"
+
+namespace rar {
+
+using json = nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string fmt_cost(double usd) { return fmt::format("{:.4f}", usd); }
+
+}  // namespace
+
+namespace {
+
+struct Boards {
+  std::vector<Scoreboard> methods, floors;
+  std::vector<Table> extra;
+};
+
+Boards score_all(const ResultsFile& results, const std::vector<std::string>& config_ids,
+                 const std::vector<const Item*>& items) {
+  Boards b;
+  Table status{"run_status",
+               "Run status, parse strategies, tokens and cost",
+               {"Config", "Served model", "Items", "OK", "Parse error", "Truncated", "API error",
+                "Setup error", "Skipped", "Missing", "Strict", "Fenced", "Balanced", "Partial",
+                "Prose", "Fallback share", "Prompt tok. (all answers)",
+                "Completion tok. (all answers)", "List cost (USD, all answers)"},
+               {},
+               "Tokens and cost cover every answer in the table, from the server or the cache, "
+               "whenever it was asked; cost is the list price from the price table (cached "
+               "prompt tokens at its cached rate), empty when the served model has no price. "
+               "What an invocation was billed is in its last output line. Served model: the "
+               "`model` the server answered with. Fallback share = answers that were not the "
+               "strict JSON document, over parsed answers. Truncated answers (cut at "
+               "--max-tokens) are scored on their complete entries."};
+  for (const std::string& id : config_ids) {
+    std::map<std::string, Prediction> preds;
+    std::map<std::string, int> count;
+    long prompt = 0, completion = 0;
+    double cost = 0;
+    bool priced = false;
+    std::set<std::string> served;
+    for (const Item* item : items) {
+      const ResultLine* result = results.find(id, item->id());
+      if (!result) {
+        ++count["missing"];
+        continue;
+      }
+      const json& line = result->fields;
+      const std::string& st = result->status;
+      ++count[st];
+      if (line.contains("parse_strategy"))
+        ++count["strategy:" + line["parse_strategy"].get<std::string>()];
+      if (const std::string m = line.value("served_model", ""); !m.empty()) served.insert(m);
+      if (line.contains("usage")) {
+        prompt += line["usage"].value("prompt_tokens", 0L);
+        completion += line["usage"].value("completion_tokens", 0L);
+      }
+      if (line.contains("cost_usd") && line["cost_usd"].is_number()) {
+        cost += line["cost_usd"].get<double>();
+        priced = true;
+      }
+      if (!result->has_prediction() && st != "parse_error") continue;  // not answered
+      Prediction p;
+      p.item = item->id();
+      p.edges = result->edges;
+      preds[item->id()] = std::move(p);
+    }
+    Scoreboard board = score_method(id, items, preds);
+    (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
+    int parsed = count["strategy:strict"] + count["strategy:fenced"] + count["strategy:balanced"] +
+                 count["strategy:partial"] + count["strategy:prose"];
+    int fallback = parsed - count["strategy:strict"];
+    bool offline = is_predictor(id);
+    auto num = [&](const std::string& k) { return std::to_string(count[k]); };
+    std::string served_models;
+    for (const std::string& m : served) served_models += (served_models.empty() ? "" : ", ") + m;
+    status.rows.push_back(
+        {id,
+         offline                 ? "-"
+         : served_models.empty() ? "?"
+                                 : served_models,
+         std::to_string(items.size()), num("ok"), num("parse_error"), num("truncated"),
+         num("api_error"), num("setup_error"), num("skipped"), num("missing"),
+         offline ? "-" : num("strategy:strict"), offline ? "-" : num("strategy:fenced"),
+         offline ? "-" : num("strategy:balanced"), offline ? "-" : num("strategy:partial"),
+         offline ? "-" : num("strategy:prose"),
+         offline || parsed == 0 ? "-" : percent1(static_cast<double>(fallback) / parsed),
+         offline ? "-" : std::to_string(prompt), offline ? "-" : std::to_string(completion),
+         offline || !priced ? "-" : fmt_cost(cost)});
+  }
+  b.extra.push_back(std::move(status));
+  return b;
+}
+
+}  // namespace
+
+std::string results_tables_markdown(const ResultsFile& results,
+                                    const std::vector<std::string>& config_ids,
+                                    const std::vector<const Item*>& items) {
+  Boards b = score_all(results, config_ids, items);
+  std::vector<Table> tables = results_tables(b.methods, b.floors);
+  tables.insert(tables.end(), b.extra.begin(), b.extra.end());
+  return render_tables(tables, TableFormat::kMarkdown);
+}
+
+void write_tables(const fs::path& out_dir, const ResultsFile& results,
+                  const std::vector<std::string>& config_ids, const std::vector<const Item*>& items,
+                  const Dataset&) {
+  Boards b = score_all(results, config_ids, items);
+  std::vector<Table> tables = results_tables(b.methods, b.floors);
+  tables.insert(tables.end(), b.extra.begin(), b.extra.end());
+  write_file_atomic(out_dir / "tables.md", render_tables(tables, TableFormat::kMarkdown));
+  write_file_atomic(out_dir / "tables.csv", render_tables(tables, TableFormat::kCsv));
+  std::vector<Scoreboard> all = b.methods;
+  all.insert(all.end(), b.floors.begin(), b.floors.end());
+  json summary = scoreboards_json(all);
+  summary["results_version"] = kResultsFormatVersion;
+  write_file_atomic(out_dir / "summary.json", summary.dump(2) + "\n");
+}
+
+int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
+                  const Dataset& dataset) {
+  ResultsFile merged;
+  std::vector<std::string> config_order;
+  std::string fingerprint;
+  for (const fs::path& in : inputs) {
+    fs::path file = fs::is_directory(in) ? in / "results.jsonl" : in;
+    if (!fs::exists(file)) throw DataError("merge: " + file.string() + " does not exist");
+    const ResultsFile r = read_results(file);
+    for (const json& run : r.runs) {
+      std::string fp = run.value("fingerprint", "");
+      if (!fp.empty() && !fingerprint.empty() && fp != fingerprint)
+        throw DataError("merge: " + file.string() +
+                        " was written with other model/sampling/prompt settings than the "
+                        "files before it");
+      if (!fp.empty()) fingerprint = fp;
+      for (const json& c : run.value("configs", json::array()))
+        if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
+          config_order.push_back(c);
+    }
+    merged.add(r);
+  }
+  for (const std::string& c : merged.configs)
+    if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
+      config_order.push_back(c);
+  std::vector<const Item*> items;
+  std::set<std::string> present;
+  for (const auto& [key, line] : merged.lines) present.insert(line.item);
+  for (const Item& item : dataset.items())
+    if (present.count(item.id())) items.push_back(&item);
+  for (const std::string& id : present)
+    if (!dataset.find(id)) spdlog::warn("merge: item '{}' is not in the dataset; not scored", id);
+
+  std::string text;
+  for (const json& run : merged.runs) text += run.dump() + "\n";
+  int lines = 0;
+  for (const std::string& c : config_order)
+    for (const Item* item : items)
+      if (const ResultLine* line = merged.find(c, item->id())) {
+        text += line->to_json().dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
+        ++lines;
+      }
+  fs::create_directories(out_dir);
+  write_file_atomic(out_dir / "results.jsonl", text);
+  write_tables(out_dir, merged, config_order, items, dataset);
+  return lines;
+}
+
+}  // namespace rar
