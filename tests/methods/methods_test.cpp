@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <set>
 
 #include "rar/runner.hpp"
@@ -99,6 +100,11 @@ TEST_F(MethodsTest, CrossCategoryRetrievalMayLeaveTheCategory) {
   for (const std::string& id : within.retrieved) EXPECT_EQ(id.rfind("Bench/", 0), 0u) << id;
   for (const std::string& id : cross.retrieved) EXPECT_NE(id, item.id());
   EXPECT_EQ(cross.retrieved.size(), 5u);
+  // Cross-category retrieval really leaves the category: the nearest covers of the other
+  // 101 items are not all benches (with these covers, Tables and Chairs come first).
+  EXPECT_TRUE(std::any_of(cross.retrieved.begin(), cross.retrieved.end(),
+                          [](const std::string& id) { return id.rfind("Bench/", 0) != 0; }));
+  EXPECT_NE(cross.retrieved, within.retrieved);
 }
 
 TEST(Prompts, MissingPlaceholderValueAndMissingDir) {
