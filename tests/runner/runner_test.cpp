@@ -1,5 +1,7 @@
-// rar-eval run / merge end to end on real items against the fake server over HTTP:
-// every method, faults, resume after SIGKILL, SIGTERM, shards, config files, the key.
+// rar-eval run / merge end to end against the fake server over HTTP: every method, faults,
+// resume after SIGKILL, SIGTERM, shards, config files, the key. On the fixture dataset
+// (tests/fixture_dataset.hpp), which every machine has: nothing here depends on the real
+// figures, and the real data is run end to end by tests/llama and tests/cli.
 #include "rar/runner.hpp"
 
 #include <gtest/gtest.h>
@@ -13,6 +15,8 @@
 #include <thread>
 
 #include "fake_vlm_server.hpp"
+#include "fixture_dataset.hpp"
+#include "rar/assets.hpp"
 #include "rar/predictors.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
@@ -25,7 +29,9 @@ using json = nlohmann::json;
 using test::FakeReply;
 using test::FakeVlmServer;
 
-const char* kItems = "Bench/applaro,Chair/skogsta,Chair/ivar,Chair/kyrre";
+// Two items of each fixture category, each with two peers of its own category (for
+// rag-images within, k = 2) and five of all.
+const char* kItems = "Chair/tiny,Chair/small,Table/mini,Table/low";
 const char* kKeyEnv = "RAR_RUNNER_TEST_KEY";
 const char* kKey = "sk-runner-test-0f1e2d3c4b5a69788796";
 
@@ -43,23 +49,23 @@ std::vector<json> item_lines(const fs::path& results) {
 class RunnerTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    RAR_REQUIRE_REAL_DATA(dir);
-    data = dir;
+    data = fixture.root();
     ::setenv(kKeyEnv, kKey, 1);
     server.set_expectations({.api_key = std::string(kKey)});
   }
   // The common part of every command line; `extra` adds flags.
   std::string args(const fs::path& out, const std::string& extra) const {
-    return "--data '" + data.string() + "' --work '" + std::string(RAR_TEST_WORK_DIR) +
-           "' run --items " + kItems + " --base-url " + server.base_url() +
-           " --model fake-vlm --api-key-env " + kKeyEnv +
+    return "--data '" + data.string() + "' --work '" + work.string() + "' run --items " + kItems +
+           " --base-url " + server.base_url() + " --model fake-vlm --api-key-env " + kKeyEnv +
            " --rag-retriever thumbnail --rag-query overview --progress plain --backoff-initial "
            "0.01 --backoff-max 0.05 --cache '" +
            (tmp.path() / "cache.sqlite").string() + "' --out '" + out.string() + "' " + extra;
   }
 
+  test::FixtureDataset fixture;
   fs::path data;
   test::TempDir tmp;
+  fs::path work = tmp.path() / "work";  // the derived assets of this test alone
   FakeVlmServer server;
 };
 
@@ -105,10 +111,9 @@ TEST_F(RunnerTest, EveryMethodEndToEnd) {
 
   // The key appears in no file and no log line.
   EXPECT_EQ(r.out.find(kKey), std::string::npos);
-  for (const fs::path& root : {tmp.path(), fs::path(RAR_TEST_WORK_DIR)})
-    for (const auto& e : fs::recursive_directory_iterator(root))
-      if (e.is_regular_file() && e.file_size() < (64u << 20))
-        EXPECT_EQ(read_file(e.path()).find(kKey), std::string::npos) << e.path();
+  for (const auto& e : fs::recursive_directory_iterator(tmp.path()))  // the work dir too
+    if (e.is_regular_file() && e.file_size() < (64u << 20))
+      EXPECT_EQ(read_file(e.path()).find(kKey), std::string::npos) << e.path();
 
   // A second run finds everything finished and asks nothing.
   int before = server.request_count();
@@ -231,7 +236,7 @@ TEST_F(RunnerTest, ScoreAndSimReadTheRunsResults) {
   fs::path out = tmp.path() / "read";
   auto r = test::rar_eval(args(out, "--method oracle,chain --no-cache"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
-  const std::string global = "--data '" + data.string() + "' --work '" + RAR_TEST_WORK_DIR + "' ";
+  const std::string global = "--data '" + data.string() + "' --work '" + work.string() + "' ";
   auto s = test::rar_eval(global + "score --items " + kItems + " --floors none -p run='" +
                           (out / "results.jsonl").string() + "'");
   ASSERT_EQ(s.exit_code, 0) << s.out;
@@ -240,16 +245,16 @@ TEST_F(RunnerTest, ScoreAndSimReadTheRunsResults) {
       << s.out;
   EXPECT_NE(s.out.find("| run:chain |"), std::string::npos) << s.out;
 
-  auto several = test::rar_eval(global + "sim --item Bench/applaro --results '" +
+  auto several = test::rar_eval(global + "sim --item Chair/small --results '" +
                                 (out / "results.jsonl").string() + "' --out '" +
                                 (tmp.path() / "sim0").string() + "'");
   EXPECT_EQ(several.exit_code, 3) << several.out;
   EXPECT_NE(several.out.find("choose one with --run-config ("), std::string::npos) << several.out;
   EXPECT_NE(several.out.find("oracle"), std::string::npos) << several.out;
-  auto sim = test::rar_eval(global + "sim --item Bench/applaro --results '" + out.string() +
+  auto sim = test::rar_eval(global + "sim --item Chair/small --results '" + out.string() +
                             "' --run-config oracle --out '" + (tmp.path() / "sim").string() + "'");
   ASSERT_EQ(sim.exit_code, 0) << sim.out;
-  EXPECT_NE(sim.out.find("| Bench/applaro | 4 |"), std::string::npos) << sim.out;
+  EXPECT_NE(sim.out.find("| Chair/small | 4 |"), std::string::npos) << sim.out;
   EXPECT_NE(sim.out.find("| Yes |"), std::string::npos) << sim.out;
 }
 
@@ -369,11 +374,12 @@ TEST_F(RunnerTest, OtherSettingsDoNotResumeIntoTheSameResults) {
 }
 
 TEST(RunnerOffline, NoEndpointRunsThePredictorsAndSaysHowToGetOne) {
-  RAR_REQUIRE_REAL_DATA(dir);
+  test::FixtureDataset fixture;
   test::TempDir tmp;
-  auto r =
-      test::rar_eval("--data '" + dir.string() + "' run --items Bench/applaro,Chair/ivar --out '" +
-                     (tmp.path() / "o").string() + "' --progress plain");
+  const std::string global =
+      "--data '" + fixture.root().string() + "' --work '" + (tmp.path() / "work").string() + "' ";
+  auto r = test::rar_eval(global + "run --items Chair/tiny,Table/mini --out '" +
+                          (tmp.path() / "o").string() + "' --progress plain");
   ASSERT_EQ(r.exit_code, 0) << r.out;
   EXPECT_NE(r.out.find("need one: --base-url"), std::string::npos) << r.out;
   std::vector<json> lines = item_lines(tmp.path() / "o" / "results.jsonl");
@@ -382,9 +388,47 @@ TEST(RunnerOffline, NoEndpointRunsThePredictorsAndSaysHowToGetOne) {
     EXPECT_EQ(l["status"], "ok");
     EXPECT_FALSE(l.contains("model"));
   }
-  auto vlm = test::rar_eval("--data '" + dir.string() + "' run --method zero-shot --out '" +
-                            (tmp.path() / "v").string() + "'");
+  auto vlm =
+      test::rar_eval(global + "run --method zero-shot --out '" + (tmp.path() / "v").string() + "'");
   EXPECT_EQ(vlm.exit_code, 2);
+}
+
+// The fixture the suites above run on: complete items in the official layout, manuals
+// that poppler renders page by page with their text, the same bytes on every run.
+TEST(FixtureDataset, CompleteRenderableAndDeterministic) {
+  test::FixtureDataset a, b;
+  ASSERT_NE(a.root(), b.root());
+  Dataset ds = a.load();
+  ASSERT_EQ(ds.items().size(), 6u);
+  std::map<std::string, int> categories;
+  for (const Item& item : ds.items()) {
+    ++categories[item.category];
+    EXPECT_TRUE(item.assets.complete()) << item.id();
+    ASSERT_EQ(item.assets.manuals.size(), 1u) << item.id();
+    EXPECT_EQ(pdf_page_count(item.assets.manuals[0]), 2) << item.id();
+  }
+  EXPECT_EQ(categories, (std::map<std::string, int>{{"Chair", 3}, {"Table", 3}}));
+  EXPECT_EQ(test::FixtureDataset::ids(),
+            "Chair/tiny,Chair/small,Chair/stool,Table/mini,Table/low,Table/side");
+
+  test::TempDir work;
+  const Item& item = *ds.find("Table/low");
+  EXPECT_EQ(item.parts_ct, 5);
+  ManualPages pages = render_manual_pages(item, work.path(), {});
+  ASSERT_TRUE(pages.ok()) << (pages.errors.empty() ? "" : pages.errors.front());
+  ASSERT_EQ(pages.pages.size(), 2u);
+  EXPECT_NE(pages.pages[0].text.find("Table low"), std::string::npos) << pages.pages[0].text;
+  EXPECT_NE(pages.pages[1].text.find("Step 1"), std::string::npos) << pages.pages[1].text;
+  for (const ManualPage& p : pages.pages) EXPECT_GT(p.width, 0);
+
+  int files = 0;
+  for (const auto& e : fs::recursive_directory_iterator(a.root())) {
+    if (!e.is_regular_file()) continue;
+    ++files;
+    const fs::path twin = b.root() / fs::relative(e.path(), a.root());
+    EXPECT_EQ(read_file(e.path()), read_file(twin)) << twin;
+  }
+  EXPECT_EQ(files, 1 + 22 + 6);  // main_data.json, a mesh per part, a manual per item
 }
 
 TEST(RunnerUnits, ConfigsShardsAndTornLines) {
