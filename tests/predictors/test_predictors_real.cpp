@@ -3,7 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdio>
+#include <map>
 #include <memory>
+#include <set>
 
 #include "rar/dataset.hpp"
 #include "rar/metrics.hpp"
@@ -17,11 +20,42 @@ namespace {
 // rerun of the suite takes seconds instead of the first run's ~30 s of CPU.
 const std::filesystem::path kWork = RAR_TEST_WORK_DIR;
 
-// What `rar-eval predictors score --methods geometric,shape-prior` printed on the real data
-// (docs/METRICS.md); the tolerance only absorbs floating-point differences between builds.
+// Regression snapshot: what `rar-eval predictors score --methods geometric,shape-prior`
+// printed on the real data, as docs/METRICS.md states it; the tolerance only absorbs
+// floating-point differences between builds. These figures have no closed form (they come
+// from Bullet's surface distances between the meshes and a logistic regression trained on
+// them), so they are pinned rather than derived: a change to the predictors, to Bullet or
+// to the meshes shows here, and is then either a regression or a new figure that
+// docs/METRICS.md and these constants take together. What the predictions do imply, the
+// macro scores by the formulas of docs/METRICS.md, is checked beside them (plain_macro).
 constexpr double kGeometricF1 = 0.878, kGeometricP = 0.880, kGeometricR = 0.888;
 constexpr double kShapePriorF1 = 0.681, kShapePriorP = 0.615, kShapePriorR = 0.823;
 constexpr double kTolerance = 0.005;
+
+// Macro precision, recall and F1 of the predictions by the formulas of docs/METRICS.md,
+// computed here without the metrics library.
+struct PlainMacro {
+  double p = 0, r = 0, f1 = 0;
+};
+PlainMacro plain_macro(const std::vector<const Item*>& items,
+                       const std::map<std::string, Prediction>& predictions) {
+  PlainMacro m;
+  for (const Item* item : items) {
+    const EdgeSet& pred = predictions.at(item->id()).edges;
+    const std::set<Edge> truth(item->connections.begin(), item->connections.end());
+    double tp = 0;
+    for (const Edge& e : std::set<Edge>(pred.begin(), pred.end())) tp += truth.count(e);
+    const double p = pred.empty() ? 0 : tp / pred.size();
+    const double r = truth.empty() ? 0 : tp / truth.size();
+    m.p += p;
+    m.r += r;
+    m.f1 += p + r > 0 ? 2 * p * r / (p + r) : 0;
+  }
+  m.p /= items.size();
+  m.r /= items.size();
+  m.f1 /= items.size();
+  return m;
+}
 
 class RealData : public ::testing::Test {
  protected:
@@ -82,6 +116,10 @@ TEST_F(RealData, GeometricScoresAsDocumented) {
   EXPECT_NEAR(s.overall.f1, kGeometricF1, kTolerance);
   EXPECT_NEAR(s.overall.precision, kGeometricP, kTolerance);
   EXPECT_NEAR(s.overall.recall, kGeometricR, kTolerance);
+  const PlainMacro m = plain_macro(items_, predictions);
+  EXPECT_NEAR(s.overall.f1, m.f1, 1e-9);
+  EXPECT_NEAR(s.overall.precision, m.p, 1e-9);
+  EXPECT_NEAR(s.overall.recall, m.r, 1e-9);
 }
 
 TEST_F(RealData, PartsWithoutMeshesAreInNoContact) {
@@ -97,7 +135,17 @@ TEST_F(RealData, PartsWithoutMeshesAreInNoContact) {
         missing_truth += (pair.first == p || pair.second == p) ? 1 : 0;
     }
   }
-  EXPECT_EQ(missing_parts, 22);  // MISSING_PARTS.txt
+  // What the files imply: the part meshes absent from the parts dir, counted here.
+  int absent = 0;
+  for (const Item* item : items_)
+    for (int i = 0; i < item->parts_ct; ++i) {
+      char file[16];
+      std::snprintf(file, sizeof file, "%02d.obj", i);
+      absent += !std::filesystem::is_regular_file(dataset_->root() / "parts" / item->category /
+                                                  item->name / file);
+    }
+  EXPECT_EQ(missing_parts, absent);
+  EXPECT_EQ(missing_parts, 22);  // regression snapshot: the 22 of MISSING_PARTS.txt
   EXPECT_GT(missing_truth, 0);
 }
 
@@ -112,6 +160,10 @@ TEST_F(RealData, ShapePriorScoresAsDocumented) {
   EXPECT_NEAR(s.overall.f1, kShapePriorF1, kTolerance);
   EXPECT_NEAR(s.overall.precision, kShapePriorP, kTolerance);
   EXPECT_NEAR(s.overall.recall, kShapePriorR, kTolerance);
+  const PlainMacro m = plain_macro(items_, predictions);
+  EXPECT_NEAR(s.overall.f1, m.f1, 1e-9);
+  EXPECT_NEAR(s.overall.precision, m.p, 1e-9);
+  EXPECT_NEAR(s.overall.recall, m.r, 1e-9);
 }
 
 }  // namespace
