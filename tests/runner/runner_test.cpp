@@ -421,6 +421,10 @@ TEST(FixtureDataset, CompleteRenderableAndDeterministic) {
   EXPECT_NE(pages.pages[1].text.find("Step 1"), std::string::npos) << pages.pages[1].text;
   for (const ManualPage& p : pages.pages) EXPECT_GT(p.width, 0);
 
+  // Boxes touch exactly where the truth connects two parts: mesh contact finds the truth.
+  const auto geometric = make_geometric_predictor();
+  for (const Item& i : ds.items()) EXPECT_EQ(geometric->predict(i, ds), i.connections) << i.id();
+
   int files = 0;
   for (const auto& e : fs::recursive_directory_iterator(a.root())) {
     if (!e.is_regular_file()) continue;
