@@ -120,6 +120,21 @@ class Retriever {
   virtual std::vector<RetrievedItem> retrieve(const ItemDocument& target, std::size_t k) const = 0;
 };
 
+// The retrieval methods, one entry each: make_retriever, the CLI's choices and the run's
+// pre-flight and fingerprint all read this list, so a retriever is added here and in its
+// own file.
+struct RetrieverSpec {
+  std::string name;            // options.method: "bm25", "clip", "thumbnail"
+  std::string summary;         // one line for --help
+  bool examples = true;        // finds similar *other* items (FAISS; rag-images) vs a document
+  bool needs_weights = false;  // loads a checkpoint (--clip-model)
+  std::unique_ptr<Retriever> (*make)(const Corpus& corpus, const RetrievalOptions& options);
+};
+const std::vector<RetrieverSpec>& retriever_registry();
+const RetrieverSpec* find_retriever(const std::string& name);
+// The names of the registry, in order; only example retrievers when `examples_only`.
+std::vector<std::string> retriever_names(bool examples_only = false);
+
 // Builds the retriever named by options.method over a copy of `corpus`. For "clip" and
 // "thumbnail" this embeds every cover image (or loads the saved index from
 // options.work_dir when the embedder and every cover file are unchanged). Throws

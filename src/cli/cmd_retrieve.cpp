@@ -157,9 +157,13 @@ void add_retrieve_command(CLI::App& app, GlobalOptions& g) {
                   "Items the corpus holds (comma-separated, default all)")
       ->capture_default_str();
   cmd->add_option("--method", f->method,
-                  "bm25 (the target's manual), clip (CLIP-FAISS) or thumbnail (weights-free "
-                  "FAISS; not CLIP)")
-      ->check(CLI::IsMember({"bm25", "clip", "thumbnail"}))
+                  [] {
+                    std::string help = "Retriever:";
+                    for (const RetrieverSpec& r : retriever_registry())
+                      help += " " + r.name + " (" + r.summary + ")";
+                    return help;
+                  }())
+      ->check(CLI::IsMember(retriever_names()))
       ->capture_default_str();
   cmd->add_option("-k,--k", f->k, "Items to retrieve (default 1 for bm25, 3 otherwise)");
   cmd->add_option("--pages", f->pages, "Pages handed on per retrieved item: cover | all")

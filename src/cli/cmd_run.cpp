@@ -16,6 +16,7 @@
 #include "rar/dataset.hpp"
 #include "rar/methods.hpp"
 #include "rar/predictors.hpp"
+#include "rar/retrieval.hpp"
 #include "rar/runner.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
@@ -418,8 +419,13 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_flag("--refresh", f->refresh, "Ask the model again and overwrite cached answers");
   cmd->add_option("--dpi", f->dpi, "Manual page rendering resolution");
   cmd->add_option("--rag-retriever", f->rag_retriever,
-                  "rag-images retriever: clip or thumbnail (not CLIP)")
-      ->check(CLI::IsMember({"clip", "thumbnail"}));
+                  [] {
+                    std::string help = "rag-images retriever:";
+                    for (const RetrieverSpec& r : retriever_registry())
+                      if (r.examples) help += " " + r.name + " (" + r.summary + ")";
+                    return help;
+                  }())
+      ->check(CLI::IsMember(retriever_names(/*examples_only=*/true)));
   cmd->add_option("--rag-query", f->rag_query, "rag-images query: text (CLIP) or overview image")
       ->check(CLI::IsMember({"text", "overview"}));
   cmd->add_option("--clip-model", f->clip_model,

@@ -135,8 +135,55 @@ std::vector<int> pages_of(const ItemDocument& doc, PageScope scope) {
   return pages;
 }
 
+namespace {
+
+std::unique_ptr<Retriever> make_bm25(const Corpus& corpus, const RetrievalOptions& options) {
+  return std::make_unique<Bm25Retriever>(corpus, options);
+}
+
+std::unique_ptr<Retriever> make_clip(const Corpus& corpus, const RetrievalOptions& options) {
+  return make_faiss_retriever(corpus, options,
+                              make_clip_embedder(options.clip_model, options.clip_vocab));
+}
+
+std::unique_ptr<Retriever> make_thumbnail(const Corpus& corpus, const RetrievalOptions& options) {
+  return make_faiss_retriever(corpus, options, make_thumbnail_embedder(options.thumbnail_side));
+}
+
+}  // namespace
+
+const std::vector<RetrieverSpec>& retriever_registry() {
+  static const std::vector<RetrieverSpec> registry = {
+      {"bm25", "the target's manual by Okapi BM25 over \"Category name\" or page text", false,
+       false, make_bm25},
+      {"clip", "similar items by CLIP ViT-B/32 cover embeddings in FAISS", true, true, make_clip},
+      {"thumbnail", "similar items by grey cover thumbnails in FAISS (weights-free, not CLIP)",
+       true, false, make_thumbnail},
+  };
+  return registry;
+}
+
+const RetrieverSpec* find_retriever(const std::string& name) {
+  for (const RetrieverSpec& r : retriever_registry())
+    if (r.name == name) return &r;
+  return nullptr;
+}
+
+std::vector<std::string> retriever_names(bool examples_only) {
+  std::vector<std::string> out;
+  for (const RetrieverSpec& r : retriever_registry())
+    if (!examples_only || r.examples) out.push_back(r.name);
+  return out;
+}
+
 std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalOptions& given) {
-  if (given.method == "bm25") return std::make_unique<Bm25Retriever>(corpus, given);
+  const RetrieverSpec* spec = find_retriever(given.method);
+  if (!spec) {
+    std::string names;
+    for (const std::string& n : retriever_names()) names += (names.empty() ? "" : " | ") + n;
+    throw std::invalid_argument("retrieval method \"" + given.method + "\" is not one of " + names);
+  }
+  if (!spec->examples) return spec->make(corpus, given);
   RetrievalOptions options = given;
   if (options.query == RagQuery::text) {
     std::string name = "the text-query template (--query-template)";
@@ -153,13 +200,7 @@ std::unique_ptr<Retriever> make_retriever(const Corpus& corpus, const RetrievalO
     // A placeholder other than {{category}} and {{name}} fails here, before any embedding.
     fill_query_template(options.query_template, ItemDocument{}, name);
   }
-  if (options.method == "clip")
-    return make_faiss_retriever(corpus, options,
-                                make_clip_embedder(options.clip_model, options.clip_vocab));
-  if (options.method == "thumbnail")
-    return make_faiss_retriever(corpus, options, make_thumbnail_embedder(options.thumbnail_side));
-  throw std::invalid_argument("retrieval method \"" + options.method +
-                              "\" is not one of bm25 | clip | thumbnail");
+  return spec->make(corpus, options);
 }
 
 std::filesystem::path default_clip_query_template_path() {

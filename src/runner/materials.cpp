@@ -181,7 +181,8 @@ class StageMaterials : public MaterialSource {
       o.clip_vocab = options_.clip_vocab.empty() ? default_clip_vocab_path() : options_.clip_vocab;
       std::error_code ec;
       // Checked before the corpus is rendered, so that a wrong path fails in a moment.
-      if (o.method == "clip" && !std::filesystem::is_regular_file(o.clip_model, ec))
+      const RetrieverSpec* spec = find_retriever(o.method);
+      if (spec && spec->needs_weights && !std::filesystem::is_regular_file(o.clip_model, ec))
         throw SetupError("rag-images uses --rag-retriever clip, whose checkpoint " +
                          o.clip_model.string() + " does not exist (" +
                          (options_.clip_model.empty()

@@ -48,7 +48,8 @@ RunFingerprint run_fingerprint(const EndpointOptions& endpoint, const MaterialOp
   if (examples) {
     fp.rag_retriever = materials.rag_retriever;
     fp.rag_query = materials.rag_query;
-    if (materials.rag_retriever == "clip")
+    const RetrieverSpec* spec = find_retriever(materials.rag_retriever);
+    if (spec && spec->needs_weights)
       fp.clip_model =
           (materials.clip_model.empty() ? default_clip_model_path() : materials.clip_model)
               .string();

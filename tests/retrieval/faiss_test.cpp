@@ -187,6 +187,24 @@ TEST_F(FaissThumbnail, TextQueriesAreEmbeddedOncePerDistinctText) {
   EXPECT_EQ(calls - after_build, 2);  // "A Chair ..." and "A Table ..."
 }
 
+// The registry is the list of retrievers: the CLI's choices and make_retriever's dispatch.
+TEST(RetrieverRegistry, NamesKindsAndUnknownNames) {
+  EXPECT_EQ(retriever_names(), (std::vector<std::string>{"bm25", "clip", "thumbnail"}));
+  EXPECT_EQ(retriever_names(true), (std::vector<std::string>{"clip", "thumbnail"}));
+  EXPECT_TRUE(find_retriever("clip")->needs_weights);
+  EXPECT_FALSE(find_retriever("thumbnail")->needs_weights);
+  EXPECT_FALSE(find_retriever("bm25")->examples);
+  EXPECT_EQ(find_retriever("dense"), nullptr);
+  RetrievalOptions o;
+  o.method = "dense";
+  try {
+    make_retriever({}, o);
+    ADD_FAILURE() << "no error for an unknown retriever";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("bm25 | clip | thumbnail"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Thumbnail, IsMeanCentredGreyAndNamedAsNotClip) {
   test::TempDir tmp;
   const fs::path p = page(tmp.path(), "p.png", 0, 0, 100, 280);  // left half black
