@@ -4,11 +4,13 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <set>
 
 #include "fake_vlm_server.hpp"
+#include "fixture_dataset.hpp"
 #include "support.hpp"
 
 namespace {
@@ -58,10 +60,14 @@ TEST_P(CorpusCase, GivesTheDocumentedErrorAndExitCode) {
   const fs::path input = kCorpus / c["input"].get<std::string>();
   ASSERT_TRUE(fs::exists(input)) << input;
   fs::path data;
+  std::unique_ptr<rar::test::FixtureDataset> fixture;
   if (c["data"] == "self") {
     data = tmp.path() / "data";
     fs::create_directories(data);
     fs::copy_file(input, data / "main_data.json");
+  } else if (c["data"] == "fixture") {
+    fixture = std::make_unique<rar::test::FixtureDataset>();
+    data = fixture->root();
   } else {
     RAR_REQUIRE_REAL_DATA(real);
     data = real;
@@ -230,35 +236,35 @@ TEST_F(CorruptAssets, ABrokenMeshBecomesANamedPlaceholderTile) {
 
 // ---------------------------------------------------------------------------------------
 // Model outputs a server can send: each item ends ok, parse_error or api_error with its
-// reason, and the other item's result is intact.
+// reason, and the other item's result is intact. On the fixture dataset: every machine
+// runs these.
 
 class BadModelOutput : public ::testing::Test {
  protected:
-  void SetUp() override {
-    RAR_REQUIRE_REAL_DATA(dir);
-    real = dir;
-  }
   // Runs zero-shot on two items, one at a time, the first answered with `first`.
   std::vector<json> run(rar::test::FakeReply first) {
     server.script({first});
     out = tmp.path() / "out";
-    last = rar_eval("--data " + quoted(real) + " --work " + quoted(tmp.path() / "work") +
-                    " run --method zero-shot --items Bench/applaro,Chair/klappsta --base-url " +
-                    server.base_url() +
-                    " --model fake-vlm --api-key-env '' --no-cache --concurrency 1 "
-                    "--max-retries 1 --backoff-initial 0.01 --progress plain --out " +
-                    quoted(out));
+    last =
+        rar_eval("--data " + quoted(data) + " --work " + quoted(tmp.path() / "work") +
+                 " run --method zero-shot --items " + kItems + " --base-url " + server.base_url() +
+                 " --model fake-vlm --api-key-env '' --no-cache --concurrency 1 "
+                 "--max-retries 1 --backoff-initial 0.01 --progress plain --out " +
+                 quoted(out));
     return item_lines(out / "results.jsonl");
   }
   void expect_other_item_ok(const std::vector<json>& lines) {
     ASSERT_EQ(lines.size(), 2u) << last.out;
-    EXPECT_EQ(lines[1]["item"], "Chair/klappsta");
+    EXPECT_EQ(lines[1]["item"], "Table/mini");
     EXPECT_EQ(lines[1]["status"], "ok") << lines[1].dump();
     EXPECT_TRUE(fs::exists(out / "tables.md"));
   }
+  // Two items of 4 parts of the fixture dataset (no answer here depends on real data).
+  static constexpr const char* kItems = "Chair/small,Table/mini";
+  rar::test::FixtureDataset fixture;
   rar::test::TempDir tmp;
   rar::test::FakeVlmServer server;
-  fs::path real, out;
+  fs::path data = fixture.root(), out;
   rar::test::CommandResult last;
 };
 
@@ -321,9 +327,8 @@ TEST_F(BadModelOutput, TornResultsLineIsAskedAgainOnResume) {
   std::ofstream(out / "results.jsonl", std::ios::trunc) << text;
   const int asked = server.request_count();
   auto resumed =
-      rar_eval("--data " + quoted(real) + " --work " + quoted(tmp.path() / "work") +
-               " run --method zero-shot --items Bench/applaro,Chair/klappsta --base-url " +
-               server.base_url() +
+      rar_eval("--data " + quoted(data) + " --work " + quoted(tmp.path() / "work") +
+               " run --method zero-shot --items " + kItems + " --base-url " + server.base_url() +
                " --model fake-vlm --api-key-env '' --no-cache --concurrency 1 --progress plain "
                "--out " +
                quoted(out));
@@ -332,10 +337,9 @@ TEST_F(BadModelOutput, TornResultsLineIsAskedAgainOnResume) {
   EXPECT_EQ(server.request_count(), asked + 1) << "only the torn pair is asked again";
   EXPECT_EQ(item_lines(out / "results.jsonl").size(), 2u);
   EXPECT_EQ(slurp(out / "tables.md"), whole);
-  auto report =
-      rar_eval("--data " + quoted(real) + " report -r " + quoted(out) +
-               " --floors none --resamples 100 --items Bench/applaro,Chair/klappsta --out " +
-               quoted(tmp.path() / "report"));
+  auto report = rar_eval("--data " + quoted(data) + " report -r " + quoted(out) +
+                         " --floors none --resamples 100 --items " + kItems + " --out " +
+                         quoted(tmp.path() / "report"));
   EXPECT_EQ(report.exit_code, 0) << report.out;
 }
 
