@@ -71,6 +71,18 @@ std::vector<std::string> split_list(const std::string& s) {
   return out;
 }
 
+// The registry's method names that `keep` selects: "a, b and c".
+template <typename Keep>
+std::string joined_names(Keep keep, const std::string& last_sep) {
+  std::vector<std::string> names;
+  for (const MethodSpec& m : method_registry())
+    if (keep(m)) names.push_back(m.name);
+  std::string out;
+  for (std::size_t i = 0; i < names.size(); ++i)
+    out += (i == 0 ? "" : i + 1 == names.size() ? last_sep : ", ") + names[i];
+  return out;
+}
+
 // Applies a TOML config file (rar/config.hpp) to every option of `cmd` that the command
 // line did not set: the command line wins.
 void apply_config_file(CLI::App& cmd, const fs::path& file, EndpointOptions& endpoint) {
@@ -190,11 +202,12 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
     // work dir is ready for one (a failed item is reported there and does not stop the run).
     if (!have_endpoint && !f.no_prepare) prepare_assets(g, f.items);
     if (!have_endpoint)
-      std::cout
-          << "No VLM endpoint configured: running the offline predictors only. The "
-             "methods zero-shot, cover-page, rag-images, full-manual and oracle need one: "
-             "--base-url URL --model NAME [--api-key-env VAR] (or base-url/model in a "
-             "--config TOML file), e.g. --base-url https://api.openai.com/v1 --model gpt-4o\n";
+      std::cout << "No VLM endpoint configured: running the offline predictors only. The "
+                   "methods "
+                << joined_names([](const MethodSpec&) { return true; }, " and ")
+                << " need one: --base-url URL --model NAME [--api-key-env VAR] (or "
+                   "base-url/model in a --config TOML file), e.g. --base-url "
+                   "https://api.openai.com/v1 --model gpt-4o\n";
   }
   std::vector<int> ks;
   for (const std::string& k : split_list(f.ks)) {
@@ -353,8 +366,12 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--limit", f->limit,
                   "Only the first N of the selected items, in dataset order (0: all)")
       ->check(CLI::NonNegativeNumber);
-  cmd->add_option("--k", f->ks, "rag-images: comma list of k (retrieved examples)");
-  cmd->add_option("--retrieval", f->retrieval, "rag-images: comma list of within, cross");
+  cmd->add_option("--k", f->ks,
+                  joined_names([](const MethodSpec& m) { return m.takes_k; }, " and ") +
+                      ": comma list of k (retrieved examples)");
+  cmd->add_option("--retrieval", f->retrieval,
+                  joined_names([](const MethodSpec& m) { return m.takes_scope; }, " and ") +
+                      ": comma list of within, cross");
   cmd->add_option("--shard", f->shard, "Run only shard i of n (0-based), e.g. 0/4")
       ->type_name("i/n");
   cmd->add_flag("--no-prepare", f->no_prepare,
