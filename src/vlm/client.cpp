@@ -320,6 +320,32 @@ int ChatRequest::image_count() const {
   return n;
 }
 
+// What differs between the HTTP dialects of OpenAI-compatible endpoints, in one place: a
+// new dialect (wire format) is one entry here and the flag that picks it.
+struct Dialect {
+  const char* name;
+  // The chat-completions URL for `base` (no trailing slash).
+  std::string (*completions_url)(const EndpointOptions& o, const std::string& base);
+  const char* key_header;  // prefix of the header that carries the API key
+  bool model_in_body;      // the deployment in the URL names the model instead
+  bool lists_models;       // GET {base}/models answers (the pre-flight's first try)
+};
+
+const Dialect kOpenAi{
+    "openai",
+    [](const EndpointOptions&, const std::string& base) { return base + "/chat/completions"; },
+    "Authorization: Bearer ", true, true};
+const Dialect kAzure{"azure",
+                     [](const EndpointOptions& o, const std::string& base) {
+                       const std::string& deployment =
+                           o.azure_deployment.empty() ? o.model : o.azure_deployment;
+                       return base + "/openai/deployments/" + deployment +
+                              "/chat/completions?api-version=" + o.azure_api_version;
+                     },
+                     "api-key: ", false, false};
+
+const Dialect& dialect_of(const EndpointOptions& o) { return o.azure ? kAzure : kOpenAi; }
+
 struct VlmClient::Impl {
   EndpointOptions opt;
   CacheOptions cache_opt;
@@ -371,7 +397,7 @@ struct VlmClient::Impl {
 
 ImagePtr VlmClient::Impl::image(const std::filesystem::path& path) {
   std::error_code ec;
-  std::filesystem::file_size(path, ec);
+  (void)std::filesystem::file_size(path, ec);  // only for its error: the message tests pin
   if (ec) throw std::runtime_error("cannot read image " + path.string() + ": " + ec.message());
   const std::string source = read_file(path);
   // Encoded images are addressed by the content of their input and the encoding options,
@@ -412,7 +438,7 @@ ImagePtr VlmClient::Impl::image(const std::filesystem::path& path) {
 json VlmClient::Impl::canonical(const ChatRequest& req, const std::vector<ImagePtr>& imgs,
                                 bool wire) const {
   json body;
-  if (!(wire && opt.azure)) body["model"] = opt.model;
+  if (!wire || dialect_of(opt).model_in_body) body["model"] = opt.model;
   body["temperature"] = opt.temperature;
   body[wire ? opt.max_tokens_field : std::string("max_tokens")] = opt.max_tokens;
   body["top_p"] = opt.top_p;
@@ -525,8 +551,7 @@ std::string VlmClient::Impl::base() const {
 vlm_detail::HttpRequest VlmClient::Impl::http_request_to(std::string url) const {
   vlm_detail::HttpRequest r;
   r.url = std::move(url);
-  if (!api_key.empty())
-    r.headers.push_back(opt.azure ? "api-key: " + api_key : "Authorization: Bearer " + api_key);
+  if (!api_key.empty()) r.headers.push_back(dialect_of(opt).key_header + api_key);
   r.timeout_s = opt.timeout_s;
   r.connect_timeout_s = opt.connect_timeout_s;
   r.ca_bundle = opt.ca_bundle;
@@ -535,14 +560,7 @@ vlm_detail::HttpRequest VlmClient::Impl::http_request_to(std::string url) const 
 }
 
 vlm_detail::HttpRequest VlmClient::Impl::http_request(const std::string& body) const {
-  std::string url;
-  if (opt.azure) {
-    std::string deployment = opt.azure_deployment.empty() ? opt.model : opt.azure_deployment;
-    url = base() + "/openai/deployments/" + deployment +
-          "/chat/completions?api-version=" + opt.azure_api_version;
-  } else {
-    url = base() + "/chat/completions";
-  }
+  std::string url = dialect_of(opt).completions_url(opt, base());
   vlm_detail::HttpRequest r = http_request_to(std::move(url));
   r.headers.push_back("Content-Type: application/json");
   r.headers.push_back("Expect:");  // no 100-continue round trip for large bodies
@@ -652,7 +670,7 @@ EndpointCheck VlmClient::check_endpoint() {
     return r;
   };
 
-  if (!im.opt.azure) {
+  if (dialect_of(im.opt).lists_models) {
     check.how = "GET /models";
     vlm_detail::HttpRequest get = bounded(im.http_request_to(im.base() + "/models"));
     HttpResponse r = vlm_detail::http_get(get, im.cancel);
@@ -685,7 +703,7 @@ EndpointCheck VlmClient::check_endpoint() {
   // One tiny completion, never cached: the endpoint works if it answers at all.
   check.how = "one-token completion";
   json body;
-  if (!im.opt.azure) body["model"] = im.opt.model;
+  if (dialect_of(im.opt).model_in_body) body["model"] = im.opt.model;
   body["temperature"] = im.opt.temperature;
   body[im.opt.max_tokens_field] = 1;
   body["top_p"] = im.opt.top_p;
