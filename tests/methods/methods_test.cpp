@@ -1,5 +1,7 @@
-// The request builder on real items with the real assets and retrieval stages: the same
-// baseline and instruction for every method, and only the retrieved material differing.
+// The request builder with the real assets and retrieval stages: the same baseline and
+// instruction for every method, and only the retrieved material differing. On the fixture
+// dataset (tests/fixture_dataset.hpp), which every machine has, except where the real
+// data's retrieval is the point (cross-category retrieval leaving the category).
 #include "rar/methods.hpp"
 
 #include <gtest/gtest.h>
@@ -7,6 +9,7 @@
 #include <algorithm>
 #include <set>
 
+#include "fixture_dataset.hpp"
 #include "rar/runner.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
@@ -24,11 +27,11 @@ std::string all_text(const Message& m) {
 
 class MethodsTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    RAR_REQUIRE_REAL_DATA(dir);
-    ds = std::make_unique<Dataset>(Dataset::load(dir));
+  // Loads the dataset under `root` with its derived assets in `work_dir`.
+  void load(const fs::path& root, const fs::path& work_dir) {
+    ds = std::make_unique<Dataset>(Dataset::load(root));
     MaterialOptions mo;
-    mo.work_dir = RAR_TEST_WORK_DIR;  // shared by the suites: renders are content-addressed
+    mo.work_dir = work_dir;
     mo.render_workers = 2;
     mo.rag_retriever = "thumbnail";
     mo.rag_query = "overview";
@@ -41,7 +44,11 @@ class MethodsTest : public ::testing::Test {
 };
 
 TEST_F(MethodsTest, MethodsDifferOnlyInWhatTheyRetrieve) {
-  const Item& item = *ds->find("Bench/applaro");
+  test::FixtureDataset fixture;
+  test::TempDir work;  // this test's renders alone
+  load(fixture.root(), work.path());
+  // 4 parts, truth (0,1) (0,2) (0,3); its category holds Chair/tiny and Chair/stool too.
+  const Item& item = *ds->find("Chair/small");
   RequestBuilder builder(*prompts, *materials);
   int pages = static_cast<int>(materials->manual_pages(item).size());
   ASSERT_GT(pages, 1);
@@ -55,17 +62,17 @@ TEST_F(MethodsTest, MethodsDifferOnlyInWhatTheyRetrieve) {
   EXPECT_EQ(built["cover-page"].images, 2);
   EXPECT_EQ(built["full-manual"].images, 1 + pages);
   EXPECT_EQ(built["oracle"].images, 1);
-  EXPECT_EQ(built["full-manual"].retrieved, std::vector<std::string>{"Bench/applaro"});
+  EXPECT_EQ(built["full-manual"].retrieved, std::vector<std::string>{"Chair/small"});
 
   const BuiltRequest& rag = built["rag-images"];
   ASSERT_EQ(rag.retrieved.size(), 2u);
   int rag_pages = 1;
   for (const std::string& id : rag.retrieved) {
     EXPECT_NE(id, item.id());
-    EXPECT_EQ(id.rfind("Bench/", 0), 0u) << id;
+    EXPECT_EQ(id.rfind("Chair/", 0), 0u) << id;
     const Item* other = ds->find(id);
     rag_pages += static_cast<int>(materials->manual_pages(*other).size());
-    EXPECT_NE(all_text(rag.request.messages[1]).find("Bench " + other->name), std::string::npos)
+    EXPECT_NE(all_text(rag.request.messages[1]).find("Chair " + other->name), std::string::npos)
         << "example manual not labelled with its name: " << id;
   }
   EXPECT_EQ(rag.images, rag_pages);
@@ -81,18 +88,22 @@ TEST_F(MethodsTest, MethodsDifferOnlyInWhatTheyRetrieve) {
     EXPECT_TRUE(b.request.response_format.has_value()) << m;
   }
   std::string baseline = base.messages[1].content[0].text;
-  EXPECT_NE(baseline.find("Bench"), std::string::npos);
-  EXPECT_NE(baseline.find("applaro"), std::string::npos);
+  EXPECT_NE(baseline.find("Chair"), std::string::npos);
+  EXPECT_NE(baseline.find("small"), std::string::npos);
   EXPECT_NE(baseline.find("part_3"), std::string::npos);  // 4 parts: part_0 .. part_3
   EXPECT_NE(base.messages[0].content[0].text.find("parts overview"), std::string::npos);
 
   // Only the oracle carries the truth.
-  std::string truth = R"({"connections":[{"part1":0,"part2":2})";
+  std::string truth = R"({"connections":[{"part1":0,"part2":1})";
   EXPECT_NE(all_text(built["oracle"].request.messages[1]).find(truth), std::string::npos);
   EXPECT_EQ(all_text(built["full-manual"].request.messages[1]).find(truth), std::string::npos);
 }
 
+// On the real data: with 101 other items there is a real choice to make, and the nearest
+// covers are the real ones.
 TEST_F(MethodsTest, CrossCategoryRetrievalMayLeaveTheCategory) {
+  RAR_REQUIRE_REAL_DATA(dir);
+  load(dir, RAR_TEST_WORK_DIR);  // shared by the suites: renders are content-addressed
   const Item& item = *ds->find("Bench/applaro");
   RequestBuilder builder(*prompts, *materials);
   BuiltRequest within = builder.build({"rag-images", 5, RetrievalScope::kWithin}, item);
