@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "cli/commands.hpp"
+#include "cli/options.hpp"
 #include "rar/config.hpp"
 #include "rar/dataset.hpp"
 #include "rar/methods.hpp"
@@ -55,21 +56,6 @@ struct RunFlags {
   bool no_json_schema = false;
   int max_consecutive_errors = 5;
 };
-
-std::vector<std::string> split_list(const std::string& s) {
-  std::vector<std::string> out;
-  std::size_t pos = 0;
-  while (pos <= s.size()) {
-    std::size_t comma = s.find(',', pos);
-    std::string tok = s.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-    while (!tok.empty() && tok.front() == ' ') tok.erase(0, 1);
-    while (!tok.empty() && tok.back() == ' ') tok.pop_back();
-    if (!tok.empty()) out.push_back(tok);
-    if (comma == std::string::npos) break;
-    pos = comma + 1;
-  }
-  return out;
-}
 
 // The registry's method names that `keep` selects: "a, b and c".
 template <typename Keep>
@@ -383,54 +369,14 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
       "--prompts", f->prompts,
       "Prompt templates dir (default: $RAR_PROMPTS_DIR, else prompts/ beside the binary or in "
       "../share/rar-eval/, else the source tree's)");
-  cmd->add_option("--base-url", e.base_url,
-                  "OpenAI-compatible base URL, e.g. https://api.openai.com/v1");
-  cmd->add_option("--model", e.model, "Model name (Azure: also the default deployment)");
-  cmd->add_option("--api-key-env", e.api_key_env,
-                  "NAME of the environment variable holding the API key (never the key)");
-  cmd->add_flag("--azure", e.azure,
-                "Azure OpenAI style: deployment URL, api-version, api-key header");
-  cmd->add_option("--azure-deployment", e.azure_deployment, "Azure deployment (default: --model)");
-  cmd->add_option("--azure-api-version", e.azure_api_version, "Azure api-version");
-  cmd->add_option("--temperature", e.temperature, "Sampling temperature");
-  cmd->add_option("--max-tokens", e.max_tokens, "Answer token limit");
-  cmd->add_option("--max-tokens-field", e.max_tokens_field,
-                  "Request field for --max-tokens: max_tokens, or max_completion_tokens (newer "
-                  "OpenAI models reject max_tokens)")
-      ->check(CLI::IsMember({"max_tokens", "max_completion_tokens"}));
-  cmd->add_option("--top-p", e.top_p, "Nucleus sampling");
+  add_endpoint_options(*cmd, e);  // the endpoint flags `sim --closed-loop` takes too
   cmd->add_option("--seed", f->seed, "Sampling seed sent to the server (-1: none)");
   cmd->add_flag("--no-json-schema", f->no_json_schema,
                 "Do not send the JSON-schema response_format (for servers that reject it)");
-  cmd->add_option("--timeout", e.timeout_s,
-                  "Seconds per HTTP request; with --stream, the longest silence between chunks");
-  cmd->add_flag("--stream", e.stream,
-                "Stream answers (server-sent events, usage from the last chunk), so that a long "
-                "generation is not cut by --timeout");
-  cmd->add_option("--connect-timeout", e.connect_timeout_s, "Seconds to connect");
-  cmd->add_option("--ca-bundle", e.ca_bundle,
-                  "PEM file of CA certificates to trust instead of the system store")
-      ->type_name("PEM");
-  cmd->add_flag("--insecure", e.insecure,
-                "Do not verify the server's TLS certificate (self-signed test servers only; "
-                "warned about and recorded in the results)");
-  cmd->add_option("--max-retries", e.max_retries, "Retries on 429/5xx/network errors");
   cmd->add_option("--max-consecutive-errors", f->max_consecutive_errors,
                   "Stop the run (keeping what is done) after this many pairs in a row end in "
                   "an API error; 0: never")
       ->check(CLI::NonNegativeNumber);
-  cmd->add_option("--backoff-initial", e.backoff_initial_s, "First backoff, seconds (doubles)");
-  cmd->add_option("--backoff-max", e.backoff_max_s, "Longest backoff, seconds");
-  cmd->add_option("--concurrency", e.concurrency,
-                  "Requests in flight (and items worked on) at once");
-  cmd->add_option("--rpm", e.rpm, "Requests per minute limit (0: none)");
-  cmd->add_option("--tpm", e.tpm, "Tokens per minute limit (0: none)");
-  cmd->add_option("--image-format", e.images.format, "jpeg or png")
-      ->check(CLI::IsMember({"jpeg", "png"}));
-  cmd->add_option("--image-max-side", e.images.max_side, "Longest image side sent, pixels");
-  cmd->add_option("--image-quality", e.images.quality, "JPEG quality 1-100");
-  cmd->add_option("--detail", e.images.detail, "Image detail: low, high or auto")
-      ->check(CLI::IsMember({"low", "high", "auto"}));
   cmd->add_option("--cache", f->cache, "Response cache file (default: <work>/vlm-cache.sqlite)");
   cmd->add_flag("--no-cache", f->no_cache, "Neither read nor write the response cache");
   cmd->add_flag("--refresh", f->refresh, "Ask the model again and overwrite cached answers");
