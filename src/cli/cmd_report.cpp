@@ -8,6 +8,7 @@
 #include <set>
 
 #include "cli/commands.hpp"
+#include "cli/options.hpp"
 #include "rar/dataset.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
@@ -29,20 +30,6 @@ struct ReportCliOptions {
   std::filesystem::path baseline, write_baseline;
   double max_drop = 0.01;
 };
-
-std::vector<std::string> split_names(const std::string& s) {
-  std::vector<std::string> out;
-  std::string tok;
-  for (char c : s + ",") {
-    if (c != ',') {
-      tok += c;
-      continue;
-    }
-    if (!tok.empty() && tok != "none") out.push_back(tok);
-    tok.clear();
-  }
-  return out;
-}
 
 // The paper's published figures: the flag, else data/paper_results.json here or in the
 // source tree this binary was built from.
@@ -135,7 +122,8 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
                                                : "; scored on those");
   }
   std::size_t floors = 0;
-  for (const auto& name : split_names(o.floors)) {
+  for (const auto& name : split_list(o.floors)) {
+    if (name == "none") continue;
     if (!is_predictor(name))
       throw CLI::ValidationError("--floors", "unknown predictor '" + name + "'");
     bool taken = false;
