@@ -83,15 +83,18 @@ void run_sweep(const GlobalOptions& g, const PredictorsOptions& o) {
   Table t;
   t.id = "geometric_sweep";
   t.title = "Geometric contact predictor: threshold sweep";
-  t.columns = {"Threshold", "F1", "Prec.", "Recall", "Exact", "MCC", "TP", "FP", "FN", ""};
+  t.columns = {"Threshold"};
+  for (const MetricSpec& m : metric_table()) t.columns.push_back(m.label);
+  t.columns.insert(t.columns.end(), {"TP", "FP", "FN", ""});
   for (std::size_t k = 0; k < curve.size(); ++k) {
     const Aggregate& a = curve[k].score.overall;
     std::string mark = k == best ? "best F1" : "";
     if (curve[k].fraction == kGeometricThreshold)
       mark += std::string(mark.empty() ? "" : ", ") + "default";
-    t.rows.push_back({fmt::format("{:g}", curve[k].fraction), fmt3(a.f1), fmt3(a.precision),
-                      fmt3(a.recall), percent1(a.exact), fmt3(a.mcc), std::to_string(a.tp),
-                      std::to_string(a.fp), std::to_string(a.fn), mark});
+    std::vector<std::string> row{fmt::format("{:g}", curve[k].fraction)};
+    for (const MetricSpec& m : metric_table()) row.push_back(format_metric(m, a.macro.at(m.key)));
+    row.insert(row.end(), {std::to_string(a.tp), std::to_string(a.fp), std::to_string(a.fn), mark});
+    t.rows.push_back(std::move(row));
   }
   double diag_sum = 0;
   for (const auto& d : distances) diag_sum += d.diagonal;
