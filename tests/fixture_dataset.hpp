@@ -104,6 +104,21 @@ inline std::string fixture_pdf(const std::vector<std::vector<std::string>>& page
   return pdf;
 }
 
+// One item of main_data.json in the official layout: parts 0..parts_ct-1 as the assembly
+// tree and `connections` as connection_relation. Shared by every fixture that writes one.
+inline std::string main_data_entry(const std::string& category, const std::string& name,
+                                   int parts_ct,
+                                   const std::vector<std::pair<int, int>>& connections) {
+  std::string json = "{\"category\": \"" + category + "\", \"name\": \"" + name +
+                     "\", \"parts_ct\": " + std::to_string(parts_ct) + ", \"assembly_tree\": [";
+  for (int p = 0; p < parts_ct; ++p) json += (p ? ", " : "") + std::to_string(p);
+  json += "], \"connection_relation\": [";
+  for (std::size_t c = 0; c < connections.size(); ++c)
+    json += (c ? ", [" : "[") + std::to_string(connections[c].first) + ", " +
+            std::to_string(connections[c].second) + "]";
+  return json + "]}";
+}
+
 // The fixture dataset in a fresh TempDir of its own (removed with the object).
 class FixtureDataset {
  public:
@@ -165,15 +180,7 @@ class FixtureDataset {
     for (std::size_t k = 0; k < items().size(); ++k) {
       const ItemSpec& it = items()[k];
       const int n = static_cast<int>(it.parts.size());
-      json += (k ? ",\n" : "\n") + std::string("{\"category\": \"") + it.category +
-              "\", \"name\": \"" + it.name + "\", \"parts_ct\": " + std::to_string(n) +
-              ", \"assembly_tree\": [";
-      for (int p = 0; p < n; ++p) json += (p ? ", " : "") + std::to_string(p);
-      json += "], \"connection_relation\": [";
-      for (std::size_t c = 0; c < it.connections.size(); ++c)
-        json += (c ? ", [" : "[") + std::to_string(it.connections[c].first) + ", " +
-                std::to_string(it.connections[c].second) + "]";
-      json += "]}";
+      json += (k ? ",\n" : "\n") + main_data_entry(it.category, it.name, n, it.connections);
       const std::filesystem::path parts = root() / "parts" / it.category / it.name;
       for (int p = 0; p < n; ++p) {
         char file[16];

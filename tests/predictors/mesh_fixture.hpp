@@ -34,15 +34,7 @@ inline Dataset write_dataset(const std::filesystem::path& root,
   for (std::size_t k = 0; k < items.size(); ++k) {
     const auto& it = items[k];
     const int n = static_cast<int>(it.parts.size());
-    json += (k ? ",\n" : "\n") + std::string("{\"category\": \"") + it.category +
-            "\", \"name\": \"" + it.name + "\", \"parts_ct\": " + std::to_string(n) +
-            ", \"assembly_tree\": [";
-    for (int p = 0; p < n; ++p) json += (p ? ", " : "") + std::to_string(p);
-    json += "], \"connection_relation\": [";
-    for (std::size_t c = 0; c < it.connections.size(); ++c)
-      json += (c ? ", [" : "[") + std::to_string(it.connections[c].first) + ", " +
-              std::to_string(it.connections[c].second) + "]";
-    json += "]}";
+    json += (k ? ",\n" : "\n") + main_data_entry(it.category, it.name, n, it.connections);
     for (int p = 0; p < n; ++p) {
       if (it.parts[p].obj.empty()) continue;
       char file[16];
