@@ -5,6 +5,8 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# Stages are static libraries linked into the binary and into the plugins (shared modules).
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
 endif()
@@ -67,6 +69,28 @@ function(rar_stage name)
   target_compile_options(rar_${name} PRIVATE -Wall -Wextra -Wno-missing-field-initializers)
 endfunction()
 
+# rar_plugin(NAME SOURCES ... PRIVATE ...): the shared module librar_NAME.so, built beside
+# the binary and installed to lib/rar-eval, where rar::plugin::load (include/rar/plugin.hpp)
+# finds it. A plugin holds the code that calls one heavy library and that library, so that
+# only the commands that use it map it. Only its entry function is exported.
+# The target rar_plugins builds them all; rar-main is what the main job needs (the binary
+# and every plugin), and what tools/setup.sh builds.
+add_custom_target(rar_plugins)
+function(rar_plugin name)
+  cmake_parse_arguments(P "" "" "SOURCES;PRIVATE" ${ARGN})
+  add_library(rar_${name} MODULE ${P_SOURCES})
+  target_include_directories(rar_${name} PRIVATE ${PROJECT_SOURCE_DIR}/include
+                                                 ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(rar_${name} PRIVATE ${P_PRIVATE})
+  target_compile_options(rar_${name} PRIVATE -Wall -Wextra -Wno-missing-field-initializers
+                                             -fvisibility=hidden -fvisibility-inlines-hidden)
+  target_link_options(rar_${name} PRIVATE -Wl,--exclude-libs,ALL -Wl,--no-undefined)
+  set_target_properties(rar_${name} PROPERTIES OUTPUT_NAME rar_${name}
+                        LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+  install(TARGETS rar_${name} LIBRARY DESTINATION lib/rar-eval)
+  add_dependencies(rar_plugins rar_${name})
+endfunction()
+
 # Stages, in data-flow order (a stage's directory comes after those it links).
 set(RAR_STAGES common dataset config mesh metrics assets retrieval vlm parse methods predictors report
                runner sim)
@@ -74,6 +98,7 @@ foreach(stage IN LISTS RAR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()
 add_subdirectory(src/cli)
+add_custom_target(rar-main ALL DEPENDS rar-eval rar_plugins rar_clip_torch)
 
 # cmake --install build --prefix DIR: DIR/bin/rar-eval, the CLIP plugin where the binary
 # looks for it (DIR/lib/rar-eval, src/retrieval/torch_plugin_loader.cpp) and the prompt

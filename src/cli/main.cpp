@@ -9,6 +9,7 @@
 
 #include "cli/commands.hpp"
 #include "rar/dataset.hpp"
+#include "rar/plugin.hpp"
 
 namespace rar::cli {
 
@@ -53,7 +54,9 @@ int main(int argc, char** argv) {
   add_sim_command(app, g);
   add_report_command(app, g);
 
-  app.parse_complete_callback([&g] {
+  app.parse_complete_callback([&g, &app] {
+    if (!app.get_subcommands().empty())
+      rar::plugin::set_command(app.get_subcommands().front()->get_name());
     spdlog::set_level(g.verbose ? spdlog::level::debug
                       : g.quiet ? spdlog::level::warn
                                 : spdlog::level::info);
