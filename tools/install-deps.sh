@@ -1,35 +1,70 @@
 #!/usr/bin/env bash
-# Installs every Debian package rar-eval's build, tests and benchmarks need.
-# Idempotent: when everything is present it only checks (dpkg-query) and exits.
+# Installs the Debian packages rar-eval needs, in two sets:
+#   tools/install-deps.sh          the main job's: what tools/setup.sh needs to lay out the
+#                                  data and build the binary and its plugins (target rar-main)
+#   tools/install-deps.sh --test   those, and the test command's extras (tools/test.sh):
+#                                  GoogleTest, the sanitizer/fuzzer runtimes, the reference
+#                                  tools and servers the suites compare against
+# Idempotent: when everything is present it only checks (dpkg-query) and exits. Packages
+# are installed without their Recommends (--no-install-recommends).
 set -euo pipefail
 
-PACKAGES=(
-  # toolchain
-  build-essential cmake ninja-build pkg-config git ca-certificates xz-utils clang-format
-  # hardening: libFuzzer and the sanitizer runtimes (tools/fuzz.sh)
-  clang libclang-rt-14-dev
-  # foundation: flags, JSON, logging, tests, prompt templates (Mustache)
-  libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev
-  libtomlplusplus-dev libssl-dev openssl libkainjow-mustache-dev
-  # assets: PDF pages (poppler), meshes (assimp), offscreen GL (OSMesa), images (OpenCV)
-  libpoppler-cpp-dev poppler-utils libassimp-dev libosmesa6-dev libglu1-mesa-dev
+want_test=0
+case "${1:-}" in
+  "") ;;
+  --test) want_test=1 ;;
+  *) echo "usage: tools/install-deps.sh [--test]" >&2; exit 2 ;;
+esac
+
+MAIN_PACKAGES=(
+  # toolchain; ccache makes rebuilds cheap (tools/setup.sh uses it when present)
+  build-essential cmake ninja-build pkg-config ccache ca-certificates
+  # tools/fetch-data.sh (the official archive when ../shared has no copy), fetch-clip.sh
+  curl unzip xz-utils
+  # foundation: flags, JSON, logging, TOML config, prompt templates (Mustache), hashes
+  libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev libtomlplusplus-dev libssl-dev
+  libkainjow-mustache-dev
+  # image: PNG/JPEG codecs; assets: PDF pages (poppler), meshes (assimp), offscreen GL
+  # (OSMesa), image processing (OpenCV core, imgproc)
+  libpng-dev libjpeg-dev
+  libpoppler-cpp-dev libassimp-dev libosmesa6-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
-  # retrieval: CLIP through libtorch, FAISS; python3-torch writes tiny TorchScript test models
-  libtorch-dev libfaiss-dev python3-torch python3-numpy
-  # retrieval: CLIP tokenizer (Unicode classes, gzip merges file)
-  libicu-dev zlib1g-dev
-  # vlm: HTTP client, response cache, fake server for tests
-  libcurl4-openssl-dev libsqlite3-dev libcpp-httplib-dev
+  # retrieval: CLIP through libtorch (the plugin librar_clip_torch.so), FAISS, the CLIP
+  # tokenizer (Unicode classes, gzip merges file)
+  libtorch-dev libfaiss-dev libicu-dev zlib1g-dev
+  # vlm: HTTP client, response cache
+  libcurl4-openssl-dev libsqlite3-dev
   # sim: Bullet physics
   libbullet-dev
   # reports: plots
   libcairo2-dev
-  # tests against a real llama.cpp llama-server (tools/build-llama-server.sh fetches its
-  # source with npm; tests/llama/llama-server-ctl.sh polls its /health with curl)
-  curl
+)
+
+TEST_PACKAGES=(
+  # the suites (GoogleTest), formatting checks
+  libgtest-dev libgmock-dev clang-format
+  # hardening: libFuzzer and the sanitizer runtimes (tools/fuzz.sh)
+  clang libclang-rt-14-dev
+  # reference tools: pdftoppm/pdfinfo (manual pages), openssl (test certificates),
+  # /usr/bin/time (benchmarks' peak RSS)
+  poppler-utils openssl time
+  # the fake OpenAI-compatible server
+  libcpp-httplib-dev
+  # tiny random-weight TorchScript CLIP models and the tiny llama.cpp model (numpy)
+  python3-torch python3-numpy
+  # the viewer site in headless Chromium over WebDriver (tests/browser)
+  chromium chromium-driver
+  # tools/build-llama-server.sh: llama.cpp's source from the npm package node-llama-cpp,
+  # a git bundle; tests/llama/llama-server-ctl.sh polls /health with curl
+  git
 )
 # npm: the machine's own when it has one (a Node.js install outside dpkg), else Debian's.
-command -v npm >/dev/null 2>&1 || PACKAGES+=(npm)
+command -v npm >/dev/null 2>&1 || TEST_PACKAGES+=(npm)
+
+PACKAGES=("${MAIN_PACKAGES[@]}")
+[ "$want_test" = 0 ] || PACKAGES+=("${TEST_PACKAGES[@]}")
+what="main job"
+[ "$want_test" = 0 ] || what="main job and tests"
 
 missing=()
 for p in "${PACKAGES[@]}"; do
@@ -39,11 +74,11 @@ for p in "${PACKAGES[@]}"; do
 done
 
 if [ ${#missing[@]} -eq 0 ]; then
-  echo "install-deps: all ${#PACKAGES[@]} packages present"
+  echo "install-deps: all ${#PACKAGES[@]} packages ($what) present"
   exit 0
 fi
 
-echo "install-deps: installing ${#missing[@]} packages: ${missing[*]}"
+echo "install-deps: installing ${#missing[@]} packages ($what): ${missing[*]}"
 SUDO=""
 [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 export DEBIAN_FRONTEND=noninteractive

@@ -1,12 +1,55 @@
 #!/usr/bin/env bash
-# Sets up rar-eval on a fresh Debian 12 machine: installs the Debian packages, lays out the
-# dataset under ./rar-data, and builds ./build/rar-eval. Each step is skipped when done.
+# Sets up rar-eval's main job on a fresh Debian 12 machine: installs the Debian packages it
+# needs (tools/install-deps.sh), lays out the dataset under ./rar-data, fetches the CLIP
+# tokenizer vocabulary, and builds ./build/rar-eval and its plugins (the target rar-main;
+# nothing else: tools/test.sh builds the test suites). Each step is skipped when done, and
+# the time of each is printed at the end.
+#
+# The build uses ccache when it is installed (tools/install-deps.sh installs it), so that a
+# rebuild after `rm -rf build` in the same checkout compiles nothing that is unchanged.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash tools/install-deps.sh
-bash tools/fetch-data.sh
-bash tools/fetch-clip.sh --vocab-only  # the CLIP tokenizer vocabulary (no weights)
-if [ ! -f build/build.ninja ]; then
-  cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo
-fi
-cmake --build build -j"$(nproc)"
+
+# step NAME COMMAND...: runs COMMAND and records its wall time for the summary.
+step_names=() step_secs=()
+step() {
+  local name=$1 t0 t1
+  shift
+  t0=$(date +%s.%N)
+  "$@"
+  t1=$(date +%s.%N)
+  step_names+=("$name")
+  step_secs+=("$(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.1f", b - a }')")
+}
+summary() {
+  local rc=$? i total=0
+  [ ${#step_names[@]} -gt 0 ] || exit "$rc"
+  echo "setup: step times (s)"
+  for i in "${!step_names[@]}"; do
+    printf '  %-22s %8s\n' "${step_names[$i]}" "${step_secs[$i]}"
+    total=$(awk -v a="$total" -v b="${step_secs[$i]}" 'BEGIN { print a + b }')
+  done
+  printf '  %-22s %8.1f\n' "total" "$total"
+  [ "$rc" -eq 0 ] || echo "setup: failed after the steps above (exit $rc)" >&2
+  exit "$rc"
+}
+trap summary EXIT
+
+configure() {
+  if [ -f build/build.ninja ]; then
+    echo "setup: build/ is configured (the build re-runs CMake when a CMakeLists.txt changes)"
+    return
+  fi
+  local args=(-S . -B build -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo
+              -DRAR_BUILD_TESTS=OFF)  # tools/test.sh turns the suites on
+  if command -v ccache >/dev/null; then
+    args+=(-DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+  fi
+  cmake "${args[@]}"
+}
+
+step install-deps bash tools/install-deps.sh
+step fetch-data bash tools/fetch-data.sh
+step "fetch-clip (vocab)" bash tools/fetch-clip.sh --vocab-only  # no weights
+step configure configure
+step "build (rar-main)" cmake --build build -j"$(nproc)" --target rar-main
