@@ -93,7 +93,7 @@ endfunction()
 
 # Stages, in data-flow order (a stage's directory comes after those it links).
 set(RAR_STAGES common image dataset config mesh metrics assets retrieval vlm parse methods predictors report
-               runner sim)
+               runner sim view)
 foreach(stage IN LISTS RAR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()
@@ -106,6 +106,7 @@ add_custom_target(rar-main ALL DEPENDS rar-eval rar_plugins rar_clip_torch)
 install(TARGETS rar-eval RUNTIME DESTINATION bin)
 install(TARGETS rar_clip_torch LIBRARY DESTINATION lib/rar-eval)
 install(DIRECTORY prompts/ DESTINATION share/rar-eval/prompts)
+install(DIRECTORY templates/view/ DESTINATION share/rar-eval/view)
 
 if(RAR_FUZZ)
   add_subdirectory(tests/fuzz)

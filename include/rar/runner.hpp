@@ -105,6 +105,24 @@ void preflight(VlmClient& client, MaterialSource& materials, const std::vector<R
 std::unique_ptr<MaterialSource> make_stage_materials(const Dataset& dataset,
                                                      const MaterialOptions& options);
 
+// The work dir's index (<work>/index.json, docs/FORMATS.md "Work-dir index"): for each item
+// the files made for it, as paths relative to the work dir, so that readers such as
+// `rar-eval view` find an item's overview and pages without rendering anything. Written
+// by the stage MaterialSource (run) and by `prepare`; updated in place, merged under a
+// lock so that processes sharing a work dir keep each other's entries.
+struct WorkIndexEntry {
+  std::filesystem::path overview;             // empty when none was made
+  std::vector<std::filesystem::path> pages;   // page images in order (page 0 the cover)
+};
+using WorkIndex = std::map<std::string, WorkIndexEntry>;  // item id -> its files
+inline constexpr int kWorkIndexVersion = 1;
+// Merges `entries` into <work_dir>/index.json: an entry's non-empty overview and pages
+// replace the recorded ones. Paths under work_dir are stored relative to it.
+void update_work_index(const std::filesystem::path& work_dir, const WorkIndex& entries);
+// The index, with paths made absolute under work_dir; empty when there is none. Throws
+// rar::DataError naming the file and field of a malformed one.
+WorkIndex read_work_index(const std::filesystem::path& work_dir);
+
 struct RunnerOptions {
   std::filesystem::path out_dir;    // results.jsonl and the tables go here
   std::filesystem::path work_dir;   // offline predictors cache their mesh work here

@@ -9,6 +9,7 @@
 #include "cli/commands.hpp"
 #include "rar/assets.hpp"
 #include "rar/dataset.hpp"
+#include "rar/runner.hpp"
 
 namespace rar::cli {
 namespace {
@@ -61,6 +62,7 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
   int failed_items = 0;
 
   std::vector<std::string> report;
+  WorkIndex made;  // for <work>/index.json (rar-eval view finds images by it)
   if (o.pages) {
     PageRenderOptions po;
     po.dpi = o.dpi;
@@ -77,6 +79,7 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
       cached += r.cached;
       for (const auto& e : r.errors) spdlog::error("{}", e);
       if (!r.ok()) ++failed_items;
+      for (const auto& p : r.pages) made[r.item].pages.push_back(p.image);
       spdlog::debug("{}: {} pages, cover {}", r.item, r.pages.size(),
                     r.cover() ? r.cover()->image.string() : "none");
     }
@@ -105,6 +108,7 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
       }
       for (const auto& w : r.overview.warnings) spdlog::warn("{}", w);
       (r.overview.cached ? cached : rendered) += 1;
+      if (!r.overview.image.empty()) made[items[i]->id()].overview = r.overview.image;
       placeholders += static_cast<int>(r.overview.placeholder_parts.size());
       spdlog::debug("{}: overview {} ({:.3f} s{})", items[i]->id(), r.overview.image.string(),
                     r.seconds, r.overview.cached ? ", cached" : "");
@@ -115,6 +119,7 @@ int run_prepare(const GlobalOptions& g, const PrepareOptions& o) {
         t, items.size(), rendered, cached, placeholders, failed));
   }
 
+  update_work_index(g.work, made);
   if (!g.quiet) {
     std::fprintf(stderr, "prepare: work dir %s\n", g.work.string().c_str());
     std::fprintf(stderr, "load       %7.2f s  %zu items\n", t_load, items.size());

@@ -13,6 +13,7 @@
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 #include "rar/util.hpp"
+#include "rar/view.hpp"
 
 namespace rar::cli {
 namespace {
@@ -29,31 +30,8 @@ struct ReportCliOptions {
   std::string title = "rar-eval report";
   std::filesystem::path baseline, write_baseline;
   double max_drop = 0.01;
+  bool html = false;  // also the viewer's site in <out>/site
 };
-
-// The paper's published figures: the flag, else data/paper_results.json here or in the
-// source tree this binary was built from.
-nlohmann::json load_paper(const std::string& flag) {
-  if (flag == "none") return nullptr;
-  std::vector<std::filesystem::path> candidates;
-  if (!flag.empty()) {
-    candidates.push_back(flag);
-  } else {
-    candidates.push_back("data/paper_results.json");
-#ifdef RAR_SOURCE_DIR
-    candidates.push_back(std::filesystem::path(RAR_SOURCE_DIR) / "data/paper_results.json");
-#endif
-  }
-  for (const auto& p : candidates) {
-    if (!std::filesystem::exists(p)) continue;
-    auto j = nlohmann::json::parse(read_file(p), nullptr, false);
-    if (j.is_discarded()) throw DataError(p.string() + ": malformed JSON");
-    return j;
-  }
-  if (!flag.empty()) throw DataError(flag + ": no such file (--paper)");
-  spdlog::warn("data/paper_results.json not found; the report leaves the paper out");
-  return nullptr;
-}
 
 // The items of the report: --items, else those any run covers, in dataset order; for
 // --item-set intersection only those every run has (the floors are predicted on these).
@@ -148,6 +126,21 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
   spdlog::info("wrote {}/report.md (+ report.csv, numbers.csv, report.json, plots)",
                o.out.string());
   if (!g.quiet) std::cout << render_tables(report.tables, TableFormat::kMarkdown);
+  if (o.html) {
+    if (o.results.empty()) throw CLI::ValidationError("--html", "needs at least one --results dir");
+    view::SiteOptions so;
+    so.work_dir = g.work;
+    so.floors.clear();
+    for (const auto& f : split_list(o.floors))
+      if (f != "none") so.floors.push_back(f);
+    so.resamples = o.resamples;
+    so.seed = o.seed;
+    so.paper = ro.paper;
+    so.title = o.title;
+    const view::SiteStats st = view::write_site(o.results, ds, o.out / "site", so);
+    spdlog::info("wrote {}/site/index.html ({} runs, {} item pages)", o.out.string(), st.runs,
+                 st.item_pages);
+  }
 
   if (!o.write_baseline.empty()) {
     write_file_atomic(o.write_baseline, baseline_json(baseline_of(report)).dump(2) + "\n");
@@ -168,6 +161,30 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
 }
 
 }  // namespace
+
+// The paper's published figures: the flag, else data/paper_results.json here or in the
+// source tree this binary was built from.
+nlohmann::json load_paper(const std::string& flag) {
+  if (flag == "none") return nullptr;
+  std::vector<std::filesystem::path> candidates;
+  if (!flag.empty()) {
+    candidates.push_back(flag);
+  } else {
+    candidates.push_back("data/paper_results.json");
+#ifdef RAR_SOURCE_DIR
+    candidates.push_back(std::filesystem::path(RAR_SOURCE_DIR) / "data/paper_results.json");
+#endif
+  }
+  for (const auto& p : candidates) {
+    if (!std::filesystem::exists(p)) continue;
+    auto j = nlohmann::json::parse(read_file(p), nullptr, false);
+    if (j.is_discarded()) throw DataError(p.string() + ": malformed JSON");
+    return j;
+  }
+  if (!flag.empty()) throw DataError(flag + ": no such file (--paper)");
+  spdlog::warn("data/paper_results.json not found; the report leaves the paper out");
+  return nullptr;
+}
 
 void add_report_command(CLI::App& app, GlobalOptions& g) {
   auto o = std::make_shared<ReportCliOptions>();
@@ -219,6 +236,8 @@ void add_report_command(CLI::App& app, GlobalOptions& g) {
   cmd->add_option("--write-baseline", o->write_baseline,
                   "Write this report's gated cells as a baseline file")
       ->type_name("FILE");
+  cmd->add_flag("--html", o->html,
+                "Also write the viewer's static site (as rar-eval view) into <out>/site");
   cmd->callback([&g, o] { run_report(g, *o); });
 }
 

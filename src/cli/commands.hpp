@@ -4,6 +4,7 @@
 
 #include <CLI/CLI.hpp>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 
 namespace rar::cli {
@@ -34,5 +35,9 @@ int prepare_assets(const GlobalOptions& g, const std::string& items);
 void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors sweep|contacts|score
 void add_sim_command(CLI::App& app, GlobalOptions& g);         // sim
 void add_report_command(CLI::App& app, GlobalOptions& g);      // report
+void add_view_command(CLI::App& app, GlobalOptions& g);        // view
+// The paper's published figures for report and view: --paper FILE, "none" (null), or by
+// default data/paper_results.json here or in the source tree (null with a warning if absent).
+nlohmann::json load_paper(const std::string& flag);
 
 }  // namespace rar::cli

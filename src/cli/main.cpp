@@ -53,6 +53,7 @@ int main(int argc, char** argv) {
   add_predictors_command(app, g);
   add_sim_command(app, g);
   add_report_command(app, g);
+  add_view_command(app, g);
 
   app.parse_complete_callback([&g, &app] {
     if (!app.get_subcommands().empty())

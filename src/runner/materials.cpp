@@ -1,6 +1,9 @@
 // MaterialSource over the assets stage (pages, overviews) and the retrieval stage (BM25
 // document retrieval, FAISS example retrieval).
+#include <fcntl.h>
 #include <spdlog/spdlog.h>
+#include <sys/file.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <mutex>
@@ -11,6 +14,7 @@
 #include "rar/assets.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/runner.hpp"
+#include "rar/util.hpp"
 
 namespace rar {
 namespace {
@@ -58,6 +62,15 @@ class StageMaterials : public MaterialSource {
         options_(std::move(options)),
         render_budget_(options_.render_workers ? options_.render_workers
                                                : std::thread::hardware_concurrency()) {}
+  // The files made or found are added to the work-dir index once, at the end.
+  ~StageMaterials() override {
+    if (made_.empty()) return;
+    try {
+      update_work_index(options_.work_dir, made_);
+    } catch (const std::exception& e) {
+      spdlog::warn("work-dir index not updated: {}", e.what());
+    }
+  }
 
   fs::path overview_image(const Item& item) override {
     Entry& e = entry(item);
@@ -70,6 +83,7 @@ class StageMaterials : public MaterialSource {
         spdlog::log(o.cached ? spdlog::level::debug : spdlog::level::warn, "{}", w);
       e.overview = o.image;
       e.overview_done = true;
+      if (!o.image.empty()) remember(item, [&](WorkIndexEntry& w) { w.overview = o.image; });
     }
     if (e.overview.empty())
       throw MissingMaterial(item.id() + ": no parts overview could be rendered");
@@ -136,6 +150,11 @@ class StageMaterials : public MaterialSource {
       e.pages = render_manual_pages(item, options_.work_dir, o);
       for (const std::string& err : e.pages.errors) spdlog::warn("{}", err);
       e.pages_done = true;
+      if (!e.pages.pages.empty())
+        remember(item, [&](WorkIndexEntry& w) {
+          w.pages.clear();
+          for (const ManualPage& p : e.pages.pages) w.pages.push_back(p.image);
+        });
     }
     return e.pages;
   }
@@ -205,6 +224,12 @@ class StageMaterials : public MaterialSource {
     return c;
   }
 
+  template <class F>
+  void remember(const Item& item, F&& fill) {
+    std::lock_guard lock(mu_);
+    fill(made_[item.id()]);
+  }
+
   std::once_flag bm25_once_, within_once_, cross_once_;
   std::unique_ptr<Retriever> bm25_, faiss_within_, faiss_cross_;
 
@@ -213,9 +238,95 @@ class StageMaterials : public MaterialSource {
   RenderBudget render_budget_;
   std::mutex mu_;
   std::unordered_map<std::string, std::unique_ptr<Entry>> entries_;
+  WorkIndex made_;  // guarded by mu_
 };
 
+// An exclusive flock on <work>/index.json.lock for the read-merge-write of the index.
+class IndexLock {
+ public:
+  explicit IndexLock(const fs::path& work_dir) {
+    fs::create_directories(work_dir);
+    const fs::path p = work_dir / "index.json.lock";
+    fd_ = ::open(p.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd_ < 0) throw std::runtime_error(p.string() + ": cannot open the index lock");
+    ::flock(fd_, LOCK_EX);
+  }
+  ~IndexLock() {
+    ::flock(fd_, LOCK_UN);
+    ::close(fd_);
+  }
+  IndexLock(const IndexLock&) = delete;
+  IndexLock& operator=(const IndexLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
+// A path as the index stores it: relative to the work dir when it lies under it.
+std::string index_path(const fs::path& work_abs, const fs::path& p) {
+  const fs::path a = fs::absolute(p).lexically_normal();
+  const fs::path rel = a.lexically_relative(work_abs);
+  if (!rel.empty() && *rel.begin() != "..") return rel.generic_string();
+  return a.generic_string();
+}
+
+nlohmann::json read_index_json(const fs::path& file) {
+  std::error_code ec;
+  if (!fs::exists(file, ec)) return nlohmann::json::object();
+  auto j = nlohmann::json::parse(read_file(file), nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("items") || !j["items"].is_object())
+    throw DataError(file.string() +
+                    ": not a work-dir index (expected {\"version\", \"items\": {...}})");
+  return j;
+}
+
 }  // namespace
+
+void update_work_index(const fs::path& work_dir, const WorkIndex& entries) {
+  if (entries.empty()) return;
+  const fs::path work_abs = fs::absolute(work_dir).lexically_normal();
+  IndexLock lock(work_dir);
+  const fs::path file = work_dir / "index.json";
+  nlohmann::json j = read_index_json(file);
+  j["version"] = kWorkIndexVersion;
+  if (!j.contains("items")) j["items"] = nlohmann::json::object();
+  for (const auto& [id, e] : entries) {
+    nlohmann::json& slot = j["items"][id];
+    if (!slot.is_object()) slot = nlohmann::json::object();
+    if (!e.overview.empty()) slot["overview"] = index_path(work_abs, e.overview);
+    if (!e.pages.empty()) {
+      nlohmann::json pages = nlohmann::json::array();
+      for (const fs::path& p : e.pages) pages.push_back(index_path(work_abs, p));
+      slot["pages"] = std::move(pages);
+    }
+  }
+  write_file_atomic(file, j.dump(1) + "\n");
+}
+
+WorkIndex read_work_index(const fs::path& work_dir) {
+  const fs::path file = work_dir / "index.json";
+  const nlohmann::json j = read_index_json(file);
+  WorkIndex out;
+  if (!j.contains("items")) return out;
+  const fs::path work_abs = fs::absolute(work_dir).lexically_normal();
+  auto resolve = [&](const nlohmann::json& v, const std::string& where) {
+    if (!v.is_string()) throw DataError(file.string() + ": " + where + ": expected a path string");
+    fs::path p = v.get<std::string>();
+    return p.is_absolute() ? p : work_abs / p;
+  };
+  for (const auto& [id, e] : j["items"].items()) {
+    if (!e.is_object()) throw DataError(file.string() + ": items." + id + ": expected an object");
+    WorkIndexEntry w;
+    if (e.contains("overview")) w.overview = resolve(e["overview"], "items." + id + ".overview");
+    if (e.contains("pages")) {
+      if (!e["pages"].is_array())
+        throw DataError(file.string() + ": items." + id + ".pages: expected an array");
+      for (const auto& p : e["pages"]) w.pages.push_back(resolve(p, "items." + id + ".pages"));
+    }
+    out.emplace(id, std::move(w));
+  }
+  return out;
+}
 
 std::unique_ptr<MaterialSource> make_stage_materials(const Dataset& dataset,
                                                      const MaterialOptions& options) {

@@ -35,6 +35,21 @@ void finish(json& line, const Item& item, const std::string& status, const std::
   line["metrics"] = metrics_json(score_item(item, edges));
 }
 
+// The messages as sent, for `rar-eval view`: text as it is and each image as its absolute
+// path (the file the client encoded), in order, so the prompt can be shown with the
+// images where they were.
+json prompt_json(const ChatRequest& request) {
+  json out = json::array();
+  for (const Message& m : request.messages) {
+    json parts = json::array();
+    for (const ContentPart& p : m.content)
+      parts.push_back(p.is_image() ? json{{"image", std::filesystem::absolute(p.image).string()}}
+                                   : json{{"text", p.text}});
+    out.push_back({{"role", m.role}, {"content", std::move(parts)}});
+  }
+  return out;
+}
+
 // The request settings a results line records, as the client sent them.
 json params_json(const EndpointOptions& o) {
   return {{"temperature", o.temperature},
@@ -96,6 +111,7 @@ class MethodSolver final : public Solver {
     }
     line["images"] = built.images;
     line["retrieved"] = built.retrieved;
+    line["prompt"] = prompt_json(built.request);
     ChatResult r;
     try {
       r = client_->complete(built.request);

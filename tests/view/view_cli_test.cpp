@@ -1,0 +1,186 @@
+// rar-eval view end to end on the fixture dataset: `prepare` writes the work dir's index,
+// `run` the offline predictors' results, a VLM-like results dir refers to the prepared
+// images; the site has every page of the contract, and every relative href/src it holds
+// names a file that exists.
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <set>
+
+#include "fixture_dataset.hpp"
+#include "support.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using rar::test::rar_eval;
+using rar::test::TempDir;
+
+namespace {
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+
+// Every href="..." and src="..." of a page.
+std::vector<std::string> links(const std::string& html) {
+  std::vector<std::string> out;
+  static const std::regex re(R"re((?:href|src)="([^"]*)")re");
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), re); it != std::sregex_iterator();
+       ++it)
+    out.push_back((*it)[1]);
+  return out;
+}
+
+std::string unescape_attr(std::string s) {
+  for (const auto& [e, c] : std::vector<std::pair<std::string, std::string>>{
+           {"&lt;", "<"}, {"&gt;", ">"}, {"&quot;", "\""}, {"&apos;", "'"}, {"&amp;", "&"}}) {
+    for (std::size_t at; (at = s.find(e)) != std::string::npos;) s.replace(at, e.size(), c);
+  }
+  return s;
+}
+
+}  // namespace
+
+TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
+  rar::test::FixtureDataset fx;
+  TempDir dir;
+  const fs::path work = dir.path() / "work", out = dir.path() / "site";
+  const std::string global = "--data " + q(fx.root()) + " --work " + q(work) + " -q ";
+  auto p = rar_eval(global + "prepare");
+  ASSERT_EQ(p.exit_code, 0) << p.out;
+  ASSERT_TRUE(fs::exists(work / "index.json"));
+  const json index = json::parse(slurp(work / "index.json"));
+  ASSERT_EQ(index["items"].size(), rar::test::FixtureDataset::items().size()) << index.dump(1);
+
+  auto r = rar_eval(global + "run --no-prepare --method complete,chain --out " +
+                    q(dir.path() / "offline"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+
+  // A VLM-like run whose prompts name the prepared overview and pages.
+  std::string lines =
+      json{{"type", "run"}, {"version", 1}, {"started_at", "2030-01-01T00:00:00Z"}}.dump() + "\n";
+  for (const auto& [id, e] : index["items"].items()) {
+    json content = json::array({json{{"text", "Parts:"}},
+                                json{{"image", (work / e["overview"].get<std::string>()).string()}},
+                                json{{"text", "Manual:"}}});
+    for (const auto& page : e["pages"])
+      content.push_back({{"image", (work / page.get<std::string>()).string()}});
+    lines += json{{"type", "item"},
+                  {"version", 1},
+                  {"config", "full-manual"},
+                  {"method", "full-manual"},
+                  {"item", id},
+                  {"status", "ok"},
+                  {"reason", ""},
+                  {"edges", json::array({json::array({0, 1})})},
+                  {"raw_text", "<script>alert(1)</script> [[0, 1]]"},
+                  {"parse_strategy", "prose"},
+                  {"served_model", "fake"},
+                  {"retrieved", json::array({id})},
+                  {"prompt", json::array({json{{"role", "user"}, {"content", content}}})}}
+                 .dump() +
+             "\n";
+  }
+  rar::test::write_text(dir.path() / "vlm/results.jsonl", lines);
+
+  auto v = rar_eval(global + "view " + q(dir.path() / "offline") + " " + q(dir.path() / "vlm") +
+                    " --resamples 50 --out " + q(out));
+  ASSERT_EQ(v.exit_code, 0) << v.out;
+
+  // The index: both runs, newest first, linking to their pages.
+  const std::string home = slurp(out / "index.html");
+  EXPECT_NE(home.find("<table id=\"runs\">"), std::string::npos);
+  EXPECT_LT(home.find("data-run=\"vlm\""), home.find("data-run=\"offline\"")) << "newest first";
+  EXPECT_NE(home.find("class=\"run-link\" href=\"runs/vlm/index.html\""), std::string::npos);
+
+  const std::string run = slurp(out / "runs/vlm/index.html");
+  for (const char* id : {"filter-text", "filter-category", "filter-status", "filter-bucket",
+                         "filter-parse", "filter-f1-max", "shown-count"})
+    EXPECT_NE(run.find(std::string("id=\"") + id + "\""), std::string::npos) << id;
+  EXPECT_NE(run.find("<th data-sort=\"f1\""), std::string::npos);
+  EXPECT_NE(run.find("class=\"compare-link\""), std::string::npos);
+  EXPECT_EQ(std::count(run.begin(), run.end(), '\n') > 0, true);
+  std::size_t rows = 0;
+  for (std::size_t at = run.find("<tr class=\"item\""); at != std::string::npos;
+       at = run.find("<tr class=\"item\"", at + 1))
+    ++rows;
+  EXPECT_EQ(rows, rar::test::FixtureDataset::items().size());
+
+  // An item page of the VLM-like run: overview, graph, answer as text, thumbnails.
+  std::size_t item_pages = 0, compare_pages = 0, checked = 0;
+  for (const auto& e : fs::recursive_directory_iterator(out)) {
+    if (e.path().extension() != ".html") continue;
+    const std::string html = slurp(e.path());
+    SCOPED_TRACE(e.path().string());
+    if (e.path().parent_path().filename() == "items") {
+      ++item_pages;
+      EXPECT_NE(html.find("<svg id=\"graph\""), std::string::npos);
+      EXPECT_NE(html.find("<pre id=\"raw-answer\">"), std::string::npos);
+      EXPECT_NE(html.find("<pre id=\"prompt\">"), std::string::npos);
+      EXPECT_NE(html.find("<section id=\"retrieved\">"), std::string::npos);
+      EXPECT_NE(html.find("<img id=\"overview\""), std::string::npos) << "prepared overview";
+      if (e.path().string().find("/runs/vlm/") != std::string::npos) {
+        EXPECT_NE(html.find("class=\"thumb\""), std::string::npos);
+        EXPECT_NE(html.find("&lt;script&gt;alert(1)&lt;/script&gt;"), std::string::npos);
+        EXPECT_NE(html.find("class=\"edge tp\""), std::string::npos);
+      }
+    }
+    if (e.path().parent_path().filename() == "compare") {
+      ++compare_pages;
+      EXPECT_NE(html.find("<table id=\"comparison\">"), std::string::npos);
+    }
+    EXPECT_EQ(html.find("<script>alert"), std::string::npos);
+    EXPECT_EQ(html.find("http://"), std::string::npos);
+    EXPECT_EQ(html.find("https://"), std::string::npos);
+    for (const std::string& raw : links(html)) {
+      const std::string l = unescape_attr(raw);
+      EXPECT_FALSE(l.empty());
+      EXPECT_NE(l.front(), '/') << "absolute path " << l;
+      EXPECT_EQ(l.find("file:"), std::string::npos) << l;
+      if (l.front() == '#') continue;
+      const std::string path = l.substr(0, l.find('#'));
+      EXPECT_TRUE(fs::exists(e.path().parent_path() / path)) << "dead link " << l;
+      ++checked;
+    }
+  }
+  EXPECT_EQ(item_pages, 3 * rar::test::FixtureDataset::items().size());
+  EXPECT_GT(compare_pages, 0u);
+  EXPECT_GT(checked, 50u);
+
+  // A second build finds every thumbnail in the work dir's cache.
+  auto again = rar_eval("--data " + q(fx.root()) + " --work " + q(work) + " view " +
+                        q(dir.path() / "vlm") + " --resamples 50 --out " + q(out));
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  EXPECT_NE(again.out.find("(0 made"), std::string::npos) << again.out;
+}
+
+TEST(ViewCli, ReportHtmlWritesTheSiteBesideTheReport) {
+  rar::test::FixtureDataset fx;
+  TempDir dir;
+  const std::string global =
+      "--data " + q(fx.root()) + " --work " + q(dir.path() / "work") + " -q ";
+  auto r = rar_eval(global + "run --no-prepare --method chain --out " + q(dir.path() / "res"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  auto rep = rar_eval(global + "report --resamples 50 --html -r " + q(dir.path() / "res") +
+                      " --out " + q(dir.path() / "rep"));
+  ASSERT_EQ(rep.exit_code, 0) << rep.out;
+  EXPECT_TRUE(fs::exists(dir.path() / "rep/report.md"));
+  EXPECT_TRUE(fs::exists(dir.path() / "rep/site/index.html"));
+  EXPECT_TRUE(fs::exists(dir.path() / "rep/site/runs/res/index.html"));
+}
+
+TEST(ViewCli, NoResultsIsAUsageErrorAndEmptyResultsADataError) {
+  rar::test::FixtureDataset fx;
+  TempDir dir;
+  EXPECT_EQ(rar_eval("--data " + q(fx.root()) + " view --out " + q(dir.path() / "s")).exit_code, 2);
+  rar::test::write_text(dir.path() / "empty/results.jsonl", "");
+  EXPECT_EQ(rar_eval("--data " + q(fx.root()) + " view " + q(dir.path() / "empty") + " --out " +
+                     q(dir.path() / "s"))
+                .exit_code,
+            3);
+}

@@ -1,0 +1,314 @@
+// The viewer's page models and its escaping: the HTML template engine escapes every value
+// exactly once, and a site built from results holding hostile text (script tags, tag
+// closers, Mustache-looking text, quotes in item names and configs, unicode, a 1 MB answer)
+// shows that text as text.
+#include "rar/view.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <set>
+
+#include "fixture_dataset.hpp"
+#include "rar/image.hpp"
+#include "rar/runner.hpp"
+#include "rar/template.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using rar::test::TempDir;
+
+namespace {
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+std::size_t count(const std::string& hay, const std::string& needle) {
+  std::size_t n = 0;
+  for (std::size_t at = hay.find(needle); at != std::string::npos; at = hay.find(needle, at + 1))
+    ++n;
+  return n;
+}
+
+// The text of the element with id `id` (a <pre>): between its start tag and the next </pre>.
+std::string pre_text(const std::string& html, const std::string& id) {
+  const std::string open = "<pre id=\"" + id + "\">";
+  const std::size_t a = html.find(open);
+  if (a == std::string::npos) return "";
+  const std::size_t b = html.find("</pre>", a);
+  return html.substr(a + open.size(), b - a - open.size());
+}
+
+// HTML text back to the characters it stands for (the entities the engine writes).
+std::string unescape(std::string s) {
+  const std::pair<const char*, const char*> entities[] = {
+      {"&lt;", "<"}, {"&gt;", ">"}, {"&quot;", "\""}, {"&apos;", "'"}, {"&amp;", "&"}};
+  std::string out;
+  for (std::size_t i = 0; i < s.size();) {
+    bool hit = false;
+    for (const auto& [e, c] : entities)
+      if (s.compare(i, std::strlen(e), e) == 0) {
+        out += c;
+        i += std::strlen(e);
+        hit = true;
+        break;
+      }
+    if (!hit) out += s[i++];
+  }
+  return out;
+}
+
+const std::string kScript = "<script>alert(1)</script>";
+
+// The hostile answers, each the raw_text of one line.
+std::vector<std::string> hostile_answers() {
+  return {kScript + " [[0, 1]]",
+          "</textarea><textarea> [[0,1],[0,2]]",
+          "</pre><img src=x onerror=1> [[0, 2]]",
+          "{{x}} {{{y}}} {{> z}} {{#a}}b{{/a}} [[1, 2]]",
+          "quotes \"'&<> and unicode: Stuhl ✓ 椅子 😀 [[0, 1]]",
+          std::string(1 << 20, 'a') + "&<tail> [[0, 1]]"};
+}
+
+}  // namespace
+
+TEST(HtmlTemplate, EscapesEveryValueExactlyOnce) {
+  const std::string out =
+      rar::render_html_template("t", "<p title=\"{{v}}\">{{v}}</p>{{{raw}}}",
+                                json{{"v", "<b>&amp;\"'"}, {"raw", "<i>ok</i>"}});
+  EXPECT_EQ(
+      out,
+      "<p title=\"&lt;b&gt;&amp;amp;&quot;&apos;\">&lt;b&gt;&amp;amp;&quot;&apos;</p><i>ok</i>");
+}
+
+TEST(HtmlTemplate, ValuesThatLookLikeMustacheStayText) {
+  const std::string out =
+      rar::render_html_template("t", "{{v}}", json{{"v", "{{x}} {{> p}} {{{y}}}"}, {"x", "BAD"}});
+  EXPECT_EQ(out, "{{x}} {{&gt; p}} {{{y}}}");
+}
+
+TEST(HtmlTemplate, SectionsListsPartialsAndNumbers) {
+  const json v{{"rows", json::array({json{{"n", 1}}, json{{"n", 2.5}}})},
+               {"show", false},
+               {"names", json::array({"a<", "b"})}};
+  const std::string out = rar::render_html_template(
+      "t", "{{#rows}}[{{n}}]{{/rows}}{{#show}}X{{/show}}{{^show}}hidden{{/show}}{{> p}}", v,
+      {{"p", "{{#names}}<{{.}}>{{/names}}"}});
+  EXPECT_EQ(out, "[1][2.5]hidden<a&lt;><b>");
+}
+
+TEST(HtmlTemplate, MissingValueOrPartialIsAnErrorNamingIt) {
+  try {
+    rar::render_html_template("page.mustache", "{{#rows}}{{nope}}{{/rows}}",
+                              json{{"rows", json::array({json::object()})}});
+    FAIL() << "no error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("page.mustache"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("{{nope}}"), std::string::npos);
+  }
+  EXPECT_THROW(rar::render_html_template("t", "{{> gone}}", json::object()), std::invalid_argument);
+  EXPECT_THROW(rar::render_html_template("t", "{{#open}}", json{{"open", true}}),
+               std::invalid_argument);
+}
+
+TEST(Slug, SafeForFileNamesAndCollisionFree) {
+  const std::string a = rar::view::slug("Chair/applaro"), b = rar::view::slug("Chair_applaro");
+  EXPECT_EQ(b, "Chair_applaro");  // nothing replaced: as it is
+  EXPECT_NE(a, b);
+  EXPECT_EQ(a.rfind("Chair_applaro-", 0), 0u) << a;
+  for (const std::string& id :
+       std::vector<std::string>{"../../etc/passwd", "a b\"'<>&", ".hidden", "",
+                                "rag-images/k=3/within", std::string(300, 'x')}) {
+    const std::string s = rar::view::slug(id);
+    EXPECT_FALSE(s.empty());
+    EXPECT_LE(s.size(), 89u);
+    EXPECT_NE(s.front(), '.');
+    EXPECT_TRUE(std::regex_match(s, std::regex("[A-Za-z0-9._-]+"))) << s;
+  }
+}
+
+TEST(GraphModel, OneLayoutTpFpFnWithDistinctLineStyles) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  const rar::Item* item = ds.find("Table/low");  // truth 0-1 0-2 0-3 0-4
+  ASSERT_TRUE(item);
+  const json g = rar::view::graph_model(*item, {{0, 1}, {0, 2}, {1, 2}});
+  EXPECT_EQ(g["tp"], 2);
+  EXPECT_EQ(g["fp"], 1);
+  EXPECT_EQ(g["fn"], 2);
+  EXPECT_EQ(g["nodes"].size(), 5u);
+  std::set<std::string> dashes, colours;
+  for (const auto& l : g["legend"]) {
+    dashes.insert(l["dash"]);
+    colours.insert(l["colour"]);
+  }
+  EXPECT_EQ(dashes.size(), 3u);  // line style differs, not colour alone
+  EXPECT_EQ(colours.size(), 3u);
+  // Every edge starts and ends on a node of the one layout.
+  std::set<std::pair<std::string, std::string>> nodes;
+  auto s = [](const json& v) { return v.get<std::string>(); };
+  for (const auto& n : g["nodes"]) nodes.insert({s(n["x"]), s(n["y"])});
+  for (const auto& e : g["edges"]) {
+    EXPECT_TRUE(nodes.count({s(e["x1"]), s(e["y1"])}));
+    EXPECT_TRUE(nodes.count({s(e["x2"]), s(e["y2"])}));
+  }
+}
+
+// A site from results that hold every hostile answer, a hostile config id and a hostile item
+// name: each shows as text, escaped exactly once; the pages hold no script but the viewer's.
+TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
+  TempDir dir;
+  // A dataset with a hostile item name beside one plain item.
+  const std::string hostile_name = R"(q\"'&<>ü)";  // JSON text: q"'&<>ü
+  rar::test::write_text(
+      dir.path() / "data/main_data.json",
+      "[" + rar::test::main_data_entry("Chair", hostile_name, 3, {{0, 1}, {0, 2}}) + ",\n" +
+          rar::test::main_data_entry("Table", "plain", 3, {{0, 1}, {1, 2}}) + "]\n");
+  const rar::Dataset ds = rar::Dataset::load(dir.path() / "data");
+  const std::string hostile_item = "Chair/q\"'&<>ü";
+  ASSERT_TRUE(ds.find(hostile_item));
+
+  // A work dir with an overview and a page per item in its index.
+  const fs::path work = dir.path() / "work";
+  rar::Image img{8, 6, 3, 8, std::vector<std::uint8_t>(8 * 6 * 3, 200)};
+  rar::WorkIndex index;
+  for (const std::string id : {hostile_item, std::string("Table/plain")}) {
+    const std::string stem = rar::view::slug(id);
+    const fs::path ov = work / "overviews" / (stem + ".png"),
+                   page = work / "pages" / stem / "000.png";
+    fs::create_directories(page.parent_path());
+    fs::create_directories(ov.parent_path());
+    rar::write_png(ov, img);
+    rar::write_png(page, img);
+    index[id].overview = ov;
+    index[id].pages = {page};
+  }
+  rar::update_work_index(work, index);
+  const rar::WorkIndex back = rar::read_work_index(work);
+  ASSERT_EQ(back.size(), 2u);
+
+  const std::string hostile_config = "zero-shot\"'&<>";
+  const auto answers = hostile_answers();
+  std::string lines =
+      json{{"type", "run"}, {"version", 1}, {"started_at", "2026-01-02T03:04:05Z"}}.dump() + "\n";
+  int n = 0;
+  for (const std::string& config : {hostile_config, std::string("full-manual")})
+    for (const std::string& item : {hostile_item, std::string("Table/plain")}) {
+      const std::string answer = answers[n++ % answers.size()];
+      json prompt = json::array(
+          {json{{"role", "system"},
+                {"content", json::array({json{{"text", kScript + " system"}}})}},
+           json{{"role", "user"},
+                {"content", json::array({json{{"text", "Parts of " + item + ":"}},
+                                         json{{"image", back.at(item).overview.string()}},
+                                         json{{"text", "</pre>retrieved:"}},
+                                         json{{"image", back.at(item).pages[0].string()}}})}}});
+      lines += json{{"type", "item"},
+                    {"version", 1},
+                    {"config", config},
+                    {"method", "zero-shot"},
+                    {"item", item},
+                    {"status", "ok"},
+                    {"reason", ""},
+                    {"edges", json::array({json::array({0, 1})})},
+                    {"raw_text", answer},
+                    {"parse_strategy", "prose"},
+                    {"served_model", "<b>model</b>"},
+                    {"usage", {{"prompt_tokens", 10}, {"completion_tokens", 5}}},
+                    {"retrieved", json::array({item})},
+                    {"prompt", prompt}}
+                   .dump() +
+               "\n";
+    }
+  // The rest of the corpus on more lines of a third config.
+  for (std::size_t k = 0; k < answers.size(); ++k)
+    lines += json{{"type", "item"},
+                  {"version", 1},
+                  {"config", "c" + std::to_string(k)},
+                  {"method", "zero-shot"},
+                  {"item", "Table/plain"},
+                  {"status", "parse_error"},
+                  {"reason", answers[k].substr(0, 64)},
+                  {"edges", json::array()},
+                  {"raw_text", answers[k]}}
+                 .dump() +
+             "\n";
+  rar::test::write_text(dir.path() / "results/run<1>/results.jsonl", lines);
+
+  rar::view::SiteOptions o;
+  o.work_dir = work;
+  o.resamples = 50;
+  o.plots = false;
+  o.floors = {"complete"};
+  o.templates_dir = fs::path(RAR_SOURCE_DIR) / "templates/view";
+  const fs::path out = dir.path() / "site";
+  const auto stats = rar::view::write_site({dir.path() / "results/run<1>"}, ds, out, o);
+  EXPECT_EQ(stats.runs, 1);
+  EXPECT_EQ(stats.item_pages, 4 + static_cast<int>(answers.size()));
+  EXPECT_EQ(stats.thumbnails, 4);
+  EXPECT_EQ(stats.missing_images, 0);
+
+  std::set<std::string> seen;  // answers found, unescaped, in some page's raw-answer
+  std::size_t pages = 0;
+  for (const auto& e : fs::recursive_directory_iterator(out)) {
+    if (e.path().extension() != ".html") continue;
+    ++pages;
+    const std::string html = slurp(e.path());
+    SCOPED_TRACE(e.path().string());
+    EXPECT_EQ(html.find("<script>alert"), std::string::npos);
+    EXPECT_EQ(html.find("</textarea>"), std::string::npos);
+    EXPECT_EQ(html.find("<img src=x"), std::string::npos);
+    EXPECT_EQ(html.find("<b>model"), std::string::npos);
+    EXPECT_EQ(html.find("&amp;lt;"), std::string::npos);  // never escaped twice
+    EXPECT_EQ(html.find("&amp;amp;"), std::string::npos);
+    EXPECT_EQ(html.find("&amp;quot;"), std::string::npos);
+    EXPECT_EQ(count(html, "<script>"), 1u);  // the viewer's own, inlined from view.js
+    EXPECT_EQ(html.find("http://"), std::string::npos);
+    EXPECT_EQ(html.find("https://"), std::string::npos);
+    EXPECT_NE(html.find("<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"),
+              std::string::npos);
+    const std::string raw = pre_text(html, "raw-answer");
+    if (!raw.empty()) {
+      EXPECT_EQ(raw.find('<'), std::string::npos);
+      seen.insert(unescape(raw));
+    }
+    const std::string prompt = pre_text(html, "prompt");
+    if (!prompt.empty() && prompt.find("system") != std::string::npos)
+      EXPECT_NE(prompt.find("&lt;script&gt;alert(1)&lt;/script&gt; system"), std::string::npos);
+  }
+  EXPECT_EQ(pages, 1 + 1 + 4 + answers.size() + stats.compare_pages);
+  for (const std::string& a : answers) EXPECT_TRUE(seen.count(a)) << a.substr(0, 60);
+
+  // The run page carries the hostile config and item in data attributes, escaped once.
+  const fs::path run_dir = out / "runs" / rar::view::slug("run<1>");
+  const std::string run_page = slurp(run_dir / "index.html");
+  EXPECT_NE(run_page.find("data-config=\"zero-shot&quot;&apos;&amp;&lt;&gt;\""), std::string::npos);
+  EXPECT_NE(run_page.find("data-item=\"Chair/q&quot;&apos;&amp;&lt;&gt;ü\""), std::string::npos);
+  EXPECT_NE(run_page.find("<table id=\"items\">"), std::string::npos);
+  EXPECT_NE(run_page.find("<table id=\"paired\">"), std::string::npos);
+  const std::string home = slurp(out / "index.html");
+  EXPECT_NE(home.find("<tr class=\"run\" data-run=\"" + rar::view::slug("run<1>") + "\">"),
+            std::string::npos);
+}
+
+TEST(WorkIndex, MergesAndStoresPathsRelativeToTheWorkDir) {
+  TempDir dir;
+  const fs::path work = dir.path() / "w";
+  rar::update_work_index(work, {{"A/x", {work / "overviews/a.png", {}}}});
+  rar::update_work_index(work, {{"A/x", {{}, {work / "pages/p/0.png", work / "pages/p/1.png"}}},
+                                {"B/y", {work / "overviews/b.png", {}}}});
+  const json j = json::parse(slurp(work / "index.json"));
+  EXPECT_EQ(j["version"], rar::kWorkIndexVersion);
+  EXPECT_EQ(j["items"]["A/x"]["overview"], "overviews/a.png");
+  EXPECT_EQ(j["items"]["A/x"]["pages"][1], "pages/p/1.png");
+  const rar::WorkIndex back = rar::read_work_index(work);
+  ASSERT_EQ(back.size(), 2u);
+  EXPECT_EQ(back.at("A/x").overview, fs::absolute(work) / "overviews/a.png");
+  EXPECT_EQ(back.at("A/x").pages.size(), 2u);
+  rar::test::write_text(work / "index.json", "[1]");
+  EXPECT_THROW(rar::read_work_index(work), rar::DataError);
+}
