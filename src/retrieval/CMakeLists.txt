@@ -1,5 +1,7 @@
 # retrieval: BM25 over item documents, CLIP tokenizer (ICU + zlib), embedders (CLIP through
 # libtorch; a weights-free thumbnail) and a FAISS exact index of cover-page embeddings.
+# FAISS (with BLAS, LAPACK, OpenMP) is in the plugin librar_faiss.so (faiss_index.cpp,
+# flat_index.hpp), loaded only when an index is built or read, never by BM25.
 find_package(ICU REQUIRED COMPONENTS uc)
 find_package(ZLIB REQUIRED)
 find_package(OpenMP REQUIRED)  # faiss-config names OpenMP::OpenMP_CXX but does not find it
@@ -17,13 +19,14 @@ target_compile_options(rar_clip_torch PRIVATE -Wall -Wextra -fvisibility=hidden)
 set_target_properties(rar_clip_torch PROPERTIES OUTPUT_NAME rar_clip_torch
                       LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
-# Heavy dependencies stay private: only faiss_retriever.cpp includes FAISS.
+# Heavy dependencies stay private.
 rar_stage(retrieval
   SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder.cpp
           torch_plugin_loader.cpp faiss_retriever.cpp retriever.cpp corpus.cpp
-  PRIVATE rar_common rar_dataset rar_assets ${CMAKE_DL_LIBS} faiss ICU::uc ZLIB::ZLIB
+  PRIVATE rar_common rar_dataset rar_assets ${CMAKE_DL_LIBS} ICU::uc ZLIB::ZLIB
           rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs nlohmann_json::nlohmann_json
           spdlog::spdlog fmt::fmt)
+rar_plugin(faiss SOURCES faiss_index.cpp PRIVATE faiss)
+# The CLIP plugin is found where rar::plugin looks (torch_plugin_loader.cpp): it is built
+# into the build directory, as every plugin is.
 add_dependencies(rar_retrieval rar_clip_torch)
-target_compile_definitions(rar_retrieval PRIVATE
-  RAR_TORCH_PLUGIN_BUILD_PATH="$<TARGET_FILE:rar_clip_torch>")

@@ -1,9 +1,8 @@
 // Similar-item retrieval: cover-page embeddings in an exact FAISS index (IndexFlatL2 over
 // unit vectors, so L2 order is cosine order). The index is saved in the work dir under the
 // hash of the embedder's fingerprint and every cover file, so it is rebuilt exactly when
-// an input changes.
-#include <faiss/IndexFlat.h>
-#include <faiss/index_io.h>
+// an input changes. FAISS itself is in the plugin librar_faiss.so (flat_index.hpp), loaded
+// when the first index is built or read.
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 #include <unistd.h>
@@ -17,12 +16,14 @@
 
 #include "rar/dataset.hpp"
 #include "rar/util.hpp"
+#include "retrieval/flat_index.hpp"
 #include "retrieval/internal.hpp"
 
 namespace rar {
 namespace {
 
-using Idx = faiss::Index::idx_t;  // faiss 1.7.3 keeps it in Index
+using retrieval_detail::faiss_plugin;
+using retrieval_detail::FlatIndex;
 
 void normalize(std::vector<float>& v) {
   double sq = 0;
@@ -63,17 +64,17 @@ class FaissRetriever final : public Retriever {
     std::vector<float> q = options_.query == RagQuery::text
                                ? text_embedding(query)
                                : embedder_->embed_images({query}).at(0);
-    if (static_cast<int>(q.size()) != index_->d)
+    if (static_cast<int>(q.size()) != index_->dim())
       throw std::runtime_error("query embedding has " + std::to_string(q.size()) +
-                               " dimensions, the index " + std::to_string(index_->d));
+                               " dimensions, the index " + std::to_string(index_->dim()));
     normalize(q);
-    const Idx n = index_->ntotal;
+    const std::int64_t n = index_->size();
     std::vector<float> distances(n);
-    std::vector<Idx> labels(n);
-    if (n > 0) index_->search(1, q.data(), n, distances.data(), labels.data());
+    std::vector<std::int64_t> labels(n);
+    if (n > 0) index_->search(q.data(), n, distances.data(), labels.data());
 
     std::vector<RetrievedItem> hits;
-    for (Idx r = 0; r < n; ++r) {
+    for (std::int64_t r = 0; r < n; ++r) {
       if (labels[r] < 0) continue;
       const std::size_t doc = rows_[labels[r]];
       const ItemDocument& d = corpus_[doc];
@@ -110,6 +111,8 @@ class FaissRetriever final : public Retriever {
   }
 
   void build_or_load() {
+    // First, so that a missing plugin is reported before minutes of embedding.
+    const retrieval_detail::FaissPluginTable& faiss = faiss_plugin();
     std::string key_material = embedder_->fingerprint() + "\n";
     std::vector<std::filesystem::path> covers;
     for (std::size_t i = 0; i < corpus_.size(); ++i) {
@@ -130,12 +133,12 @@ class FaissRetriever final : public Retriever {
       file = options_.work_dir / "retrieval" / (embedder_->name() + "-" + key + ".faiss");
       if (std::filesystem::is_regular_file(file)) {
         try {
-          index_.reset(dynamic_cast<faiss::IndexFlatL2*>(faiss::read_index(file.c_str())));
+          index_ = faiss.read_flat_l2(file);
         } catch (const std::exception& e) {
           spdlog::warn("{}: unreadable saved index ({}); rebuilding", file.string(), e.what());
         }
-        if (index_ && index_->ntotal == static_cast<Idx>(rows_.size())) {
-          spdlog::debug("loaded {} ({} vectors)", file.string(), index_->ntotal);
+        if (index_ && index_->size() == static_cast<std::int64_t>(rows_.size())) {
+          spdlog::debug("loaded {} ({} vectors)", file.string(), index_->size());
           return;
         }
         index_.reset();
@@ -143,14 +146,14 @@ class FaissRetriever final : public Retriever {
     }
     std::vector<std::vector<float>> vectors = embedder_->embed_images(covers);
     const int dim = vectors.empty() ? embedder_->dim() : static_cast<int>(vectors[0].size());
-    index_ = std::make_unique<faiss::IndexFlatL2>(dim);
+    index_ = faiss.make_flat_l2(dim);
     std::vector<float> flat;
     flat.reserve(vectors.size() * dim);
     for (auto& v : vectors) {
       normalize(v);
       flat.insert(flat.end(), v.begin(), v.end());
     }
-    if (!vectors.empty()) index_->add(static_cast<Idx>(vectors.size()), flat.data());
+    if (!vectors.empty()) index_->add(static_cast<std::int64_t>(vectors.size()), flat.data());
     if (file.empty()) return;
     std::filesystem::create_directories(file.parent_path());
     // A temporary name of this writer's own: parallel processes (tests sharing a work dir,
@@ -158,7 +161,7 @@ class FaissRetriever final : public Retriever {
     const std::filesystem::path tmp =
         file.string() + fmt::format(".tmp.{}.{}", ::getpid(),
                                     std::hash<std::thread::id>{}(std::this_thread::get_id()));
-    faiss::write_index(index_.get(), tmp.c_str());
+    index_->write(tmp);
     std::filesystem::rename(tmp, file);
     nlohmann::json manifest = {{"version", 1},
                                {"embedder", embedder_->fingerprint()},
@@ -168,14 +171,14 @@ class FaissRetriever final : public Retriever {
       manifest["items"].push_back(
           {{"row", r}, {"id", corpus_[rows_[r]].id}, {"cover", covers[r].string()}});
     write_file_atomic(file.string() + ".json", manifest.dump(2) + "\n");
-    spdlog::debug("built {} ({} vectors)", file.string(), index_->ntotal);
+    spdlog::debug("built {} ({} vectors)", file.string(), index_->size());
   }
 
   Corpus corpus_;
   RetrievalOptions options_;
   std::unique_ptr<Embedder> embedder_;
   std::vector<std::size_t> rows_;  // index row -> corpus position
-  std::unique_ptr<faiss::IndexFlatL2> index_;
+  std::unique_ptr<FlatIndex> index_;
   mutable std::mutex text_mu_;
   mutable std::map<std::string, std::vector<float>> text_cache_;
 };

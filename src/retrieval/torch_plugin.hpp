@@ -11,8 +11,9 @@
 
 namespace rar::torch_plugin {
 
-// Where the plugin is looked for, in order: $RAR_TORCH_PLUGIN; next to the running
-// executable; ../lib/rar-eval/ beside it; the build tree it was compiled in.
+// Where the plugin is looked for, in order: $RAR_TORCH_PLUGIN (a file); then where
+// rar::plugin::candidate_paths looks for every plugin ($RAR_PLUGIN_DIR, beside the
+// executable, ../lib/rar-eval, the build directory).
 std::vector<std::filesystem::path> candidate_paths();
 
 // The plugin's table, loaded once per process. Throws std::runtime_error naming every

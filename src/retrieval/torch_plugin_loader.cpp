@@ -1,9 +1,13 @@
+// Finds librar_clip_torch.so where rar::plugin (include/rar/plugin.hpp) finds every
+// plugin, after $RAR_TORCH_PLUGIN, and reports a failure in the same words. Its table is
+// the plain C one of torch_plugin_abi.h (no PluginHeader), so the dlopen is done here.
 #include <dlfcn.h>
 
 #include <cstdlib>
 #include <mutex>
 #include <stdexcept>
 
+#include "rar/plugin.hpp"
 #include "retrieval/torch_plugin.hpp"
 
 namespace rar::torch_plugin {
@@ -30,14 +34,20 @@ const RarTorchPlugin* load_plugin(std::string* why) {
     // libtorch registers operators at load time and does not support unloading.
     void* handle = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
     if (!handle) {
-      *why += "\n  " + path.string() + ": " + dlerror();
+      const char* error = dlerror();
+      *why += "\n  " + path.string() + ": " + (error ? error : "dlopen failed");
       continue;
     }
     auto entry = reinterpret_cast<RarTorchPluginEntry>(dlsym(handle, RAR_TORCH_PLUGIN_ENTRY));
     const RarTorchPlugin* plugin = entry ? entry() : nullptr;
-    if (!plugin || plugin->abi_version != RAR_TORCH_PLUGIN_ABI_VERSION) {
-      *why += "\n  " + path.string() + ": not a rar-eval torch plugin of ABI version " +
-              std::to_string(RAR_TORCH_PLUGIN_ABI_VERSION) + " (rebuild rar-eval)";
+    if (!plugin) {
+      *why += "\n  " + path.string() + ": no entry function " + RAR_TORCH_PLUGIN_ENTRY;
+      continue;
+    }
+    if (plugin->abi_version != RAR_TORCH_PLUGIN_ABI_VERSION) {
+      *why += "\n  " + path.string() + ": built for another rar-eval (torch plugin ABI " +
+              std::to_string(plugin->abi_version) + "; this binary needs ABI " +
+              std::to_string(RAR_TORCH_PLUGIN_ABI_VERSION) + "): rebuild or reinstall rar-eval";
       continue;
     }
     return plugin;
@@ -50,13 +60,7 @@ const RarTorchPlugin* load_plugin(std::string* why) {
 std::vector<std::filesystem::path> candidate_paths() {
   std::vector<std::filesystem::path> paths;
   if (const char* env = std::getenv("RAR_TORCH_PLUGIN"); env && *env) paths.emplace_back(env);
-  std::error_code ec;
-  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
-  if (!ec) {
-    paths.push_back(exe.parent_path() / kFileName);
-    paths.push_back(exe.parent_path().parent_path() / "lib" / "rar-eval" / kFileName);
-  }
-  paths.emplace_back(RAR_TORCH_PLUGIN_BUILD_PATH);
+  for (auto& path : rar::plugin::candidate_paths(kFileName)) paths.push_back(std::move(path));
   return paths;
 }
 
@@ -65,11 +69,15 @@ const RarTorchPlugin& get() {
   static const RarTorchPlugin* plugin = nullptr;
   static std::string why;
   std::call_once(once, [] { plugin = load_plugin(&why); });
-  if (!plugin)
-    throw std::runtime_error(std::string("CLIP needs libtorch through ") + kFileName +
-                             ", which is built with rar-eval (set $RAR_TORCH_PLUGIN to give "
-                             "its path); tried:" +
-                             why);
+  if (!plugin) {
+    const std::string& command = rar::plugin::command();
+    throw std::runtime_error(
+        (command.empty() ? std::string("rar-eval") : "rar-eval " + command) +
+        ": CLIP embeddings (libtorch) need the plugin " + kFileName +
+        ", which is built and installed with rar-eval (set $RAR_TORCH_PLUGIN to its path, or "
+        "$RAR_PLUGIN_DIR to the directory holding it); tried:" +
+        why);
+  }
   return *plugin;
 }
 
