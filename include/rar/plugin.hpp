@@ -9,6 +9,7 @@
 #pragma once
 
 #include <filesystem>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -22,18 +23,27 @@ struct PluginHeader {
   unsigned size;
 };
 
+// What load() throws when a plugin cannot be used: a setup problem of the installation,
+// never a fault of the input being processed, so per-item error handling (a mesh drawn as
+// a placeholder, an item reported failed) must let it through.
+struct LoadError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
 // Names the running command ("run", "report") in loader errors; set once by main().
 void set_command(std::string command);
 const std::string& command();
 
 // Where librar_<name>.so is looked for, in order: $RAR_PLUGIN_DIR; beside the executable;
 // ../lib/rar-eval from it (an installed copy); the build directory it was built in.
+// With RAR_PLUGIN_DIR_ONLY=1 (and $RAR_PLUGIN_DIR set) only $RAR_PLUGIN_DIR is searched, so
+// a test can make a plugin missing for a binary that would otherwise find its build dir.
 std::vector<std::filesystem::path> candidate_paths(std::string_view file);
 
 // Loads `file` (e.g. "librar_http.so") once per process, RTLD_NOW | RTLD_LOCAL, never
 // unloaded, and returns what its entry function `entry` returns, checked against `abi`
 // and `size`. `purpose` says what the plugin was needed for ("HTTP requests to the VLM").
-// Throws std::runtime_error naming the command, the purpose, and every path tried with why
+// Throws LoadError naming the command, the purpose, and every path tried with why
 // it failed (missing, dlopen's error, no entry, or a table of another ABI).
 const PluginHeader& load(std::string_view file, const char* entry, int abi, unsigned size,
                          std::string_view purpose);

@@ -64,8 +64,12 @@ const std::string& command() { return command_storage(); }
 
 std::vector<std::filesystem::path> candidate_paths(std::string_view file) {
   std::vector<std::filesystem::path> paths;
-  if (const char* dir = std::getenv("RAR_PLUGIN_DIR"); dir && *dir)
+  if (const char* dir = std::getenv("RAR_PLUGIN_DIR"); dir && *dir) {
     paths.push_back(std::filesystem::path(dir) / file);
+    if (const char* only = std::getenv("RAR_PLUGIN_DIR_ONLY");
+        only && std::string_view(only) == "1")
+      return paths;
+  }
   std::error_code ec;
   const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
   if (!ec) {
@@ -86,11 +90,11 @@ const PluginHeader& load(std::string_view file, const char* entry, int abi, unsi
     it = loaded.emplace(std::string(file), try_load(file, entry, abi, size)).first;
   if (it->second.table) return *it->second.table;
   const std::string& cmd = command();
-  throw std::runtime_error((cmd.empty() ? std::string("rar-eval") : "rar-eval " + cmd) + ": " +
-                           std::string(purpose) + " needs the plugin " + std::string(file) +
-                           ", which is built and installed with rar-eval (set $RAR_PLUGIN_DIR "
-                           "to the directory holding it); tried:" +
-                           it->second.why);
+  throw LoadError((cmd.empty() ? std::string("rar-eval") : "rar-eval " + cmd) + ": " +
+                  std::string(purpose) + " needs the plugin " + std::string(file) +
+                  ", which is built and installed with rar-eval (set $RAR_PLUGIN_DIR "
+                  "to the directory holding it); tried:" +
+                  it->second.why);
 }
 
 }  // namespace rar::plugin
