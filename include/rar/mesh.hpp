@@ -30,7 +30,9 @@ struct TriangleMesh {
 
 // Loads an OBJ (all of its meshes merged, triangulated, identical vertices joined).
 // Throws std::runtime_error naming the file on a missing, unreadable or empty mesh, or one
-// with non-finite coordinates or faces that index outside the vertex list.
+// with non-finite coordinates or faces that index outside the vertex list. assimp does the
+// reading, in the plugin librar_mesh_io.so, loaded by the first call (include/rar/plugin.hpp;
+// a missing plugin is a std::runtime_error naming the command and the paths tried).
 TriangleMesh load_mesh(const std::filesystem::path& path);
 
 }  // namespace rar
