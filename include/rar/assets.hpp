@@ -1,5 +1,9 @@
 // Derived pictures of an item, as the VLM sees them: manual pages (poppler) and a labelled
 // parts-overview image (assimp meshes rendered offscreen with OSMesa, labelled with OpenCV).
+// Those libraries are in plugins, loaded only when a page or an overview has to be made
+// (not found in the work dir): librar_pdf.so (poppler), librar_render.so (OSMesa, OpenCV),
+// librar_mesh_io.so (assimp); see docs/ASSETS.md. A missing plugin is a std::runtime_error
+// naming the command, the plugin and the paths tried (include/rar/plugin.hpp).
 //
 // Everything is written under a work dir and addressed by the content hash of its inputs
 // plus the parameters that shape it, so a changed PDF, mesh or flag never reuses a stale
@@ -11,18 +15,12 @@
 // corrupt mesh) are reported in that item's result and never stop the other items.
 #pragma once
 
-#include <cstdint>
 #include <filesystem>
 #include <functional>
-#include <memory>
 #include <string>
 #include <vector>
 
 #include "rar/dataset.hpp"
-
-namespace cv {
-class Mat;  // OpenCV; include <opencv2/core.hpp> to use OffscreenContext::read_bgr
-}
 
 namespace rar {
 
@@ -69,7 +67,8 @@ struct ManualPages {
 // Renders (or finds in the cache) every page of every manual of each item. All pages of
 // all items share one bounded pool of options.workers threads. Never throws for bad input
 // files: those are reported in the item's `errors`, and its other manuals still render.
-// Throws std::runtime_error only when the work dir cannot be written.
+// Throws std::runtime_error only when the work dir cannot be written, and
+// rar::plugin::LoadError when a page must be rendered and librar_pdf.so cannot be loaded.
 std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& items,
                                              const std::filesystem::path& work_dir,
                                              const PageRenderOptions& options = {});
@@ -77,7 +76,8 @@ ManualPages render_manual_pages(const Item& item, const std::filesystem::path& w
                                 const PageRenderOptions& options = {});
 
 // Number of pages poppler reads in a PDF; throws std::runtime_error naming the file when
-// it cannot be opened (missing, not a PDF, truncated, encrypted).
+// it cannot be opened (missing, not a PDF, truncated, encrypted), rar::plugin::LoadError
+// when librar_pdf.so cannot be loaded.
 int pdf_page_count(const std::filesystem::path& pdf);
 
 // ---------------------------------------------------------------------------------------
@@ -127,7 +127,8 @@ PartsOverview render_parts_overview(const Item& item, const std::filesystem::pat
 
 // The overviews of many items (what `rar-eval prepare` renders), items on a bounded pool of
 // `workers` threads (0 = hardware concurrency). An item whose overview cannot be made is
-// reported in its result and never stops the others.
+// reported in its result and never stops the others; a plugin that cannot be loaded
+// (rar::plugin::LoadError) is thrown, since it fails every item alike.
 struct OverviewBatchOptions {
   OverviewOptions overview;
   unsigned workers = 0;
@@ -147,34 +148,5 @@ struct OverviewResult {
 std::vector<OverviewResult> render_overviews(const std::vector<const Item*>& items,
                                              const std::filesystem::path& work_dir,
                                              const OverviewBatchOptions& options = {});
-
-// ---------------------------------------------------------------------------------------
-// Offscreen OpenGL
-//
-// A W x H RGBA software OpenGL context (OSMesa: no display, no GPU) with a 24-bit depth
-// buffer. It offers the compatibility profile, so classic fixed-function GL 1.x works.
-// A context is current on one thread at a time; make_current() binds it to the calling
-// thread. Include <GL/gl.h> in the .cpp that issues GL calls.
-class OffscreenContext {
- public:
-  // Throws std::runtime_error when OSMesa cannot create the context.
-  OffscreenContext(int width, int height);
-  ~OffscreenContext();
-  OffscreenContext(const OffscreenContext&) = delete;
-  OffscreenContext& operator=(const OffscreenContext&) = delete;
-
-  int width() const;
-  int height() const;
-  void make_current();  // throws std::runtime_error on failure
-
-  // The framebuffer after glFinish(), top row first (GL's rows are flipped here).
-  std::vector<std::uint8_t> read_rgba() const;  // width * height * 4 bytes
-  cv::Mat read_bgr() const;                     // CV_8UC3, for OpenCV processing
-  std::string read_png() const;                 // PNG file bytes
-
- private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
-};
 
 }  // namespace rar

@@ -330,14 +330,16 @@ std::string episode_log_json(const Episode& episode);
 // wall time and real-time factor.
 std::string episode_table_markdown(const std::vector<Episode>& episodes);
 
-// ---- rendering (OSMesa through rar::OffscreenContext) ---------------------------------
+// ---- rendering (OSMesa and OpenCV, in the plugin librar_render.so) ---------------------
 
 // Draws the scene from a fixed oblique camera over the workspace: floor, walls, the marked
 // assembly square, the robot and the coloured cubes with their number on every face, plus
 // the number beside each cube in screen space (legible at any size) and a caption.
 class SceneRenderer {
  public:
-  SceneRenderer(int width = 1024, int height = 1024);  // throws when no GL context exists
+  // Loads librar_render.so (rar::plugin::LoadError when it cannot); throws
+  // std::runtime_error when no GL context exists.
+  SceneRenderer(int width = 1024, int height = 1024);
   ~SceneRenderer();
   SceneRenderer(const SceneRenderer&) = delete;
   SceneRenderer& operator=(const SceneRenderer&) = delete;

@@ -1,4 +1,7 @@
-// OffscreenContext over OSMesa: Mesa's software rasterizer renders into a buffer we own.
+// OffscreenContext over OSMesa (in librar_render.so): Mesa's software rasterizer renders
+// into a buffer we own.
+#include "assets/offscreen_context.hpp"
+
 #include <GL/osmesa.h>
 
 #include <memory>
@@ -8,8 +11,6 @@
 #include <stdexcept>
 #include <string>
 #include <type_traits>
-
-#include "rar/assets.hpp"
 
 namespace rar {
 namespace {

@@ -1,14 +1,11 @@
-// Manual pages: poppler-cpp rasterizes and extracts text, OpenCV encodes the images.
+// Manual pages: the cache, the job list and the workers; opening, rasterizing and reading
+// a PDF is poppler's work, in the plugin librar_pdf.so (pdf_poppler.cpp), loaded only when
+// a page has to be rendered or counted (a fully cached item never loads it).
 //
 // All pages of all requested manuals form one job list served by a fixed number of
 // workers. Jobs are ordered manual by manual, so a worker usually renders consecutive pages
 // of the same PDF and opens each document about once per worker (poppler documents are not
 // shared between threads).
-#include <poppler/cpp/poppler-document.h>
-#include <poppler/cpp/poppler-global.h>
-#include <poppler/cpp/poppler-image.h>
-#include <poppler/cpp/poppler-page-renderer.h>
-#include <poppler/cpp/poppler-page.h>
 #include <spdlog/spdlog.h>
 
 #include <atomic>
@@ -17,11 +14,10 @@
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 #include <thread>
 
+#include "assets/pdf_plugin.hpp"
 #include "rar/assets.hpp"
 #include "rar/util.hpp"
 
@@ -34,22 +30,10 @@ namespace {
 // Bumped whenever rendering settings change, so old cache entries are not reused.
 constexpr int kPagesCacheVersion = 1;
 
-// poppler reports through one global callback. Messages go to the thread-local sink of the
-// thread that triggered them (so a worker can attach them to its document), and to debug
-// logging; never to stderr, where a damaged PDF would flood the terminal.
-thread_local std::string* t_poppler_messages = nullptr;
-
-void on_poppler_message(const std::string& msg, void*) {
-  if (t_poppler_messages && t_poppler_messages->size() < 2000) {
-    *t_poppler_messages += msg;
-    *t_poppler_messages += "; ";
-  }
-  spdlog::debug("poppler: {}", msg);
-}
-
-void install_poppler_sink() {
-  static std::once_flag once;
-  std::call_once(once, [] { poppler::set_debug_error_function(on_poppler_message, nullptr); });
+const PdfPlugin& pdf_plugin() {
+  static const PdfPlugin& plugin =
+      plugin::load<PdfPlugin>(kPdfPluginFile, kPdfPluginEntry, "reading manual PDFs");
+  return plugin;
 }
 
 // A PDF ends with "%%EOF" (ISO 32000-1, 7.5.5). poppler silently rebuilds the xref of a
@@ -67,12 +51,11 @@ bool has_eof_marker(const fs::path& pdf) {
 }
 
 struct OpenedPdf {
-  std::unique_ptr<poppler::document> doc;
+  std::unique_ptr<PdfDocument> doc;
   std::string error;  // empty when doc is usable
 };
 
 OpenedPdf open_pdf(const fs::path& pdf) {
-  install_poppler_sink();
   OpenedPdf out;
   std::error_code ec;
   if (!fs::is_regular_file(pdf, ec)) {
@@ -83,25 +66,8 @@ OpenedPdf open_pdf(const fs::path& pdf) {
     out.error = "truncated or not a PDF (no %%EOF marker at the end)";
     return out;
   }
-  std::string messages;
-  t_poppler_messages = &messages;
-  out.doc.reset(poppler::document::load_from_file(pdf.string()));
-  t_poppler_messages = nullptr;
-  if (!out.doc) {
-    out.error = "poppler cannot open it" + (messages.empty() ? "" : ": " + messages);
-  } else if (out.doc->is_locked()) {
-    out.error = "encrypted (a password is required)";
-    out.doc.reset();
-  } else if (out.doc->pages() <= 0) {
-    out.error = "has no pages";
-    out.doc.reset();
-  }
+  out.doc = pdf_plugin().open(pdf, &out.error);
   return out;
-}
-
-std::string to_utf8(const poppler::ustring& s) {
-  const poppler::byte_array bytes = s.to_utf8();
-  return std::string(bytes.begin(), bytes.end());
 }
 
 const char* extension(ImageFormat f) { return f == ImageFormat::png ? ".png" : ".jpg"; }
@@ -185,41 +151,20 @@ void write_manifest(const ManualJob& job, const PageRenderOptions& o) {
   write_file_atomic(job.dir / "manifest.json", j.dump(1));
 }
 
-std::string encode(const cv::Mat& bgr, const PageRenderOptions& o) {
-  std::vector<uchar> bytes;
-  std::vector<int> params;
-  if (o.format == ImageFormat::jpeg) params = {cv::IMWRITE_JPEG_QUALITY, o.jpeg_quality};
-  if (!cv::imencode(extension(o.format), bgr, bytes, params))
-    throw std::runtime_error("OpenCV cannot encode the page image");
-  return std::string(bytes.begin(), bytes.end());
-}
-
 // Renders one page into the job's cache dir. Throws on failure.
-ManualPage render_page(const poppler::document& doc, const ManualJob& job, int page_no,
+ManualPage render_page(const PdfDocument& doc, const ManualJob& job, int page_no,
                        const PageRenderOptions& o) {
-  std::unique_ptr<poppler::page> page(doc.create_page(page_no));
-  if (!page) throw std::runtime_error("page " + std::to_string(page_no + 1) + " is unreadable");
-  poppler::page_renderer renderer;
-  // What pdftoppm does by default: anti-aliased vectors and text, no hinting.
-  renderer.set_render_hints(poppler::page_renderer::antialiasing |
-                            poppler::page_renderer::text_antialiasing);
-  renderer.set_image_format(poppler::image::format_bgr24);
-  const poppler::image img = renderer.render_page(page.get(), o.dpi, o.dpi);
-  if (!img.is_valid() || img.width() <= 0 || img.height() <= 0)
-    throw std::runtime_error("page " + std::to_string(page_no + 1) + " does not render");
-  const cv::Mat bgr(img.height(), img.width(), CV_8UC3, const_cast<char*>(img.const_data()),
-                    static_cast<std::size_t>(img.bytes_per_row()));
-
+  PdfDocument::Page page = doc.render_page(page_no, o.dpi, o.format, o.jpeg_quality);
   ManualPage out;
   out.pdf = job.pdf;
   out.manual = job.manual;
   out.page_in_pdf = page_no;
-  out.width = img.width();
-  out.height = img.height();
+  out.width = page.width;
+  out.height = page.height;
   out.image = job.dir / (page_stem(page_no) + extension(o.format));
   out.text_file = job.dir / (page_stem(page_no) + ".txt");
-  out.text = to_utf8(page->text(poppler::rectf(), poppler::page::physical_layout));
-  write_file_atomic(out.image, encode(bgr, o));
+  out.text = std::move(page.text);
+  write_file_atomic(out.image, page.image);
   write_file_atomic(out.text_file, out.text);
   return out;
 }
@@ -244,7 +189,7 @@ bool has_failed(ManualJob& job) {
 void run_worker(const std::vector<PageTask>& tasks, std::atomic<std::size_t>& next,
                 const PageRenderOptions& o, Progress& progress) {
   const ManualJob* open_job = nullptr;
-  std::unique_ptr<poppler::document> doc;
+  std::unique_ptr<PdfDocument> doc;
   for (std::size_t i; (i = next.fetch_add(1)) < tasks.size();) {
     ManualJob& job = *tasks[i].job;
     try {

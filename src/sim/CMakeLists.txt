@@ -1,8 +1,9 @@
-# sim: Bullet physics (pkg-config bullet); screenshots through the assets stage's OSMesa
-# context, with OpenCV for textures and labels; the closed loop through the vlm client
-# (public: VlmChooser takes a rar::VlmClient).
-rar_stage(sim SOURCES world.cpp controller.cpp episode.cpp log.cpp render.cpp closed_loop.cpp
+# sim: Bullet physics (pkg-config bullet); the closed loop through the vlm client (public:
+# VlmChooser takes a rar::VlmClient). Screenshots: render.cpp turns a World into a SceneView
+# that scene_draw.cpp draws with OSMesa and OpenCV inside librar_render.so (declared in
+# src/assets/CMakeLists.txt, with the overview drawing), so the stage links neither.
+rar_stage(sim SOURCES world.cpp controller.cpp episode.cpp log.cpp render.cpp part_colour.cpp
+                      closed_loop.cpp
           PUBLIC rar_dataset rar_vlm
-          PRIVATE rar_common rar_metrics rar_parse rar_assets rar_opencv_core rar_opencv_imgproc
-                  rar_opencv_imgcodecs PkgConfig::BULLET PkgConfig::OSMESA
+          PRIVATE rar_common rar_metrics rar_parse rar_assets PkgConfig::BULLET
                   nlohmann_json::nlohmann_json fmt::fmt)

@@ -5,7 +5,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "rar/assets.hpp"
+#include "assets/offscreen_context.hpp"
 
 namespace rar {
 namespace {

@@ -1,2 +1,3 @@
-rar_test(methods_test NO_CLI SOURCES methods_test.cpp DEPS rar_methods rar_runner rar_dataset)
+rar_test(methods_test NO_CLI SOURCES methods_test.cpp DEPS rar_methods rar_runner rar_dataset
+         PLUGINS rar_pdf rar_render rar_mesh_io)
 target_compile_definitions(methods_test PRIVATE RAR_TEST_WORK_DIR="${CMAKE_BINARY_DIR}/test-work")

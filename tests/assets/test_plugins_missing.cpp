@@ -1,0 +1,96 @@
+// The assets' libraries live in plugins (librar_pdf.so, librar_render.so, librar_mesh_io.so):
+// the binary does not link them, and `rar-eval prepare` without one of them stops with an
+// error naming the command, the work it was for and the plugin, and leaves no overview in
+// the cache (a missing mesh reader is not a missing mesh). RAR_PLUGIN_DIR_ONLY=1 keeps the
+// loader away from the build dir, so a plugin can be missing for the binary under test.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "assets_support.hpp"
+#include "fixture_dataset.hpp"
+
+namespace rar {
+namespace {
+
+namespace fs = std::filesystem;
+using test::rar_eval;
+using test::shell_quote;
+using test::TempDir;
+
+// The build dir, where rar-main puts the binary and every plugin.
+fs::path build_dir() { return fs::path(RAR_EVAL_BIN).parent_path(); }
+
+// `rar-eval prepare` on the fixture dataset with only `plugins` (symlinked from the build
+// dir) in a plugin dir of this test's own.
+struct PrepareWithout {
+  test::FixtureDataset data;
+  TempDir work, plugins;
+  test::CommandResult result;
+
+  explicit PrepareWithout(const std::vector<std::string>& present) {
+    for (const std::string& file : present)
+      fs::create_symlink(build_dir() / file, plugins.path() / file);
+    result = test::run_command("RAR_PLUGIN_DIR=" + shell_quote(plugins.path()) +
+                               " RAR_PLUGIN_DIR_ONLY=1 '" + RAR_EVAL_BIN + "' --data " +
+                               shell_quote(data.root()) + " --work " +
+                               shell_quote(work.path()) + " prepare");
+  }
+  bool says(const std::string& text) const { return result.out.find(text) != std::string::npos; }
+  bool overviews_cached() const {
+    std::error_code ec;
+    return fs::exists(work.path() / "overviews", ec) && !fs::is_empty(work.path() / "overviews");
+  }
+};
+
+TEST(AssetPlugins, BinaryLinksNeitherOsMesaNorPopplerNorAssimp) {
+  const test::CommandResult r = test::run_command("readelf -d '" RAR_EVAL_BIN "'");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  ASSERT_NE(r.out.find("(NEEDED)"), std::string::npos) << r.out;
+  for (const char* lib : {"libOSMesa", "libpoppler", "libassimp", "libGL"})
+    EXPECT_EQ(r.out.find(lib), std::string::npos) << lib << " is in DT_NEEDED:\n" << r.out;
+}
+
+TEST(AssetPlugins, PrepareWithoutThePdfPluginNamesItAndTheCommand) {
+  const PrepareWithout run({});
+  EXPECT_NE(run.result.exit_code, 0) << run.result.out;
+  EXPECT_TRUE(run.says("rar-eval prepare: reading manual PDFs needs the plugin librar_pdf.so"))
+      << run.result.out;
+  EXPECT_TRUE(run.says((run.plugins.path() / "librar_pdf.so").string() + ": no such file"))
+      << run.result.out;
+  EXPECT_TRUE(run.says("RAR_PLUGIN_DIR")) << run.result.out;
+}
+
+TEST(AssetPlugins, PrepareWithoutTheRenderPluginNamesItAndCachesNoOverview) {
+  const PrepareWithout run({"librar_pdf.so", "librar_mesh_io.so"});
+  EXPECT_NE(run.result.exit_code, 0) << run.result.out;
+  EXPECT_TRUE(
+      run.says("rar-eval prepare: rendering parts overviews needs the plugin librar_render.so"))
+      << run.result.out;
+  EXPECT_TRUE(run.says((run.plugins.path() / "librar_render.so").string() + ": no such file"))
+      << run.result.out;
+  EXPECT_FALSE(run.overviews_cached());
+  // The pages were made before the overviews were attempted.
+  EXPECT_TRUE(fs::exists(run.work.path() / "pages")) << run.result.out;
+}
+
+TEST(AssetPlugins, PrepareWithoutTheMeshPluginNamesItAndDrawsNoPlaceholders) {
+  const PrepareWithout run({"librar_pdf.so", "librar_render.so"});
+  EXPECT_NE(run.result.exit_code, 0) << run.result.out;
+  EXPECT_TRUE(
+      run.says("rar-eval prepare: reading part meshes (OBJ) needs the plugin librar_mesh_io.so"))
+      << run.result.out;
+  EXPECT_FALSE(run.says("placeholder")) << run.result.out;
+  EXPECT_FALSE(run.overviews_cached());
+}
+
+TEST(AssetPlugins, PrepareWithEveryPluginInTheDirWorks) {
+  const PrepareWithout run({"librar_pdf.so", "librar_render.so", "librar_mesh_io.so"});
+  EXPECT_EQ(run.result.exit_code, 0) << run.result.out;
+  EXPECT_TRUE(run.overviews_cached()) << run.result.out;
+}
+
+}  // namespace
+}  // namespace rar
