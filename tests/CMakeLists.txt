@@ -28,6 +28,6 @@ add_subdirectory(fake_vlm_server)
 # Each stage keeps its suites in tests/<stage>/CMakeLists.txt (mesh is tested through
 # dataset and predictors); cli and llama run the binary.
 foreach(dir common image dataset config metrics assets retrieval vlm parse methods predictors report
-            runner sim view cli llama)
+            runner sim view cli llama browser)
   add_subdirectory(${dir})
 endforeach()
