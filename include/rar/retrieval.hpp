@@ -43,7 +43,9 @@ struct ItemDocument {
   std::string id;        // "Category/name"
   std::string category;  // "Chair"
   std::string name;      // "applaro_2"
-  int page_count = 0;    // pages of all its manuals; 0 when it has no readable manual
+  static constexpr int kUnknownPageCount = -1;
+  int page_count = 0;  // pages of all its manuals; 0 when it has no readable manual;
+                       // kUnknownPageCount when nobody counted (see item_document)
   std::vector<std::string> page_texts;   // extracted text per page (BM25 `text` field)
   std::filesystem::path cover_image;     // page 0 rendered; empty when unavailable
   std::filesystem::path overview_image;  // labelled parts overview; empty when unavailable
@@ -55,11 +57,23 @@ struct ManualPages;    // rar/assets.hpp
 struct PartsOverview;  // rar/assets.hpp
 
 // An item's document from what the assets stage made. Without `pages` (nullptr) only the
-// meta fields are filled and page_count is read from the PDFs (cheap, nothing rendered);
-// with them, page texts and the cover image too. When 0.pdf is unreadable page 0 is the
-// first readable page and cover_image stays empty. `overview` may be nullptr.
+// meta fields are filled, no file is opened and page_count is kUnknownPageCount (the
+// caller may set it from manifest_page_counts); with them, page texts, page count and the
+// cover image too. When 0.pdf is unreadable page 0 is the first readable page and
+// cover_image stays empty. `overview` may be nullptr.
 ItemDocument item_document(const Item& item, const ManualPages* pages = nullptr,
                            const PartsOverview* overview = nullptr);
+
+// Each item's page count from the page manifests that `rar-eval prepare` (the assets
+// stage) wrote under <work_dir>/pages, at any DPI or format, WITHOUT opening a PDF: a
+// manual's manifest is found by the manual's SHA-256, kept in
+// <work_dir>/retrieval/file-hashes.json by (path, size, mtime, inode), so a warm call
+// reads that file and the manifests only (a manual not seen before is hashed once).
+// kUnknownPageCount for an item with no manual, or when any of its manuals has no
+// manifest (its pages were never prepared) or cannot be read; all unknown for an empty
+// work_dir. Never throws for bad files.
+std::vector<int> manifest_page_counts(const std::vector<const Item*>& items,
+                                      const std::filesystem::path& work_dir);
 
 // ---------------------------------------------------------------------------------------
 // Retrievers
@@ -104,7 +118,8 @@ struct RetrievedItem {
   std::size_t doc = 0;     // index into the corpus the retriever was made from
   double score = 0;        // higher is better: BM25 score, or cosine similarity (FAISS)
   double distance = -1;    // FAISS: squared L2 between unit vectors (= 2 - 2 cos); BM25: -1
-  std::vector<int> pages;  // {0} for PageScope::cover, 0..page_count-1 for all
+  std::vector<int> pages;  // {0} for PageScope::cover, 0..page_count-1 for all; empty
+                           // when the item's page count is unknown (ItemDocument)
 };
 
 class Retriever {
@@ -236,9 +251,12 @@ class Embedder {
 
 // CLIP through libtorch. Throws std::runtime_error naming --clip-model and
 // tools/fetch-clip.sh when the file is missing, is not TorchScript, or lacks
-// encode_image / encode_text.
+// encode_image / encode_text. The checkpoint's SHA-256 (its fingerprint) is kept in
+// <work_dir>/retrieval/file-hashes.json and not recomputed while the file's size, mtime
+// and inode stay the same; an empty work_dir hashes it every time.
 std::unique_ptr<Embedder> make_clip_embedder(const std::filesystem::path& model,
-                                             const std::filesystem::path& vocab);
+                                             const std::filesystem::path& vocab,
+                                             const std::filesystem::path& work_dir = {});
 // Grey-level thumbnail: the image area-resized to side x side, mean-centred. Not CLIP.
 std::unique_ptr<Embedder> make_thumbnail_embedder(int side = 16);
 

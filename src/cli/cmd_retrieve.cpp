@@ -49,9 +49,10 @@ RetrievalOptions retrieval_options(const RetrieveFlags& f, const GlobalOptions& 
   return o;
 }
 
-// Only what the method reads is prepared: BM25 on names needs no rendering; page text and
-// cover images come from the assets stage's (cached) page rendering; overviews are
-// rendered for the targets only.
+// Only what the method reads is prepared: BM25 on names opens no PDF (the page counts it
+// prints come from the page manifests of the work dir, and are unknown for manuals never
+// prepared); page text and cover images come from the assets stage's (cached) page
+// rendering; overviews are rendered for the targets only.
 Corpus build_corpus(const std::vector<const Item*>& items, const RetrieveFlags& f,
                     const GlobalOptions& g) {
   const bool need_pages = f.method != "bm25" || f.field != "meta";
@@ -68,16 +69,28 @@ Corpus build_corpus(const std::vector<const Item*>& items, const RetrieveFlags& 
   Corpus corpus;
   for (std::size_t i = 0; i < items.size(); ++i)
     corpus.push_back(item_document(*items[i], need_pages ? &pages[i] : nullptr));
+  if (!need_pages) {
+    const std::vector<int> counts = manifest_page_counts(items, g.work);
+    for (std::size_t i = 0; i < items.size(); ++i) corpus[i].page_count = counts[i];
+  }
   return corpus;
 }
 
+bool pages_known(const Corpus& corpus, const RetrievedItem& hit) {
+  return corpus.at(hit.doc).page_count != ItemDocument::kUnknownPageCount;
+}
+
+// "pages" is null when the item's page count is unknown (its pages never prepared).
 nlohmann::json to_json(const std::string& id, const std::string& method, const std::string& query,
-                       const std::vector<RetrievedItem>& hits) {
+                       const std::vector<RetrievedItem>& hits, const Corpus& corpus) {
   nlohmann::json out = {{"item", id}, {"method", method}, {"query", query}};
   out["retrieved"] = nlohmann::json::array();
   for (std::size_t r = 0; r < hits.size(); ++r) {
     nlohmann::json h = {
-        {"rank", r + 1}, {"item", hits[r].id}, {"score", hits[r].score}, {"pages", hits[r].pages}};
+        {"rank", r + 1},
+        {"item", hits[r].id},
+        {"score", hits[r].score},
+        {"pages", pages_known(corpus, hits[r]) ? nlohmann::json(hits[r].pages) : nlohmann::json()}};
     if (hits[r].distance >= 0) h["distance"] = hits[r].distance;
     out["retrieved"].push_back(std::move(h));
   }
@@ -85,16 +98,18 @@ nlohmann::json to_json(const std::string& id, const std::string& method, const s
 }
 
 void print_text(const std::string& id, const std::string& method, const std::string& query,
-                const std::vector<RetrievedItem>& hits) {
+                const std::vector<RetrievedItem>& hits, const Corpus& corpus) {
   std::cout << fmt::format("{}  {}  query \"{}\"\n", id, method, query);
   if (hits.empty()) std::cout << "  (nothing retrieved)\n";
   for (std::size_t r = 0; r < hits.size(); ++r) {
     const auto& h = hits[r];
     std::string pages = h.pages.empty() ? "none" : std::to_string(h.pages.front());
     if (h.pages.size() > 1) pages += "-" + std::to_string(h.pages.back());
-    std::cout << fmt::format("  {}. {:<24} score {:.6f}{}  pages {} ({})\n", r + 1, h.id, h.score,
-                             h.distance >= 0 ? fmt::format("  L2^2 {:.6f}", h.distance) : "", pages,
-                             h.pages.size());
+    pages = pages_known(corpus, h) ? fmt::format("{} ({})", pages, h.pages.size())
+                                   : "unknown (not prepared)";
+    std::cout << fmt::format("  {}. {:<24} score {:.6f}{}  pages {}\n", r + 1, h.id, h.score,
+                             h.distance >= 0 ? fmt::format("  L2^2 {:.6f}", h.distance) : "",
+                             pages);
   }
 }
 
@@ -132,9 +147,9 @@ int run_retrieve(const RetrieveFlags& f, const GlobalOptions& g) {
       const auto hits = retriever->retrieve(target, k);
       const std::string query = retriever->query_for(target);
       if (f.json)
-        results.push_back(to_json(target.id, retriever->describe(), query, hits));
+        results.push_back(to_json(target.id, retriever->describe(), query, hits, corpus));
       else
-        print_text(target.id, retriever->describe(), query, hits);
+        print_text(target.id, retriever->describe(), query, hits, corpus);
     } catch (const DataError& e) {  // this item only; the others still run
       ++failed;
       spdlog::error("{}", e.what());

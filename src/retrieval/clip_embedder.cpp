@@ -1,14 +1,14 @@
 // CLIP ViT-B/32 as an Embedder: tokenizer, image decoding and error messages here; the
 // TorchScript module runs in librar_clip_torch.so (torch_plugin.hpp).
 #include <algorithm>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
+#include <atomic>
 #include <stdexcept>
 
 #include "rar/dataset.hpp"
+#include "rar/image.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/util.hpp"
+#include "retrieval/internal.hpp"
 #include "retrieval/torch_plugin.hpp"
 
 namespace rar {
@@ -50,22 +50,37 @@ std::unique_ptr<torch_plugin::Model> load_model(const std::filesystem::path& mod
   }
 }
 
+// The checkpoint's SHA-256, read from the work dir's file-hash cache while the file is
+// unchanged: hashing OpenAI's 338 MB (or a 578 MiB full-size test model) took ~2 s per run.
+std::string checkpoint_sha256(const std::filesystem::path& model,
+                              const std::filesystem::path& work_dir) {
+  FileHashCache hashes(file_hash_cache_path(work_dir));
+  std::string sha = hashes.sha256(model);
+  hashes.save();
+  return sha;
+}
+
 class ClipEmbedder final : public Embedder {
  public:
-  ClipEmbedder(const std::filesystem::path& model, const std::filesystem::path& vocab)
+  ClipEmbedder(const std::filesystem::path& model, const std::filesystem::path& vocab,
+               const std::filesystem::path& work_dir)
       : tokenizer_((check_model_file(model), ClipTokenizer::load(vocab))),
         module_(load_model(model)) {
     for (const char* method : {"encode_image", "encode_text"})
       if (!module_->has_method(method))
         throw std::runtime_error("CLIP checkpoint " + model.string() + " has no method " + method +
                                  checkpoint_hint());
-    fingerprint_ = "clip-torchscript-" + sha256_file(model) + "-preprocess-v1";
-    dim_ = static_cast<int>(embed_texts({"a diagram"}).at(0).size());
+    fingerprint_ = "clip-torchscript-" + checkpoint_sha256(model, work_dir) + "-preprocess-v1";
   }
 
   std::string name() const override { return "clip"; }
   std::string fingerprint() const override { return fingerprint_; }
-  int dim() const override { return dim_; }
+  // Known from the first embedding; only a caller asking before any embedding pays for a
+  // trial encode (a full text-encoder pass, ~1.7 s with real weights on one core).
+  int dim() const override {
+    if (dim_ == 0) embed_texts({"a diagram"});
+    return dim_;
+  }
   bool supports_text() const override { return true; }
 
   std::vector<std::vector<float>> embed_images(
@@ -111,7 +126,9 @@ class ClipEmbedder final : public Embedder {
   std::vector<std::vector<float>> run(const char* method, const T* input,
                                       const std::vector<std::int64_t>& shape, std::size_t n) const {
     try {
-      return rows_of(module_->run(method, input, shape), n);
+      auto rows = rows_of(module_->run(method, input, shape), n);
+      if (!rows.empty()) dim_ = static_cast<int>(rows[0].size());
+      return rows;
     } catch (const std::runtime_error& e) {
       throw std::runtime_error(std::string("CLIP ") + e.what() + checkpoint_hint());
     }
@@ -120,7 +137,7 @@ class ClipEmbedder final : public Embedder {
   ClipTokenizer tokenizer_;
   std::unique_ptr<torch_plugin::Model> module_;
   std::string fingerprint_;
-  int dim_ = 0;
+  mutable std::atomic<int> dim_{0};  // 0 until the first embedding
 };
 
 }  // namespace
@@ -131,18 +148,24 @@ std::vector<float> clip_preprocess(const std::uint8_t* rgb, int width, int heigh
   return torch_plugin::clip_preprocess(rgb, width, height);
 }
 
+// The same RGB pixels cv::imread(IMREAD_COLOR) gave for the 8-bit PNG and JPEG pages and
+// overviews the project renders (the same libjpeg decode); where they differ, alpha is now
+// composited on white rather than dropped, and 16-bit samples are rounded (v / 257) rather
+// than truncated (v >> 8). Resizing and normalisation are unchanged (torch_plugin.cpp).
 std::vector<float> clip_preprocess_file(const std::filesystem::path& image) {
-  const cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR);
-  if (bgr.empty()) throw DataError(image.string() + ": cannot read image (CLIP preprocessing)");
-  cv::Mat rgb;
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  if (!rgb.isContinuous()) rgb = rgb.clone();
-  return clip_preprocess(rgb.ptr<std::uint8_t>(), rgb.cols, rgb.rows);
+  Image rgb;
+  try {
+    rgb = to_rgb8(read_image(image));
+  } catch (const std::runtime_error& e) {
+    throw DataError(std::string(e.what()) + " (CLIP preprocessing)");
+  }
+  return clip_preprocess(rgb.data.data(), rgb.width, rgb.height);
 }
 
 std::unique_ptr<Embedder> make_clip_embedder(const std::filesystem::path& model,
-                                             const std::filesystem::path& vocab) {
-  return std::make_unique<ClipEmbedder>(model, vocab);
+                                             const std::filesystem::path& vocab,
+                                             const std::filesystem::path& work_dir) {
+  return std::make_unique<ClipEmbedder>(model, vocab, work_dir);
 }
 
 }  // namespace rar

@@ -142,8 +142,9 @@ std::unique_ptr<Retriever> make_bm25(const Corpus& corpus, const RetrievalOption
 }
 
 std::unique_ptr<Retriever> make_clip(const Corpus& corpus, const RetrievalOptions& options) {
-  return make_faiss_retriever(corpus, options,
-                              make_clip_embedder(options.clip_model, options.clip_vocab));
+  return make_faiss_retriever(
+      corpus, options,
+      make_clip_embedder(options.clip_model, options.clip_vocab, options.work_dir));
 }
 
 std::unique_ptr<Retriever> make_thumbnail(const Corpus& corpus, const RetrievalOptions& options) {

@@ -3,9 +3,11 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 
 #include "rar/dataset.hpp"
 #include "rar/retrieval.hpp"
+#include "rar/util.hpp"
 #include "support.hpp"
 
 namespace rar {
@@ -112,6 +114,63 @@ TEST(Bm25Retriever, CoverOrAllPagesAndTextField) {
 
   Corpus no_text = {doc("Chair", "a", 1), doc("Chair", "b", 1)};
   EXPECT_THROW(make_retriever(no_text, o), DataError);
+}
+
+// Page counts for BM25 on names come from the page manifests, never from the PDFs: the
+// "manuals" here are not PDFs at all, so any attempt to open one would fail.
+class ManifestPageCounts : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    item.category = "Chair";
+    item.name = "x";
+    for (int k = 0; k < 2; ++k) {
+      item.assets.manuals.push_back(dir.path() / (std::to_string(k) + ".pdf"));
+      write_file_atomic(item.assets.manuals.back(), "not a PDF " + std::to_string(k));
+    }
+  }
+  // A manifest as the assets stage writes it, for manual k, with `pages` pages.
+  void write_manifest(int k, int pages) {
+    const std::string sha = sha256_file(item.assets.manuals[k]);
+    nlohmann::json list = nlohmann::json::array();
+    for (int p = 0; p < pages; ++p) list.push_back({{"page", p}});
+    write_file_atomic(work() / "pages" / (sha.substr(0, 16) + "-100dpi-png") / "manifest.json",
+                      nlohmann::json{{"pdf_sha256", sha}, {"pages", list}}.dump());
+  }
+  int count() { return manifest_page_counts({&item}, work()).at(0); }
+  std::filesystem::path work() const { return dir.path() / "work"; }
+
+  test::TempDir dir;
+  Item item;
+};
+
+TEST_F(ManifestPageCounts, SumsTheManifestsOfEveryManualOrIsUnknown) {
+  EXPECT_EQ(count(), ItemDocument::kUnknownPageCount);  // nothing prepared
+  write_manifest(0, 3);
+  EXPECT_EQ(count(), ItemDocument::kUnknownPageCount);  // 1.pdf still has no manifest
+  write_manifest(1, 2);
+  EXPECT_EQ(count(), 5);
+  EXPECT_EQ(manifest_page_counts({&item}, {}).at(0), ItemDocument::kUnknownPageCount);
+  EXPECT_EQ(item_document(item).page_count, ItemDocument::kUnknownPageCount);
+}
+
+TEST_F(ManifestPageCounts, ManualHashesAreCachedUntilTheFileChanges) {
+  write_manifest(0, 3);
+  write_manifest(1, 2);
+  ASSERT_EQ(count(), 5);
+  const auto cache = work() / "retrieval" / "file-hashes.json";
+  ASSERT_TRUE(std::filesystem::exists(cache));
+  // A wrong hash in the cache is believed while the file is unchanged (it was not read
+  // again), so the manual's manifest is not found...
+  const std::string sha = sha256_file(item.assets.manuals[1]);
+  std::string text = read_file(cache);
+  ASSERT_NE(text.find(sha), std::string::npos);
+  text.replace(text.find(sha), sha.size(), std::string(64, 'f'));
+  write_file_atomic(cache, text);
+  EXPECT_EQ(count(), ItemDocument::kUnknownPageCount);
+  // ...and ignored once the file's mtime changes: it is hashed again.
+  const auto t = std::filesystem::last_write_time(item.assets.manuals[1]);
+  std::filesystem::last_write_time(item.assets.manuals[1], t + std::chrono::seconds(1));
+  EXPECT_EQ(count(), 5);
 }
 
 // The paper: indexing "Category name" and querying it finds the item itself ("perfect

@@ -41,13 +41,27 @@ TEST(RetrieveCommand, Bm25FindsTheItemsOwnManualAsJson) {
     EXPECT_EQ(res["method"], "bm25(field=meta,k1=1.5,b=0.75)");
     ASSERT_EQ(res["retrieved"].size(), 2u);
     EXPECT_EQ(res["retrieved"][0]["item"], res["item"]);  // its own manual first
-    EXPECT_EQ(res["retrieved"][0]["pages"], nlohmann::json::array({0}));
+    EXPECT_TRUE(res["retrieved"][0]["pages"].is_null());  // never prepared: count unknown
     EXPECT_GT(res["retrieved"][0]["score"].get<double>(),
               res["retrieved"][1]["score"].get<double>());
   }
   EXPECT_EQ(j["results"][1]["query"], "Chair applaro_2");
   // Nothing was rendered for BM25 on names.
   EXPECT_FALSE(fs::exists(tmp.path() / "pages"));
+
+  // Once the pages are prepared (here by the text field), the page counts come from their
+  // manifests.
+  const std::string base = "--data '" + root.string() + "' --work '" + tmp.path().string() +
+                           "' -q retrieve --items Chair/applaro --corpus Chair/applaro,"
+                           "Chair/applaro_2 -k 1 --json";
+  const auto text = rar_eval(base + " --field text");
+  ASSERT_EQ(text.exit_code, 0) << text.out;
+  const auto text_pages = nlohmann::json::parse(text.out)["results"][0]["retrieved"][0]["pages"];
+  ASSERT_FALSE(text_pages.empty());
+  const auto meta = rar_eval(base);
+  ASSERT_EQ(meta.exit_code, 0) << meta.out;
+  EXPECT_EQ(nlohmann::json::parse(meta.out)["results"][0]["retrieved"][0]["pages"], text_pages);
+  EXPECT_TRUE(fs::exists(tmp.path() / "retrieval" / "file-hashes.json"));
 }
 
 TEST(RetrieveCommand, ThumbnailOverviewRetrievesSimilarItemsNeverTheTarget) {
