@@ -177,6 +177,30 @@ TEST_F(ClipPlumbing, EmbeddingsEqualTheModelRunInPython) {
             1e-4);
 }
 
+TEST_F(ClipPlumbing, CheckpointHashIsKeptInTheWorkDirUntilTheFileChanges) {
+  const fs::path copy = tmp() / "model.pt";
+  fs::copy_file(model(), copy);
+  const fs::path work = tmp() / "work";
+  const std::string sha = sha256_file(copy);
+  EXPECT_NE(make_clip_embedder(copy, vocab, work)->fingerprint().find(sha), std::string::npos);
+  const fs::path cache = work / "retrieval" / "file-hashes.json";
+  ASSERT_TRUE(fs::exists(cache));
+  // A fake hash put in the cache is used while size, mtime and inode are unchanged: the
+  // checkpoint was not hashed again.
+  const std::string fake(64, 'f');
+  std::string text = read_file(cache);
+  ASSERT_NE(text.find(sha), std::string::npos);
+  text.replace(text.find(sha), sha.size(), fake);
+  write_file_atomic(cache, text);
+  EXPECT_NE(make_clip_embedder(copy, vocab, work)->fingerprint().find(fake), std::string::npos);
+  // Touched: hashed again, and the cache corrected.
+  fs::last_write_time(copy, fs::last_write_time(copy) + std::chrono::seconds(1));
+  EXPECT_NE(make_clip_embedder(copy, vocab, work)->fingerprint().find(sha), std::string::npos);
+  EXPECT_EQ(read_file(cache).find(fake), std::string::npos);
+  // Without a work dir nothing is cached.
+  EXPECT_NE(make_clip_embedder(copy, vocab)->fingerprint().find(sha), std::string::npos);
+}
+
 void expect_checkpoint_error(const fs::path& model, const fs::path& vocab,
                              const std::string& what) {
   try {
