@@ -45,7 +45,7 @@ inline constexpr const char* kFaissPluginEntry = "rar_faiss_plugin";
 // the command and every path tried when it cannot be loaded.
 inline const FaissPluginTable& faiss_plugin() {
   return rar::plugin::load<FaissPluginTable>(kFaissPluginFile, kFaissPluginEntry,
-                                             "an index of cover-page embeddings (FAISS)");
+                                             "the FAISS index of cover-page embeddings");
 }
 
 }  // namespace rar::retrieval_detail

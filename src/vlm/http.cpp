@@ -10,7 +10,7 @@ namespace {
 // Throws, naming the command and every path tried, when the plugin cannot be loaded.
 const HttpPluginTable& plugin() {
   return rar::plugin::load<HttpPluginTable>(kHttpPluginFile, kHttpPluginEntry,
-                                            "HTTP requests to the VLM endpoint");
+                                            "an HTTP request to the VLM endpoint");
 }
 
 }  // namespace

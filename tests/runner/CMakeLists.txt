@@ -1,1 +1,3 @@
 rar_test(runner_test SOURCES runner_test.cpp DEPS rar_runner rar_assets rar_dataset fake_vlm)
+# The commands' plugins (librar_http, _plot, _faiss, _clip_torch) missing: runs the CLI.
+rar_test(runner_plugins_test SOURCES plugins_missing_test.cpp DEPS rar_dataset)
