@@ -21,13 +21,15 @@ against the results files read here on their own (not through rar-eval):
   - nothing is fetched but file:// and data: URLs (the performance log's
     Network.requestWillBeSent, and the pages' resource timing), the browser console has
     no SEVERE entry, and at 390 px the page does not scroll sideways;
-  - screenshots of the index, a run page and an item page at 1280x900 and 390x844 go to
-    --screenshots (for a person to look at; not compared).
+  - screenshots of the index, a run page and item pages at 1280x900 and 390x844 (the first
+    screen, NAME-SIZE.png, and the whole page, NAME-SIZE-full.png) go to --screenshots,
+    for a person to look at (not compared).
 
 Exit status 0 when every check passed, 1 otherwise (each failure is printed).
 """
 
 import argparse
+import base64
 import html.parser
 import json
 import os
@@ -191,10 +193,26 @@ class Session:
     def logs(self, kind):
         return self.call("POST", "/se/log", {"type": kind})
 
-    def screenshot(self, path):
-        import base64
+    def screenshot(self, path, full_page=False, at=None):
+        """The viewport, with full_page the whole page (at most 8000 px tall), or with
+        `at` (a CSS selector) one viewport's height of the page from that element down."""
+        if at:
+            y, w, h = self.js("return [document.querySelector(arguments[0]).getBoundingClientRect().top"
+                              " + scrollY, innerWidth, innerHeight]", at)
+            data = self.cdp("Page.captureScreenshot",
+                            {"format": "png", "captureBeyondViewport": True,
+                             "clip": {"x": 0, "y": y, "width": w, "height": h, "scale": 1}})["data"]
+        elif full_page:
+            w, h = self.js("return [document.documentElement.scrollWidth,"
+                           " document.documentElement.scrollHeight]")
+            data = self.cdp("Page.captureScreenshot",
+                            {"format": "png", "captureBeyondViewport": True,
+                             "clip": {"x": 0, "y": 0, "width": w, "height": min(h, 8000),
+                                      "scale": 1}})["data"]
+        else:
+            data = self.call("GET", "/screenshot")
         with open(path, "wb") as f:
-            f.write(base64.b64decode(self.call("GET", "/screenshot")))
+            f.write(base64.b64decode(data))
 
     def delete(self):
         try:
@@ -391,15 +409,25 @@ def drive(s, args, results, shots, tmp):
         check(not off, "%s: resource timing lists only file:/data: URLs%s"
               % (page, (" (not: %s)" % off[:5]) if off else ""))
 
-    def shoot(name, url):
+    def shoot(name, url, sections=()):
         for label, (w, h) in SIZES.items():
             s.viewport(w, h)
             s.open(url)
             if label == "phone":
                 check_no_sideways_scroll(s, name)
+                # Key-value tables (an item's metrics) have two columns: they fit a phone
+                # without sideways scrolling (their long values wrap).
+                wide = s.js("""return [...document.querySelectorAll('table.kv')]
+                                 .filter(t => t.scrollWidth > t.parentElement.clientWidth + 1).length""")
+                check(wide == 0, "%s at 390 px: every key-value table fits the width (%d do not)" % (name, wide))
             s.screenshot(os.path.join(shots, "%s-%s.png" % (name, label)))
+            s.screenshot(os.path.join(shots, "%s-%s-full.png" % (name, label)), full_page=True)
+            for section in sections:
+                s.screenshot(os.path.join(shots, "%s-%s-%s.png" % (name, section, label)),
+                             at="#" + section)
         s.viewport(*SIZES["desktop"])
         s.open(url)
+        console("%s (screenshots)" % name)  # so that their log entries are not the next page's
 
     # Index.
     s.viewport(*SIZES["desktop"])
@@ -440,7 +468,7 @@ def drive(s, args, results, shots, tmp):
     pairs = results[name]
     total = len(pairs)
     s.open(run["link"])
-    shoot("run", run["link"])
+    shoot("run", run["link"], sections=("item-table", "paired-tests"))
 
     # Filters.
     categories = sorted({l["category"] for l in pairs.values()})
@@ -513,7 +541,7 @@ def drive(s, args, results, shots, tmp):
         console(page)
         links.setdefault("items", []).append(link)
         if label == "rag item":
-            shoot("item", link)
+            shoot("item", link, sections=("graph", "retrieved"))
         if label == "hostile item":
             shoot("item-hostile", link)
 
@@ -526,6 +554,7 @@ def drive(s, args, results, shots, tmp):
         check(n > 1, "comparison page: #comparison has rows (%d)" % n)
         check_links(s, "comparison page")
         console("comparison page")
+        shoot("compare", compare)
         links["compare"] = compare
     return links
 
