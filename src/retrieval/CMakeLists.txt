@@ -24,7 +24,7 @@ rar_stage(retrieval
   SOURCES bm25.cpp clip_tokenizer.cpp thumbnail_embedder.cpp clip_embedder.cpp
           torch_plugin_loader.cpp faiss_retriever.cpp retriever.cpp corpus.cpp
   PRIVATE rar_common rar_dataset rar_assets ${CMAKE_DL_LIBS} ICU::uc ZLIB::ZLIB
-          rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs nlohmann_json::nlohmann_json
+          rar_image nlohmann_json::nlohmann_json
           spdlog::spdlog fmt::fmt)
 rar_plugin(faiss SOURCES faiss_index.cpp PRIVATE faiss)
 # The CLIP plugin is found where rar::plugin looks (torch_plugin_loader.cpp): it is built

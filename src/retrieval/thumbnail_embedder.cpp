@@ -1,11 +1,10 @@
 // The weights-free embedder: an image shrunk to a small grey square. It captures layout
 // and ink density, nothing semantic; it is here so image retrieval runs without CLIP.
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
+#include <numeric>
 #include <stdexcept>
 
 #include "rar/dataset.hpp"
+#include "rar/image.hpp"
 #include "rar/retrieval.hpp"
 
 namespace rar {
@@ -20,7 +19,9 @@ class ThumbnailEmbedder final : public Embedder {
   }
   std::string name() const override { return "thumbnail"; }
   std::string fingerprint() const override {
-    return "thumbnail-v1-grey-area-meancentred-side" + std::to_string(side_);
+    // v2: decoded by the image stage (grey from the RGB decode with OpenCV's RGB2GRAY
+    // weights, alpha on white), which can differ from v1's cv::imread by a grey level.
+    return "thumbnail-v2-grey-area-meancentred-side" + std::to_string(side_);
   }
   int dim() const override { return side_ * side_; }
 
@@ -39,15 +40,18 @@ class ThumbnailEmbedder final : public Embedder {
 
  private:
   std::vector<float> embed(const std::filesystem::path& path) const {
-    const cv::Mat grey = cv::imread(path.string(), cv::IMREAD_GRAYSCALE);
-    if (grey.empty()) throw DataError(path.string() + ": cannot read image (thumbnail embedder)");
-    cv::Mat small;
-    cv::resize(grey, small, cv::Size(side_, side_), 0, 0, cv::INTER_AREA);
-    cv::Mat f;
-    small.convertTo(f, CV_32F, 1.0 / 255.0);
+    Image small;
+    try {
+      small = resize_area(to_grey8(read_image(path)), side_, side_);
+    } catch (const std::runtime_error& e) {
+      throw DataError(std::string(e.what()) + " (thumbnail embedder)");
+    }
+    std::vector<float> f(small.data.size());
+    for (std::size_t i = 0; i < f.size(); ++i) f[i] = small.data[i] / 255.0f;
     // Mean-centring makes the cosine compare the pattern of ink, not the paper's brightness.
-    f -= cv::mean(f)[0];
-    return std::vector<float>(f.begin<float>(), f.end<float>());
+    const float mean = std::accumulate(f.begin(), f.end(), 0.0) / static_cast<double>(f.size());
+    for (float& v : f) v -= mean;
+    return f;
   }
   int side_;
 };

@@ -2,11 +2,11 @@ find_package(CURL REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(OpenSSL REQUIRED)
 
-# SQLite (cache.cpp), OpenSSL (content digests) and OpenCV (images.cpp) are private;
+# SQLite (cache.cpp), OpenSSL (content digests) and the image stage (images.cpp) are private;
 # vlm.hpp includes only nlohmann/json. libcurl is in the plugin librar_http.so
 # (http_curl.cpp), which http.cpp loads on the first request (http_plugin.hpp).
 rar_stage(vlm SOURCES client.cpp http.cpp cache.cpp images.cpp
           PUBLIC nlohmann_json::nlohmann_json
           PRIVATE rar_common SQLite::SQLite3 OpenSSL::Crypto spdlog::spdlog
-                  Threads::Threads rar_opencv_imgcodecs rar_opencv_imgproc rar_opencv_core)
+                  Threads::Threads rar_image)
 rar_plugin(http SOURCES http_curl.cpp PRIVATE CURL::libcurl)

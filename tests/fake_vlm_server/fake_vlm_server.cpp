@@ -6,7 +6,9 @@
 
 #include <chrono>
 #include <cmath>
-#include <opencv2/imgcodecs.hpp>
+#include <stdexcept>
+
+#include "rar/image.hpp"
 
 namespace rar::test {
 namespace {
@@ -40,9 +42,11 @@ std::string check_image(json& part) {
     return "image url is not a base64 JPEG/PNG data URL";
   std::string bytes;
   if (!base64_decode(url.substr(comma + 1), &bytes)) return "image data is not valid base64";
-  cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
-  cv::Mat img = cv::imdecode(raw, cv::IMREAD_COLOR);
-  if (img.empty()) return "image data does not decode";
+  try {
+    rar::decode_image(bytes, "image_url data");
+  } catch (const std::runtime_error&) {
+    return "image data does not decode";
+  }
   part["image_url"]["url"] = prefix + ",<" + std::to_string(bytes.size()) + " bytes>";
   if (part["image_url"].contains("detail")) {
     const json& d = part["image_url"]["detail"];

@@ -1,8 +1,8 @@
 rar_test(retrieval_bm25_test SOURCES bm25_test.cpp DEPS rar_retrieval rar_dataset)
 rar_test(retrieval_clip_tokenizer_test SOURCES clip_tokenizer_test.cpp DEPS rar_retrieval)
 rar_test(retrieval_faiss_test SOURCES faiss_test.cpp
-         DEPS rar_retrieval rar_common rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs)
+         DEPS rar_retrieval rar_common rar_image)
 # Plumbing tests of the libtorch CLIP embedder (a random-weight model made at test time).
 rar_test(retrieval_clip_plumbing_test SOURCES clip_plumbing_test.cpp
-         DEPS rar_retrieval rar_common rar_opencv_core rar_opencv_imgproc rar_opencv_imgcodecs)
+         DEPS rar_retrieval rar_common rar_image)
 rar_test(retrieval_cli_test SOURCES cli_test.cpp DEPS nlohmann_json::nlohmann_json)

@@ -4,12 +4,13 @@
 // python3-torch; no CLIP weights exist on these machines.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <fstream>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
+#include "rar/image.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/util.hpp"
 #include "retrieval_support.hpp"
@@ -47,16 +48,16 @@ double max_abs_diff(const std::vector<float>& a, const std::vector<float>& b) {
   return m;
 }
 
-// Raw 8-bit RGB of an image file as OpenCV decodes it (the pixels both sides start from).
+// Raw 8-bit RGB of an image file as clip_preprocess_file decodes it (the pixels both sides
+// start from).
 struct RawImage {
   fs::path file;
   int width = 0, height = 0;
 };
 RawImage raw_rgb(const fs::path& image, const fs::path& out) {
-  cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR), rgb;
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  write_raw(out, rgb.ptr<std::uint8_t>(), rgb.total() * 3);
-  return {out, rgb.cols, rgb.rows};
+  const Image rgb = to_rgb8(read_image(image));
+  write_raw(out, rgb.data.data(), rgb.data.size());
+  return {out, rgb.width, rgb.height};
 }
 
 class ClipPlumbing : public ::testing::Test {
@@ -98,11 +99,24 @@ class ClipPlumbing : public ::testing::Test {
 };
 
 fs::path synthetic_image(const fs::path& dir, const std::string& name, int w, int h) {
-  cv::Mat img(h, w, CV_8UC3);
-  cv::randu(img, 0, 256);  // high-frequency content stresses the antialiasing filter
-  cv::circle(img, {w / 3, h / 2}, std::min(w, h) / 4, cv::Scalar(20, 200, 90), cv::FILLED);
+  Image img;
+  img.width = w;
+  img.height = h;
+  img.channels = 3;
+  img.data.resize(static_cast<std::size_t>(w) * h * 3);
+  // Noise (high-frequency content stresses the antialiasing filter) with a filled disc.
+  std::uint32_t state = 0x9e3779b9u ^ static_cast<std::uint32_t>(w * 7919 + h);
+  for (auto& v : img.data)
+    v = static_cast<std::uint8_t>((state = state * 1664525u + 1013904223u) >> 24);
+  const int cx = w / 3, cy = h / 2, radius = std::min(w, h) / 4;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      if ((x - cx) * (x - cx) + (y - cy) * (y - cy) <= radius * radius) {
+        std::uint8_t* px = img.data.data() + (static_cast<std::size_t>(y) * w + x) * 3;
+        px[0] = 90, px[1] = 200, px[2] = 20;
+      }
   const fs::path p = dir / name;
-  EXPECT_TRUE(cv::imwrite(p.string(), img));
+  write_png(p, img);
   return p;
 }
 

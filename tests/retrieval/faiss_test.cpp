@@ -2,11 +2,10 @@
 // synthetic images whose nearest neighbours are known by construction.
 #include <gtest/gtest.h>
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
+#include <algorithm>
 
 #include "rar/dataset.hpp"
+#include "rar/image.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/util.hpp"
 #include "retrieval/internal.hpp"
@@ -20,10 +19,16 @@ namespace fs = std::filesystem;
 // A 200 x 280 grey page with a filled rectangle; moving the rectangle a little gives a
 // near neighbour, moving it far gives a distant one.
 fs::path page(const fs::path& dir, const std::string& file, int x, int y, int w = 60, int h = 80) {
-  cv::Mat img(280, 200, CV_8UC3, cv::Scalar(255, 255, 255));
-  cv::rectangle(img, cv::Rect(x, y, w, h), cv::Scalar(0, 0, 0), cv::FILLED);
+  Image img;
+  img.width = 200;
+  img.height = 280;
+  img.channels = 3;
+  img.data.assign(200 * 280 * 3, 255);
+  for (int r = std::max(0, y); r < std::min(280, y + h); ++r)
+    for (int c = std::max(0, x); c < std::min(200, x + w); ++c)
+      std::fill_n(img.data.begin() + (r * 200 + c) * 3, 3, 0);
   const fs::path p = dir / file;
-  EXPECT_TRUE(cv::imwrite(p.string(), img));
+  write_png(p, img);
   return p;
 }
 

@@ -1,2 +1,2 @@
 rar_test(vlm_client_test NO_CLI SOURCES client_test.cpp PLUGINS rar_http
-         DEPS rar_vlm fake_vlm rar_opencv_imgcodecs rar_opencv_imgproc rar_opencv_core)
+         DEPS rar_vlm fake_vlm rar_image)

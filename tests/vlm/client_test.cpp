@@ -13,12 +13,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 #include <thread>
 
 #include "fake_vlm_server.hpp"
+#include "rar/image.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
 #include "vlm/cache.hpp"
@@ -47,16 +45,25 @@ class TempDir {
   fs::path path_;
 };
 
-// A synthetic picture: a gradient with a rectangle, w x h.
-fs::path make_image(const fs::path& dir, const std::string& name, int w, int h) {
-  cv::Mat img(h, w, CV_8UC3);
+// A synthetic picture: a gradient with a red rectangle, w x h, as a PNG (stored, not
+// compressed, when `stored`: then the file's size depends on w and h alone).
+fs::path make_image(const fs::path& dir, const std::string& name, int w, int h,
+                    bool stored = false) {
+  Image img;
+  img.width = w;
+  img.height = h;
+  img.channels = 3;
+  img.data.resize(static_cast<std::size_t>(w) * h * 3);
   for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      img.at<cv::Vec3b>(y, x) =
-          cv::Vec3b(static_cast<uchar>(x * 255 / w), static_cast<uchar>(y * 255 / h), 128);
-  cv::rectangle(img, cv::Rect(w / 4, h / 4, w / 2, h / 2), cv::Scalar(0, 0, 255), -1);
+    for (int x = 0; x < w; ++x) {
+      const bool inside = x >= w / 4 && x < w / 4 + w / 2 && y >= h / 4 && y < h / 4 + h / 2;
+      std::uint8_t* p = img.data.data() + (static_cast<std::size_t>(y) * w + x) * 3;
+      p[0] = inside ? 255 : 128;
+      p[1] = inside ? 0 : static_cast<std::uint8_t>(y * 255 / h);
+      p[2] = inside ? 0 : static_cast<std::uint8_t>(x * 255 / w);
+    }
   fs::path p = dir / name;
-  cv::imwrite(p.string(), img);
+  write_png(p, img, stored ? 0 : 6);
   return p;
 }
 
@@ -297,29 +304,33 @@ TEST_F(ClientTest, EncodedImagesAreKeyedByContent) {
     return r;
   };
   // BMP: the file's size depends only on the picture's size, not on its pixels.
-  fs::path bmp = make_image(dir.path(), "x.bmp", 64, 48);
-  fs::path copy = dir.path() / "copy-of-x.bmp";
-  fs::copy_file(bmp, copy);
+  fs::path pic = make_image(dir.path(), "x.png", 64, 48, /*stored=*/true);
+  fs::path copy = dir.path() / "copy-of-x.png";
+  fs::copy_file(pic, copy);
   VlmClient client(endpoint(), {}, dir.path() / "work");
-  std::string h = client.request_hash(one_image(bmp));
+  std::string h = client.request_hash(one_image(pic));
   EXPECT_EQ(h, client.request_hash(one_image(copy)));
   auto first = encodings();
   EXPECT_EQ(first.size(), 1u);
 
   // Other pixels, same size, same path, same mtime.
-  std::string before = read_file(bmp);
-  auto mtime = fs::last_write_time(bmp);
-  cv::Mat other(48, 64, CV_8UC3, cv::Scalar(10, 200, 30));
-  ASSERT_TRUE(cv::imwrite(bmp.string(), other));
-  fs::last_write_time(bmp, mtime);
-  ASSERT_EQ(fs::file_size(bmp), before.size());
-  ASSERT_NE(read_file(bmp), before);
-  ASSERT_EQ(fs::last_write_time(bmp), mtime);
-  std::string changed = client.request_hash(one_image(bmp));
+  std::string before = read_file(pic);
+  auto mtime = fs::last_write_time(pic);
+  Image other;
+  other.width = 64;
+  other.height = 48;
+  other.channels = 3;
+  other.data.assign(64 * 48 * 3, 200);
+  write_png(pic, other, 0);
+  fs::last_write_time(pic, mtime);
+  ASSERT_EQ(fs::file_size(pic), before.size());
+  ASSERT_NE(read_file(pic), before);
+  ASSERT_EQ(fs::last_write_time(pic), mtime);
+  std::string changed = client.request_hash(one_image(pic));
   EXPECT_NE(h, changed);
   EXPECT_EQ(encodings().size(), 2u);
   VlmClient fresh(endpoint(), {}, dir.path() / "work");
-  EXPECT_EQ(changed, fresh.request_hash(one_image(bmp)));
+  EXPECT_EQ(changed, fresh.request_hash(one_image(pic)));
   EXPECT_EQ(h, fresh.request_hash(one_image(copy)));  // the copy still has the old bytes
   EXPECT_EQ(encodings().size(), 2u);
 
@@ -411,17 +422,14 @@ TEST_F(ClientTest, ImagesAreReencodedWithinMaxSide) {
   io.max_side = 1000;
   auto [mime, bytes] = encode_image(big, io);
   EXPECT_EQ(mime, "image/jpeg");
-  cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
-  cv::Mat img = cv::imdecode(raw, cv::IMREAD_COLOR);
-  ASSERT_FALSE(img.empty());
-  EXPECT_EQ(img.cols, 1000);
-  EXPECT_EQ(img.rows, 333);
+  const Image img = decode_image(bytes, "encoded big.png");
+  EXPECT_EQ(img.width, 1000);
+  EXPECT_EQ(img.height, 333);
   io.format = "png";
   io.max_side = 5000;  // never upscaled
   auto png = encode_image(big, io);
   EXPECT_EQ(png.first, "image/png");
-  cv::Mat raw2(1, static_cast<int>(png.second.size()), CV_8UC1, png.second.data());
-  EXPECT_EQ(cv::imdecode(raw2, cv::IMREAD_COLOR).cols, 3000);
+  EXPECT_EQ(decode_image(png.second, "encoded big.png").width, 3000);
   EXPECT_THROW(encode_image(dir.path() / "missing.png", io), std::runtime_error);
   std::ofstream(dir.path() / "junk.png") << "not an image";
   EXPECT_THROW(encode_image(dir.path() / "junk.png", io), std::runtime_error);
