@@ -98,22 +98,25 @@ def free_port():
 
 class Driver:
     def __init__(self, chromedriver, log_path):
-        self.port = free_port()
         self.log = open(log_path, "w")
-        self.proc = subprocess.Popen(
-            [chromedriver, "--port=%d" % self.port, "--allowed-ips=127.0.0.1"],
-            stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
-        self.base = "http://127.0.0.1:%d" % self.port
-        deadline = time.time() + TIMEOUT_S
-        while True:
-            try:
-                if self.call("GET", "/status")["value"].get("ready"):
-                    break
-            except (OSError, urllib.error.URLError, ValueError):
-                pass
-            if self.proc.poll() is not None or time.time() > deadline:
-                raise RuntimeError("chromedriver did not become ready (see %s)" % log_path)
-            time.sleep(0.2)
+        # The free port can be taken by another process before chromedriver binds it: then
+        # chromedriver exits, and another port is tried.
+        for attempt in range(3):
+            self.port = free_port()
+            self.proc = subprocess.Popen(
+                [chromedriver, "--port=%d" % self.port, "--allowed-ips=127.0.0.1"],
+                stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
+            self.base = "http://127.0.0.1:%d" % self.port
+            deadline = time.time() + TIMEOUT_S
+            while self.proc.poll() is None and time.time() < deadline:
+                try:
+                    if self.call("GET", "/status")["value"].get("ready"):
+                        return
+                except (OSError, urllib.error.URLError, ValueError, RuntimeError):
+                    pass
+                time.sleep(0.2)
+            self.close(keep_log=True)
+        raise RuntimeError("chromedriver did not become ready (see %s)" % log_path)
 
     def call(self, method, path, body=None):
         data = None if body is None else json.dumps(body).encode()
@@ -125,7 +128,7 @@ class Driver:
         except urllib.error.HTTPError as e:
             raise RuntimeError("WebDriver %s %s: %s" % (method, path, e.read().decode()[:500]))
 
-    def close(self):
+    def close(self, keep_log=False):
         # chromedriver and the browsers it started share its process group.
         try:
             os.killpg(self.proc.pid, signal.SIGTERM)
@@ -133,9 +136,11 @@ class Driver:
         except (ProcessLookupError, subprocess.TimeoutExpired):
             try:
                 os.killpg(self.proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
+                self.proc.wait(timeout=10)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
                 pass
-        self.log.close()
+        if not keep_log:
+            self.log.close()
 
 
 class Session:
@@ -341,7 +346,8 @@ def dump_dom(chromium, url, profile_dir):
     script, so with --blink-settings=scriptEnabled=false it prints nothing: the pass with
     JavaScript off goes through WebDriver instead, see without_javascript.)"""
     args = [chromium, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
-            "--disable-background-networking", "--user-data-dir=" + profile_dir]
+            "--disable-dev-shm-usage", "--disable-background-networking",
+            "--user-data-dir=" + profile_dir]
     out = subprocess.run(args + ["--dump-dom", url], capture_output=True, timeout=TIMEOUT_S * 2,
                          start_new_session=True)
     parser = DomRows()

@@ -3,7 +3,8 @@
 # site rar-eval view builds from them, and drive.py's checks of it in headless Chromium.
 #   run_browser_test.sh RAR_EVAL BROWSER_MAKE_RESULTS DRIVE_PY
 # Without chromium or chromedriver: exit 77 (ctest: skipped), but fail when CI=true.
-# Screenshots go to $RAR_SCREENSHOT_DIR (default: the test's temp dir, removed at the end).
+# Screenshots go to $RAR_SCREENSHOT_DIR (default: the test's temp dir, removed when the test
+# passes, kept and named when it fails).
 set -euo pipefail
 rar_eval=$1 make_results=$2 drive=$3
 
@@ -16,7 +17,8 @@ if [ -z "$chromium" ] || [ -z "$chromedriver" ] || ! command -v python3 >/dev/nu
 fi
 
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/rar-browser-test-$$-XXXXXX")
-trap 'rm -rf "$tmp"' EXIT
+# Kept when the test fails (results, site, screenshots), for a person to look at.
+trap 'rc=$?; if [ $rc = 0 ]; then rm -rf "$tmp"; else echo "browser test: kept $tmp"; fi' EXIT
 start=$(date +%s)
 "$make_results" "$tmp/in" >"$tmp/make-results.log" 2>&1 || {
   cat "$tmp/make-results.log"
