@@ -242,6 +242,14 @@ def check_links(s, page):
     """Every a[href] and img[src] resolves to an existing file; every <img> decoded."""
     refs = s.js("""return [...document.querySelectorAll('a[href]')].map(a => a.href)
                      .concat([...document.querySelectorAll('img[src]')].map(i => i.src))""")
+    raw = s.js("""return [...document.querySelectorAll('a[href]')].map(a => a.getAttribute('href'))
+                    .concat([...document.querySelectorAll('img[src]')].map(i => i.getAttribute('src')))""")
+    absolute = [r for r in raw if not r.startswith("data:") and
+                (r.startswith("/") or urllib.parse.urlsplit(r).scheme)]
+    check(not absolute, "%s: every link and image is relative%s"
+          % (page, (" (not: %s)" % absolute[:5]) if absolute else ""))
+    check(s.js("return !!document.querySelector('meta[name=viewport]')"),
+          "%s: has <meta name=viewport>" % page)
     bad = []
     for ref in refs:
         scheme = urllib.parse.urlsplit(ref).scheme
@@ -483,6 +491,11 @@ def drive(s, args, results, shots, tmp):
     statuses = sorted({l["status"] for l in pairs.values()})
     check_filter(s, "status", "filter-status", statuses[-1],
                  [k for k, l in pairs.items() if l["status"] == statuses[-1]], total)
+    parses = sorted({l.get("parse_strategy") for l in pairs.values() if l.get("parse_strategy")})
+    if parses:  # the rarest strategy, so that the filter has something to leave out
+        rare = min(parses, key=lambda p: (sum(l.get("parse_strategy") == p for l in pairs.values()), p))
+        check_filter(s, "parse", "filter-parse", rare,
+                     [k for k, l in pairs.items() if l.get("parse_strategy") == rare], total)
     item = sorted(pairs)[0][1]
     check_filter(s, "text", "filter-text", item,
                  [k for k in pairs if item in k[1] or item in k[0]], total)
