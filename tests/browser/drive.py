@@ -553,6 +553,11 @@ def drive(s, args, results, shots, tmp):
               "%s: img#overview shows" % page)
         check(bool(s.js("const p = document.getElementById('prompt'); return p ? p.textContent.trim() : ''")),
               "%s: #prompt is not empty" % page)
+        sent = [part for m in (line.get("prompt") or []) for part in (m.get("content") or [])
+                if isinstance(part, dict) and "image" in part]
+        shown = s.js("return (document.getElementById('prompt').textContent.match(/\\[image \\d+/g) || []).length")
+        check(shown == len(sent), "%s: #prompt marks the %d images the results line says were sent (%d)"
+              % (page, len(sent), shown))
         thumbs = s.js("return document.querySelectorAll('#retrieved img.thumb').length")
         if line.get("retrieved"):
             check(thumbs >= 1, "%s: #retrieved shows %d thumbnails (retrieved %s)" % (page, thumbs, line["retrieved"]))
