@@ -64,8 +64,9 @@ struct ImageOrigin {
 
 // One results dir given to the viewer.
 struct RunInput {
-  fs::path dir;  // the directory (or the file) as given
-  std::string id, source;
+  fs::path dir;            // the directory (or the file) as given
+  std::string id, source;  // source: the results dir's name (no absolute path in a page)
+  fs::path file;           // its results.jsonl, absolute
   ResultsFile results;
   std::vector<Run> runs;  // the report's reading of it
   std::size_t floors = 0;
@@ -434,6 +435,7 @@ std::string run_page(const SiteContext& c, const RunInput& run, const fs::path& 
   m["title"] = run.id;
   m["crumbs"] = json::array({crumb("../../index.html", "runs")});
   m["source"] = run.source;
+  m["results_href"] = link(run_dir, run.file);
   m["served_model"] = served;
   m["date"] = run.started.empty() ? "unknown" : run.started;
   m["resamples"] = c.options.resamples;
@@ -505,7 +507,6 @@ std::string run_page(const SiteContext& c, const RunInput& run, const fs::path& 
   m["statuses"] = statuses;
   m["buckets"] = buckets;
   m["parses"] = parses;
-  (void)run_dir;
   return c.templates.render("run", m);
 }
 
@@ -646,7 +647,9 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     fs::path named = fs::absolute(r.dir).lexically_normal();
     if (named.filename() == "results.jsonl" || named.extension() == ".jsonl")
       named = named.filename() == "results.jsonl" ? named.parent_path() : named.replace_extension();
-    r.source = r.dir.string();
+    r.source = named.filename().string();
+    r.file = fs::is_directory(r.dir) ? fs::absolute(r.dir / "results.jsonl").lexically_normal()
+                                     : fs::absolute(r.dir).lexically_normal();
     std::string id = slug(named.filename().string());
     for (int k = 2; ids.count(id); ++k)
       id = slug(named.filename().string()) + "-" + std::to_string(k);
@@ -803,6 +806,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
         {{"id", r.id},
          {"href", "runs/" + r.id + "/index.html"},
          {"source", r.source},
+         {"results_href", link(out, r.file)},
          {"served_model", served},
          {"date", r.started.empty() ? "unknown" : r.started},
          {"configs", configs_json},
