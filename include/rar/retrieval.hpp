@@ -29,6 +29,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -74,6 +75,16 @@ ItemDocument item_document(const Item& item, const ManualPages* pages = nullptr,
 // work_dir. Never throws for bad files.
 std::vector<int> manifest_page_counts(const std::vector<const Item*>& items,
                                       const std::filesystem::path& work_dir);
+
+// Each item's pages as `rar-eval prepare` left them in <work_dir>/pages at `dpi` (PNG):
+// page texts read from their text files, image paths, cover first, found like
+// manifest_page_counts by the manuals' cached SHA-256 — no PDF is opened or hashed on a
+// warm call. nullopt for an item unless every one of its manuals has a complete entry
+// there; the caller renders those with render_manual_pages (the assets stage owns the
+// page cache and its format, and only its version 1 is read here).
+std::vector<std::optional<ManualPages>> prepared_manual_pages(const std::vector<const Item*>& items,
+                                                              const std::filesystem::path& work_dir,
+                                                              int dpi);
 
 // ---------------------------------------------------------------------------------------
 // Retrievers

@@ -5,6 +5,7 @@
 
 #include <iostream>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "cli/commands.hpp"
 #include "rar/assets.hpp"
@@ -51,27 +52,37 @@ RetrievalOptions retrieval_options(const RetrieveFlags& f, const GlobalOptions& 
 
 // Only what the method reads is prepared: BM25 on names opens no PDF (the page counts it
 // prints come from the page manifests of the work dir, and are unknown for manuals never
-// prepared); page text and cover images come from the assets stage's (cached) page
-// rendering; overviews are rendered for the targets only.
+// prepared); page text and cover images are read from the page cache `prepare` filled,
+// and only the items missing there go through the assets stage's page rendering; overviews
+// are rendered for the targets only.
 Corpus build_corpus(const std::vector<const Item*>& items, const RetrieveFlags& f,
                     const GlobalOptions& g) {
   const bool need_pages = f.method != "bm25" || f.field != "meta";
-  std::vector<ManualPages> pages;
-  if (need_pages) {
+  Corpus corpus;
+  if (!need_pages) {
+    const std::vector<int> counts = manifest_page_counts(items, g.work);
+    for (std::size_t i = 0; i < items.size(); ++i) {
+      corpus.push_back(item_document(*items[i]));
+      corpus.back().page_count = counts[i];
+    }
+    return corpus;
+  }
+  std::vector<std::optional<ManualPages>> pages = prepared_manual_pages(items, g.work, f.dpi);
+  std::vector<const Item*> missing;
+  for (std::size_t i = 0; i < items.size(); ++i)
+    if (!pages[i]) missing.push_back(items[i]);
+  if (!missing.empty()) {
     PageRenderOptions po;
     po.dpi = f.dpi;
     po.workers = f.jobs;
-    spdlog::info("preparing manual pages of {} items in {}", items.size(), g.work.string());
-    pages = render_manual_pages(items, g.work, po);
-    for (const ManualPages& p : pages)
-      for (const std::string& e : p.errors) spdlog::warn("{}", e);
+    spdlog::info("preparing manual pages of {} items in {}", missing.size(), g.work.string());
+    std::vector<ManualPages> rendered = render_manual_pages(missing, g.work, po);
+    for (std::size_t i = 0, r = 0; i < items.size(); ++i)
+      if (!pages[i]) pages[i] = std::move(rendered[r++]);
   }
-  Corpus corpus;
-  for (std::size_t i = 0; i < items.size(); ++i)
-    corpus.push_back(item_document(*items[i], need_pages ? &pages[i] : nullptr));
-  if (!need_pages) {
-    const std::vector<int> counts = manifest_page_counts(items, g.work);
-    for (std::size_t i = 0; i < items.size(); ++i) corpus[i].page_count = counts[i];
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    for (const std::string& e : pages[i]->errors) spdlog::warn("{}", e);
+    corpus.push_back(item_document(*items[i], &*pages[i]));
   }
   return corpus;
 }

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
+#include "rar/assets.hpp"
 #include "rar/dataset.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/util.hpp"
@@ -128,13 +129,25 @@ class ManifestPageCounts : public ::testing::Test {
       write_file_atomic(item.assets.manuals.back(), "not a PDF " + std::to_string(k));
     }
   }
-  // A manifest as the assets stage writes it, for manual k, with `pages` pages.
-  void write_manifest(int k, int pages) {
+  // A page cache entry as the assets stage writes it (docs/FORMATS.md), for manual k, with
+  // `pages` pages whose text is "m<k> p<page>".
+  std::filesystem::path write_manifest(int k, int pages) {
     const std::string sha = sha256_file(item.assets.manuals[k]);
+    const auto dir = work() / "pages" / (sha.substr(0, 16) + "-100dpi-png");
     nlohmann::json list = nlohmann::json::array();
-    for (int p = 0; p < pages; ++p) list.push_back({{"page", p}});
-    write_file_atomic(work() / "pages" / (sha.substr(0, 16) + "-100dpi-png") / "manifest.json",
-                      nlohmann::json{{"pdf_sha256", sha}, {"pages", list}}.dump());
+    for (int p = 0; p < pages; ++p) {
+      const std::string stem = "page-00" + std::to_string(p + 1);
+      write_file_atomic(dir / (stem + ".png"), "not a PNG either");
+      write_file_atomic(dir / (stem + ".txt"), "m" + std::to_string(k) + " p" + std::to_string(p));
+      list.push_back({{"page", p},
+                      {"image", stem + ".png"},
+                      {"text", stem + ".txt"},
+                      {"width", 10},
+                      {"height", 14}});
+    }
+    write_file_atomic(dir / "manifest.json",
+                      nlohmann::json{{"version", 1}, {"pdf_sha256", sha}, {"pages", list}}.dump());
+    return dir;
   }
   int count() { return manifest_page_counts({&item}, work()).at(0); }
   std::filesystem::path work() const { return dir.path() / "work"; }
@@ -151,6 +164,29 @@ TEST_F(ManifestPageCounts, SumsTheManifestsOfEveryManualOrIsUnknown) {
   EXPECT_EQ(count(), 5);
   EXPECT_EQ(manifest_page_counts({&item}, {}).at(0), ItemDocument::kUnknownPageCount);
   EXPECT_EQ(item_document(item).page_count, ItemDocument::kUnknownPageCount);
+}
+
+TEST_F(ManifestPageCounts, PreparedPagesAreReadFromTheCacheWithoutOpeningPdfs) {
+  EXPECT_FALSE(prepared_manual_pages({&item}, work(), 100).at(0));
+  const auto dir0 = write_manifest(0, 2);
+  EXPECT_FALSE(prepared_manual_pages({&item}, work(), 100).at(0));  // 1.pdf not prepared
+  write_manifest(1, 1);
+  const auto pages = prepared_manual_pages({&item}, work(), 100).at(0);
+  ASSERT_TRUE(pages);
+  EXPECT_EQ(pages->item, "Chair/x");
+  ASSERT_EQ(pages->pages.size(), 3u);
+  EXPECT_EQ(pages->cover()->image, dir0 / "page-001.png");
+  EXPECT_EQ(pages->pages[2].text, "m1 p0");
+  EXPECT_EQ(pages->pages[2].index, 2);
+  EXPECT_EQ(pages->pages[2].manual, 1);
+  EXPECT_EQ(pages->cached, 3);
+  const ItemDocument d = item_document(item, &*pages);
+  EXPECT_EQ(d.page_count, 3);
+  EXPECT_EQ(d.page_texts, (std::vector<std::string>{"m0 p0", "m0 p1", "m1 p0"}));
+  // Another DPI is not prepared; a missing page image makes the entry incomplete.
+  EXPECT_FALSE(prepared_manual_pages({&item}, work(), 150).at(0));
+  std::filesystem::remove(dir0 / "page-002.png");
+  EXPECT_FALSE(prepared_manual_pages({&item}, work(), 100).at(0));
 }
 
 TEST_F(ManifestPageCounts, ManualHashesAreCachedUntilTheFileChanges) {
