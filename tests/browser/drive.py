@@ -380,6 +380,13 @@ def main():
     os.makedirs(shots, exist_ok=True)
     results = {os.path.basename(os.path.normpath(r)): read_results(r) for r in args.results}
     t0 = time.time()
+
+    # A timeout (ctest's) or ^C stops the test through the finally below, which kills
+    # chromedriver's process group (it runs in a session of its own).
+    def stop(signum, frame):
+        raise KeyboardInterrupt("signal %d" % signum)
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGHUP, stop)
     driver = Driver(args.chromedriver, os.path.join(tmp, "chromedriver.log"))
     s = None
     try:
