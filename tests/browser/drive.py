@@ -356,10 +356,18 @@ def dump_dom(chromium, url, profile_dir):
     args = [chromium, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
             "--disable-dev-shm-usage", "--disable-background-networking",
             "--user-data-dir=" + profile_dir]
-    out = subprocess.run(args + ["--dump-dom", url], capture_output=True, timeout=TIMEOUT_S * 2,
-                         start_new_session=True)
+    proc = subprocess.Popen(args + ["--dump-dom", url], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=TIMEOUT_S * 2)
+    finally:  # chromium and its helper processes, also when it hung
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
     parser = DomRows()
-    parser.feed(out.stdout.decode("utf-8", "replace"))
+    parser.feed(out.decode("utf-8", "replace"))
     return parser
 
 
