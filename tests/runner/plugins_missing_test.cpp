@@ -11,6 +11,7 @@
 #include <string>
 
 #include "fixture_dataset.hpp"
+#include "retrieval/retrieval_support.hpp"
 #include "support.hpp"
 
 namespace rar {
@@ -35,7 +36,7 @@ TEST(CommandPlugins, BinaryLinksNeitherCurlNorCairoNorFaissRuntimes) {
 
 struct MissingCase {
   const char* plugin;   // the file left out
-  const char* command;  // what `rar-eval` runs, after --data and --work
+  const char* command;  // what `rar-eval` runs, after --data and --work (OUT: a temp dir)
   const char* message;  // the start of the error
 };
 
@@ -56,6 +57,10 @@ TEST_P(WithoutPlugin, NamesTheCommandThePluginAndThePathTried) {
   std::string command = c.command;
   for (std::string::size_type at; (at = command.find("OUT")) != std::string::npos;)
     command.replace(at, 3, shell_quote(out.path()));
+  if (auto at = command.find("VOCAB"); at != std::string::npos) {
+    RAR_REQUIRE_CLIP_VOCAB(vocab);  // read before the checkpoint is loaded
+    command.replace(at, 5, shell_quote(vocab));
+  }
   const test::CommandResult r = test::run_command(
       "env -u RAR_TORCH_PLUGIN RAR_PLUGIN_DIR=" + shell_quote(plugins.path()) +
       " RAR_PLUGIN_DIR_ONLY=1 '" + RAR_EVAL_BIN + "' -q --data " + shell_quote(data.root()) +
@@ -84,7 +89,7 @@ INSTANTIATE_TEST_SUITE_P(
                     "rar-eval retrieve: the FAISS index of cover-page embeddings needs the "
                     "plugin librar_faiss.so"},
         MissingCase{"librar_clip_torch.so",
-                    "retrieve --items Chair/tiny --method clip --clip-model "
+                    "retrieve --items Chair/tiny --method clip --clip-vocab VOCAB --clip-model "
                     "OUT/not-a-checkpoint.pt -k 2",
                     "rar-eval retrieve: CLIP embeddings (libtorch) need the plugin "
                     "librar_clip_torch.so"}),
