@@ -1,8 +1,9 @@
 // The assets' libraries live in plugins (librar_pdf.so, librar_render.so, librar_mesh_io.so):
 // the binary does not link them, and `rar-eval prepare` without one of them stops with an
 // error naming the command, the work it was for and the plugin, and leaves no overview in
-// the cache (a missing mesh reader is not a missing mesh). RAR_PLUGIN_DIR_ONLY=1 keeps the
-// loader away from the build dir, so a plugin can be missing for the binary under test.
+// the cache (a missing mesh reader is not a missing mesh); a prepare that finds everything
+// in the work dir loads none. RAR_PLUGIN_DIR_ONLY=1 keeps the loader away from the build
+// dir, so a plugin can be missing for the binary under test.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -33,10 +34,17 @@ struct PrepareWithout {
   explicit PrepareWithout(const std::vector<std::string>& present) {
     for (const std::string& file : present)
       fs::create_symlink(build_dir() / file, plugins.path() / file);
-    result = test::run_command("RAR_PLUGIN_DIR=" + shell_quote(plugins.path()) +
-                               " RAR_PLUGIN_DIR_ONLY=1 '" + RAR_EVAL_BIN + "' --data " +
-                               shell_quote(data.root()) + " --work " +
-                               shell_quote(work.path()) + " prepare");
+    result = again();
+  }
+  // prepare once more on the same work dir, with the same plugin dir.
+  test::CommandResult again() const {
+    return test::run_command("RAR_PLUGIN_DIR=" + shell_quote(plugins.path()) +
+                             " RAR_PLUGIN_DIR_ONLY=1 '" + RAR_EVAL_BIN + "' --data " +
+                             shell_quote(data.root()) + " --work " + shell_quote(work.path()) +
+                             " prepare");
+  }
+  void remove_plugins() const {
+    for (const auto& entry : fs::directory_iterator(plugins.path())) fs::remove(entry.path());
   }
   bool says(const std::string& text) const { return result.out.find(text) != std::string::npos; }
   bool overviews_cached() const {
@@ -86,10 +94,16 @@ TEST(AssetPlugins, PrepareWithoutTheMeshPluginNamesItAndDrawsNoPlaceholders) {
   EXPECT_FALSE(run.overviews_cached());
 }
 
-TEST(AssetPlugins, PrepareWithEveryPluginInTheDirWorks) {
+// A second prepare finds every page and overview in the work dir, so it loads no plugin.
+TEST(AssetPlugins, PrepareWithEveryPluginWorksAndAgainWithNoneFindsAllCached) {
   const PrepareWithout run({"librar_pdf.so", "librar_render.so", "librar_mesh_io.so"});
   EXPECT_EQ(run.result.exit_code, 0) << run.result.out;
   EXPECT_TRUE(run.overviews_cached()) << run.result.out;
+  run.remove_plugins();
+  const test::CommandResult second = run.again();
+  EXPECT_EQ(second.exit_code, 0) << second.out;
+  EXPECT_NE(second.out.find("(0 rendered, 12 cached)"), std::string::npos) << second.out;
+  EXPECT_NE(second.out.find("(0 rendered, 6 cached)"), std::string::npos) << second.out;
 }
 
 }  // namespace
