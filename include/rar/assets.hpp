@@ -121,7 +121,9 @@ struct PartsOverview {
 };
 
 // Renders (or finds in the cache) the labelled overview of one item. Throws
-// std::runtime_error only when the work dir cannot be written or no GL context exists.
+// std::runtime_error only when the work dir cannot be written or no GL context exists, and
+// rar::plugin::LoadError when it must draw and librar_render.so or librar_mesh_io.so
+// cannot be loaded (never a placeholder for that).
 PartsOverview render_parts_overview(const Item& item, const std::filesystem::path& work_dir,
                                     const OverviewOptions& options = {});
 
