@@ -34,10 +34,12 @@ find_package(spdlog REQUIRED)
 find_package(Threads REQUIRED)
 
 # Debian ships OpenCV's per-module -dev packages without OpenCVConfig.cmake or a .pc file
-# (unless the libopencv-dev meta package is installed), so the three modules the stages use
-# are found directly, once, as imported targets rar_opencv_{core,imgproc,imgcodecs}.
+# (unless the libopencv-dev meta package is installed), so the two modules the plugins use
+# are found directly, once, as imported targets rar_opencv_{core,imgproc}. Image files are
+# read and written by the image stage (libpng, libjpeg-turbo), not by OpenCV's imgcodecs,
+# which alone depends on 140 shared libraries (GDAL, HDF5, x265, ...: `ldd libopencv_imgcodecs.so`).
 find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
-foreach(module core imgproc imgcodecs)
+foreach(module core imgproc)
   find_library(OPENCV_${module}_LIBRARY opencv_${module} REQUIRED)
   add_library(rar_opencv_${module} UNKNOWN IMPORTED GLOBAL)
   set_target_properties(rar_opencv_${module} PROPERTIES

@@ -28,7 +28,7 @@ MAIN_PACKAGES=(
   # (OSMesa), image processing (OpenCV core, imgproc)
   libpng-dev libjpeg-dev
   libpoppler-cpp-dev libassimp-dev libosmesa6-dev
-  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
+  libopencv-core-dev libopencv-imgproc-dev
   # retrieval: CLIP through libtorch (the plugin librar_clip_torch.so), FAISS, the CLIP
   # tokenizer (Unicode classes, gzip merges file)
   libtorch-dev libfaiss-dev libicu-dev zlib1g-dev

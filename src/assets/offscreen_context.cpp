@@ -6,11 +6,12 @@
 
 #include <memory>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 #include <string>
 #include <type_traits>
+
+#include "assets/mat_image.hpp"
 
 namespace rar {
 namespace {
@@ -87,11 +88,6 @@ cv::Mat OffscreenContext::read_bgr() const {
   return bgr;
 }
 
-std::string OffscreenContext::read_png() const {
-  std::vector<uchar> bytes;
-  if (!cv::imencode(".png", read_bgr(), bytes))
-    throw std::runtime_error("OpenCV cannot encode the framebuffer as PNG");
-  return std::string(bytes.begin(), bytes.end());
-}
+std::string OffscreenContext::read_png() const { return encode_png(image_of_mat(read_bgr())); }
 
 }  // namespace rar

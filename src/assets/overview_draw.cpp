@@ -13,11 +13,11 @@
 #include <cmath>
 #include <cstdint>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <optional>
 #include <stdexcept>
 
+#include "assets/mat_image.hpp"
 #include "assets/offscreen_context.hpp"
 #include "assets/render_plugin.hpp"
 
@@ -332,10 +332,7 @@ OverviewDrawing draw_parts_overview(const std::vector<const TriangleMesh*>& mesh
                options.size_bar);
   }
 
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", canvas, png))
-    throw std::runtime_error("OpenCV cannot encode the overview PNG");
-  out.png.assign(png.begin(), png.end());
+  out.png = encode_png(image_of_mat(canvas));
   return out;
 }
 

@@ -1,5 +1,5 @@
 // librar_pdf.so: manuals opened, rasterized and read with poppler-cpp; page images encoded
-// with OpenCV (see pdf_plugin.hpp for the table).
+// by the image stage (libpng, libjpeg-turbo; see pdf_plugin.hpp for the table).
 #include <poppler/cpp/poppler-document.h>
 #include <poppler/cpp/poppler-global.h>
 #include <poppler/cpp/poppler-image.h>
@@ -10,11 +10,11 @@
 #include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "assets/mat_image.hpp"
 #include "assets/pdf_plugin.hpp"
 
 namespace rar {
@@ -44,12 +44,8 @@ std::string to_utf8(const poppler::ustring& s) {
 }
 
 std::string encode(const cv::Mat& bgr, ImageFormat format, int jpeg_quality) {
-  std::vector<uchar> bytes;
-  std::vector<int> params;
-  if (format == ImageFormat::jpeg) params = {cv::IMWRITE_JPEG_QUALITY, jpeg_quality};
-  if (!cv::imencode(format == ImageFormat::png ? ".png" : ".jpg", bgr, bytes, params))
-    throw std::runtime_error("OpenCV cannot encode the page image");
-  return std::string(bytes.begin(), bytes.end());
+  const Image rgb = image_of_mat(bgr);
+  return format == ImageFormat::png ? encode_png(rgb) : encode_jpeg(rgb, jpeg_quality);
 }
 
 class PopplerDocument : public PdfDocument {

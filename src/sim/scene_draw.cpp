@@ -7,10 +7,10 @@
 #include <array>
 #include <cmath>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "assets/mat_image.hpp"
 #include "assets/offscreen_context.hpp"
 #include "sim/scene_canvas.hpp"
 
@@ -103,12 +103,7 @@ cv::Mat number_texture(int part, int parts) {
   return img;
 }
 
-std::string encode_png(const cv::Mat& img) {
-  std::vector<unsigned char> bytes;
-  if (!cv::imencode(".png", img, bytes))
-    throw std::runtime_error("OpenCV cannot encode the frame as PNG");
-  return std::string(bytes.begin(), bytes.end());
-}
+std::string encode_png(const cv::Mat& img) { return rar::encode_png(image_of_mat(img)); }
 
 class OsMesaSceneCanvas : public SceneCanvas {
  public:

@@ -3,8 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 
+#include "assets/mat_image.hpp"
 #include "assets/offscreen_context.hpp"
 
 namespace rar {
@@ -43,8 +43,7 @@ TEST(OffscreenContext, ClearsDrawsAndReadsBackTopRowFirst) {
   EXPECT_EQ(rgba[29 * 64 * 4 + 0], 255);  // bottom row red channel
 
   const std::string png = gl.read_png();
-  const cv::Mat decoded =
-      cv::imdecode(std::vector<uchar>(png.begin(), png.end()), cv::IMREAD_COLOR);
+  const cv::Mat decoded = rar::bgr_mat_of(rar::decode_image(png, "read_png()"));
   ASSERT_FALSE(decoded.empty());
   EXPECT_EQ(cv::norm(decoded, bgr, cv::NORM_INF), 0);
 }

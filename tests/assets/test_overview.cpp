@@ -3,10 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <set>
 
+#include "assets/mat_image.hpp"
 #include "assets_support.hpp"
 #include "rar/assets.hpp"
 #include "rar/util.hpp"
@@ -55,7 +55,7 @@ TEST(PartsOverview, TilesAreDrawnDistinctAndLabelled) {
   EXPECT_FALSE(ov.cached);
   EXPECT_TRUE(ov.warnings.empty()) << ov.warnings.front();
   EXPECT_TRUE(ov.placeholder_parts.empty());
-  const cv::Mat img = cv::imread(ov.image.string(), cv::IMREAD_COLOR);
+  const cv::Mat img = rar::bgr_mat_of(rar::read_image(ov.image));
   ASSERT_FALSE(img.empty()) << ov.image;
   const OverviewLayout layout = overview_layout(item.parts_ct);
   ASSERT_EQ(img.cols, layout.width);
@@ -107,7 +107,7 @@ TEST(PartsOverview, SameInputsGiveTheSameBytesAndASecondCallIsCached) {
   const PartsOverview resized = render_parts_overview(item, a.path(), small);
   EXPECT_FALSE(resized.cached);
   EXPECT_NE(resized.image, first.image);
-  EXPECT_EQ(cv::imread(resized.image.string()).cols, overview_layout(item.parts_ct, small).width);
+  EXPECT_EQ(rar::read_image(resized.image).width, overview_layout(item.parts_ct, small).width);
 }
 
 TEST(PartsOverview, MissingAndCorruptMeshesBecomeLabelledPlaceholders) {
@@ -130,7 +130,7 @@ TEST(PartsOverview, MissingAndCorruptMeshesBecomeLabelledPlaceholders) {
   EXPECT_NE(ov.warnings[0].find(corrupt.string()), std::string::npos) << ov.warnings[0];
   EXPECT_NE(ov.warnings[1].find("part_4"), std::string::npos) << ov.warnings[1];
 
-  const cv::Mat img = cv::imread(ov.image.string(), cv::IMREAD_COLOR);
+  const cv::Mat img = rar::bgr_mat_of(rar::read_image(ov.image));
   ASSERT_FALSE(img.empty());
   const OverviewLayout layout = overview_layout(item.parts_ct);
   // The two placeholders look alike (same hatching and text) and unlike any drawn part.

@@ -3,11 +3,11 @@
 
 #include <cmath>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <regex>
 #include <sstream>
 
+#include "assets/mat_image.hpp"
 #include "assets_support.hpp"
 #include "rar/assets.hpp"
 #include "rar/util.hpp"
@@ -110,8 +110,8 @@ TEST(ManualPages, RenderedPageMatchesPdftoppm) {
     const fs::path prefix = work.path() / ("ref-" + n);
     command_stdout("pdftoppm -r 100 -png -singlefile -f " + n + " -l " + n + " " +
                    shell_quote(item.assets.manuals[0]) + " " + shell_quote(prefix));
-    const cv::Mat ref = cv::imread(prefix.string() + ".png", cv::IMREAD_COLOR);
-    const cv::Mat ours = cv::imread(r.pages[page].image.string(), cv::IMREAD_COLOR);
+    const cv::Mat ref = rar::bgr_mat_of(rar::read_image(prefix.string() + ".png"));
+    const cv::Mat ours = rar::bgr_mat_of(rar::read_image(r.pages[page].image));
     ASSERT_FALSE(ref.empty());
     ASSERT_FALSE(ours.empty());
     ASSERT_EQ(ours.size(), ref.size());

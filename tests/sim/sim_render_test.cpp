@@ -3,8 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 
+#include "assets/mat_image.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
@@ -13,9 +13,7 @@ namespace rar::sim {
 namespace {
 
 cv::Mat decode(const std::string& png) {
-  return cv::imdecode(
-      cv::Mat(1, static_cast<int>(png.size()), CV_8UC1, const_cast<char*>(png.data())),
-      cv::IMREAD_COLOR);
+  return rar::bgr_mat_of(rar::decode_image(png, "render_png()"));
 }
 
 int pixels_near(const cv::Mat& bgr, Rgb c, int tol = 6) {
@@ -72,7 +70,7 @@ TEST(FrameRecorder, WritesFramesAndContactSheetWithoutChangingTheEpisode) {
   EXPECT_EQ(rec.frames_written(), 2 + 4 * 2);
   EXPECT_TRUE(std::filesystem::exists(tmp.path() / "frames" / "frame-00009.png"));
   rec.write_contact_sheet(tmp.path() / "sheet.png");
-  const cv::Mat sheet = cv::imread((tmp.path() / "sheet.png").string());
+  const cv::Mat sheet = rar::bgr_mat_of(rar::read_image(tmp.path() / "sheet.png"));
   // Key frames: start, 2 picks, 2 places, end = 6 -> 3 x 2 tiles of 160 px.
   EXPECT_EQ(sheet.cols, 3 * 160);
   EXPECT_EQ(sheet.rows, 2 * 160);
