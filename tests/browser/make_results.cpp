@@ -5,7 +5,8 @@
 // weights-free thumbnail retriever, against the in-process fake server, one request at a
 // time) and OUT/results-offline (the offline predictors). The first answer of the VLM run
 // is hostile HTML, so the browser test can check that the site shows it as text and runs
-// none of it; the second has nothing parsable (a parse_error line). Exit status: 0 when both runs succeeded, else the failing run's.
+// none of it; the second has nothing parsable (a parse_error line). Exit status: 0 when
+// both runs succeeded, else the failing run's.
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -45,10 +46,12 @@ int main(int argc, char** argv) {
     const char* dir;
     std::string flags;
   } runs[] = {
-      {"results-vlm", "--method zero-shot,rag-images --k 1 --rag-retriever thumbnail --rag-query overview --base-url " +
-                          server.base_url() +
-                          " --model fake-vlm --api-key-env '' --no-cache --concurrency 1 "
-                          "--progress plain"},
+      {"results-vlm",
+       "--method zero-shot,rag-images --k 1 --rag-retriever thumbnail --rag-query overview "
+       "--base-url " +
+           server.base_url() +
+           " --model fake-vlm --api-key-env '' --no-cache --concurrency 1 "
+           "--progress plain"},
       {"results-offline", "--method chain,star,geometric --progress plain"},
   };
   for (const Run& r : runs) {
