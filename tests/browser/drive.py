@@ -14,7 +14,8 @@ against the results files read here on their own (not through rar-eval):
     page resolves to an existing file, and every <img> decodes;
   - the run page's filters: category, status, free text and F1 maximum show exactly the
     rows of the results that match (and #shown-count says how many); clearing shows all;
-    clicking the F1 header sorts the rows by F1;
+    clicking the F1 header sorts the rows by F1; a comparison page of two configs has one
+    row per item both have;
   - item pages: the overview image, one svg line per TP/FP/FN edge of the results line, the
     prompt, and thumbnails of what rag-images retrieved; a hostile model answer (script,
     closing tags, an <img onerror>) shows verbatim as text and runs nothing;
@@ -585,12 +586,22 @@ def drive(s, args, results, shots, tmp):
             shoot("item-hostile", link)
 
     # A comparison page.
+    # A comparison page of two configs of the results (not a floor): one tr.pair per item
+    # both have.
     s.open(run["link"])
-    compare = s.js("const a = document.querySelector('#paired a.compare-link'); return a ? a.href : null")
-    if check(bool(compare), "run page: #paired links a comparison page"):
+    links_ab = s.js("""return [...document.querySelectorAll('#paired tr')]
+        .filter(r => r.querySelector('a.compare-link'))
+        .map(r => [r.cells[0].textContent.trim(), r.cells[1].textContent.trim(),
+                   r.querySelector('a.compare-link').href])""")
+    configs = {k[0] for k in pairs}
+    pick = next((x for x in links_ab if x[0] in configs and x[1] in configs), None)
+    compare = pick[2] if pick else None
+    if check(bool(compare), "run page: #paired links a comparison page of two configs of the results"):
         s.open(compare)
-        n = s.js("return document.querySelectorAll('#comparison tr').length")
-        check(n > 1, "comparison page: #comparison has rows (%d)" % n)
+        got = sorted(s.js("return [...document.querySelectorAll('#comparison tr.pair')].map(r => r.dataset.item)"))
+        both = sorted({i for c, i in pairs if c == pick[0]} & {i for c, i in pairs if c == pick[1]})
+        check(got == both, "comparison page %s vs %s: one tr.pair per item both have (%d, expected %d)"
+              % (pick[0], pick[1], len(got), len(both)))
         check_links(s, "comparison page")
         console("comparison page")
         shoot("compare", compare)
