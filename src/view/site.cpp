@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <mutex>
@@ -380,26 +381,35 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   return c.templates.render("item", m);
 }
 
-// A comparison page of two of the report's methods on the items both have.
-std::string compare_page(const SiteContext& c, const RunInput& run, const Run& a, const Run& b,
-                         const std::set<std::string>& configs) {
+// One side of a comparison: a run's predictions for a config (or a floor), where its lines
+// are and where its item pages are, relative to the comparison page.
+struct Side {
+  std::string label;
+  const Run* run = nullptr;
+  const ResultsFile* results = nullptr;
+  std::string items_href;  // "../items/" or "../../OTHER/items/"
+};
+
+// A comparison page of two configs (of one run, or the same config of two runs) on the
+// items both have.
+std::string compare_page(const SiteContext& c, const RunInput& run, const Side& a, const Side& b) {
   json rows = json::array();
   std::vector<std::pair<double, json>> sorted;
-  for (const auto& [id, pa] : a.predictions) {
-    auto pb = b.predictions.find(id);
-    if (pb == b.predictions.end()) continue;
+  for (const auto& [id, pa] : a.run->predictions) {
+    auto pb = b.run->predictions.find(id);
+    if (pb == b.run->predictions.end()) continue;
     const Item* item = c.dataset.find(id);
     if (!item) continue;
     const ItemScore sa = score_item(*item, pa.edges), sb = score_item(*item, pb->second.edges);
     const EdgeSet tp_a = intersect(pa.edges, item->connections);
     const EdgeSet tp_b = intersect(pb->second.edges, item->connections);
-    auto status = [&](const Run& r) {
-      const ResultLine* l = run.results.find(r.config, id);
+    auto status = [&](const Side& side) {
+      const ResultLine* l = side.results->find(side.run->config, id);
       return l ? l->status : std::string("floor");
     };
-    auto href = [&](const Run& r) {
-      return configs.count(r.config) && run.results.find(r.config, id)
-                 ? json("../items/" + item_page_name(r.config, id))
+    auto href = [&](const Side& side) {
+      return side.results->find(side.run->config, id)
+                 ? json(side.items_href + item_page_name(side.run->config, id))
                  : json(false);
     };
     json row{{"item", id},
@@ -418,11 +428,11 @@ std::string compare_page(const SiteContext& c, const RunInput& run, const Run& a
   std::stable_sort(sorted.begin(), sorted.end(),
                    [](const auto& x, const auto& y) { return x.first < y.first; });
   for (auto& [_, row] : sorted) rows.push_back(std::move(row));
-  json m{{"title", a.config + " vs " + b.config},
+  json m{{"title", a.label + " vs " + b.label},
          {"crumbs",
           json::array({crumb("../../../index.html", "runs"), crumb("../index.html", run.id)})},
-         {"a", a.config},
-         {"b", b.config},
+         {"a", a.label},
+         {"b", b.label},
          {"rows", rows}};
   return c.templates.render("compare", m);
 }
@@ -430,7 +440,7 @@ std::string compare_page(const SiteContext& c, const RunInput& run, const Run& a
 std::string run_page(const SiteContext& c, const RunInput& run, const fs::path& run_dir,
                      const std::vector<std::pair<std::string, std::string>>& plots,
                      const std::map<std::pair<std::string, std::string>, std::string>& compare,
-                     const std::string& served) {
+                     const json& cross_run_pairs, const std::string& served) {
   json m;
   m["title"] = run.id;
   m["crumbs"] = json::array({crumb("../../index.html", "runs")});
@@ -473,6 +483,7 @@ std::string run_page(const SiteContext& c, const RunInput& run, const fs::path& 
          {"p", t.tested() ? fmt::format("{:.4f}", t.p_value) : "-"},
          {"href", it == compare.end() ? json(false) : json("compare/" + it->second)}});
   }
+  for (const auto& row : cross_run_pairs) paired.push_back(row);
   m["paired"] = paired;
 
   std::set<std::string> categories, statuses, buckets_seen, parses;
@@ -635,6 +646,10 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       c.origin_by_tail[tail(e.pages[i])] = {id, static_cast<int>(i)};
   }
 
+  const auto t_start = std::chrono::steady_clock::now();
+  auto since = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  };
   // Read and report every run.
   std::vector<RunInput> inputs(results.size());
   std::set<std::string> ids;
@@ -682,6 +697,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     r.report = build_report(r.runs, r.floors, items, ro);
   }
 
+  spdlog::debug("view: {} runs read and reported at {:.2f} s", inputs.size(), since());
   // Thumbnails of every image any page shows, made (or found) in parallel.
   std::set<fs::path> sources;
   for (const RunInput& r : inputs)
@@ -731,6 +747,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     c.thumbs.emplace(t.source, t);
   }
 
+  spdlog::debug("view: {} thumbnails ready at {:.2f} s", thumbs.size(), since());
   // The pages of each run.
   json index_runs = json::array();
   for (const RunInput& r : inputs) {
@@ -740,7 +757,6 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     if (options.plots) plots = write_plots(r.report, run_dir / "plots");
 
     // Comparison pages: one per pair of the paired tests (either order).
-    std::set<std::string> configs(r.results.configs.begin(), r.results.configs.end());
     std::map<std::string, const Run*> by_label;
     for (const Run& run : r.runs) by_label[run.config] = &run;
     std::map<std::pair<std::string, std::string>, std::string> compare;
@@ -749,12 +765,57 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       auto a = by_label.find(t.a), b = by_label.find(t.b);
       if (a == by_label.end() || b == by_label.end()) continue;
       const std::string name = compare_page_name(t.a, t.b);
-      write_page(run_dir / "compare" / name, compare_page(c, r, *a->second, *b->second, configs));
+      write_page(run_dir / "compare" / name,
+                 compare_page(c, r, {t.a, a->second, &r.results, "../items/"},
+                              {t.b, b->second, &r.results, "../items/"}));
       compare[{t.a, t.b}] = name;
       ++stats.compare_pages;
     }
+    // The same config in another run given: a paired test on the items both have (F1) and
+    // a comparison page, in the paired-tests table below the run's own.
+    json cross = json::array();
+    for (const RunInput& other : inputs) {
+      if (&other == &r) continue;
+      std::map<std::string, const Run*> other_by_label;
+      for (const Run& run : other.runs) other_by_label[run.config] = &run;
+      for (const std::string& config : r.results.configs) {
+        auto a = by_label.find(config);
+        auto b = other_by_label.find(config);
+        if (a == by_label.end() || b == other_by_label.end()) continue;
+        std::vector<double> fa, fb;
+        for (const auto& [id, pa] : a->second->predictions) {
+          auto pb = b->second->predictions.find(id);
+          const Item* item = dataset.find(id);
+          if (pb == b->second->predictions.end() || !item) continue;
+          fa.push_back(score_item(*item, pa.edges).f1);
+          fb.push_back(score_item(*item, pb->second.edges).f1);
+        }
+        if (fa.empty()) continue;
+        BootstrapOptions bo;
+        bo.resamples = options.resamples;
+        bo.seed = options.seed;
+        const PairedTest t = paired_test(fa, fb, bo);
+        const std::string la = config + " [" + r.id + "]", lb = config + " [" + other.id + "]";
+        const std::string name = slug(config) + "--vs-run--" + other.id + ".html";
+        write_page(run_dir / "compare" / name,
+                   compare_page(c, r, {la, a->second, &r.results, "../items/"},
+                                {lb, b->second, &other.results, "../../" + other.id + "/items/"}));
+        ++stats.compare_pages;
+        cross.push_back({{"a", la},
+                         {"b", lb},
+                         {"metric", metric_label(Metric::kF1)},
+                         {"items", t.items},
+                         {"mean_a", num(t.mean_a)},
+                         {"mean_b", num(t.mean_b)},
+                         {"difference", fmt::format("{:+.3f}", t.difference.estimate)},
+                         {"low", fmt::format("{:+.3f}", t.difference.low)},
+                         {"high", fmt::format("{:+.3f}", t.difference.high)},
+                         {"p", fmt::format("{:.4f}", t.p_value)},
+                         {"href", "compare/" + name}});
+      }
+    }
     const std::string served = served_models(r.results);
-    write_page(run_dir / "index.html", run_page(c, r, run_dir, plots, compare, served));
+    write_page(run_dir / "index.html", run_page(c, r, run_dir, plots, compare, cross, served));
 
     std::vector<const ResultLine*> lines;
     for (const auto& [_, line] : r.results.lines)
@@ -766,6 +827,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       write_page(page, item_page(c, r, line, *dataset.find(line.item), page.parent_path()));
     });
     stats.item_pages += static_cast<int>(lines.size());
+    spdlog::debug("view: {}: {} item pages written at {:.2f} s", r.id, lines.size(), since());
 
     // The index row.
     json configs_json = json::array();

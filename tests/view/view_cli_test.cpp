@@ -88,8 +88,10 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
   }
   rar::test::write_text(dir.path() / "vlm/results.jsonl", lines);
 
+  // A second run of the same configs, to compare runs.
+  fs::copy(dir.path() / "offline", dir.path() / "rerun", fs::copy_options::recursive);
   auto v = rar_eval(global + "view " + q(dir.path() / "offline") + " " + q(dir.path() / "vlm") +
-                    " --resamples 50 --out " + q(out));
+                    " " + q(dir.path() / "rerun") + " --resamples 50 --out " + q(out));
   ASSERT_EQ(v.exit_code, 0) << v.out;
 
   // The index: both runs, newest first, linking to their pages.
@@ -148,7 +150,10 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
       ++checked;
     }
   }
-  EXPECT_EQ(item_pages, 3 * rar::test::FixtureDataset::items().size());
+  EXPECT_EQ(item_pages, 5 * rar::test::FixtureDataset::items().size());
+  // The same config in two runs: a row of the paired table and its comparison page.
+  const std::string offline_page = slurp(out / "runs/offline/index.html");
+  EXPECT_NE(offline_page.find("href=\"compare/chain--vs-run--rerun.html\""), std::string::npos);
   EXPECT_GT(compare_pages, 0u);
   EXPECT_GT(checked, 50u);
 
