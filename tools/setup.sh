@@ -7,6 +7,9 @@
 #
 # The build uses ccache when it is installed (tools/install-deps.sh installs it), so that a
 # rebuild after `rm -rf build` in the same checkout compiles nothing that is unchanged.
+# Debug information is line tables only (-g1: backtraces and perf still name file and
+# line), which compiles about a third faster than full -g; for a debugger's view of
+# variables: cmake -S . -B build -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O2 -g -DNDEBUG".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -41,6 +44,8 @@ configure() {
     return
   fi
   local args=(-S . -B build -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo
+              "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O2 -g1 -DNDEBUG"
+              "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O2 -g1 -DNDEBUG"
               -DRAR_BUILD_TESTS=OFF)  # tools/test.sh turns the suites on
   if command -v ccache >/dev/null; then
     args+=(-DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
