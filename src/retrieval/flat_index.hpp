@@ -41,7 +41,7 @@ struct FaissPluginTable {
 inline constexpr const char* kFaissPluginFile = "librar_faiss.so";
 inline constexpr const char* kFaissPluginEntry = "rar_faiss_plugin";
 
-// The loaded plugin's table (loaded on the first call). Throws std::runtime_error naming
+// The loaded plugin's table (loaded on the first call). Throws rar::plugin::LoadError naming
 // the command and every path tried when it cannot be loaded.
 inline const FaissPluginTable& faiss_plugin() {
   return rar::plugin::load<FaissPluginTable>(kFaissPluginFile, kFaissPluginEntry,

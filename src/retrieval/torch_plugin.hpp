@@ -16,8 +16,8 @@ namespace rar::torch_plugin {
 // executable, ../lib/rar-eval, the build directory).
 std::vector<std::filesystem::path> candidate_paths();
 
-// The plugin's table, loaded once per process. Throws std::runtime_error naming every
-// path tried and the loader's reason when none loads.
+// The plugin's table, loaded once per process. Throws rar::plugin::LoadError naming the
+// command and every path tried with the loader's reason when none loads.
 const RarTorchPlugin& get();
 
 // A row-major float matrix returned by a model.
@@ -29,7 +29,7 @@ struct Matrix {
 // A TorchScript module held by the plugin.
 class Model {
  public:
-  // Throws std::runtime_error with libtorch's reason.
+  // Throws std::runtime_error with libtorch's reason (rar::plugin::LoadError without the plugin).
   explicit Model(const std::filesystem::path& path);
   ~Model();
   Model(const Model&) = delete;

@@ -71,7 +71,7 @@ const RarTorchPlugin& get() {
   std::call_once(once, [] { plugin = load_plugin(&why); });
   if (!plugin) {
     const std::string& command = rar::plugin::command();
-    throw std::runtime_error(
+    throw rar::plugin::LoadError(
         (command.empty() ? std::string("rar-eval") : "rar-eval " + command) +
         ": CLIP embeddings (libtorch) need the plugin " + kFileName +
         ", which is built and installed with rar-eval (set $RAR_TORCH_PLUGIN to its path, or "

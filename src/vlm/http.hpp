@@ -38,7 +38,7 @@ struct HttpRequest {
 
 // Posts `request`. `cancel` is polled during the transfer; when it turns true the transfer
 // is aborted and the response is marked cancelled. Thread-safe (one curl handle per thread).
-// Throws std::runtime_error, naming the command, when librar_http.so cannot be loaded.
+// Throws rar::plugin::LoadError, naming the command, when librar_http.so cannot be loaded.
 HttpResponse http_post(const HttpRequest& request, const std::atomic<bool>& cancel);
 
 // The same as a GET of request.url (request.body is not sent).
