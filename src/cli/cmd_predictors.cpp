@@ -13,6 +13,7 @@
 #include "cli/options.hpp"
 #include "rar/dataset.hpp"
 #include "rar/metrics.hpp"
+#include "rar/plugin.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 
@@ -48,6 +49,8 @@ std::vector<PairDistances> all_distances(const std::vector<const Item*>& items,
     const Item& item = *items[k];
     try {
       out.push_back(compute_pair_distances(item, c));
+    } catch (const plugin::LoadError&) {
+      throw;  // no mesh reader: every item would fail alike
     } catch (const std::exception& e) {
       spdlog::error("{}", e.what());
       ++failed;
@@ -178,6 +181,8 @@ void run_score(const GlobalOptions& g, const PredictorsOptions& o) {
     for (const Item* item : items) {
       try {
         preds[item->id()] = Prediction{item->id(), p->predict(*item, ds)};
+      } catch (const plugin::LoadError&) {
+        throw;  // no mesh reader: every item would fail alike
       } catch (const std::exception& e) {
         spdlog::error("{}: {}: {}", name, item->id(), e.what());  // scored as empty
       }

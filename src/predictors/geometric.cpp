@@ -14,6 +14,7 @@
 
 #include "predictors/surface_distance.hpp"
 #include "rar/mesh.hpp"
+#include "rar/plugin.hpp"
 #include "rar/predictors.hpp"
 #include "rar/util.hpp"
 
@@ -90,6 +91,8 @@ PairDistances measure(const Item& item, const ContactOptions& options) {
     if (is_missing(item, static_cast<int>(p))) return;
     try {
       meshes[p] = load_mesh(item.assets.meshes[p]);
+    } catch (const plugin::LoadError&) {
+      throw;  // no mesh reader: a setup problem, not this item's
     } catch (const std::exception& e) {
       throw std::runtime_error(item.id() + ": part " + std::to_string(p) + ": " + e.what());
     }

@@ -13,6 +13,7 @@
 #include <stdexcept>
 
 #include "rar/metrics.hpp"
+#include "rar/plugin.hpp"
 #include "rar/predictors.hpp"
 #include "rar/util.hpp"
 
@@ -252,6 +253,8 @@ class ShapePriorPredictor : public Predictor {
     std::shared_ptr<const ItemPairs> pairs;
     try {
       pairs = std::make_shared<const ItemPairs>(item_pairs(item, cached_shapes(item, options_)));
+    } catch (const plugin::LoadError&) {
+      throw;  // no mesh reader: no item can be described
     } catch (const std::exception& ex) {
       if (is_target) throw;
       spdlog::warn("shape-prior: leaving {} out of training: {}", item.id(), ex.what());

@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "predictors/shape_prior.hpp"
+#include "rar/plugin.hpp"
 #include "rar/util.hpp"
 
 namespace rar::shape_prior {
@@ -179,6 +180,8 @@ std::vector<PartShape> describe_item(const Item& item, unsigned workers) {
     if (missing) return;
     try {
       parts[p] = describe_part(load_mesh(item.assets.meshes[p]));
+    } catch (const plugin::LoadError&) {
+      throw;  // no mesh reader: a setup problem, not this item's
     } catch (const std::exception& e) {
       throw std::runtime_error(item.id() + ": part " + std::to_string(p) + ": " + e.what());
     }

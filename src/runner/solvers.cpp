@@ -5,6 +5,7 @@
 #include <stdexcept>
 
 #include "rar/parse.hpp"
+#include "rar/plugin.hpp"
 #include "rar/predictors.hpp"
 #include "rar/runner.hpp"
 
@@ -74,6 +75,8 @@ class PredictorSolver final : public Solver {
     line["offline"] = true;
     try {
       finish(line, item, "ok", "", predictor_->predict(item, dataset_));
+    } catch (const plugin::LoadError&) {  // no mesh reader at all: stops the run, writes no line
+      throw;
     } catch (const std::exception& e) {  // an unreadable mesh: this item only
       finish(line, item, "skipped", e.what(), {});
     }
@@ -106,6 +109,8 @@ class MethodSolver final : public Solver {
       built = RequestBuilder(*prompts_, *materials_).build(config_, item);
     } catch (const MissingMaterial& e) {  // the item lacks it: asking again will not help
       return finish(line, item, "skipped", e.what(), {});
+    } catch (const plugin::LoadError&) {  // no page or overview renderer: stops the run
+      throw;
     } catch (const std::exception& e) {
       return finish(line, item, "setup_error", e.what(), {});
     }

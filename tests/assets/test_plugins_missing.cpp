@@ -17,7 +17,6 @@ namespace rar {
 namespace {
 
 namespace fs = std::filesystem;
-using test::rar_eval;
 using test::shell_quote;
 using test::TempDir;
 
@@ -37,11 +36,13 @@ struct PrepareWithout {
     result = again();
   }
   // prepare once more on the same work dir, with the same plugin dir.
-  test::CommandResult again() const {
+  test::CommandResult again() const { return rar_eval("prepare"); }
+  // Another command on the same dataset, work dir and plugin dir.
+  test::CommandResult rar_eval(const std::string& command) const {
     return test::run_command("RAR_PLUGIN_DIR=" + shell_quote(plugins.path()) +
                              " RAR_PLUGIN_DIR_ONLY=1 '" + RAR_EVAL_BIN + "' --data " +
                              shell_quote(data.root()) + " --work " + shell_quote(work.path()) +
-                             " prepare");
+                             " " + command);
   }
   void remove_plugins() const {
     for (const auto& entry : fs::directory_iterator(plugins.path())) fs::remove(entry.path());
@@ -92,6 +93,45 @@ TEST(AssetPlugins, PrepareWithoutTheMeshPluginNamesItAndDrawsNoPlaceholders) {
       << run.result.out;
   EXPECT_FALSE(run.says("placeholder")) << run.result.out;
   EXPECT_FALSE(run.overviews_cached());
+}
+
+// Occurrences of `text` in `out`.
+std::size_t count(const std::string& out, const std::string& text) {
+  std::size_t n = 0;
+  for (std::size_t at = out.find(text); at != std::string::npos; at = out.find(text, at + 1)) ++n;
+  return n;
+}
+
+// Without librar_mesh_io.so the predictors stop with one error, rather than one per item
+// (or per training item) scored as empty.
+TEST(AssetPlugins, PredictorsWithoutTheMeshPluginStopWithOneError) {
+  const PrepareWithout run({});
+  for (const char* methods : {"geometric", "shape-prior"}) {
+    const test::CommandResult r =
+        run.rar_eval(std::string("predictors score --no-cache --methods ") + methods);
+    EXPECT_NE(r.exit_code, 0) << r.out;
+    EXPECT_EQ(count(r.out,
+                    "rar-eval predictors: reading part meshes (OBJ) needs the plugin "
+                    "librar_mesh_io.so"),
+              1u)
+        << methods << ":\n"
+        << r.out;
+  }
+}
+
+TEST(AssetPlugins, SimFramesWithoutTheRenderPluginNameIt) {
+  const PrepareWithout run({});
+  const test::CommandResult r = run.rar_eval(
+      "sim --item Chair/tiny --out " + shell_quote(run.work.path() / "sim") + " --contact-sheet");
+  EXPECT_NE(r.exit_code, 0) << r.out;
+  EXPECT_NE(
+      r.out.find("rar-eval sim: rendering simulator frames needs the plugin librar_render.so"),
+      std::string::npos)
+      << r.out;
+  // Without frames the episode needs no plugin.
+  const test::CommandResult plain =
+      run.rar_eval("sim --item Chair/tiny --out " + shell_quote(run.work.path() / "sim"));
+  EXPECT_EQ(plain.exit_code, 0) << plain.out;
 }
 
 // A second prepare finds every page and overview in the work dir, so it loads no plugin.
