@@ -264,7 +264,9 @@ class Embedder {
 // tools/fetch-clip.sh when the file is missing, is not TorchScript, or lacks
 // encode_image / encode_text. The checkpoint's SHA-256 (its fingerprint) is kept in
 // <work_dir>/retrieval/file-hashes.json and not recomputed while the file's size, mtime
-// and inode stay the same; an empty work_dir hashes it every time.
+// and inode stay the same, and each distinct text's embedding is kept in
+// <work_dir>/retrieval/clip-texts-<key>.json for that checkpoint; an empty work_dir
+// hashes the checkpoint every time and keeps nothing.
 std::unique_ptr<Embedder> make_clip_embedder(const std::filesystem::path& model,
                                              const std::filesystem::path& vocab,
                                              const std::filesystem::path& work_dir = {});

@@ -1,7 +1,12 @@
 // CLIP ViT-B/32 as an Embedder: tokenizer, image decoding and error messages here; the
 // TorchScript module runs in librar_clip_torch.so (torch_plugin.hpp).
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <atomic>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
 #include <stdexcept>
 
 #include "rar/dataset.hpp"
@@ -71,6 +76,9 @@ class ClipEmbedder final : public Embedder {
         throw std::runtime_error("CLIP checkpoint " + model.string() + " has no method " + method +
                                  checkpoint_hint());
     fingerprint_ = "clip-torchscript-" + checkpoint_sha256(model, work_dir) + "-preprocess-v1";
+    if (!work_dir.empty())
+      text_cache_file_ = work_dir / "retrieval" /
+                         ("clip-texts-" + sha256_hex(fingerprint_).substr(0, 16) + ".json");
   }
 
   std::string name() const override { return "clip"; }
@@ -102,8 +110,67 @@ class ClipEmbedder final : public Embedder {
     return out;
   }
 
+  // With a work dir, each distinct text is encoded once per checkpoint and kept in
+  // <work>/retrieval/clip-texts-<key>.json: the text queries name only the category, so
+  // every run asks for the same ~6 texts, and each is a full text-encoder pass (seconds
+  // with full-size weights on one core, most of a run whose image index is cached).
   std::vector<std::vector<float>> embed_texts(
       const std::vector<std::string>& texts) const override {
+    if (text_cache_file_.empty()) return encode_texts(texts);
+    std::vector<std::string> missing;  // distinct texts not cached yet
+    {
+      std::lock_guard lock(text_mu_);
+      load_text_cache();
+      for (const std::string& t : texts)
+        if (!text_cache_.count(t) && std::find(missing.begin(), missing.end(), t) == missing.end())
+          missing.push_back(t);
+    }
+    if (!missing.empty()) {
+      auto rows = encode_texts(missing);
+      std::lock_guard lock(text_mu_);
+      for (std::size_t i = 0; i < missing.size(); ++i) text_cache_[missing[i]] = std::move(rows[i]);
+      save_text_cache();
+    }
+    std::lock_guard lock(text_mu_);
+    std::vector<std::vector<float>> out;
+    for (const std::string& t : texts) out.push_back(text_cache_.at(t));
+    if (dim_ == 0 && !out.empty()) dim_ = static_cast<int>(out[0].size());
+    return out;
+  }
+
+ private:
+  void load_text_cache() const {
+    if (text_cache_loaded_) return;
+    text_cache_loaded_ = true;
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(text_cache_file_, ec)) return;
+    try {
+      const auto j = nlohmann::json::parse(read_file(text_cache_file_));
+      if (j.at("version").get<int>() != 1 || j.at("embedder").get<std::string>() != fingerprint_)
+        return;
+      for (const auto& e : j.at("texts"))
+        text_cache_[e.at("text").get<std::string>()] = e.at("vector").get<std::vector<float>>();
+    } catch (const std::exception& e) {  // a damaged cache only costs the encoding
+      spdlog::debug("ignoring unusable text-embedding cache {}: {}", text_cache_file_.string(),
+                    e.what());
+      text_cache_.clear();
+    }
+  }
+
+  void save_text_cache() const {
+    nlohmann::json texts = nlohmann::json::array();
+    for (const auto& [text, v] : text_cache_) texts.push_back({{"text", text}, {"vector", v}});
+    try {
+      write_file_atomic(
+          text_cache_file_,
+          nlohmann::json{{"version", 1}, {"embedder", fingerprint_}, {"texts", texts}}.dump());
+    } catch (const std::exception& e) {
+      spdlog::warn("cannot save the text-embedding cache {}: {}", text_cache_file_.string(),
+                   e.what());
+    }
+  }
+
+  std::vector<std::vector<float>> encode_texts(const std::vector<std::string>& texts) const {
     constexpr std::size_t kContext = ClipTokenizer::kContextLength;
     std::vector<std::vector<float>> out;
     std::vector<std::int64_t> tokens;
@@ -121,7 +188,6 @@ class ClipEmbedder final : public Embedder {
     return out;
   }
 
- private:
   template <class T>
   std::vector<std::vector<float>> run(const char* method, const T* input,
                                       const std::vector<std::int64_t>& shape, std::size_t n) const {
@@ -137,7 +203,11 @@ class ClipEmbedder final : public Embedder {
   ClipTokenizer tokenizer_;
   std::unique_ptr<torch_plugin::Model> module_;
   std::string fingerprint_;
-  mutable std::atomic<int> dim_{0};  // 0 until the first embedding
+  mutable std::atomic<int> dim_{0};        // 0 until the first embedding
+  std::filesystem::path text_cache_file_;  // empty: no work dir, nothing kept
+  mutable std::mutex text_mu_;
+  mutable bool text_cache_loaded_ = false;
+  mutable std::map<std::string, std::vector<float>> text_cache_;
 };
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <nlohmann/json.hpp>
 
 #include "rar/image.hpp"
 #include "rar/retrieval.hpp"
@@ -213,6 +214,36 @@ TEST_F(ClipPlumbing, CheckpointHashIsKeptInTheWorkDirUntilTheFileChanges) {
   EXPECT_EQ(read_file(cache).find(fake), std::string::npos);
   // Without a work dir nothing is cached.
   EXPECT_NE(make_clip_embedder(copy, vocab)->fingerprint().find(sha), std::string::npos);
+}
+
+TEST_F(ClipPlumbing, TextEmbeddingsAreKeptInTheWorkDirForTheirCheckpoint) {
+  const fs::path work = tmp() / "work";
+  const auto fresh = make_clip_embedder(model(), vocab)->embed_texts({"a diagram", "a chair"});
+  const auto first = make_clip_embedder(model(), vocab, work)->embed_texts({"a diagram"});
+  EXPECT_LE(max_abs_diff(first.at(0), fresh.at(0)), 1e-6);
+  fs::path cache;
+  for (const auto& e : fs::directory_iterator(work / "retrieval"))
+    if (e.path().filename().string().rfind("clip-texts-", 0) == 0) cache = e.path();
+  ASSERT_FALSE(cache.empty());
+  // A value planted in the cache is what a second embedder returns: it did not encode.
+  auto j = nlohmann::json::parse(read_file(cache));
+  ASSERT_EQ(j["texts"].size(), 1u);
+  j["texts"][0]["vector"][0] = 123.0;
+  write_file_atomic(cache, j.dump());
+  const auto clip = make_clip_embedder(model(), vocab, work);
+  const auto again = clip->embed_texts({"a diagram", "a chair", "a diagram"});
+  ASSERT_EQ(again.size(), 3u);
+  EXPECT_EQ(again[0][0], 123.0f);
+  EXPECT_EQ(again[2], again[0]);
+  EXPECT_LE(max_abs_diff(again[1], fresh.at(1)), 1e-6);  // the new text was encoded
+  EXPECT_EQ(clip->dim(), 512);
+  // A cache written for another checkpoint is not used.
+  j = nlohmann::json::parse(read_file(cache));
+  j["embedder"] = "clip-torchscript-other";
+  write_file_atomic(cache, j.dump());
+  EXPECT_LE(max_abs_diff(make_clip_embedder(model(), vocab, work)->embed_texts({"a diagram"}).at(0),
+                         fresh.at(0)),
+            1e-6);
 }
 
 void expect_checkpoint_error(const fs::path& model, const fs::path& vocab,
