@@ -11,6 +11,7 @@
 #include "rar/assets.hpp"
 #include "rar/dataset.hpp"
 #include "rar/mesh.hpp"
+#include "rar/plugin.hpp"
 #include "rar/report.hpp"
 #include "rar/util.hpp"
 
@@ -63,6 +64,8 @@ int run_validate(const GlobalOptions& g, const ValidateOptions& o) {
     if (j.part < 0) {  // opened by poppler, with the checks the page renderer makes
       try {
         pdf_page_count(j.path);
+      } catch (const plugin::LoadError&) {
+        throw;  // no PDF reader: not this file's fault
       } catch (const std::exception& e) {
         problems[k] = fmt::format("{}: manual {}", j.item->id(), e.what());
       }
@@ -72,6 +75,8 @@ int run_validate(const GlobalOptions& g, const ValidateOptions& o) {
       TriangleMesh m = load_mesh(j.path);
       if (m.vertices.size() < 3)
         problems[k] = fmt::format("{}: part {}: fewer than 3 vertices", j.item->id(), j.part);
+    } catch (const plugin::LoadError&) {
+      throw;  // no mesh reader: not this file's fault
     } catch (const std::exception& e) {
       problems[k] = fmt::format("{}: part {}: {}", j.item->id(), j.part, e.what());
     }
