@@ -9,6 +9,7 @@
 #include <regex>
 #include <set>
 
+#include "fake_vlm_server.hpp"
 #include "fixture_dataset.hpp"
 #include "support.hpp"
 
@@ -188,4 +189,46 @@ TEST(ViewCli, NoResultsIsAUsageErrorAndEmptyResultsADataError) {
                      q(dir.path() / "s"))
                 .exit_code,
             3);
+}
+
+// A real `rar-eval run` of full-manual against the fake server records the prompt as sent,
+// and the item page shows it: the overview from the prompt, the manual pages as thumbnails
+// (captioned with their item and page, from the work dir's index, which the run wrote),
+// the image positions marked in the prompt text.
+TEST(ViewCli, PromptRecordedByTheRunnerIsShown) {
+  rar::test::FixtureDataset fx;
+  TempDir dir;
+  rar::test::FakeVlmServer server;
+  const std::string global =
+      "--data " + q(fx.root()) + " --work " + q(dir.path() / "work") + " -q ";
+  auto r = rar_eval(global + "run --method full-manual --items Chair/tiny --base-url " +
+                    server.base_url() +
+                    " --model fake-vlm --api-key-env '' --no-cache --concurrency 1 "
+                    "--progress plain --out " +
+                    q(dir.path() / "res"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  json line;
+  {
+    std::ifstream in(dir.path() / "res/results.jsonl");
+    for (std::string l; std::getline(in, l);)
+      if (json j = json::parse(l); j["type"] == "item") line = j;
+  }
+  ASSERT_TRUE(line.contains("prompt")) << line.dump();
+  int images = 0;
+  for (const auto& m : line["prompt"])
+    for (const auto& c : m["content"]) images += c.contains("image");
+  EXPECT_EQ(images, line["images"].get<int>());
+  ASSERT_TRUE(fs::exists(dir.path() / "work/index.json"));
+
+  auto v = rar_eval(global + "view " + q(dir.path() / "res") + " --resamples 20 --out " +
+                    q(dir.path() / "site"));
+  ASSERT_EQ(v.exit_code, 0) << v.out;
+  std::string page;
+  for (const auto& e : fs::directory_iterator(dir.path() / "site/runs/res/items"))
+    page = slurp(e.path());
+  EXPECT_NE(page.find("<img id=\"overview\""), std::string::npos);
+  EXPECT_NE(page.find("[image 1: Chair/tiny, parts overview]"), std::string::npos) << page;
+  EXPECT_NE(page.find("[image 2: Chair/tiny, page 0]"), std::string::npos);
+  EXPECT_NE(page.find("Chair/tiny, page 1</figcaption>"), std::string::npos);
+  EXPECT_EQ(page.find("could not be read"), std::string::npos);
 }

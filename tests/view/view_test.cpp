@@ -312,3 +312,62 @@ TEST(WorkIndex, MergesAndStoresPathsRelativeToTheWorkDir) {
   rar::test::write_text(work / "index.json", "[1]");
   EXPECT_THROW(rar::read_work_index(work), rar::DataError);
 }
+
+// A sim episode in the results dir's sim/ shows on the item's page: outcome, contact sheet,
+// steps (the chooser's text escaped like every other value).
+TEST(ViewSite, ShowsTheSimEpisodeOfAnItem) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  TempDir dir;
+  const fs::path results = dir.path() / "res";
+  rar::test::write_text(results / "results.jsonl",
+                        json{{"type", "item"},
+                             {"version", 1},
+                             {"config", "chain"},
+                             {"method", "chain"},
+                             {"item", "Chair/tiny"},
+                             {"status", "ok"},
+                             {"reason", ""},
+                             {"offline", true},
+                             {"edges", json::array({json::array({0, 1}), json::array({1, 2})})}}
+                                .dump() +
+                            "\n");
+  json episode{{"item", "Chair/tiny"},
+               {"parts", 3},
+               {"outcome", "partial"},
+               {"valid_placed", 2},
+               {"stop_reason", "invalid step"},
+               {"steps", json::array({json{{"step", 0},
+                                           {"part", 1},
+                                           {"valid", true},
+                                           {"executed", true},
+                                           {"fixed_to", json::array({0})},
+                                           {"chooser", "<script>alert(1)</script>"}}})}};
+  rar::test::write_text(results / "sim/Chair_tiny.episode.json", episode.dump());
+  rar::write_png(results / "sim/Chair_tiny.contact.png",
+                 rar::Image{40, 20, 3, 8, std::vector<std::uint8_t>(40 * 20 * 3, 90)});
+  rar::view::SiteOptions o;
+  o.work_dir = dir.path() / "work";
+  o.resamples = 20;
+  o.plots = false;
+  o.floors = {};
+  o.templates_dir = fs::path(RAR_SOURCE_DIR) / "templates/view";
+  const auto stats = rar::view::write_site({results}, ds, dir.path() / "site", o);
+  EXPECT_EQ(stats.thumbnails, 1);  // the contact sheet
+  const fs::path page =
+      dir.path() / "site/runs/res/items" / ("chain--" + rar::view::slug("Chair/tiny") + ".html");
+  const std::string html = slurp(page);
+  EXPECT_NE(html.find("<table id=\"sim-steps\">"), std::string::npos);
+  EXPECT_NE(html.find("outcome <strong>partial</strong>"), std::string::npos);
+  EXPECT_NE(html.find("&lt;script&gt;alert(1)&lt;/script&gt;"), std::string::npos);
+  EXPECT_EQ(html.find("<script>alert"), std::string::npos);
+  const std::smatch m = [&] {
+    std::smatch s;
+    std::regex_search(html, s, std::regex("<img class=\"contact\" src=\"([^\"]+)\""));
+    return s;
+  }();
+  ASSERT_EQ(m.size(), 2u);
+  EXPECT_TRUE(fs::exists(page.parent_path() / m[1].str())) << m[1];
+  // An item with no episode says so.
+  EXPECT_EQ(html.find("No sim episode"), std::string::npos);
+}
