@@ -7,10 +7,12 @@
 namespace rar::vlm_detail {
 namespace {
 
-// Throws, naming the command and every path tried, when the plugin cannot be loaded.
+// Throws, naming the command and every path tried, when the plugin cannot be loaded (and
+// again on every later call). Kept in a static: it is asked for on every request.
 const HttpPluginTable& plugin() {
-  return rar::plugin::load<HttpPluginTable>(kHttpPluginFile, kHttpPluginEntry,
-                                            "an HTTP request to the VLM endpoint");
+  static const HttpPluginTable& table = rar::plugin::load<HttpPluginTable>(
+      kHttpPluginFile, kHttpPluginEntry, "an HTTP request to the VLM endpoint");
+  return table;
 }
 
 }  // namespace
