@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <exception>
 #include <iostream>
+#include <string>
 
 #include "cli/commands.hpp"
 #include "rar/dataset.hpp"
@@ -56,8 +57,13 @@ int main(int argc, char** argv) {
   add_view_command(app, g);
 
   app.parse_complete_callback([&g, &app] {
-    if (!app.get_subcommands().empty())
-      rar::plugin::set_command(app.get_subcommands().front()->get_name());
+    // The whole command path ("dataset validate"), for the plugin loader's errors.
+    std::string command;
+    for (const CLI::App* sub = &app; !sub->get_subcommands().empty();) {
+      sub = sub->get_subcommands().front();
+      command += (command.empty() ? "" : " ") + sub->get_name();
+    }
+    rar::plugin::set_command(command);
     spdlog::set_level(g.verbose ? spdlog::level::debug
                       : g.quiet ? spdlog::level::warn
                                 : spdlog::level::info);
