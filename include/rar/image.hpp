@@ -33,7 +33,10 @@ Image read_image(const std::filesystem::path& path);
 // of x.pdf", ...).
 Image decode_image(std::string_view bytes, std::string_view what);
 
-// PNG of any Image (1-4 channels, 8 or 16 bits); compression is zlib's level 0-9.
+// PNG of any Image (1-4 channels, 8 or 16 bits); compression is zlib's level 0-9. Level 1 is
+// tuned for speed as OpenCV's imencode default was (every row SUB-filtered, zlib's run-length
+// strategy: about as fast as storing, and much smaller for rendered pages); level 0 stores
+// unfiltered rows; 2-9 let libpng choose each row's filter.
 // Throws std::invalid_argument for an empty or inconsistent Image.
 std::string encode_png(const Image& image, int compression = 6);
 

@@ -88,6 +88,6 @@ cv::Mat OffscreenContext::read_bgr() const {
   return bgr;
 }
 
-std::string OffscreenContext::read_png() const { return encode_png(image_of_mat(read_bgr())); }
+std::string OffscreenContext::read_png() const { return encode_png(image_of_mat(read_bgr()), 1); }
 
 }  // namespace rar

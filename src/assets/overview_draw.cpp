@@ -332,7 +332,7 @@ OverviewDrawing draw_parts_overview(const std::vector<const TriangleMesh*>& mesh
                options.size_bar);
   }
 
-  out.png = encode_png(image_of_mat(canvas));
+  out.png = encode_png(image_of_mat(canvas), 1);  // fast, as OpenCV's default was
   return out;
 }
 

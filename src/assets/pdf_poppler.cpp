@@ -45,7 +45,8 @@ std::string to_utf8(const poppler::ustring& s) {
 
 std::string encode(const cv::Mat& bgr, ImageFormat format, int jpeg_quality) {
   const Image rgb = image_of_mat(bgr);
-  return format == ImageFormat::png ? encode_png(rgb) : encode_jpeg(rgb, jpeg_quality);
+  // PNG at level 1, tuned for speed as OpenCV's imencode default was (image.hpp).
+  return format == ImageFormat::png ? encode_png(rgb, 1) : encode_jpeg(rgb, jpeg_quality);
 }
 
 class PopplerDocument : public PdfDocument {

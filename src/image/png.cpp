@@ -3,6 +3,7 @@
 // callbacks libpng calls have none either, so a longjmp never skips a C++ destructor. The
 // error text lands in a fixed buffer and the C++ caller turns it into an exception.
 #include <png.h>
+#include <zlib.h>  // Z_RLE
 
 #include <bit>
 #include <cstdio>
@@ -137,6 +138,11 @@ bool encode_png_c(PngIo* io, PngWriteHandles* h, const Image* image, int compres
                kColourType[image->channels - 1], PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
                PNG_FILTER_TYPE_DEFAULT);
   png_set_compression_level(h->png, compression);
+  if (compression == 0) png_set_filter(h->png, PNG_FILTER_TYPE_BASE, PNG_FILTER_NONE);
+  if (compression == 1) {  // OpenCV's fast default (image.hpp)
+    png_set_filter(h->png, PNG_FILTER_TYPE_BASE, PNG_FILTER_SUB);
+    png_set_compression_strategy(h->png, Z_RLE);
+  }
   png_write_info(h->png, h->info);
   if (image->bit_depth == 16 && std::endian::native == std::endian::little) png_set_swap(h->png);
   png_write_image(h->png, rows->data());

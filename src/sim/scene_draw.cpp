@@ -103,7 +103,7 @@ cv::Mat number_texture(int part, int parts) {
   return img;
 }
 
-std::string encode_png(const cv::Mat& img) { return rar::encode_png(image_of_mat(img)); }
+std::string encode_png(const cv::Mat& img) { return rar::encode_png(image_of_mat(img), 1); }
 
 class OsMesaSceneCanvas : public SceneCanvas {
  public:

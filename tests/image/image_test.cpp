@@ -168,11 +168,15 @@ TEST_F(ImageFiles, PngRoundTripIsExactForEveryLayout) {
       Image im = make(13, 7, ch, depth);
       for (std::size_t i = 0; i < im.data.size(); ++i)
         im.data[i] = static_cast<std::uint8_t>(i * 37 + 11);
-      const fs::path p = file("rt" + std::to_string(ch) + "_" + std::to_string(depth) + ".png");
-      rar::write_png(p, im);
-      const Image back = rar::read_image(p);
-      expect_same_shape(back, im);
-      EXPECT_EQ(back.data, im.data) << ch << " channels, " << depth << "-bit";
+      // 0 stores, 1 is the fast (OpenCV-like) tuning, 6 and 9 let libpng pick filters.
+      for (int level : {0, 1, 6, 9}) {
+        const fs::path p = file("rt" + std::to_string(ch) + "_" + std::to_string(depth) + "_" +
+                                std::to_string(level) + ".png");
+        rar::write_png(p, im, level);
+        const Image back = rar::read_image(p);
+        expect_same_shape(back, im);
+        EXPECT_EQ(back.data, im.data) << ch << " channels, " << depth << "-bit, level " << level;
+      }
     }
 }
 
