@@ -8,7 +8,6 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
-#include <mutex>
 #include <numbers>
 #include <set>
 #include <system_error>
@@ -173,7 +172,7 @@ json sim_model(const SiteContext& c, const fs::path& page_dir, const fs::path& e
       (episode.filename().string().substr(
            0, episode.filename().string().size() - std::string(".episode.json").size()) +
        ".contact.png");
-  json contact_model = image_model(c, page_dir, contact);
+  json contact_model = image_model(c, page_dir, fs::absolute(contact).lexically_normal());
   return {{"file", link(page_dir, fs::absolute(episode).lexically_normal())},
           {"outcome", str(ep.value("outcome", json()))},
           {"valid_placed", str(ep.value("valid_placed", json()))},
@@ -754,7 +753,14 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     const fs::path run_dir = out / "runs" / r.id;
     fs::create_directories(run_dir / "items");
     std::vector<std::pair<std::string, std::string>> plots;
-    if (options.plots) plots = write_plots(r.report, run_dir / "plots");
+    // Plots need the cairo plugin; a site without them is still a site.
+    if (options.plots) {
+      try {
+        plots = write_plots(r.report, run_dir / "plots");
+      } catch (const std::exception& e) {
+        spdlog::warn("{}: no plots on the run page: {}", r.id, e.what());
+      }
+    }
 
     // Comparison pages: one per pair of the paired tests (either order).
     std::map<std::string, const Run*> by_label;
@@ -820,7 +826,6 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     std::vector<const ResultLine*> lines;
     for (const auto& [_, line] : r.results.lines)
       if (dataset.find(line.item)) lines.push_back(&line);
-    std::mutex mu;
     parallel_for(lines.size(), options.workers, [&](std::size_t i) {
       const ResultLine& line = *lines[i];
       const fs::path page = run_dir / "items" / item_page_name(line.config, line.item);
