@@ -291,6 +291,31 @@ TEST_F(ImageFiles, TruncatedJpegIsAnErrorNotAHalfImage) {
   }
 }
 
+// Every prefix of a file, and the file with any one byte flipped, is either an image of the
+// right size or a std::runtime_error: never a crash, a hang or a longjmp gone astray (the
+// sanitizer build of tools/test.sh runs this too).
+TEST(ImageCodecs, EveryPrefixAndEveryFlippedByteIsAnImageOrACleanError) {
+  const std::string png = rar::encode_png(pattern(12, 9, 4));
+  const std::string jpg = rar::encode_jpeg(pattern(20, 18, 3), 80);
+  const std::string progressive = rar::read_file(kFixtures / "progressive.jpg");
+  for (const std::string* file : {&png, &jpg, &progressive}) {
+    for (std::size_t keep = 0; keep < file->size(); ++keep)
+      EXPECT_NE(
+          error_of([&] { rar::decode_image(std::string_view(*file).substr(0, keep), "cut"); }), "")
+          << "a prefix of " << keep << " of " << file->size() << " bytes decoded";
+    for (std::size_t at = 0; at < file->size(); ++at) {
+      std::string bad = *file;
+      bad[at] = static_cast<char>(bad[at] ^ 0x5A);
+      try {
+        const Image im = rar::decode_image(bad, "flipped");
+        EXPECT_EQ(im.data.size(), static_cast<std::size_t>(im.width) * im.height * im.channels *
+                                      (im.bit_depth / 8));
+      } catch (const std::runtime_error&) {
+      }
+    }
+  }
+}
+
 TEST_F(ImageFiles, NonImagesAreErrorsThatSayWhatTheFileIs) {
   const fs::path text = file("notes.png"), bmp = file("scan.bmp"), empty = file("empty.jpg");
   rar::write_file_atomic(text, "just some text, not pixels\n");
