@@ -12,6 +12,7 @@
 #include "rar/dataset.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
+#include "rar/results.hpp"
 #include "rar/util.hpp"
 #include "rar/view.hpp"
 
@@ -137,7 +138,19 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
     so.seed = o.seed;
     so.paper = ro.paper;
     so.title = o.title;
-    const view::SiteStats st = view::write_site(o.results, ds, o.out / "site", so);
+    // The site shows results files of `run`; a plain predictions file has no lines to show.
+    std::vector<std::filesystem::path> shown;
+    for (const auto& p : o.results) {
+      if (is_results_file(p))
+        shown.push_back(p);
+      else
+        spdlog::warn(
+            "--html: {} is a predictions file, not results of rar-eval run; not in the site",
+            p.string());
+    }
+    if (shown.empty())
+      throw DataError("--html: none of --results is a results file of rar-eval run");
+    const view::SiteStats st = view::write_site(shown, ds, o.out / "site", so);
     spdlog::info("wrote {}/site/index.html ({} runs, {} item pages)", o.out.string(), st.runs,
                  st.item_pages);
   }

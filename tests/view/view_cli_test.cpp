@@ -172,12 +172,18 @@ TEST(ViewCli, ReportHtmlWritesTheSiteBesideTheReport) {
       "--data " + q(fx.root()) + " --work " + q(dir.path() / "work") + " -q ";
   auto r = rar_eval(global + "run --no-prepare --method chain --out " + q(dir.path() / "res"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
-  auto rep = rar_eval(global + "report --resamples 50 --html -r " + q(dir.path() / "res") +
-                      " --out " + q(dir.path() / "rep"));
+  // A plain predictions file beside it is in the report, not in the site.
+  rar::test::write_text(dir.path() / "mine.jsonl",
+                        "{\"item\": \"Chair/tiny\", \"connections\": [[0, 1]]}\n");
+  auto rep = rar_eval("--data " + q(fx.root()) + " --work " + q(dir.path() / "work") +
+                      " report --resamples 50 --html -r " + q(dir.path() / "res") + " -r " +
+                      q(dir.path() / "mine.jsonl") + " --out " + q(dir.path() / "rep"));
   ASSERT_EQ(rep.exit_code, 0) << rep.out;
+  EXPECT_NE(rep.out.find("is a predictions file"), std::string::npos) << rep.out;
   EXPECT_TRUE(fs::exists(dir.path() / "rep/report.md"));
   EXPECT_TRUE(fs::exists(dir.path() / "rep/site/index.html"));
   EXPECT_TRUE(fs::exists(dir.path() / "rep/site/runs/res/index.html"));
+  EXPECT_FALSE(fs::exists(dir.path() / "rep/site/runs/mine"));
 }
 
 TEST(ViewCli, NoResultsIsAUsageErrorAndEmptyResultsADataError) {
