@@ -46,8 +46,8 @@ TEST_PACKAGES=(
   # hardening: libFuzzer and the sanitizer runtimes (tools/fuzz.sh)
   clang libclang-rt-14-dev
   # reference tools: pdftoppm/pdfinfo (manual pages), openssl (test certificates),
-  # /usr/bin/time (benchmarks' peak RSS)
-  poppler-utils openssl time
+  # /usr/bin/time (benchmarks' peak RSS), cjpeg/djpeg (tests/image/fixtures/make_fixtures.py)
+  poppler-utils openssl time libjpeg-turbo-progs
   # the fake OpenAI-compatible server
   libcpp-httplib-dev
   # tiny random-weight TorchScript CLIP models and the tiny llama.cpp model (numpy)
