@@ -824,8 +824,15 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     write_page(run_dir / "index.html", run_page(c, r, run_dir, plots, compare, cross, served));
 
     std::vector<const ResultLine*> lines;
+    int unknown = 0;
     for (const auto& [_, line] : r.results.lines)
-      if (dataset.find(line.item)) lines.push_back(&line);
+      if (dataset.find(line.item))
+        lines.push_back(&line);
+      else
+        ++unknown;
+    if (unknown > 0)
+      spdlog::warn("{}: {} lines name items that are not in the dataset; no page for them",
+                   r.source, unknown);
     parallel_for(lines.size(), options.workers, [&](std::size_t i) {
       const ResultLine& line = *lines[i];
       const fs::path page = run_dir / "items" / item_page_name(line.config, line.item);
