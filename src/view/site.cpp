@@ -101,8 +101,8 @@ json image_model(const SiteContext& c, const fs::path& page_dir, const fs::path&
 // The images a line's prompt holds, in order, as recorded by the runner ("prompt").
 std::vector<fs::path> prompt_images(const ResultLine& line) {
   std::vector<fs::path> out;
-  const json& p = line.fields.contains("prompt") ? line.fields["prompt"] : json();
-  if (!p.is_array()) return out;
+  if (!line.fields.contains("prompt") || !line.fields["prompt"].is_array()) return out;
+  const json& p = line.fields["prompt"];
   for (const auto& m : p) {
     if (!m.is_object() || !m.contains("content") || !m["content"].is_array()) continue;
     for (const auto& part : m["content"])
