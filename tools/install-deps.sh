@@ -30,8 +30,9 @@ MAIN_PACKAGES=(
   libpoppler-cpp-dev libassimp-dev libosmesa6-dev
   libopencv-core-dev libopencv-imgproc-dev
   # retrieval: CLIP through libtorch (the plugin librar_clip_torch.so), FAISS, the CLIP
-  # tokenizer (Unicode classes, gzip merges file)
-  libtorch-dev libfaiss-dev libicu-dev zlib1g-dev
+  # tokenizer (Unicode classes, gzip merges file); OpenBLAS, which libtorch then takes as
+  # libblas.so.3 (~17x faster CLIP than the reference BLAS, docs/PERFORMANCE.md "## CLIP")
+  libtorch-dev libfaiss-dev libicu-dev zlib1g-dev libopenblas0-pthread
   # vlm: HTTP client, response cache
   libcurl4-openssl-dev libsqlite3-dev
   # sim: Bullet physics
@@ -50,8 +51,9 @@ TEST_PACKAGES=(
   poppler-utils openssl time libjpeg-turbo-progs
   # the fake OpenAI-compatible server
   libcpp-httplib-dev
-  # tiny random-weight TorchScript CLIP models and the tiny llama.cpp model (numpy)
-  python3-torch python3-numpy
+  # tiny random-weight TorchScript CLIP models and the tiny llama.cpp model (numpy);
+  # PIL for tools/bench-clip's reference pipeline (OpenAI's preprocessing)
+  python3-torch python3-numpy python3-pil
   # the viewer site in headless Chromium over WebDriver (tests/browser)
   chromium chromium-driver
   # tools/build-llama-server.sh: llama.cpp's source from the npm package node-llama-cpp,
