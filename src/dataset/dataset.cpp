@@ -1,8 +1,12 @@
 #include "rar/dataset.hpp"
 
+#include <fcntl.h>
 #include <fmt/format.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -140,8 +144,16 @@ EdgeSet parse_connections(const json& j, int n, const Where& at) {
     const json& p = j[k];
     if (!p.is_array() || p.size() != 2)
       throw DataError(fmt::format("{}[{}]: expected a pair [i, j], got {}", what, k, p.dump()));
-    int a = get_int(p[0], fmt::format("{}[{}][0]", what, k));
-    int b = get_int(p[1], fmt::format("{}[{}][1]", what, k));
+    // The context string is formatted only for a bad value: there are ~1,000 pairs.
+    auto part_id = [&](const json& v, int side) {
+      if (v.is_number_integer()) {
+        const auto x = v.get<long long>();
+        if (x >= INT32_MIN && x <= INT32_MAX) return static_cast<int>(x);
+      }
+      return get_int(v, fmt::format("{}[{}][{}]", what, k, side));
+    };
+    int a = part_id(p[0], 0);
+    int b = part_id(p[1], 1);
     if (a < 0 || a >= n || b < 0 || b >= n)
       throw DataError(fmt::format("{}: pair [{}, {}] names a part outside [0, {})", what, a, b, n));
     if (a == b) throw DataError(fmt::format("{}: pair [{}, {}] is a self-loop", what, a, b));
@@ -151,26 +163,40 @@ EdgeSet parse_connections(const json& j, int n, const Where& at) {
   return EdgeSet(seen.begin(), seen.end());
 }
 
+// Whether `name` is a regular file in the directory open as `dir` (-1: the directory is
+// absent, so nothing in it exists).
+bool regular_file_in(int dir, const char* name) {
+  struct stat st;
+  return dir >= 0 && fstatat(dir, name, &st, 0) == 0 && S_ISREG(st.st_mode);
+}
+
+// Every command loads the dataset, and this runs for each of its 754 meshes: the item's two
+// directories are opened once and their files looked up relative to them, instead of
+// walking the whole path of each file (a third of `rar-eval score`'s work before this).
 AssetStatus find_assets(const fs::path& root, const Item& item) {
   AssetStatus st;
-  fs::path parts = root / "parts" / item.category / item.name;
+  const fs::path parts = root / "parts" / item.category / item.name;
+  const fs::path pdfs = root / "pdfs" / item.category / item.name;
+  const int parts_dir = open(parts.c_str(), O_PATH | O_DIRECTORY | O_CLOEXEC);
+  const int pdfs_dir = open(pdfs.c_str(), O_PATH | O_DIRECTORY | O_CLOEXEC);
+  char name[32];
+  st.meshes.reserve(static_cast<std::size_t>(item.parts_ct));
   for (int i = 0; i < item.parts_ct; ++i) {
-    fs::path p = parts / fmt::format("{:02d}.obj", i);
-    std::error_code ec;
-    if (fs::is_regular_file(p, ec)) {
-      st.meshes.push_back(p);
+    std::snprintf(name, sizeof name, "%02d.obj", i);
+    if (regular_file_in(parts_dir, name)) {
+      st.meshes.push_back(parts / name);
     } else {
       st.meshes.emplace_back();
       st.missing_parts.push_back(i);
     }
   }
-  fs::path pdfs = root / "pdfs" / item.category / item.name;
   for (int k = 0;; ++k) {
-    fs::path p = pdfs / fmt::format("{}.pdf", k);
-    std::error_code ec;
-    if (!fs::is_regular_file(p, ec)) break;
-    st.manuals.push_back(p);
+    std::snprintf(name, sizeof name, "%d.pdf", k);
+    if (!regular_file_in(pdfs_dir, name)) break;
+    st.manuals.push_back(pdfs / name);
   }
+  if (parts_dir >= 0) close(parts_dir);
+  if (pdfs_dir >= 0) close(pdfs_dir);
   return st;
 }
 
