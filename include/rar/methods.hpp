@@ -59,6 +59,17 @@ class SetupError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// One item a retriever found, with what the retriever said of it, for the results line
+// and `rar-eval view`: `score` is higher-is-better (BM25 score, or FAISS cosine
+// similarity); `distance` is the FAISS squared L2 between unit vectors, or negative for a
+// retriever that has none (BM25); `retriever` names it ("bm25", "clip", "thumbnail").
+struct RetrievalHit {
+  const Item* item = nullptr;
+  double score = 0;
+  double distance = -1;
+  std::string retriever;
+};
+
 // Where retrieved material comes from: rendered pages and overviews (assets stage) and the
 // two retrievers (retrieval stage). Implementations must be safe to call from several
 // threads. Failures for one item throw rar::MissingMaterial naming the item and what is
@@ -75,11 +86,12 @@ class MaterialSource {
   // Every page image of an item's manuals, in order (page 0 is the cover).
   virtual std::vector<std::filesystem::path> manual_pages(const Item& item) = 0;
   // Document retrieval for cover-page / full-manual: the item whose manual is found for
-  // the target's "Category name" query (the target itself when retrieval works).
-  virtual const Item* find_manual(const Item& target) = 0;
-  // Example retrieval for rag-images: the k most similar other items.
-  virtual std::vector<const Item*> similar_items(const Item& target, int k,
-                                                 RetrievalScope scope) = 0;
+  // the target's "Category name" query (the target itself when retrieval works), with its
+  // score; a hit whose item is null when nothing is found.
+  virtual RetrievalHit find_manual(const Item& target) = 0;
+  // Example retrieval for rag-images: the k most similar other items, best first.
+  virtual std::vector<RetrievalHit> similar_items(const Item& target, int k,
+                                                  RetrievalScope scope) = 0;
 };
 
 // The prompt templates of prompts/, loaded once.
@@ -108,11 +120,13 @@ class PromptSet {
 };
 
 // What a method's retrieval hook adds to the user message, between the baseline (with the
-// overview image) and the answer instruction: text and images in order, and the ids of the
-// items whose material they hold.
+// overview image) and the answer instruction: text and images in order, the ids of the
+// items whose material they hold and the retriever's hits for them (same order; none for
+// a method that retrieves nothing).
 struct Retrieved {
   std::vector<ContentPart> content;
   std::vector<std::string> items;
+  std::vector<RetrievalHit> hits;
 };
 
 // A retrieval hook: fills the retrieved content of `config` for `target`, rendering the
@@ -149,6 +163,7 @@ bool is_method(const std::string& name);
 struct BuiltRequest {
   ChatRequest request;
   std::vector<std::string> retrieved;  // item ids whose material was included
+  std::vector<RetrievalHit> hits;      // the retriever's hits for them, in that order
   int images = 0;                      // overview + retrieved pages
 };
 

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -33,6 +34,15 @@ inline constexpr int kResultsFormatVersion = 1;
 //                image), not the item's fault
 bool is_final_status(const std::string& status);
 
+// One entry of an item line's "retrieval_hits": an item the method's retriever found and
+// what the retriever said of it.
+struct RecordedHit {
+  std::string item;                // Category/name
+  double score = 0;                // higher is better: BM25 score, FAISS cosine similarity
+  std::optional<double> distance;  // FAISS squared L2 between unit vectors; none for BM25
+  std::string retriever;           // "bm25", "clip", "thumbnail"
+};
+
 // One {"type": "item"} line: the fields rar-eval reads back, typed; the whole line in
 // `fields` (usage, served model, raw text, metrics, ...).
 struct ResultLine {
@@ -44,6 +54,10 @@ struct ResultLine {
   std::string status, reason;
   bool offline = false;
   EdgeSet edges;  // the scored prediction: empty unless ok or truncated
+  // The retriever's hits, when the line records them (lines written before the runner
+  // recorded scores have none: has_retrieval_hits is false).
+  std::vector<RecordedHit> retrieval_hits;
+  bool has_retrieval_hits = false;
   nlohmann::json fields = nlohmann::json::object();
 
   bool is_final() const { return is_final_status(status); }

@@ -33,10 +33,10 @@ std::vector<fs::path> pages_or_throw(MaterialSource& m, const Item& source, cons
   return pages;
 }
 
-const Item& manual_or_throw(MaterialSource& m, const Item& target) {
-  const Item* found = m.find_manual(target);
-  if (!found) throw MissingMaterial(target.id() + ": document retrieval found no manual");
-  return *found;
+RetrievalHit manual_or_throw(MaterialSource& m, const Item& target) {
+  RetrievalHit found = m.find_manual(target);
+  if (!found.item) throw MissingMaterial(target.id() + ": document retrieval found no manual");
+  return found;
 }
 
 // cover-page and full-manual: the manual document retrieval finds, its first `max_pages`
@@ -45,7 +45,8 @@ Retrieved manual_pages_of_found(const PromptSet& prompts, MaterialSource& materi
                                 const Item& target, const std::string& template_name,
                                 std::size_t max_pages) {
   Retrieved r;
-  const Item& manual = manual_or_throw(materials, target);
+  const RetrievalHit hit = manual_or_throw(materials, target);
+  const Item& manual = *hit.item;
   std::vector<fs::path> pages = pages_or_throw(materials, manual, target);
   if (max_pages > 0 && pages.size() > max_pages) pages.resize(max_pages);
   std::map<std::string, std::string> vars = {{"manual_category", manual.category},
@@ -54,6 +55,7 @@ Retrieved manual_pages_of_found(const PromptSet& prompts, MaterialSource& materi
   r.content.push_back({prompts.render(template_name, vars), {}});
   add_pages(r, pages);
   r.items.push_back(manual.id());
+  r.hits.push_back(hit);
   return r;
 }
 
@@ -74,7 +76,10 @@ Retrieved retrieve_full_manual(const PromptSet& prompts, MaterialSource& materia
 Retrieved retrieve_similar_manuals(const PromptSet& prompts, MaterialSource& materials,
                                    const MethodConfig& config, const Item& target) {
   if (config.k < 1) throw std::invalid_argument(config.method + " needs k >= 1");
-  std::vector<const Item*> similar = materials.similar_items(target, config.k, config.scope);
+  std::vector<RetrievalHit> hits = materials.similar_items(target, config.k, config.scope);
+  std::vector<const Item*> similar;
+  for (const RetrievalHit& h : hits)
+    if (h.item) similar.push_back(h.item);
   if (similar.empty())
     throw MissingMaterial(target.id() + ": example retrieval (" + to_string(config.scope) +
                           ") found no similar item");
@@ -92,6 +97,8 @@ Retrieved retrieve_similar_manuals(const PromptSet& prompts, MaterialSource& mat
     add_pages(r, pages);
     r.items.push_back(similar[i]->id());
   }
+  for (const RetrievalHit& h : hits)
+    if (h.item) r.hits.push_back(h);
   return r;
 }
 
@@ -244,6 +251,7 @@ BuiltRequest RequestBuilder::build(const MethodConfig& config, const Item& targe
   built.request.messages = {std::move(system), std::move(user)};
   built.request.response_format = prompts_.response_format();
   built.retrieved = std::move(r.items);
+  built.hits = std::move(r.hits);
   built.images = built.request.image_count();
   return built;
 }

@@ -35,6 +35,31 @@ EdgeSet read_edges(const json& list, const std::string& where) {
   return edges;
 }
 
+std::vector<RecordedHit> read_hits(const json& list, const std::string& where) {
+  if (!list.is_array())
+    throw DataError(where + ": field 'retrieval_hits': expected a list of {item, score, ...}");
+  std::vector<RecordedHit> out;
+  for (std::size_t k = 0; k < list.size(); ++k) {
+    const json& h = list[k];
+    const std::string at = fmt::format("{}: field 'retrieval_hits[{}]'", where, k);
+    if (!h.is_object()) throw DataError(at + ": expected an object");
+    RecordedHit r;
+    if (!h.contains("item") || !h["item"].is_string())
+      throw DataError(at + ".item: expected a string");
+    r.item = h["item"];
+    if (!h.contains("score") || !h["score"].is_number())
+      throw DataError(at + ".score: expected a number");
+    r.score = h["score"].get<double>();
+    if (auto d = h.find("distance"); d != h.end() && !d->is_null()) {
+      if (!d->is_number()) throw DataError(at + ".distance: expected a number or null");
+      r.distance = d->get<double>();
+    }
+    if (auto s = h.find("retriever"); s != h.end() && s->is_string()) r.retriever = *s;
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
 std::string slurp(const fs::path& file) {
   std::ifstream in(file, std::ios::binary);
   if (!in) throw DataError(file.string() + ": cannot open results file");
@@ -66,6 +91,10 @@ ResultLine ResultLine::from_json(json line, const std::string& where) {
   if (auto s = line.find("retrieval"); s != line.end() && s->is_string()) r.retrieval = *s;
   if (auto s = line.find("reason"); s != line.end() && s->is_string()) r.reason = *s;
   r.offline = line.value("offline", false);
+  if (auto h = line.find("retrieval_hits"); h != line.end()) {
+    r.retrieval_hits = read_hits(*h, at);
+    r.has_retrieval_hits = true;
+  }
   if (r.has_prediction()) {
     auto e = line.find("edges");
     if (e == line.end())

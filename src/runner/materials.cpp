@@ -108,19 +108,21 @@ class StageMaterials : public MaterialSource {
     if (spec->uses_example_retrieval) faiss(config.scope);
   }
 
-  const Item* find_manual(const Item& target) override {
+  RetrievalHit find_manual(const Item& target) override {
     auto hits = bm25().retrieve(document(target, false), 1);
-    if (hits.empty()) return nullptr;
-    return dataset_.find(hits.front().id);
+    if (hits.empty()) return {};
+    return {dataset_.find(hits.front().id), hits.front().score, hits.front().distance, "bm25"};
   }
 
-  std::vector<const Item*> similar_items(const Item& target, int k, RetrievalScope scope) override {
+  std::vector<RetrievalHit> similar_items(const Item& target, int k,
+                                          RetrievalScope scope) override {
     const Retriever& retriever = faiss(scope);
     ItemDocument query = document(target, true);
     if (options_.rag_query == "overview") query.overview_image = overview_image(target);
-    std::vector<const Item*> out;
+    std::vector<RetrievalHit> out;
     for (const RetrievedItem& hit : retriever.retrieve(query, static_cast<std::size_t>(k)))
-      if (const Item* item = dataset_.find(hit.id)) out.push_back(item);
+      if (const Item* item = dataset_.find(hit.id))
+        out.push_back({item, hit.score, hit.distance, options_.rag_retriever});
     return out;
   }
 

@@ -51,6 +51,18 @@ json prompt_json(const ChatRequest& request) {
   return out;
 }
 
+// What the retriever said of each retrieved item: its score (higher is better), its
+// distance (null for a retriever without one, BM25) and which retriever it was.
+json hits_json(const std::vector<RetrievalHit>& hits) {
+  json out = json::array();
+  for (const RetrievalHit& h : hits)
+    out.push_back({{"item", h.item ? json(h.item->id()) : json()},
+                   {"score", h.score},
+                   {"distance", h.distance >= 0 ? json(h.distance) : json()},
+                   {"retriever", h.retriever}});
+  return out;
+}
+
 // The request settings a results line records, as the client sent them.
 json params_json(const EndpointOptions& o) {
   return {{"temperature", o.temperature},
@@ -116,6 +128,7 @@ class MethodSolver final : public Solver {
     }
     line["images"] = built.images;
     line["retrieved"] = built.retrieved;
+    line["retrieval_hits"] = hits_json(built.hits);
     line["prompt"] = prompt_json(built.request);
     ChatResult r;
     try {

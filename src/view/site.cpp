@@ -136,6 +136,23 @@ std::string image_caption(const SiteContext& c, const fs::path& p) {
   return fmt::format("{}, page {}", it->second.item, it->second.page);
 }
 
+// The item a recorded image came from, or "" when the work index does not know the file.
+std::string image_item(const SiteContext& c, const fs::path& p) {
+  auto it = c.origin_by_tail.find(tail(p));
+  return it == c.origin_by_tail.end() ? std::string() : it->second.item;
+}
+
+// What the retriever said of an item, as a thumbnail shows it: "BM25 12.3",
+// "CLIP distance 0.41", "thumbnail distance 0.41".
+std::string hit_label(const RecordedHit& h) {
+  if (h.distance) {
+    const std::string who = h.retriever == "clip" ? "CLIP" : h.retriever;
+    return fmt::format("{} distance {:.2f}", who.empty() ? "retriever" : who, *h.distance);
+  }
+  const std::string who = h.retriever == "bm25" ? "BM25" : h.retriever;
+  return fmt::format("{} {:.1f}", who.empty() ? "score" : who, h.score);
+}
+
 std::string sim_stem(const std::string& item) {
   std::string s = item;
   std::replace(s.begin(), s.end(), '/', '_');
@@ -264,10 +281,24 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
       continue;
     }
     im["caption"] = fmt::format("image {}: {}", i + 1, image_caption(c, p));
+    // Its retrieval score: the hit of the item the image came from.
+    std::string score = "score not recorded";
+    if (line.has_retrieval_hits) {
+      const std::string from = image_item(c, p);
+      auto hit = std::find_if(line.retrieval_hits.begin(), line.retrieval_hits.end(),
+                              [&](const RecordedHit& h) { return h.item == from; });
+      score = hit != line.retrieval_hits.end() ? hit_label(*hit)
+              : from.empty()                   ? "source item unknown; no score"
+                                               : "no score for " + from;
+    }
+    im["score"] = score;
     retrieved.push_back(std::move(im));
   }
   json retrieved_items = json::array();
-  if (f.contains("retrieved") && f["retrieved"].is_array())
+  if (line.has_retrieval_hits)
+    for (const RecordedHit& h : line.retrieval_hits)
+      retrieved_items.push_back(h.item + " (" + hit_label(h) + ")");
+  else if (f.contains("retrieved") && f["retrieved"].is_array())
     for (const auto& r : f["retrieved"])
       if (r.is_string()) retrieved_items.push_back(r);
   m["retrieved"] = retrieved;
@@ -281,10 +312,13 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
           ? "This line records no prompt (written before the runner recorded one, or the request "
             "was never built)."
           : fmt::format(
-                "{} retrieved image(s) after the overview, with the item and page each "
-                "came from. The runner records which items were retrieved, not their "
-                "BM25 scores or CLIP distances.",
-                images.size() - first_retrieved);
+                "{} retrieved image(s) after the overview, with the item and page each came "
+                "from and its retriever's score (BM25: higher is closer; CLIP or thumbnail "
+                "FAISS: squared L2 distance between unit vectors, lower is closer).{}",
+                images.size() - first_retrieved,
+                line.has_retrieval_hits ? ""
+                                        : " This line was written before the runner recorded "
+                                          "retrieval scores: score not recorded.");
 
   // The prompt, text as sent and each image where it was.
   json messages = json::array();

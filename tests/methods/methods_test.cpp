@@ -214,11 +214,12 @@ class FakeMaterials : public MaterialSource {
   std::vector<fs::path> manual_pages(const Item& item) override {
     return {item.name + "-p0.png", item.name + "-p1.png", item.name + "-p2.png"};
   }
-  const Item* find_manual(const Item& target) override { return &target; }
-  std::vector<const Item*> similar_items(const Item& target, int k, RetrievalScope) override {
-    std::vector<const Item*> out;
+  RetrievalHit find_manual(const Item& target) override { return {&target, 12.5, -1, "bm25"}; }
+  std::vector<RetrievalHit> similar_items(const Item& target, int k, RetrievalScope) override {
+    std::vector<RetrievalHit> out;
     for (const Item& i : items_)
-      if (i.id() != target.id() && static_cast<int>(out.size()) < k) out.push_back(&i);
+      if (i.id() != target.id() && static_cast<int>(out.size()) < k)
+        out.push_back({&i, 0.9 - 0.1 * out.size(), 0.2 + 0.2 * out.size(), "clip"});
     return out;
   }
 
@@ -256,6 +257,33 @@ TEST(MethodRegistry, EveryMethodBuildsThroughItsHook) {
             (std::vector<std::string>{"Chair/c1", "Chair/c2"}));
   EXPECT_THROW(builder.build({"rag-images", 0}, items[0]), std::invalid_argument);
   EXPECT_THROW(builder.build({"few-shot"}, items[0]), std::invalid_argument);
+}
+
+// The retriever's hits reach the built request, one per retrieved item, in its order, with
+// their scores and retriever; a method that retrieves nothing has none.
+TEST(MethodRegistry, RetrievalHitsCarryScoresInRetrievedOrder) {
+  std::vector<Item> items(3);
+  for (int i = 0; i < 3; ++i) {
+    items[i].category = "Chair";
+    items[i].name = "c" + std::to_string(i);
+    items[i].parts_ct = 3;
+  }
+  FakeMaterials materials(items);
+  PromptSet prompts = PromptSet::load(PromptSet::default_dir());
+  RequestBuilder builder(prompts, materials);
+  BuiltRequest rag = builder.build({"rag-images", 2}, items[0]);
+  ASSERT_EQ(rag.hits.size(), rag.retrieved.size());
+  for (std::size_t i = 0; i < rag.hits.size(); ++i) {
+    EXPECT_EQ(rag.hits[i].item->id(), rag.retrieved[i]);
+    EXPECT_EQ(rag.hits[i].retriever, "clip");
+  }
+  EXPECT_DOUBLE_EQ(rag.hits[1].distance, 0.4);
+  BuiltRequest cover = builder.build({"cover-page"}, items[0]);
+  ASSERT_EQ(cover.hits.size(), 1u);
+  EXPECT_DOUBLE_EQ(cover.hits[0].score, 12.5);
+  EXPECT_LT(cover.hits[0].distance, 0);
+  EXPECT_TRUE(builder.build({"zero-shot"}, items[0]).hits.empty());
+  EXPECT_TRUE(builder.build({"oracle"}, items[0]).hits.empty());
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 // names a file that exists.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <regex>
@@ -65,27 +66,31 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
   // A VLM-like run whose prompts name the prepared overview and pages.
   std::string lines =
       json{{"type", "run"}, {"version", 1}, {"started_at", "2030-01-01T00:00:00Z"}}.dump() + "\n";
+  bool with_hits = true;  // alternate lines record retrieval scores; the rest are old lines
   for (const auto& [id, e] : index["items"].items()) {
     json content = json::array({json{{"text", "Parts:"}},
                                 json{{"image", (work / e["overview"].get<std::string>()).string()}},
                                 json{{"text", "Manual:"}}});
     for (const auto& page : e["pages"])
       content.push_back({{"image", (work / page.get<std::string>()).string()}});
-    lines += json{{"type", "item"},
-                  {"version", 1},
-                  {"config", "full-manual"},
-                  {"method", "full-manual"},
-                  {"item", id},
-                  {"status", "ok"},
-                  {"reason", ""},
-                  {"edges", json::array({json::array({0, 1})})},
-                  {"raw_text", "<script>alert(1)</script> [[0, 1]]"},
-                  {"parse_strategy", "prose"},
-                  {"served_model", "fake"},
-                  {"retrieved", json::array({id})},
-                  {"prompt", json::array({json{{"role", "user"}, {"content", content}}})}}
-                 .dump() +
-             "\n";
+    json l{{"type", "item"},
+           {"version", 1},
+           {"config", "full-manual"},
+           {"method", "full-manual"},
+           {"item", id},
+           {"status", "ok"},
+           {"reason", ""},
+           {"edges", json::array({json::array({0, 1})})},
+           {"raw_text", "<script>alert(1)</script> [[0, 1]]"},
+           {"parse_strategy", "prose"},
+           {"served_model", "fake"},
+           {"retrieved", json::array({id})},
+           {"prompt", json::array({json{{"role", "user"}, {"content", content}}})}};
+    if (with_hits)
+      l["retrieval_hits"] = json::array(
+          {json{{"item", id}, {"score", 12.34}, {"distance", nullptr}, {"retriever", "bm25"}}});
+    with_hits = !with_hits;
+    lines += l.dump() + "\n";
   }
   rar::test::write_text(dir.path() / "vlm/results.jsonl", lines);
 
@@ -115,7 +120,7 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
   EXPECT_EQ(rows, rar::test::FixtureDataset::items().size());
 
   // An item page of the VLM-like run: overview, graph, answer as text, thumbnails.
-  std::size_t item_pages = 0, compare_pages = 0, checked = 0;
+  std::size_t item_pages = 0, compare_pages = 0, checked = 0, vlm_scored = 0, vlm_unscored = 0;
   for (const auto& e : fs::recursive_directory_iterator(out)) {
     if (e.path().extension() != ".html") continue;
     const std::string html = slurp(e.path());
@@ -129,6 +134,12 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
       EXPECT_NE(html.find("<img id=\"overview\""), std::string::npos) << "prepared overview";
       if (e.path().string().find("/runs/vlm/") != std::string::npos) {
         EXPECT_NE(html.find("class=\"thumb\""), std::string::npos);
+        const bool scored =
+            html.find("<span class=\"score\">BM25 12.3</span>") != std::string::npos;
+        const bool old =
+            html.find("<span class=\"score\">score not recorded</span>") != std::string::npos;
+        EXPECT_NE(scored, old) << "a score or 'score not recorded' under every thumbnail";
+        (scored ? vlm_scored : vlm_unscored)++;
         EXPECT_NE(html.find("&lt;script&gt;alert(1)&lt;/script&gt;"), std::string::npos);
         EXPECT_NE(html.find("class=\"edge tp\""), std::string::npos);
       }
@@ -152,6 +163,8 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
     }
   }
   EXPECT_EQ(item_pages, 5 * rar::test::FixtureDataset::items().size());
+  EXPECT_GT(vlm_scored, 0u);
+  EXPECT_GT(vlm_unscored, 0u);
   // The same config in two runs: a row of the paired table and its comparison page.
   const std::string offline_page = slurp(out / "runs/offline/index.html");
   EXPECT_NE(offline_page.find("href=\"compare/chain--vs-run--rerun.html\""), std::string::npos);
@@ -235,6 +248,19 @@ TEST(ViewCli, PromptRecordedByTheRunnerIsShown) {
   EXPECT_NE(page.find("<img id=\"overview\""), std::string::npos);
   EXPECT_NE(page.find("[image 1: Chair/tiny, parts overview]"), std::string::npos) << page;
   EXPECT_NE(page.find("[image 2: Chair/tiny, page 0]"), std::string::npos);
-  EXPECT_NE(page.find("Chair/tiny, page 1</figcaption>"), std::string::npos);
+  EXPECT_NE(page.find("Chair/tiny, page 1<br>"), std::string::npos);
   EXPECT_EQ(page.find("could not be read"), std::string::npos);
+  // The retriever's hit is recorded (BM25: a score, no distance) and shown under each
+  // thumbnail of the manual it found.
+  ASSERT_TRUE(line.contains("retrieval_hits")) << line.dump();
+  ASSERT_EQ(line["retrieval_hits"].size(), 1u);
+  const json& hit = line["retrieval_hits"][0];
+  EXPECT_EQ(hit["item"], line["retrieved"][0]);
+  EXPECT_EQ(hit["retriever"], "bm25");
+  EXPECT_TRUE(hit["distance"].is_null());
+  EXPECT_TRUE(hit["score"].is_number());
+  char label[64];
+  std::snprintf(label, sizeof label, "<span class=\"score\">BM25 %.1f</span>",
+                hit["score"].get<double>());
+  EXPECT_NE(page.find(label), std::string::npos) << page;
 }
