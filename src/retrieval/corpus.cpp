@@ -40,14 +40,14 @@ namespace {
 
 constexpr int kHashCacheVersion = 1;
 
-// The stat() identity of a file, or "" when it cannot be stat'ed.
-std::string file_key(const fs::path& file) {
+// What stat() says of a file; false when it cannot be stat'ed.
+bool identify(const fs::path& file, FileHashCache::Entry& e) {
   struct stat st {};
-  if (::stat(file.c_str(), &st) != 0) return "";
-  const long long mtime_ns =
-      static_cast<long long>(st.st_mtim.tv_sec) * 1000000000LL + st.st_mtim.tv_nsec;
-  return fs::absolute(file).lexically_normal().string() + "\n" + std::to_string(st.st_size) + "\n" +
-         std::to_string(mtime_ns) + "\n" + std::to_string(st.st_ino);
+  if (::stat(file.c_str(), &st) != 0) return false;
+  e.size = static_cast<long long>(st.st_size);
+  e.mtime_ns = static_cast<long long>(st.st_mtim.tv_sec) * 1000000000LL + st.st_mtim.tv_nsec;
+  e.inode = static_cast<unsigned long long>(st.st_ino);
+  return true;
 }
 
 }  // namespace
@@ -62,12 +62,10 @@ FileHashCache::FileHashCache(fs::path cache_file) : cache_file_(std::move(cache_
   try {
     const auto j = nlohmann::json::parse(read_file(cache_file_));
     if (j.at("version").get<int>() != kHashCacheVersion) return;
-    for (const auto& e : j.at("files"))
-      entries_[e.at("path").get<std::string>() + "\n" +
-               std::to_string(e.at("size").get<long long>()) + "\n" +
-               std::to_string(e.at("mtime_ns").get<long long>()) + "\n" +
-               std::to_string(e.at("inode").get<unsigned long long>())] =
-          e.at("sha256").get<std::string>();
+    for (const auto& f : j.at("files"))
+      entries_[f.at("path").get<std::string>()] = {
+          f.at("size").get<long long>(), f.at("mtime_ns").get<long long>(),
+          f.at("inode").get<unsigned long long>(), f.at("sha256").get<std::string>()};
   } catch (const std::exception& e) {  // a damaged cache only costs the hashing
     spdlog::debug("ignoring unusable file-hash cache {}: {}", cache_file_.string(), e.what());
     entries_.clear();
@@ -75,39 +73,31 @@ FileHashCache::FileHashCache(fs::path cache_file) : cache_file_(std::move(cache_
 }
 
 std::string FileHashCache::sha256(const fs::path& file) {
-  const std::string key = file_key(file);
-  if (!key.empty() && !cache_file_.empty())
-    if (auto it = entries_.find(key); it != entries_.end()) return it->second;
-  std::string sha = sha256_file(file);  // throws naming the file
-  if (!key.empty() && !cache_file_.empty()) {
-    // One entry per path: the old identity of a changed file is dropped.
-    const std::string path = key.substr(0, key.find('\n') + 1);
-    for (auto it = entries_.lower_bound(path);
-         it != entries_.end() && it->first.compare(0, path.size(), path) == 0;)
-      it = entries_.erase(it);
-    entries_[key] = sha;
+  Entry now;
+  const bool known = !cache_file_.empty() && identify(file, now);
+  const std::string path = fs::absolute(file).lexically_normal().string();
+  if (known)
+    if (auto it = entries_.find(path); it != entries_.end()) {
+      const Entry& e = it->second;
+      if (e.size == now.size && e.mtime_ns == now.mtime_ns && e.inode == now.inode) return e.sha256;
+    }
+  now.sha256 = sha256_file(file);  // throws naming the file
+  if (known) {
+    entries_[path] = now;
     dirty_ = true;
   }
-  return sha;
+  return now.sha256;
 }
 
 void FileHashCache::save() {
   if (!dirty_ || cache_file_.empty()) return;
   nlohmann::json files = nlohmann::json::array();
-  for (const auto& [key, sha] : entries_) {
-    std::vector<std::string> f;
-    for (std::size_t start = 0;;) {
-      const std::size_t nl = key.find('\n', start);
-      f.push_back(key.substr(start, nl - start));
-      if (nl == std::string::npos) break;
-      start = nl + 1;
-    }
-    files.push_back({{"path", f.at(0)},
-                     {"size", std::stoll(f.at(1))},
-                     {"mtime_ns", std::stoll(f.at(2))},
-                     {"inode", std::stoull(f.at(3))},
-                     {"sha256", sha}});
-  }
+  for (const auto& [path, e] : entries_)
+    files.push_back({{"path", path},
+                     {"size", e.size},
+                     {"mtime_ns", e.mtime_ns},
+                     {"inode", e.inode},
+                     {"sha256", e.sha256}});
   try {
     write_file_atomic(cache_file_,
                       nlohmann::json{{"version", kHashCacheVersion}, {"files", files}}.dump(1));

@@ -31,9 +31,16 @@ class FileHashCache {
   // Writes the cache (atomically) when a hash was added; a failure is only a warning.
   void save();
 
+  struct Entry {  // the file as stat() saw it when it was hashed
+    long long size = 0;
+    long long mtime_ns = 0;
+    unsigned long long inode = 0;
+    std::string sha256;
+  };
+
  private:
   std::filesystem::path cache_file_;
-  std::map<std::string, std::string> entries_;  // "path\nsize\nmtime_ns\ninode" -> sha256
+  std::map<std::string, Entry> entries_;  // by absolute path
   bool dirty_ = false;
 };
 
