@@ -72,6 +72,15 @@ struct ResultLine {
 
 struct ResultsFile {
   std::vector<nlohmann::json> runs;  // the {"type": "run"} lines, in file order
+  // The {"type": "run_end"} lines, in file order: one per invocation that ended (finished
+  // or stopped cleanly), with its "wall_s" and "finished_at"; an invocation killed, or
+  // written before the runner recorded its end, has none.
+  std::vector<nlohmann::json> run_ends;
+
+  // The wall time of the invocations that recorded it (the sum of their wall_s: a resumed
+  // run is the sum of its segments), and how many did.
+  double wall_s() const;
+  std::size_t timed_runs() const;
   std::vector<std::string> configs;  // config ids, in the order they first appear
   std::map<std::pair<std::string, std::string>, ResultLine> lines;  // (config, item) -> line
 

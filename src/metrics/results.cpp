@@ -121,8 +121,24 @@ void ResultsFile::add(ResultLine line) {
     it->second = std::move(line);
 }
 
+double ResultsFile::wall_s() const {
+  double sum = 0;
+  for (const json& e : run_ends)
+    if (auto w = e.find("wall_s"); w != e.end() && w->is_number()) sum += w->get<double>();
+  return sum;
+}
+
+std::size_t ResultsFile::timed_runs() const {
+  return static_cast<std::size_t>(
+      std::count_if(run_ends.begin(), run_ends.end(), [](const json& e) {
+        auto w = e.find("wall_s");
+        return w != e.end() && w->is_number();
+      }));
+}
+
 void ResultsFile::add(const ResultsFile& other) {
   runs.insert(runs.end(), other.runs.begin(), other.runs.end());
+  run_ends.insert(run_ends.end(), other.run_ends.begin(), other.run_ends.end());
   for (const std::string& c : other.configs)
     if (std::find(configs.begin(), configs.end(), c) == configs.end()) configs.push_back(c);
   for (const auto& [key, line] : other.lines) add(line);
@@ -142,6 +158,8 @@ ResultsFile read_results(const fs::path& path) {
                         const std::string type = line.value("type", "");
                         if (type == "run")
                           out.runs.push_back(std::move(line));
+                        else if (type == "run_end")
+                          out.run_ends.push_back(std::move(line));
                         else if (type == "item")
                           out.add(ResultLine::from_json(std::move(line), where));
                         else

@@ -158,9 +158,11 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   std::vector<std::unique_ptr<Solver>> solvers;
   for (const RunConfig& c : configs) solvers.push_back(make_solver(c, context));
   DurableLog log(results);
+  const std::string started_at = utc_now();
+  const auto wall_started = Clock::now();
   log.append(json{{"type", "run"},
                   {"version", kResultsFormatVersion},
-                  {"started_at", utc_now()},
+                  {"started_at", started_at},
                   {"fingerprint", options_.fingerprint},
                   {"configs", ids},
                   {"items", items.size()},
@@ -224,6 +226,16 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   });
   totals.wall_s = std::chrono::duration<double>(Clock::now() - started).count();
   totals.interrupted = (stop || tripped) && totals.done + totals.resumed < totals.planned;
+  // The invocation's end, so that its wall time (from its run line, solvers made) is read
+  // back; a resumed run adds one per segment. A killed run writes none.
+  log.append(json{{"type", "run_end"},
+                  {"version", kResultsFormatVersion},
+                  {"started_at", started_at},
+                  {"finished_at", utc_now()},
+                  {"wall_s", std::chrono::duration<double>(Clock::now() - wall_started).count()},
+                  {"lines", totals.done},
+                  {"interrupted", totals.interrupted}}
+                 .dump());
   return totals;
 }
 

@@ -167,6 +167,7 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
 
   std::string text;
   for (const json& run : merged.runs) text += run.dump() + "\n";
+  for (const json& end : merged.run_ends) text += end.dump() + "\n";
   int lines = 0;
   for (const std::string& c : config_order)
     for (const Item* item : items)

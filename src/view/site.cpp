@@ -225,6 +225,22 @@ std::string compare_page_name(const std::string& a, const std::string& b) {
   return slug(a) + "--vs--" + slug(b) + ".html";
 }
 
+// A run's wall time for the index: the run_end records' when every invocation recorded
+// one; otherwise what there is, labelled; for a file without any, the sum of the requests'
+// elapsed_s (which overlap under --concurrency and leave out building and writing).
+std::string run_wall(const ResultsFile& results, double requests_elapsed) {
+  const std::size_t timed = results.timed_runs(), runs = results.runs.size();
+  if (timed > 0) {
+    std::string s = duration(results.wall_s());
+    if (timed < runs)
+      return s + fmt::format(" ({} of {} run segments recorded their wall time)", timed, runs);
+    return timed > 1 ? s + fmt::format(" (sum of {} run segments)", timed) : s;
+  }
+  return requests_elapsed > 0
+             ? duration(requests_elapsed) + " (sum over requests; no run wall time recorded)"
+             : std::string("-");
+}
+
 // The item page of one (config, item) line.
 std::string item_page(const SiteContext& c, const RunInput& run, const ResultLine& line,
                       const Item& item, const fs::path& page_dir) {
@@ -910,18 +926,17 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
                               {"mcc_low", num(mcc.low)},
                               {"mcc_high", num(mcc.high)}});
     }
-    index_runs.push_back(
-        {{"id", r.id},
-         {"href", "runs/" + r.id + "/index.html"},
-         {"source", r.source},
-         {"results_href", link(out, r.file)},
-         {"served_model", served},
-         {"date", r.started.empty() ? "unknown" : r.started},
-         {"configs", configs_json},
-         {"prompt_tokens", prompt_tokens},
-         {"completion_tokens", completion_tokens},
-         {"cost", priced ? fmt::format("${:.2f}", cost) : std::string("-")},
-         {"wall", elapsed > 0 ? duration(elapsed) + " (sum over requests)" : std::string("-")}});
+    index_runs.push_back({{"id", r.id},
+                          {"href", "runs/" + r.id + "/index.html"},
+                          {"source", r.source},
+                          {"results_href", link(out, r.file)},
+                          {"served_model", served},
+                          {"date", r.started.empty() ? "unknown" : r.started},
+                          {"configs", configs_json},
+                          {"prompt_tokens", prompt_tokens},
+                          {"completion_tokens", completion_tokens},
+                          {"cost", priced ? fmt::format("${:.2f}", cost) : std::string("-")},
+                          {"wall", run_wall(r.results, elapsed)}});
     ++stats.runs;
   }
   // Newest first (ISO-8601 UTC times sort as text); ties keep the order given.

@@ -322,6 +322,10 @@ TEST_F(BadModelOutput, TornResultsLineIsAskedAgainOnResume) {
   ASSERT_EQ(lines.size(), 2u) << last.out;
   const std::string whole = slurp(out / "tables.md");
   std::string text = slurp(out / "results.jsonl");
+  // A run killed mid-append writes no run_end record after the torn line.
+  if (std::size_t end = text.rfind('\n', text.size() - 2) + 1;
+      text.find("\"run_end\"", end) != std::string::npos)
+    text.resize(end);
   const std::size_t last_line = text.rfind('\n', text.size() - 2) + 1;
   text.resize(last_line + (text.size() - last_line) / 2);  // tear the last line in half
   std::ofstream(out / "results.jsonl", std::ios::trunc) << text;

@@ -320,6 +320,19 @@ TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
   server.set_delay(0);
   ASSERT_EQ(test::rar_eval(args(out, methods)).exit_code, 0);
   EXPECT_EQ(item_lines(out / "results.jsonl").size(), 8u);
+  // Each invocation recorded its end: the stopped one as interrupted, the resume as not;
+  // the run's wall time is the sum of the two segments.
+  ResultsFile res = read_results(out / "results.jsonl");
+  ASSERT_EQ(res.runs.size(), 2u);
+  ASSERT_EQ(res.run_ends.size(), 2u);
+  EXPECT_EQ(res.timed_runs(), 2u);
+  EXPECT_TRUE(res.run_ends[0]["interrupted"].get<bool>());
+  EXPECT_FALSE(res.run_ends[1]["interrupted"].get<bool>());
+  EXPECT_EQ(res.run_ends[0]["started_at"], res.runs[0]["started_at"]);
+  EXPECT_GE(res.run_ends[0]["wall_s"].get<double>(), 0.5) << "at least one delayed answer";
+  EXPECT_DOUBLE_EQ(res.wall_s(), res.run_ends[0]["wall_s"].get<double>() +
+                                     res.run_ends[1]["wall_s"].get<double>());
+  EXPECT_TRUE(res.run_ends[1].contains("finished_at"));
 }
 
 TEST_F(RunnerTest, ShardsMergeToTheWholeRun) {
@@ -339,6 +352,8 @@ TEST_F(RunnerTest, ShardsMergeToTheWholeRun) {
   ASSERT_EQ(m.exit_code, 0) << m.out;
   EXPECT_EQ(item_lines(tmp.path() / "merged" / "results.jsonl").size(), 8u);
   EXPECT_EQ(read_file(tmp.path() / "merged" / "tables.md"), read_file(whole / "tables.md"));
+  // The shards' run ends are kept: the merged run's wall time is their sum.
+  EXPECT_EQ(read_results(tmp.path() / "merged").run_ends.size(), 3u);
 }
 
 TEST_F(RunnerTest, ConfigFileWithFlagsOverriding) {

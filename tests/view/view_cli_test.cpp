@@ -92,6 +92,10 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
     with_hits = !with_hits;
     lines += l.dump() + "\n";
   }
+  // Two invocations that recorded their ends (a run and its resume): 60 s + 30 s.
+  lines += json{{"type", "run_end"}, {"version", 1}, {"wall_s", 60.0}}.dump() + "\n" +
+           json{{"type", "run"}, {"version", 1}, {"started_at", "2030-01-01T01:00:00Z"}}.dump() +
+           "\n" + json{{"type", "run_end"}, {"version", 1}, {"wall_s", 30.0}}.dump() + "\n";
   rar::test::write_text(dir.path() / "vlm/results.jsonl", lines);
 
   // A second run of the same configs, to compare runs.
@@ -105,6 +109,10 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
   EXPECT_NE(home.find("<table id=\"runs\">"), std::string::npos);
   EXPECT_LT(home.find("data-run=\"vlm\""), home.find("data-run=\"offline\"")) << "newest first";
   EXPECT_NE(home.find("class=\"run-link\" href=\"runs/vlm/index.html\""), std::string::npos);
+  // Wall time: the sum of the run segments' records, labelled; a single real run's own.
+  EXPECT_NE(home.find("<td class=\"wall\">1.5 min (sum of 2 run segments)</td>"), std::string::npos)
+      << home;
+  EXPECT_EQ(home.find("sum over requests"), std::string::npos) << "every run recorded its end";
 
   const std::string run = slurp(out / "runs/vlm/index.html");
   for (const char* id : {"filter-text", "filter-category", "filter-status", "filter-bucket",
