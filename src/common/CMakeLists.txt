@@ -1,5 +1,6 @@
 find_package(OpenSSL REQUIRED)
 rar_stage(common SOURCES util.cpp template.cpp plugin.cpp
+          PUBLIC nlohmann_json::nlohmann_json
           PRIVATE OpenSSL::Crypto Threads::Threads ${CMAKE_DL_LIBS})
 # The last place default_prompts_dir() looks: the source tree this binary was built from.
 target_compile_definitions(rar_common PRIVATE RAR_SOURCE_PROMPTS_DIR="${PROJECT_SOURCE_DIR}/prompts")
