@@ -63,4 +63,29 @@ Image to_grey8(const Image& image);
 // with half-pixel centres. Throws std::invalid_argument for a 16-bit image or a size < 1.
 Image resize_area(const Image& image, int width, int height);
 
+// The work dir's thumbnail cache, which `rar-eval view` shows and `prepare`/`run` fill as
+// they write pages and overviews (so a view after them makes none): JPEGs of at most `px`
+// on the longest side, content-addressed by the SHA-256 of the source file's bytes and the
+// settings, <work>/view-thumbs/<sha256>-<px>q<quality>.jpg. A changed source gets a new
+// name, so a cached file is never stale.
+inline constexpr int kThumbnailPx = 320;
+inline constexpr int kThumbnailQuality = 80;
+std::filesystem::path thumbnail_cache_dir(const std::filesystem::path& work_dir);
+std::string thumbnail_key(const std::string& source_sha256, int px = kThumbnailPx,
+                          int quality = kThumbnailQuality);
+std::filesystem::path thumbnail_path(const std::filesystem::path& work_dir,
+                                     const std::string& source_sha256, int px = kThumbnailPx,
+                                     int quality = kThumbnailQuality);
+// `image` as RGB, shrunk by resize_area so that its longest side is at most `px`.
+Image thumbnail_of(const Image& image, int px = kThumbnailPx);
+// Writes the thumbnail of an image file's pixels into the cache at `file` unless it is
+// there already; returns whether it wrote one. Errors name the file.
+bool write_thumbnail(const std::filesystem::path& file, const Image& source, int px = kThumbnailPx,
+                     int quality = kThumbnailQuality);
+// The same from the source file's encoded bytes (PNG or JPEG), as the stages that write
+// pages and overviews hold them: hashes them, and decodes them only when the thumbnail is
+// not cached. `what` names the source in errors.
+bool cache_thumbnail(const std::filesystem::path& work_dir, std::string_view encoded,
+                     std::string_view what, int px = kThumbnailPx, int quality = kThumbnailQuality);
+
 }  // namespace rar

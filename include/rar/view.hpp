@@ -49,9 +49,9 @@ struct SiteOptions {
   std::vector<std::string> floors = {"complete", "chain", "star"};
   int resamples = 1000;  // bootstrap resamples of the run pages' intervals
   std::uint64_t seed = 1;
-  nlohmann::json paper;  // data/paper_results.json, or null to leave the paper out
-  int thumb_px = 320;    // longest side of a thumbnail
-  int thumb_quality = 80;
+  nlohmann::json paper;      // data/paper_results.json, or null to leave the paper out
+  int thumb_px = 320;        // longest side of a thumbnail (rar::kThumbnailPx, which prepare makes)
+  int thumb_quality = 80;    // rar::kThumbnailQuality
   bool copy_images = false;  // copy full images into OUT/images (a site that can be moved)
   bool plots = true;         // the report's PNG plots per run
   unsigned workers = 0;      // 0: hardware concurrency

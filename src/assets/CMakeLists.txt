@@ -8,7 +8,7 @@
 # The meshes an overview draws are read by rar_mesh, whose assimp is in librar_mesh_io.so.
 rar_stage(assets SOURCES pages.cpp overview.cpp
           PUBLIC rar_dataset
-          PRIVATE rar_common rar_mesh nlohmann_json::nlohmann_json spdlog::spdlog)
+          PRIVATE rar_common rar_mesh rar_image nlohmann_json::nlohmann_json spdlog::spdlog)
 
 pkg_check_modules(POPPLER_CPP REQUIRED IMPORTED_TARGET poppler-cpp)
 rar_plugin(pdf SOURCES pdf_poppler.cpp

@@ -1,6 +1,8 @@
 // Parts overview, the stage's side: the layout, the content-hash cache, reading the meshes
 // (rar::load_mesh) and the batch over items. The drawing (OSMesa, OpenCV) is in the plugin
 // librar_render.so (overview_draw.cpp), loaded only when an overview is not in the cache.
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -12,6 +14,7 @@
 
 #include "assets/render_plugin.hpp"
 #include "rar/assets.hpp"
+#include "rar/image.hpp"
 #include "rar/mesh.hpp"
 #include "rar/util.hpp"
 
@@ -144,6 +147,13 @@ PartsOverview render_parts_overview(const Item& item, const fs::path& work_dir,
   for (int p : out.placeholder_parts) note += std::to_string(p) + "\n";
   write_file_atomic(fs::path(out.image).replace_extension(".placeholders"), note);
   write_file_atomic(out.image, drawing.png);
+  // Its `rar-eval view` thumbnail now, as for pages (rar::cache_thumbnail); a failure costs
+  // only the thumbnail.
+  try {
+    cache_thumbnail(work_dir, drawing.png, out.image.string());
+  } catch (const std::exception& e) {
+    spdlog::debug("{}: no thumbnail: {}", out.image.string(), e.what());
+  }
   return out;
 }
 

@@ -19,6 +19,7 @@
 
 #include "assets/pdf_plugin.hpp"
 #include "rar/assets.hpp"
+#include "rar/image.hpp"
 #include "rar/util.hpp"
 
 namespace fs = std::filesystem;
@@ -83,7 +84,8 @@ struct ManualJob {
   std::size_t item = 0;  // index into the result vector
   int manual = 0;
   fs::path pdf;
-  fs::path dir;  // cache dir for this PDF and these options
+  fs::path dir;       // cache dir for this PDF and these options
+  fs::path work_dir;  // for the thumbnail cache (rar::cache_thumbnail)
   std::string sha256;
   int pages = 0;
   std::vector<ManualPage> rendered;  // filled by the workers, one slot per page
@@ -166,6 +168,13 @@ ManualPage render_page(const PdfDocument& doc, const ManualJob& job, int page_no
   out.text = std::move(page.text);
   write_file_atomic(out.image, page.image);
   write_file_atomic(out.text_file, out.text);
+  // Its `rar-eval view` thumbnail now, from the bytes in hand, rather than decoding the
+  // file again at view time. A failure costs only the thumbnail, which view makes then.
+  try {
+    cache_thumbnail(job.work_dir, page.image, out.image.string());
+  } catch (const std::exception& e) {
+    spdlog::debug("{}: no thumbnail: {}", out.image.string(), e.what());
+  }
   return out;
 }
 
@@ -272,6 +281,7 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
         continue;
       }
       job->dir = cache_dir(work_dir, job->sha256, options);
+      job->work_dir = work_dir;
       // The same bytes under two items (the corpus has such copies) render once.
       if (auto q = queued.find(job->dir); q != queued.end()) {
         job->same_as = q->second;

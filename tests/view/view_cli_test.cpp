@@ -12,6 +12,8 @@
 
 #include "fake_vlm_server.hpp"
 #include "fixture_dataset.hpp"
+#include "rar/image.hpp"
+#include "rar/util.hpp"
 #include "support.hpp"
 
 namespace fs = std::filesystem;
@@ -246,6 +248,13 @@ TEST(ViewCli, PromptRecordedByTheRunnerIsShown) {
     for (const auto& c : m["content"]) images += c.contains("image");
   EXPECT_EQ(images, line["images"].get<int>());
   ASSERT_TRUE(fs::exists(dir.path() / "work/index.json"));
+  // The run made every image's thumbnail as it wrote it: the view finds them all cached.
+  for (const auto& m : line["prompt"])
+    for (const auto& c : m["content"])
+      if (c.contains("image"))
+        EXPECT_TRUE(fs::exists(rar::thumbnail_path(
+            dir.path() / "work", rar::sha256_file(c["image"].get<std::string>()))))
+            << c["image"];
 
   auto v = rar_eval(global + "view " + q(dir.path() / "res") + " --resamples 20 --out " +
                     q(dir.path() / "site"));
