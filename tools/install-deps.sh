@@ -31,7 +31,7 @@ MAIN_PACKAGES=(
   libopencv-core-dev libopencv-imgproc-dev
   # retrieval: CLIP through libtorch (the plugin librar_clip_torch.so), FAISS, the CLIP
   # tokenizer (Unicode classes, gzip merges file); OpenBLAS, which libtorch then takes as
-  # libblas.so.3 (~17x faster CLIP than the reference BLAS, docs/PERFORMANCE.md "## CLIP")
+  # libblas.so.3 (CLIP 17-21x faster than on the reference BLAS, docs/PERFORMANCE.md "## CLIP")
   libtorch-dev libfaiss-dev libicu-dev zlib1g-dev libopenblas0-pthread
   # vlm: HTTP client, response cache
   libcurl4-openssl-dev libsqlite3-dev
