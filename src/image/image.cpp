@@ -162,6 +162,43 @@ Image to_grey8(const Image& image) {
   return grey;
 }
 
+namespace {
+
+// resize_area when both axes shrink by a whole factor (or keep their size): every
+// destination sample is the mean of an fx x fy block, summed exactly in integers and
+// rounded once; the same value the weighted float path gives, within +-1 (its float
+// weights round), in a fraction of the time (no weights, loops the compiler vectorizes).
+Image resize_by_whole_factor(const Image& image, int width, int height) {
+  const int ch = image.channels, fx = image.width / width, fy = image.height / height;
+  const std::size_t src_row = static_cast<std::size_t>(image.width) * ch;
+  const std::uint32_t area = static_cast<std::uint32_t>(fx) * fy;
+  Image out;
+  out.width = width;
+  out.height = height;
+  out.channels = ch;
+  out.data.resize(static_cast<std::size_t>(width) * height * ch);
+  std::vector<std::uint32_t> line(src_row);
+  for (int y = 0; y < height; ++y) {
+    std::fill(line.begin(), line.end(), 0u);
+    for (int r = 0; r < fy; ++r) {
+      const std::uint8_t* s = image.data.data() + (static_cast<std::size_t>(y) * fy + r) * src_row;
+      std::uint32_t* l = line.data();
+      for (std::size_t i = 0; i < src_row; ++i) l[i] += s[i];
+    }
+    std::uint8_t* d = out.data.data() + static_cast<std::size_t>(y) * width * ch;
+    for (int x = 0; x < width; ++x)
+      for (int c = 0; c < ch; ++c) {
+        std::uint32_t sum = 0;
+        const std::uint32_t* l = line.data() + static_cast<std::size_t>(x) * fx * ch + c;
+        for (int k = 0; k < fx; ++k) sum += l[static_cast<std::size_t>(k) * ch];
+        d[x * ch + c] = static_cast<std::uint8_t>((sum + area / 2) / area);
+      }
+  }
+  return out;
+}
+
+}  // namespace
+
 Image resize_area(const Image& image, int width, int height) {
   check_consistent(image, "resize_area");
   if (image.bit_depth != 8)
@@ -170,6 +207,9 @@ Image resize_area(const Image& image, int width, int height) {
     throw std::invalid_argument("resize_area: target size must be at least 1x1, got " +
                                 std::to_string(width) + "x" + std::to_string(height));
   if (width == image.width && height == image.height) return image;
+  if (width <= image.width && height <= image.height && image.width % width == 0 &&
+      image.height % height == 0)
+    return resize_by_whole_factor(image, width, height);
   const int ch = image.channels;
   const Taps columns = axis_taps(image.width, width), rows = axis_taps(image.height, height);
   Image out;

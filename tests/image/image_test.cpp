@@ -376,6 +376,38 @@ TEST(ImagePixels, ResizeAreaAveragesExactlyByCoveredArea) {
   EXPECT_THROW(rar::resize_area(a, 0, 1), std::invalid_argument);
 }
 
+// Whole factors (the integer path) and fractional ones (the weighted path) both give the
+// exact box mean of the covered area, rounded, within +-1.
+TEST(ImagePixels, ResizeAreaIsTheBoxMeanWithinOneForWholeAndFractionalFactors) {
+  Image src = make(240, 180, 3);
+  std::uint32_t seed = 7;
+  for (auto& v : src.data)
+    v = static_cast<std::uint8_t>((seed = seed * 1664525 + 1013904223) >> 24);
+  for (auto [w, h] : {std::pair{60, 45}, std::pair{80, 60}, std::pair{24, 18}, std::pair{240, 60},
+                      std::pair{77, 51}, std::pair{1, 1}}) {
+    const Image ours = rar::resize_area(src, w, h);
+    ASSERT_EQ(ours.width, w);
+    ASSERT_EQ(ours.height, h);
+    const double sx = 240.0 / w, sy = 180.0 / h;
+    int worst = 0;
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        for (int c = 0; c < 3; ++c) {
+          double sum = 0;
+          for (int j = static_cast<int>(y * sy); j < 180 && j < (y + 1) * sy; ++j)
+            for (int i = static_cast<int>(x * sx); i < 240 && i < (x + 1) * sx; ++i) {
+              const double ox = std::min((x + 1) * sx, i + 1.0) - std::max(x * sx, 1.0 * i);
+              const double oy = std::min((y + 1) * sy, j + 1.0) - std::max(y * sy, 1.0 * j);
+              sum += ox * oy * src.data[(static_cast<std::size_t>(j) * 240 + i) * 3 + c];
+            }
+          const int want = static_cast<int>(std::lround(sum / (sx * sy)));
+          worst = std::max(
+              worst, std::abs(want - ours.data[(static_cast<std::size_t>(y) * w + x) * 3 + c]));
+        }
+    EXPECT_LE(worst, 1) << w << "x" << h;
+  }
+}
+
 #ifdef RAR_IMAGE_TEST_OPENCV
 TEST(ImagePixels, ResizeAreaMatchesOpenCvInterAreaWithinOne) {
   const Image src = [] {
