@@ -22,6 +22,8 @@ void make_thumbnails(std::vector<Thumbnail>& images, const fs::path& cache_dir, 
       // assets stage fills as it writes pages and overviews.
       t.key = thumbnail_key(sha256_file(t.source), px, quality);
       t.thumb = cache_dir / (t.key + ".jpg");
+      std::error_code ec;
+      if (fs::is_regular_file(t.thumb, ec)) return;  // cached: the source is not decoded
       t.made = write_thumbnail(t.thumb, read_image(t.source), px, quality);
     } catch (const std::exception& e) {
       t.thumb.clear();
