@@ -207,22 +207,26 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
                                          json{{"image", back.at(item).overview.string()}},
                                          json{{"text", "</pre>retrieved:"}},
                                          json{{"image", back.at(item).pages[0].string()}}})}}});
-      lines += json{{"type", "item"},
-                    {"version", 1},
-                    {"config", config},
-                    {"method", "zero-shot"},
-                    {"item", item},
-                    {"status", "ok"},
-                    {"reason", ""},
-                    {"edges", json::array({json::array({0, 1})})},
-                    {"raw_text", answer},
-                    {"parse_strategy", "prose"},
-                    {"served_model", "<b>model</b>"},
-                    {"usage", {{"prompt_tokens", 10}, {"completion_tokens", 5}}},
-                    {"retrieved", json::array({item})},
-                    {"prompt", prompt}}
-                   .dump() +
-               "\n";
+      lines +=
+          json{{"type", "item"},
+               {"version", 1},
+               {"config", config},
+               {"method", "zero-shot"},
+               {"item", item},
+               {"status", "ok"},
+               {"reason", ""},
+               {"edges", json::array({json::array({0, 1})})},
+               {"raw_text", answer},
+               {"parse_strategy", "prose"},
+               {"served_model", "<b>model</b>"},
+               {"usage", {{"prompt_tokens", 10}, {"completion_tokens", 5}}},
+               {"retrieved", json::array({item})},
+               {"retrieval_hits",
+                json::array({json{
+                    {"item", item}, {"score", 0.8}, {"distance", 0.41}, {"retriever", "clip"}}})},
+               {"prompt", prompt}}
+              .dump() +
+          "\n";
     }
   // The rest of the corpus on more lines of a third config.
   for (std::size_t k = 0; k < answers.size(); ++k)
@@ -253,7 +257,7 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
   EXPECT_EQ(stats.missing_images, 0);
 
   std::set<std::string> seen;  // answers found, unescaped, in some page's raw-answer
-  std::size_t pages = 0;
+  std::size_t pages = 0, scored = 0;
   for (const auto& e : fs::recursive_directory_iterator(out)) {
     if (e.path().extension() != ".html") continue;
     ++pages;
@@ -276,11 +280,16 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
       EXPECT_EQ(raw.find('<'), std::string::npos);
       seen.insert(unescape(raw));
     }
+    // Every recorded image but the overview came from the item of the line's CLIP hit.
+    if (html.find("<section id=\"retrieved\">") != std::string::npos &&
+        html.find("class=\"thumb\"") != std::string::npos)
+      scored += html.find("<span class=\"score\">CLIP distance 0.41</span>") != std::string::npos;
     const std::string prompt = pre_text(html, "prompt");
     if (!prompt.empty() && prompt.find("system") != std::string::npos)
       EXPECT_NE(prompt.find("&lt;script&gt;alert(1)&lt;/script&gt; system"), std::string::npos);
   }
   EXPECT_EQ(pages, 1 + 1 + 4 + answers.size() + stats.compare_pages);
+  EXPECT_EQ(scored, 4u) << "the four lines with a prompt show their hit's CLIP distance";
   for (const std::string& a : answers) EXPECT_TRUE(seen.count(a)) << a.substr(0, 60);
 
   // The run page carries the hostile config and item in data attributes, escaped once.
