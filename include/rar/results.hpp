@@ -37,8 +37,10 @@ bool is_final_status(const std::string& status);
 // One entry of an item line's "retrieval_hits": an item the method's retriever found and
 // what the retriever said of it.
 struct RecordedHit {
-  std::string item;                // Category/name
-  double score = 0;                // higher is better: BM25 score, FAISS cosine similarity
+  std::string item;  // Category/name
+  // Higher is better: BM25 score, FAISS cosine similarity; none when the retriever gave
+  // no finite number.
+  std::optional<double> score;
   std::optional<double> distance;  // FAISS squared L2 between unit vectors; none for BM25
   std::string retriever;           // "bm25", "clip", "thumbnail"
 };

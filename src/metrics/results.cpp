@@ -41,17 +41,17 @@ std::vector<RecordedHit> read_hits(const json& list, const std::string& where) {
   std::vector<RecordedHit> out;
   for (std::size_t k = 0; k < list.size(); ++k) {
     const json& h = list[k];
-    const std::string at = fmt::format("{}: field 'retrieval_hits[{}]'", where, k);
-    if (!h.is_object()) throw DataError(at + ": expected an object");
+    const std::string at = fmt::format("{}: field 'retrieval_hits[{}]", where, k);
+    if (!h.is_object()) throw DataError(at + "': expected an object");
     RecordedHit r;
     if (!h.contains("item") || !h["item"].is_string())
-      throw DataError(at + ".item: expected a string");
+      throw DataError(at + ".item': expected a string");
     r.item = h["item"];
-    if (!h.contains("score") || !h["score"].is_number())
-      throw DataError(at + ".score: expected a number");
-    r.score = h["score"].get<double>();
+    if (!h.contains("score") || !(h["score"].is_number() || h["score"].is_null()))
+      throw DataError(at + ".score': expected a number or null");
+    if (h["score"].is_number()) r.score = h["score"].get<double>();
     if (auto d = h.find("distance"); d != h.end() && !d->is_null()) {
-      if (!d->is_number()) throw DataError(at + ".distance: expected a number or null");
+      if (!d->is_number()) throw DataError(at + ".distance': expected a number or null");
       r.distance = d->get<double>();
     }
     if (auto s = h.find("retriever"); s != h.end() && s->is_string()) r.retriever = *s;

@@ -2,6 +2,7 @@
 // offline predictor.
 #include <fmt/format.h>
 
+#include <cmath>
 #include <stdexcept>
 
 #include "rar/parse.hpp"
@@ -53,13 +54,15 @@ json prompt_json(const ChatRequest& request) {
 
 // What the retriever said of each retrieved item: its score (higher is better), its
 // distance (null for a retriever without one, BM25) and which retriever it was.
+// A number that is not finite is written as null (JSON has no NaN; the reader takes null).
 json hits_json(const std::vector<RetrievalHit>& hits) {
   json out = json::array();
   for (const RetrievalHit& h : hits)
-    out.push_back({{"item", h.item ? json(h.item->id()) : json()},
-                   {"score", h.score},
-                   {"distance", h.distance >= 0 ? json(h.distance) : json()},
-                   {"retriever", h.retriever}});
+    out.push_back(
+        {{"item", h.item ? json(h.item->id()) : json()},
+         {"score", std::isfinite(h.score) ? json(h.score) : json()},
+         {"distance", std::isfinite(h.distance) && h.distance >= 0 ? json(h.distance) : json()},
+         {"retriever", h.retriever}});
   return out;
 }
 

@@ -151,7 +151,8 @@ std::string hit_label(const RecordedHit& h) {
     return fmt::format("{} distance {:.2f}", who.empty() ? "retriever" : who, *h.distance);
   }
   const std::string who = h.retriever == "bm25" ? "BM25" : h.retriever;
-  return fmt::format("{} {:.1f}", who.empty() ? "score" : who, h.score);
+  if (!h.score) return (who.empty() ? std::string("retriever") : who) + ": no score";
+  return fmt::format("{} {:.1f}", who.empty() ? "score" : who, *h.score);
 }
 
 std::string sim_stem(const std::string& item) {

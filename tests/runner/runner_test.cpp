@@ -485,6 +485,45 @@ TEST(RunnerUnits, ConfigsShardsAndTornLines) {
 }
 
 // Every setting that shapes a request is part of the run's fingerprint.
+// retrieval_hits and run_end lines read back typed; a hit's null score or distance is
+// none, a mistyped one an error naming the field; lines without hits say so.
+TEST(RunnerUnits, RetrievalHitsAndRunEndsReadBack) {
+  test::TempDir tmp;
+  fs::path f = tmp.path() / "results.jsonl";
+  std::ofstream(f)
+      << R"({"type":"run","started_at":"2030-01-01T00:00:00Z"})"
+         "\n"
+      << R"({"type":"item","config":"c","item":"A/x","status":"ok","edges":[],)"
+         R"("retrieval_hits":[{"item":"A/y","score":null,"distance":0.5,"retriever":"clip"},)"
+         R"({"item":"A/z","score":3.5,"distance":null,"retriever":"bm25"}]})"
+         "\n"
+      << R"({"type":"item","config":"c","item":"A/w","status":"ok","edges":[]})"
+         "\n"
+      << R"({"type":"run_end","wall_s":2.5,"finished_at":"2030-01-01T00:00:03Z"})"
+         "\n";
+  ResultsFile r = read_results(f);
+  const ResultLine* x = r.find("c", "A/x");
+  ASSERT_TRUE(x && x->has_retrieval_hits);
+  ASSERT_EQ(x->retrieval_hits.size(), 2u);
+  EXPECT_FALSE(x->retrieval_hits[0].score);
+  EXPECT_EQ(x->retrieval_hits[0].distance, 0.5);
+  EXPECT_EQ(x->retrieval_hits[1].score, 3.5);
+  EXPECT_FALSE(x->retrieval_hits[1].distance);
+  EXPECT_FALSE(r.find("c", "A/w")->has_retrieval_hits);
+  EXPECT_EQ(r.timed_runs(), 1u);
+  EXPECT_DOUBLE_EQ(r.wall_s(), 2.5);
+  std::ofstream(f) << R"({"type":"item","config":"c","item":"A/x","status":"ok","edges":[],)"
+                      R"("retrieval_hits":[{"item":"A/y","score":1,"distance":"far"}]})"
+                      "\n";
+  try {
+    read_results(f);
+    ADD_FAILURE() << "a mistyped distance was read";
+  } catch (const DataError& e) {
+    EXPECT_NE(std::string(e.what()).find("retrieval_hits[0].distance"), std::string::npos)
+        << e.what();
+  }
+}
+
 TEST(RunnerUnits, EveryRequestSettingChangesTheFingerprint) {
   RunFingerprint base;
   base.model = "m";
