@@ -68,7 +68,7 @@ ItemDocument item_document(const Item& item, const ManualPages* pages = nullptr,
 // Each item's page count from the page manifests that `rar-eval prepare` (the assets
 // stage) wrote under <work_dir>/pages, at any DPI or format, WITHOUT opening a PDF: a
 // manual's manifest is found by the manual's SHA-256, kept in
-// <work_dir>/retrieval/file-hashes.json by (path, size, mtime, inode), so a warm call
+// <work_dir>/file-hashes.json by (path, size, mtime, inode), so a warm call
 // reads that file and the manifests only (a manual not seen before is hashed once).
 // kUnknownPageCount for an item with no manual, or when any of its manuals has no
 // manifest (its pages were never prepared) or cannot be read; all unknown for an empty
@@ -263,7 +263,7 @@ class Embedder {
 // CLIP through libtorch. Throws std::runtime_error naming --clip-model and
 // tools/fetch-clip.sh when the file is missing, is not TorchScript, or lacks
 // encode_image / encode_text. The checkpoint's SHA-256 (its fingerprint) is kept in
-// <work_dir>/retrieval/file-hashes.json and not recomputed while the file's size, mtime
+// <work_dir>/file-hashes.json and not recomputed while the file's size, mtime
 // and inode stay the same, and each distinct text's embedding is kept in
 // <work_dir>/retrieval/clip-texts-<key>.json for that checkpoint; an empty work_dir
 // hashes the checkpoint every time and keeps nothing.

@@ -14,6 +14,7 @@
 
 #include "assets/render_plugin.hpp"
 #include "rar/assets.hpp"
+#include "rar/file_hashes.hpp"
 #include "rar/image.hpp"
 #include "rar/mesh.hpp"
 #include "rar/util.hpp"
@@ -30,7 +31,7 @@ constexpr int kOverviewVersion = 3;
 constexpr int kLabelStrip = 46;  // px under each drawing: label + size bar
 constexpr int kGap = 10;         // px between tiles and around the grid
 
-std::string overview_key(const Item& item, const OverviewOptions& o,
+std::string overview_key(const Item& item, const OverviewOptions& o, const fs::path& work_dir,
                          std::vector<std::string>* mesh_hashes) {
   std::string key = "overview v" + std::to_string(kOverviewVersion) +
                     " tile=" + std::to_string(o.tile_px) + " ss=" + std::to_string(o.supersample) +
@@ -41,7 +42,7 @@ std::string overview_key(const Item& item, const OverviewOptions& o,
         i < static_cast<int>(item.assets.meshes.size()) ? item.assets.meshes[i] : fs::path();
     if (!p.empty()) {
       try {
-        h = sha256_file(p);
+        h = FileHashCache::of_work_dir(work_dir).sha256(p);
       } catch (const std::exception&) {
         h = "unreadable";
       }
@@ -86,7 +87,7 @@ PartsOverview render_parts_overview(const Item& item, const fs::path& work_dir,
   PartsOverview out;
   out.item = item.id();
   std::vector<std::string> hashes;
-  const std::string key = overview_key(item, options, &hashes);
+  const std::string key = overview_key(item, options, work_dir, &hashes);
   out.image = work_dir / "overviews" / (key.substr(0, 16) + ".png");
 
   for (int i = 0; i < item.parts_ct; ++i) {
@@ -179,6 +180,7 @@ std::vector<OverviewResult> render_overviews(const std::vector<const Item*>& ite
     ++done;
     if (options.on_item) options.on_item(done, static_cast<int>(items.size()), failed);
   });
+  FileHashCache::of_work_dir(work_dir).save();
   return results;
 }
 

@@ -19,6 +19,7 @@
 
 #include "assets/pdf_plugin.hpp"
 #include "rar/assets.hpp"
+#include "rar/file_hashes.hpp"
 #include "rar/image.hpp"
 #include "rar/util.hpp"
 
@@ -275,7 +276,7 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
         continue;
       }
       try {
-        job->sha256 = sha256_file(job->pdf);
+        job->sha256 = FileHashCache::of_work_dir(work_dir).sha256(job->pdf);
       } catch (const std::exception& e) {
         results[it].errors.push_back(describe(*job, item.id(), "cannot be read"));
         continue;
@@ -336,6 +337,7 @@ std::vector<ManualPages> render_manual_pages(const std::vector<const Item*>& ite
     }
     (job->cached ? r.cached : r.rendered) += job->pages;
   }
+  if (items.size() > 1) FileHashCache::of_work_dir(work_dir).save();  // one item: at exit
   return results;
 }
 

@@ -1,7 +1,7 @@
 find_package(OpenSSL REQUIRED)
-rar_stage(common SOURCES util.cpp template.cpp plugin.cpp
+rar_stage(common SOURCES util.cpp template.cpp plugin.cpp file_hashes.cpp
           PUBLIC nlohmann_json::nlohmann_json
-          PRIVATE OpenSSL::Crypto Threads::Threads ${CMAKE_DL_LIBS})
+          PRIVATE OpenSSL::Crypto Threads::Threads spdlog::spdlog ${CMAKE_DL_LIBS})
 # The last place default_prompts_dir() looks: the source tree this binary was built from.
 target_compile_definitions(rar_common PRIVATE RAR_SOURCE_PROMPTS_DIR="${PROJECT_SOURCE_DIR}/prompts")
 target_compile_definitions(rar_common PRIVATE RAR_PLUGIN_BUILD_DIR="${CMAKE_BINARY_DIR}")

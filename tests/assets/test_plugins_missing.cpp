@@ -111,7 +111,7 @@ TEST(AssetPlugins, PredictorsWithoutTheMeshPluginStopWithOneError) {
         run.rar_eval(std::string("predictors score --no-cache --methods ") + methods);
     EXPECT_NE(r.exit_code, 0) << r.out;
     EXPECT_EQ(count(r.out,
-                    "rar-eval predictors: reading part meshes (OBJ) needs the plugin "
+                    "rar-eval predictors score: reading part meshes (OBJ) needs the plugin "
                     "librar_mesh_io.so"),
               1u)
         << methods << ":\n"

@@ -193,7 +193,7 @@ TEST_F(ManifestPageCounts, ManualHashesAreCachedUntilTheFileChanges) {
   write_manifest(0, 3);
   write_manifest(1, 2);
   ASSERT_EQ(count(), 5);
-  const auto cache = work() / "retrieval" / "file-hashes.json";
+  const auto cache = work() / "file-hashes.json";
   ASSERT_TRUE(std::filesystem::exists(cache));
   // A wrong hash in the cache is believed while the file is unchanged (it was not read
   // again), so the manual's manifest is not found...

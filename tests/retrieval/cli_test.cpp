@@ -61,7 +61,7 @@ TEST(RetrieveCommand, Bm25FindsTheItemsOwnManualAsJson) {
   const auto meta = rar_eval(base);
   ASSERT_EQ(meta.exit_code, 0) << meta.out;
   EXPECT_EQ(nlohmann::json::parse(meta.out)["results"][0]["retrieved"][0]["pages"], text_pages);
-  EXPECT_TRUE(fs::exists(tmp.path() / "retrieval" / "file-hashes.json"));
+  EXPECT_TRUE(fs::exists(tmp.path() / "file-hashes.json"));
 }
 
 TEST(RetrieveCommand, ThumbnailOverviewRetrievesSimilarItemsNeverTheTarget) {

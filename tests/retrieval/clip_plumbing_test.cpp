@@ -198,7 +198,7 @@ TEST_F(ClipPlumbing, CheckpointHashIsKeptInTheWorkDirUntilTheFileChanges) {
   const fs::path work = tmp() / "work";
   const std::string sha = sha256_file(copy);
   EXPECT_NE(make_clip_embedder(copy, vocab, work)->fingerprint().find(sha), std::string::npos);
-  const fs::path cache = work / "retrieval" / "file-hashes.json";
+  const fs::path cache = work / "file-hashes.json";
   ASSERT_TRUE(fs::exists(cache));
   // A fake hash put in the cache is used while size, mtime and inode are unchanged: the
   // checkpoint was not hashed again.
