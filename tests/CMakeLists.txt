@@ -16,9 +16,8 @@ function(rar_test name)
   if(NOT T_NO_CLI)
     add_dependencies(${name} rar-main)
   endif()
-  if(T_PLUGINS)
-    add_dependencies(${name} ${T_PLUGINS})
-  endif()
+  # Every stage hashes through librar_crypto.so (rar::sha256_hex), so every suite needs it.
+  add_dependencies(${name} rar_crypto ${T_PLUGINS})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endfunction()
 

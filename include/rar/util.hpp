@@ -16,6 +16,10 @@ namespace rar {
 // SHA-256 as 64 lower-case hex digits.
 std::string sha256_hex(std::string_view bytes);
 std::string sha256_file(const std::filesystem::path& path);  // throws std::runtime_error
+// Standard base64 with padding (images in requests).
+std::string base64_encode(std::string_view bytes);
+// These three load OpenSSL's libcrypto through the plugin librar_crypto.so on first use
+// (include/rar/plugin.hpp), so that commands which never hash do not map it.
 
 // Whole-file read; throws std::runtime_error naming the file.
 std::string read_file(const std::filesystem::path& path);

@@ -1,7 +1,6 @@
 #include "rar/util.hpp"
 
 #include <fcntl.h>
-#include <openssl/evp.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -16,6 +15,8 @@
 #include <stdexcept>
 #include <thread>
 #include <vector>
+
+#include "common/crypto_plugin.hpp"
 
 namespace rar {
 namespace {
@@ -34,14 +35,24 @@ std::runtime_error io_error(const std::string& what, const std::filesystem::path
   return std::runtime_error(what + " " + p.string() + ": " + std::strerror(errno));
 }
 
+const CryptoPlugin& crypto() {
+  return plugin::load<CryptoPlugin>(kCryptoPluginFile, kCryptoPluginEntry,
+                                    "hashing (SHA-256) or base64 encoding");
+}
+
 }  // namespace
 
 std::string sha256_hex(std::string_view bytes) {
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned len = 0;
-  if (EVP_Digest(bytes.data(), bytes.size(), md, &len, EVP_sha256(), nullptr) != 1)
-    throw std::runtime_error("SHA-256 failed");
-  return hex(md, len);
+  unsigned char md[32];
+  if (!crypto().sha256(bytes.data(), bytes.size(), md)) throw std::runtime_error("SHA-256 failed");
+  return hex(md, sizeof md);
+}
+
+std::string base64_encode(std::string_view bytes) {
+  std::string out(4 * ((bytes.size() + 2) / 3), '\0');
+  out.resize(crypto().base64(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size(),
+                             out.data()));
+  return out;
 }
 
 std::string sha256_file(const std::filesystem::path& path) { return sha256_hex(read_file(path)); }

@@ -1,4 +1,3 @@
-#include <openssl/evp.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -32,15 +31,6 @@ struct EncodedImage {
   std::string sha256;
 };
 using ImagePtr = std::shared_ptr<const EncodedImage>;
-
-std::string base64(const std::string& bytes) {
-  std::string out(4 * ((bytes.size() + 2) / 3), '\0');
-  int n = EVP_EncodeBlock(reinterpret_cast<unsigned char*>(out.data()),
-                          reinterpret_cast<const unsigned char*>(bytes.data()),
-                          static_cast<int>(bytes.size()));
-  out.resize(static_cast<std::size_t>(n));
-  return out;
-}
 
 double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
@@ -458,7 +448,7 @@ json VlmClient::Impl::canonical(const ChatRequest& req, const std::vector<ImageP
           continue;
         }
         const EncodedImage& img = *imgs[next_image++];
-        std::string url = wire ? "data:" + img.mime + ";base64," + base64(img.bytes)
+        std::string url = wire ? "data:" + img.mime + ";base64," + base64_encode(img.bytes)
                                : img.mime + ";sha256," + img.sha256;
         parts.push_back(
             {{"type", "image_url"}, {"image_url", {{"url", url}, {"detail", opt.images.detail}}}});

@@ -24,7 +24,8 @@ using test::TempDir;
 fs::path build_dir() { return fs::path(RAR_EVAL_BIN).parent_path(); }
 
 // `rar-eval prepare` on the fixture dataset with only `plugins` (symlinked from the build
-// dir) in a plugin dir of this test's own.
+// dir) in a plugin dir of this test's own, beside librar_crypto.so, which every command that
+// hashes needs (the cache keys).
 struct PrepareWithout {
   test::FixtureDataset data;
   TempDir work, plugins;
@@ -33,6 +34,7 @@ struct PrepareWithout {
   explicit PrepareWithout(const std::vector<std::string>& present) {
     for (const std::string& file : present)
       fs::create_symlink(build_dir() / file, plugins.path() / file);
+    fs::create_symlink(build_dir() / "librar_crypto.so", plugins.path() / "librar_crypto.so");
     result = again();
   }
   // prepare once more on the same work dir, with the same plugin dir.
@@ -45,7 +47,8 @@ struct PrepareWithout {
                              " " + command);
   }
   void remove_plugins() const {
-    for (const auto& entry : fs::directory_iterator(plugins.path())) fs::remove(entry.path());
+    for (const auto& entry : fs::directory_iterator(plugins.path()))
+      if (entry.path().filename() != "librar_crypto.so") fs::remove(entry.path());
   }
   bool says(const std::string& text) const { return result.out.find(text) != std::string::npos; }
   bool overviews_cached() const {
@@ -128,13 +131,14 @@ TEST(AssetPlugins, SimFramesWithoutTheRenderPluginNameIt) {
       r.out.find("rar-eval sim: rendering simulator frames needs the plugin librar_render.so"),
       std::string::npos)
       << r.out;
-  // Without frames the episode needs no plugin.
+  // Without frames the episode needs no plugin but the hashing one.
   const test::CommandResult plain =
       run.rar_eval("sim --item Chair/tiny --out " + shell_quote(run.work.path() / "sim"));
   EXPECT_EQ(plain.exit_code, 0) << plain.out;
 }
 
-// A second prepare finds every page and overview in the work dir, so it loads no plugin.
+// A second prepare finds every page and overview in the work dir, so it loads no plugin but
+// the hashing one.
 TEST(AssetPlugins, PrepareWithEveryPluginWorksAndAgainWithNoneFindsAllCached) {
   const PrepareWithout run({"librar_pdf.so", "librar_render.so", "librar_mesh_io.so"});
   EXPECT_EQ(run.result.exit_code, 0) << run.result.out;

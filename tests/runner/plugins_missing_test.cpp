@@ -30,7 +30,8 @@ TEST(CommandPlugins, BinaryLinksNeitherCurlNorCairoNorFaissRuntimes) {
   ASSERT_EQ(r.exit_code, 0) << r.out;
   ASSERT_NE(r.out.find("(NEEDED)"), std::string::npos) << r.out;
   // FAISS itself is a static library; its shared runtimes show whether it is linked.
-  for (const char* lib : {"libcurl", "libcairo", "libgomp", "libblas", "liblapack", "libtorch"})
+  for (const char* lib :
+       {"libcurl", "libcairo", "libgomp", "libblas", "liblapack", "libtorch", "libcrypto"})
     EXPECT_EQ(r.out.find(lib), std::string::npos) << lib << " is in DT_NEEDED:\n" << r.out;
 }
 
