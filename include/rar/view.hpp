@@ -86,11 +86,13 @@ nlohmann::json graph_model(const Item& item, const EdgeSet& predicted);
 struct Thumbnail {
   std::filesystem::path source;
   std::string key;              // the content address: <sha256>-<px>q<quality>
-  std::filesystem::path thumb;  // <cache_dir>/<key>.jpg
+  std::filesystem::path thumb;  // rar::thumbnail_path(work_dir, ...)
   std::string error;
   bool made = false;  // not found in the cache
 };
-void make_thumbnails(std::vector<Thumbnail>& images, const std::filesystem::path& cache_dir, int px,
+// Finds or makes each image's thumbnail in the work dir's cache (rar::thumbnail_path); the
+// sources' hashes come from the work dir's file-hash cache (rar/file_hashes.hpp).
+void make_thumbnails(std::vector<Thumbnail>& images, const std::filesystem::path& work_dir, int px,
                      int quality, unsigned workers);
 
 }  // namespace rar::view

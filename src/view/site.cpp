@@ -776,8 +776,8 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     }
     thumbs.push_back({s, "", "", "", false});
   }
-  make_thumbnails(thumbs, thumbnail_cache_dir(options.work_dir), options.thumb_px,
-                  options.thumb_quality, options.workers);
+  make_thumbnails(thumbs, options.work_dir, options.thumb_px, options.thumb_quality,
+                  options.workers);
   fs::create_directories(out / "thumbs");
   for (Thumbnail& t : thumbs) {
     if (t.thumb.empty()) {

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <system_error>
 
+#include "rar/file_hashes.hpp"
 #include "rar/image.hpp"
 #include "rar/util.hpp"
 #include "rar/view.hpp"
@@ -12,16 +13,18 @@ namespace rar::view {
 
 namespace fs = std::filesystem;
 
-void make_thumbnails(std::vector<Thumbnail>& images, const fs::path& cache_dir, int px, int quality,
+void make_thumbnails(std::vector<Thumbnail>& images, const fs::path& work_dir, int px, int quality,
                      unsigned workers) {
-  fs::create_directories(cache_dir);
+  fs::create_directories(thumbnail_cache_dir(work_dir));
+  FileHashCache& hashes = FileHashCache::of_work_dir(work_dir);
   parallel_for(images.size(), workers, [&](std::size_t i) {
     Thumbnail& t = images[i];
     try {
       // The cache layout and key are the image stage's (rar::thumbnail_key), which the
       // assets stage fills as it writes pages and overviews.
-      t.key = thumbnail_key(sha256_file(t.source), px, quality);
-      t.thumb = cache_dir / (t.key + ".jpg");
+      const std::string sha = hashes.sha256(t.source);
+      t.key = thumbnail_key(sha, px, quality);
+      t.thumb = thumbnail_path(work_dir, sha, px, quality);
       std::error_code ec;
       if (fs::is_regular_file(t.thumb, ec)) return;  // cached: the source is not decoded
       t.made = write_thumbnail(t.thumb, read_image(t.source), px, quality);
@@ -30,6 +33,7 @@ void make_thumbnails(std::vector<Thumbnail>& images, const fs::path& cache_dir, 
       t.error = e.what();
     }
   });
+  hashes.save();
 }
 
 }  // namespace rar::view
