@@ -94,12 +94,15 @@ class MaterialSource {
                                                   RetrievalScope scope) = 0;
 };
 
+struct MethodSpec;
+
 // The prompt templates of prompts/, loaded once.
 class PromptSet {
  public:
   // Reads the shared templates (system, baseline, answer), every registered method's
-  // prompt_files and response_format.json from `dir`; throws rar::DataError naming a
-  // missing or unreadable file.
+  // prompt_files, clip_query (the CLIP text query of example retrieval) and
+  // response_format.json from `dir`; throws rar::DataError naming a missing or unreadable
+  // file.
   static PromptSet load(const std::filesystem::path& dir);
   // The templates dir to use when none is given: rar::default_prompts_dir() (util.hpp).
   static std::filesystem::path default_dir();
@@ -110,13 +113,24 @@ class PromptSet {
   std::string render(const std::string& template_name,
                      const std::map<std::string, std::string>& values) const;
   const nlohmann::json& response_format() const { return response_format_; }
-  // SHA-256 over all templates and the response format: changes when any wording changes.
-  const std::string& digest() const { return digest_; }
+  // A template's text as loaded (clip_query for the CLIP text query); throws
+  // std::invalid_argument for an unknown template.
+  const std::string& text(const std::string& template_name) const;
+  // SHA-256 over the files of `template_names`, in that order, and the response format:
+  // what a config's fingerprint holds of its wording, so that editing a template a config
+  // never renders does not change it.
+  std::string digest_of(const std::vector<std::string>& template_names) const;
+  // The templates a method renders: the shared system, baseline and answer, then its own.
+  static std::vector<std::string> templates_of(const MethodSpec& method);
+  // The digest of the templates of the five methods from before the registry, in their
+  // order then: the fingerprint of results files written before fingerprints were per
+  // config, so that they still resume.
+  std::string legacy_digest() const;
 
  private:
   std::map<std::string, std::string> templates_;
+  std::map<std::string, std::string> files_;  // file name -> its text as read
   nlohmann::json response_format_;
-  std::string digest_;
 };
 
 // What a method's retrieval hook adds to the user message, between the baseline (with the

@@ -24,6 +24,8 @@ namespace rar {
 struct RawPrediction {
   std::string item;                          // "Category/name"
   std::vector<std::pair<long, long>> pairs;  // as given: may be out of range, loops, dupes
+  std::string config;                        // the line's "config" label; "" when none
+  std::string where;                         // "file:line" it was read from
 };
 
 // A prediction checked against its item: edges normalized and unique, the rest counted.
@@ -120,9 +122,12 @@ void for_each_jsonl_line(
     const std::function<void(nlohmann::json& line, const std::string& where)>& fn);
 
 // Reads a predictions JSONL file: one {"item": "Category/name", "connections": [...]} per
-// line, connections as [[i, j], ...] or [{"part1": i, "part2": j}, ...]. Throws DataError
-// naming the file, line and field on a malformed line (MalformedLines::kTornLastOnly). A
-// later line for the same item replaces an earlier one, with a warning naming both lines.
+// line, connections as [[i, j], ...] or [{"part1": i, "part2": j}, ...], and optionally
+// "config": "label" to hold several methods in one file (docs/FORMATS.md, "Predictions").
+// Other fields are ignored. Throws DataError naming the file, line and field on a
+// malformed line (MalformedLines::kTornLastOnly). A later line for the same (config, item)
+// replaces an earlier one, with a warning naming both lines. read_results reads these
+// files into its offline lines through this function.
 std::vector<RawPrediction> read_predictions(const std::filesystem::path& path);
 
 // The same on text already in memory; `source` names it in errors.

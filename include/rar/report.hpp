@@ -71,19 +71,15 @@ struct Run {
   std::string retrieval;  // "within" / "cross", empty when not given
   std::string source;     // the run it was read from: results dir name, else the file stem
   std::map<std::string, Prediction> predictions;  // by item id; failed items are empty
-  std::vector<std::string> failed_items;          // status not "ok": scored as empty
+  std::vector<std::string> failed_items;          // status not ok (scored by scored_prediction)
   std::vector<std::string> unknown_items;         // not in the dataset: ignored
 };
 
-// Reads the runs in `path`: a directory holding results.jsonl, or a .jsonl file. Each line is
-// either a runner result (it has "status", "method" or "config") or a plain prediction
-// ({"item", "connections"}; the run is then named after the file stem). Lines are grouped
-// by their config label: "config" when it is a string, else built from "method", "k" and
-// "retrieval" (top level or inside a "config" object), e.g. "rag-images k=3 within".
-// Predicted edges come from "connections", "edges" or "predicted" (top level or inside
-// "parsed"), as [i, j] pairs or {"part1", "part2"} objects. A later line for the same
-// (config, item) replaces an earlier one (resumed runs). An unparsable last line (a crash)
-// is skipped with a warning; any other bad line throws DataError naming file, line, field.
+// Reads the runs in `path`: a directory holding results.jsonl, or a .jsonl file (a run's
+// results, or plain predictions named after the file's stem), through rar::read_results:
+// one Run per config, each line scored by rar::scored_prediction (the run's tables and
+// `score` score it alike). A line of a (config, item) counts by ResultsFile::add's rule.
+// Bad lines throw DataError naming file, line and field.
 std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset);
 
 // The runs of several paths (`report --results A --results B ...`), in order. The configs of

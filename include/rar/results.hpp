@@ -1,10 +1,12 @@
-// The results file of `rar-eval run` (<out>/results.jsonl, docs/FORMATS.md): one type per
-// line and one reader, with one rule for which line of a (config, item) counts. Resume,
-// merge, the run's tables, `report`, `score` and `sim --results` all read it through
-// read_results, so they agree on every pair.
+// The results file of `rar-eval run` (<out>/results.jsonl, docs/FORMATS.md): one typed
+// record per line and one reader, with one rule for which line of a (config, item) counts
+// and one rule for what a line is scored as. Resume, merge, the run's tables, `report`,
+// `score`, `view` and `sim --results` all read it through read_results and score it
+// through scored_prediction, so they agree on every pair.
 //
-//   ResultsFile r = read_results("results/gpt4o");          // a dir or the file itself
-//   if (const ResultLine* l = r.find("full-manual", "Bench/applaro")) use(l->edges);
+//   ResultsFile r = read_results("results/gpt4o");          // a dir, the file, or predictions
+//   if (const ResultLine* l = r.find("full-manual", "Bench/applaro"))
+//     Prediction p = scored_prediction(*l, item);            // validated, dropped counted
 #pragma once
 
 #include <filesystem>
@@ -12,6 +14,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -19,20 +22,34 @@
 
 namespace rar {
 
+// The newest line version this binary writes and reads. Older versions are read; a line of
+// a newer version is a DataError naming it (a newer rar-eval wrote it).
 inline constexpr int kResultsFormatVersion = 1;
 
-// The status of an item line. Final, never asked again on resume:
-//   ok           an answer that parsed (or an offline prediction)
-//   parse_error  a complete answer that holds no connection list
-//   skipped      the item lacks what the method needs (a manual with no readable pages);
-//                asking again cannot change that
-// Not final, asked again on resume because asking again can change them:
-//   truncated    the answer was cut at --max-tokens (finish_reason length); scored on
-//                the complete entries it holds (parse strategy "partial"), never cached
-//   api_error    the server refused or did not answer, after the retries
-//   setup_error  a local problem (a retriever that could not be built, an unreadable
-//                image), not the item's fault
-bool is_final_status(const std::string& status);
+// The status of an item line. Every status, with whether it is final and what it is
+// scored as, is one row of status_rule() (docs/FORMATS.md, "Statuses"):
+//   ok           an answer that parsed (or an offline prediction)      final, its entries
+//   parse_error  a complete answer that holds no connection list       final, empty
+//   skipped      the item lacks what the config needs                  final, empty
+//   truncated    the answer was cut at --max-tokens                    asked again, the
+//                complete entries it holds (never cached)
+//   api_error    the server refused or did not answer, after retries   asked again, empty
+//   setup_error  a local problem, not the item's fault                 asked again, empty
+enum class Status { kOk, kParseError, kSkipped, kTruncated, kApiError, kSetupError };
+
+struct StatusRule {
+  Status status;
+  const char* name;     // as written in results files: "parse_error"
+  bool final;           // never asked again on resume
+  bool scores_entries;  // scored on the line's (validated) entries; else as empty
+};
+// One row per status, in the order above.
+const std::vector<StatusRule>& status_rules();
+const StatusRule& status_rule(Status s);
+const char* to_string(Status s);
+// The status named `name`, or none.
+std::optional<Status> parse_status(std::string_view name);
+inline bool is_final(Status s) { return status_rule(s).final; }
 
 // One entry of an item line's "retrieval_hits": an item the method's retriever found and
 // what the retriever said of it.
@@ -45,32 +62,111 @@ struct RecordedHit {
   std::string retriever;           // "bm25", "clip", "thumbnail"
 };
 
-// One {"type": "item"} line: the fields rar-eval reads back, typed; the whole line in
-// `fields` (usage, served model, raw text, metrics, ...).
+// One part of a message as sent: text, or an image by the path of the file the client
+// encoded.
+struct PromptPart {
+  std::string text;
+  std::filesystem::path image;
+  bool is_image() const { return !image.empty(); }
+};
+struct PromptMessage {
+  std::string role;
+  std::vector<PromptPart> parts;
+};
+
+// The sampling settings a request was sent with.
+struct RequestParams {
+  double temperature = 0;
+  int max_tokens = 0;
+  double top_p = 1;
+  std::optional<long> seed;
+  bool json_schema = true;
+  bool stream = false;
+};
+
+// What a method sent: present once its request was built.
+struct RequestRecord {
+  int images = 0;                      // overview + retrieved pages
+  std::vector<std::string> retrieved;  // item ids whose material was included
+  // The retriever's hits (lines written before the runner recorded them have none:
+  // has_retrieval_hits is false).
+  std::vector<RecordedHit> retrieval_hits;
+  bool has_retrieval_hits = false;
+  std::vector<PromptMessage> prompt;  // empty for lines written before it was recorded
+};
+
+struct TokenUsage {
+  long prompt_tokens = 0, cached_prompt_tokens = 0, completion_tokens = 0;
+};
+
+// What validation dropped from an answer's entries (parse_connections).
+struct DroppedEntries {
+  int out_of_range = 0, self_loops = 0, duplicates = 0, malformed = 0;
+};
+
+// What came back: present once the client was asked (an answer, or a failure after it).
+struct AnswerRecord {
+  std::string model;         // as requested
+  std::string served_model;  // as the server answered ("" when unknown)
+  std::string system_fingerprint;
+  std::string request_hash;  // the response cache's key
+  std::optional<RequestParams> params;
+  TokenUsage usage;
+  std::optional<double> cost_usd;  // list price; none when the model has no price
+  double latency_s = 0, elapsed_s = 0;
+  bool cached = false;  // answered from the response cache, not billed now
+  int attempts = 0;
+  std::string finish_reason;
+  std::optional<std::string> raw_text;  // the answer as received (ok answers)
+  std::optional<int> http_status;       // api_error lines
+  std::string parse_strategy;           // "strict", ... ; empty when not parsed
+  std::optional<DroppedEntries> dropped;
+  std::optional<bool> partial;  // truncated lines: whether complete entries were salvaged
+};
+
+// One {"type": "item"} line (or one line of a plain predictions file, read as an offline
+// line), typed. The prediction is kept as recorded: what it is scored as is decided by
+// scored_prediction alone.
 struct ResultLine {
+  int version = kResultsFormatVersion;
   std::string config;  // run config id: "zero-shot", "rag-images/k=3/within", "chain"
   std::string method;  // the method or offline predictor
   int k = 0;           // rag-images only (0 otherwise)
   std::string retrieval;
-  std::string item;  // Category/name
-  std::string status, reason;
+  std::string item;      // Category/name
+  std::string category;  // as the runner wrote it; "" when absent
+  int parts_ct = 0;      // as the runner wrote it; 0 when absent
+  Status status = Status::kOk;
+  std::string reason;
   bool offline = false;
-  EdgeSet edges;  // the scored prediction: empty unless ok or truncated
-  // The retriever's hits, when the line records them (lines written before the runner
-  // recorded scores have none: has_retrieval_hits is false).
-  std::vector<RecordedHit> retrieval_hits;
-  bool has_retrieval_hits = false;
-  nlohmann::json fields = nlohmann::json::object();
+  std::optional<RequestRecord> request;
+  std::optional<AnswerRecord> answer;
+  // The predicted pairs as recorded ("edges" of a results line, "connections" of a
+  // predictions line): not validated; see scored_prediction.
+  std::vector<std::pair<long, long>> entries;
+  // The metrics the writer computed ("metrics"), written for readers outside rar-eval;
+  // never read back for scoring (every command rescores the entries).
+  std::optional<ItemScore> score;
+  // Where it was read ("file:line"); empty for a line made in memory.
+  std::string where;
+  // Fields this binary does not know, as a JSON object's text ("" when none): kept so a
+  // merge does not lose them, never read.
+  std::string extra;
 
-  bool is_final() const { return is_final_status(status); }
-  // Whether `edges` is what the answer predicted (ok, truncated); any other status is
-  // scored as an empty prediction.
-  bool has_prediction() const { return status == "ok" || status == "truncated"; }
+  bool is_final() const { return rar::is_final(status); }
 
-  // Reads an item line; throws rar::DataError naming `where` and the field.
-  static ResultLine from_json(nlohmann::json line, const std::string& where);
-  const nlohmann::json& to_json() const { return fields; }
+  // Reads an item line; throws rar::DataError naming `where`, the config, the item and the
+  // field (a newer version, an unknown status, a mistyped field).
+  static ResultLine from_json(const nlohmann::json& line, const std::string& where);
+  nlohmann::json to_json() const;
 };
+
+// The one scoring rule: what `line` is scored as on `item`. Its entries are validated as a
+// model's answer is (out-of-range pairs, self loops and duplicates dropped and counted;
+// pairs ordered) when its status scores entries (status_rule), else it is an empty
+// prediction. A line that needed cleaning is warned about once per process, by where it
+// was read.
+Prediction scored_prediction(const ResultLine& line, const Item& item);
 
 struct ResultsFile {
   std::vector<nlohmann::json> runs;  // the {"type": "run"} lines, in file order
@@ -78,6 +174,8 @@ struct ResultsFile {
   // or stopped cleanly), with its "wall_s" and "finished_at"; an invocation killed, or
   // written before the runner recorded its end, has none.
   std::vector<nlohmann::json> run_ends;
+  // Whether it was a plain predictions file (every line offline, no run lines).
+  bool plain_predictions = false;
 
   // The wall time of the invocations that recorded it (the sum of their wall_s: a resumed
   // run is the sum of its segments), and how many did.
@@ -99,7 +197,21 @@ struct ResultsFile {
 // ResultsFile. A line that is not JSON (torn by a crash) or of an unknown type is skipped
 // with a warning; an item line with a missing or mistyped field is a rar::DataError naming
 // the file, line and field.
-ResultsFile read_results(const std::filesystem::path& path);
+//
+// A plain predictions file (its first line has no "type") is read by read_predictions'
+// rules into the same record: each line an offline `ok` line of config `label` (the
+// file's stem when empty), or of the line's own "config" when it has one.
+ResultsFile read_results(const std::filesystem::path& path, const std::string& label = "");
+
+// The predictions `line`s of `config` are scored as, for each of `items` that has a line
+// (scored_prediction): what `score`, the run's tables, `report` and `view` score.
+std::map<std::string, Prediction> config_predictions(const ResultsFile& results,
+                                                     const std::string& config,
+                                                     const std::vector<const Item*>& items);
+
+// The name of the run at `path`: its directory's name for a directory or DIR/results.jsonl
+// (also when given as ".", "x/.." or with a trailing slash), else the file's stem.
+std::string run_dir_name(const std::filesystem::path& path);
 
 // Whether `path` (a file, or a directory holding results.jsonl) is a results file of
 // `rar-eval run` rather than a plain predictions file: its first line has a "type".

@@ -28,10 +28,11 @@
 
 namespace rar {
 
-// The identity of a run's answers: every setting that shapes a request or the material
-// in it. Two invocations may share a results file only when their fingerprints match, so
-// that one table never mixes answers asked differently. The method's own parameters (k,
-// scope) are in its config id instead.
+// The identity of a run's answers as fingerprinted before fingerprints were per config:
+// every setting that shapes a request, over all configs, with the wording of every
+// template of the five original methods. Still written in the run line ("fingerprint")
+// and compared with run lines that hold nothing else (results files written before
+// per-config fingerprints), so that those resume.
 struct RunFingerprint {
   std::string model;
   double temperature = 0, top_p = 1;
@@ -42,7 +43,7 @@ struct RunFingerprint {
   int dpi = 0;
   std::string rag_retriever, rag_query;
   std::string clip_model;      // the checkpoint file's path, when rag-images uses CLIP
-  std::string prompts_digest;  // PromptSet::digest(): every template's wording
+  std::string prompts_digest;  // PromptSet::legacy_digest()
   std::string hex() const;     // SHA-256 of all of the above
 };
 
@@ -83,13 +84,41 @@ struct MaterialOptions {
   std::string rag_retriever = "clip";            // "clip" | "thumbnail"
   std::string rag_query = "text";                // "text" (CLIP only) | "overview"
   std::filesystem::path clip_model, clip_vocab;  // empty = the retrieval stage's defaults
+  // The CLIP text query's template (PromptSet's clip_query, from --prompts); empty = the
+  // retrieval stage's default file.
+  std::string clip_query_template;
 };
 
-// The fingerprint of a run of `configs` with these settings (the example retriever only
-// counts when a config retrieves examples).
+// The legacy fingerprint of a run of `configs` with these settings (the example
+// retriever only counts when a config retrieves examples).
 RunFingerprint run_fingerprint(const EndpointOptions& endpoint, const MaterialOptions& materials,
                                const std::vector<RunConfig>& configs,
                                const std::string& prompts_digest);
+
+// The identity of one config's answers: every setting that shapes its requests, by name
+// (model and sampling, image encoding, page dpi, the digest of the templates it renders,
+// and its example retriever when it has one). Two invocations may append to one results
+// file only when every config they share has the same settings; a config of one that the
+// other does not run does not matter, so adding a method or editing a template another
+// config renders leaves a results dir resumable.
+using ConfigSettings = nlohmann::json;  // {setting name: value}
+std::map<std::string, ConfigSettings> config_fingerprints(const EndpointOptions& endpoint,
+                                                          const MaterialOptions& materials,
+                                                          const std::vector<RunConfig>& configs,
+                                                          const PromptSet& prompts);
+// The SHA-256 of one config's settings.
+std::string settings_hex(const ConfigSettings& settings);
+
+// Throws rar::DataError when `earlier` (a run line of `file`) was written with other
+// settings than `now` for a config both have, naming the config and each setting that
+// changed, or, for a run line with only a legacy fingerprint, when it differs from
+// `now_legacy` (unless either is empty: an offline run). `advice` ends the message.
+void check_resumable(
+    const nlohmann::json& earlier, const std::string& file,
+    const std::map<std::string, ConfigSettings>& now, const std::string& now_legacy,
+    const std::string& advice = "resume with the same settings or choose another --out");
+// The per-config settings a run line records ("fingerprints"); empty for older lines.
+std::map<std::string, ConfigSettings> recorded_settings(const nlohmann::json& run_line);
 
 // Pre-flight, before the first request and before the results file is touched: the
 // endpoint answers (VlmClient::check_endpoint: GET /models, else a one-token completion),
@@ -111,8 +140,8 @@ std::unique_ptr<MaterialSource> make_stage_materials(const Dataset& dataset,
 // by the stage MaterialSource (run) and by `prepare`; updated in place, merged under a
 // lock so that processes sharing a work dir keep each other's entries.
 struct WorkIndexEntry {
-  std::filesystem::path overview;             // empty when none was made
-  std::vector<std::filesystem::path> pages;   // page images in order (page 0 the cover)
+  std::filesystem::path overview;            // empty when none was made
+  std::vector<std::filesystem::path> pages;  // page images in order (page 0 the cover)
 };
 using WorkIndex = std::map<std::string, WorkIndexEntry>;  // item id -> its files
 inline constexpr int kWorkIndexVersion = 1;
@@ -128,9 +157,10 @@ struct RunnerOptions {
   std::filesystem::path work_dir;   // offline predictors cache their mesh work here
   unsigned workers = 8;             // items worked on at once
   nlohmann::json effective_config;  // stored in the run line
-  // Must match the fingerprint of earlier run lines in the same file (model, sampling,
-  // image and prompt settings): resuming with other settings would mix answers.
-  std::string fingerprint;
+  // Checked against earlier run lines in the same file (check_resumable): resuming a
+  // config with other settings would mix answers.
+  std::map<std::string, ConfigSettings> config_settings;  // config id -> its settings
+  std::string fingerprint;                                // the legacy run fingerprint
   bool progress_bar = false;  // redraw one status line (a terminal) instead of log lines
   bool quiet = false;
   // The circuit breaker: this many pairs in a row ending in api_error stop the run (what
@@ -175,11 +205,11 @@ class Solver {
   virtual ~Solver() = default;
   // The config id in results and tables: "rag-images/k=3/within", "chain".
   virtual std::string id() const = 0;
-  // Solves one item: fills `line` (which holds the config id and the item's fields) with the
-  // method, the status, reason, edges, metrics and the solver's own fields. Never throws for one
-  // item's failure: it is the line's status. Leaves status "cancelled" (a line not to write) when
-  // the run is being stopped. Thread-safe.
-  virtual void solve(const Item& item, nlohmann::json& line) const = 0;
+  // Solves one item: its results line, with the status, reason, prediction and what was
+  // asked and answered. Never throws for one item's failure: it is the line's status. None
+  // when the run is being stopped and the answer was cancelled (a line not to write).
+  // Thread-safe.
+  virtual std::optional<ResultLine> solve(const Item& item) const = 0;
 };
 
 // What solvers are made from. `client`, `materials` and `prompts` may be null when no

@@ -94,7 +94,10 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
     for (const Item* it : items) own += run.predictions.count(it->id());
     for (const auto& f : run.failed_items) failed += in_report.count(f);
     if (failed > 0)
-      spdlog::warn("{}: {} items failed (scored as empty predictions)", run.config, failed);
+      spdlog::warn(
+          "{}: {} items did not end ok (truncated answers scored on their complete "
+          "entries, the others as empty; docs/FORMATS.md, \"Statuses\")",
+          run.config, failed);
     if (own < items.size())
       spdlog::info("{}: {} of the report's {} items{}", run.config, own, items.size(),
                    item_set == ItemSet::kUnion ? "; the others are scored as empty (missing)"

@@ -222,6 +222,7 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   std::unique_ptr<MaterialSource> materials;
   std::optional<PromptSet> prompts;
   std::string fingerprint;
+  std::map<std::string, ConfigSettings> config_settings;
   if (needs_vlm) {
     prompts = PromptSet::load(f.prompts.empty() ? PromptSet::default_dir() : f.prompts);
     CacheOptions cache;
@@ -239,13 +240,15 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
     mo.rag_query = f.rag_query;
     mo.clip_model = f.clip_model;
     mo.clip_vocab = f.clip_vocab;
+    mo.clip_query_template = prompts->text("clip_query");  // follows --prompts
     materials = make_stage_materials(ds, mo);
     try {
       preflight(*client, *materials, configs, g.quiet);
     } catch (const SetupError& e) {  // a flag to change: a usage error
       throw CLI::ValidationError(e.what());
     }
-    fingerprint = run_fingerprint(f.endpoint, mo, configs, prompts->digest()).hex();
+    fingerprint = run_fingerprint(f.endpoint, mo, configs, prompts->legacy_digest()).hex();
+    config_settings = config_fingerprints(f.endpoint, mo, configs, *prompts);
   }
 
   RunnerOptions ro;
@@ -256,6 +259,7 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   ro.effective_config["data"] = data_dir(g).string();
   ro.effective_config["work"] = g.work.string();
   ro.fingerprint = fingerprint;
+  ro.config_settings = config_settings;
   ro.quiet = g.quiet;
   ro.max_consecutive_api_errors = f.max_consecutive_errors;
   ro.progress_bar = f.progress == "bar" || (f.progress == "auto" && ::isatty(STDERR_FILENO));

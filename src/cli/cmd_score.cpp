@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <iostream>
+#include <set>
 
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
@@ -24,59 +25,43 @@ struct ScoreOptions {
   std::filesystem::path out;
 };
 
-Scoreboard score_predictions(const std::string& name, const std::filesystem::path& file,
-                             std::map<std::string, Prediction> preds,
-                             const std::vector<const Item*>& items) {
-  Scoreboard b = score_method(name, items, preds);
-  if (!b.missing_items.empty())
-    spdlog::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(), name,
-                 b.missing_items.size());
-  return b;
-}
-
-// A run's results.jsonl (or its directory): one method per config, through the results
-// reader (rar/results.hpp), so that the same line counts as in the run's own tables.
-std::vector<Scoreboard> score_results(const std::string& name, const std::filesystem::path& file,
-                                      const std::vector<const Item*>& items) {
-  const ResultsFile results = read_results(file);
-  std::vector<Scoreboard> out;
-  for (const std::string& config : results.configs) {
-    std::map<std::string, Prediction> preds;
-    for (const Item* item : items)
-      if (const ResultLine* l = results.find(config, item->id());
-          l && (l->has_prediction() || l->status == "parse_error"))
-        preds[item->id()] = Prediction{item->id(), l->edges};
-    out.push_back(score_predictions(results.configs.size() == 1 ? name : name + ":" + config, file,
-                                    std::move(preds), items));
-  }
-  if (out.empty()) spdlog::warn("{}: a results file with no item lines", file.string());
-  return out;
-}
-
+// One method per config of a run's results (NAME:config when it has several) or of a
+// plain predictions file, read and scored by the one rule (rar/results.hpp), so that a
+// line counts here as in the run's tables and the report.
 std::vector<Scoreboard> score_file(const std::string& spec, const Dataset& ds,
                                    const std::vector<const Item*>& items) {
   auto eq = spec.find('=');
   std::filesystem::path file = eq == std::string::npos ? spec : spec.substr(eq + 1);
-  std::string name = eq == std::string::npos ? file.stem().string() : spec.substr(0, eq);
-  if (is_results_file(file)) {
-    if (eq == std::string::npos && file.filename() == "results.jsonl")
-      name = std::filesystem::absolute(file).parent_path().filename().string();
-    return score_results(name, file, items);
+  if (!std::filesystem::exists(file))
+    throw DataError(file.string() + ": no such predictions or results file");
+  const ResultsFile results = read_results(file, eq == std::string::npos ? "" : spec.substr(0, eq));
+  // A run is named after its directory (given as DIR, DIR/, DIR/results.jsonl or "."),
+  // any other file after its stem.
+  std::string name = spec.substr(0, eq == std::string::npos ? 0 : eq);
+  if (name.empty()) name = run_dir_name(file);
+  std::vector<Scoreboard> out;
+  for (const std::string& config : results.configs) {
+    const std::string label = results.plain_predictions     ? config
+                              : results.configs.size() == 1 ? name
+                                                            : name + ":" + config;
+    Scoreboard b = score_method(label, items, config_predictions(results, config, items));
+    if (!b.missing_items.empty())
+      spdlog::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(),
+                   label, b.missing_items.size());
+    out.push_back(std::move(b));
   }
-  std::map<std::string, Prediction> preds;
-  for (const auto& raw : read_predictions(file)) {
-    const Item* item = ds.find(raw.item);
-    if (!item) {
-      spdlog::warn("{}: item '{}' is not in the dataset; ignored", file.string(), raw.item);
-      continue;
-    }
-    Prediction p = validate_prediction(raw, item->parts_ct);
-    if (p.out_of_range + p.self_loops + p.duplicates > 0)
-      spdlog::warn("{}: {}: {} out-of-range, {} self-loop, {} duplicate pairs dropped",
-                   file.string(), raw.item, p.out_of_range, p.self_loops, p.duplicates);
-    preds[raw.item] = std::move(p);
+  if (out.empty() && results.plain_predictions) {  // an empty predictions file: all missing
+    out.push_back(score_method(name, items, {}));
+    spdlog::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(), name,
+                 out.back().missing_items.size());
+  } else if (out.empty()) {
+    spdlog::warn("{}: a results file with no item lines", file.string());
   }
-  return {score_predictions(name, file, std::move(preds), items)};
+  std::set<std::string> unknown;
+  for (const auto& [key, line] : results.lines)
+    if (!ds.find(line.item) && unknown.insert(line.item).second)
+      spdlog::warn("{}: item '{}' is not in the dataset; ignored", line.where, line.item);
+  return out;
 }
 
 void run_score(const GlobalOptions& g, const ScoreOptions& o) {

@@ -15,9 +15,10 @@ namespace fs = std::filesystem;
 // The templates every request renders, whatever the method.
 const char* kSharedTemplates[] = {"system", "baseline", "answer"};
 
-// The order PromptSet::digest() hashes templates in: these first (the order from before
-// the registry, so that earlier runs' fingerprints still match), then any other method's
-// prompt files in registry order.
+// The templates of the five methods from before the registry, in the order the run
+// fingerprint hashed them then (PromptSet::legacy_digest), so that results files written
+// before fingerprints were per config still resume.
+const char* kClipQueryTemplate = "clip_query";
 const char* kDigestOrder[] = {"system",    "baseline",    "cover_page", "full_manual",
                               "rag_intro", "rag_example", "oracle",     "answer"};
 
@@ -182,13 +183,10 @@ fs::path PromptSet::default_dir() { return default_prompts_dir(); }
 
 PromptSet PromptSet::load(const fs::path& dir) {
   PromptSet set;
-  std::string all;
   auto read = [&](const std::string& file) {
     fs::path p = dir / file;
     try {
-      std::string text = read_file(p);
-      all += file + "\n" + text + "\n";
-      return text;
+      return set.files_[file] = read_file(p);
     } catch (const std::exception& e) {
       throw DataError("prompt template " + p.string() +
                       " cannot be read (set --prompts or $RAR_PROMPTS_DIR to the prompts/ "
@@ -203,6 +201,7 @@ PromptSet PromptSet::load(const fs::path& dir) {
   for (const char* name : kSharedTemplates) want(name);
   for (const MethodSpec& m : method_registry())
     for (const std::string& name : m.prompt_files) want(name);
+  want(kClipQueryTemplate);
   for (const std::string& name : names) {
     std::string text = read(name + ".txt");
     while (!text.empty() && text.back() == '\n') text.pop_back();
@@ -213,8 +212,36 @@ PromptSet PromptSet::load(const fs::path& dir) {
   if (set.response_format_.is_discarded())
     throw DataError("prompt file " + (dir / "response_format.json").string() +
                     " is not valid JSON");
-  set.digest_ = sha256_hex(all);
   return set;
+}
+
+const std::string& PromptSet::text(const std::string& template_name) const {
+  auto it = templates_.find(template_name);
+  if (it == templates_.end())
+    throw std::invalid_argument("no prompt template '" + template_name + "'");
+  return it->second;
+}
+
+std::string PromptSet::digest_of(const std::vector<std::string>& template_names) const {
+  std::string all;
+  auto add = [&](const std::string& file) {
+    auto it = files_.find(file);
+    if (it == files_.end()) throw std::invalid_argument("no prompt file '" + file + "'");
+    all += file + "\n" + it->second + "\n";
+  };
+  for (const std::string& name : template_names) add(name + ".txt");
+  add("response_format.json");
+  return sha256_hex(all);
+}
+
+std::vector<std::string> PromptSet::templates_of(const MethodSpec& method) {
+  std::vector<std::string> names(std::begin(kSharedTemplates), std::end(kSharedTemplates));
+  names.insert(names.end(), method.prompt_files.begin(), method.prompt_files.end());
+  return names;
+}
+
+std::string PromptSet::legacy_digest() const {
+  return digest_of({std::begin(kDigestOrder), std::end(kDigestOrder)});
 }
 
 std::string PromptSet::render(const std::string& template_name,

@@ -162,6 +162,13 @@ RawPrediction parse_line(const json& j, const std::string& where) {
     throw DataError(where + ": field 'item': expected a string \"Category/name\"");
   RawPrediction r;
   r.item = item->get<std::string>();
+  r.where = where;
+  if (auto c = j.find("config"); c != j.end() && !c->is_null()) {
+    if (!c->is_string())
+      throw DataError(
+          fmt::format("{} ({}): field 'config': expected a string label", where, r.item));
+    r.config = c->get<std::string>();
+  }
   auto conns = j.find("connections");
   if (conns == j.end() || !conns->is_array())
     throw DataError(fmt::format("{} ({}): field 'connections': expected a list", where, r.item));
@@ -223,17 +230,19 @@ void for_each_jsonl_line(std::string_view text, const std::string& source, Malfo
 
 std::vector<RawPrediction> parse_predictions(const std::string& text, const std::string& source) {
   std::vector<RawPrediction> out;
-  std::map<std::string, std::pair<std::size_t, std::string>> slot;  // item -> (index, where)
+  // (config, item) -> (index, where)
+  std::map<std::pair<std::string, std::string>, std::pair<std::size_t, std::string>> slot;
   for_each_jsonl_line(text, source, MalformedLines::kTornLastOnly,
                       [&](json& j, const std::string& where) {
                         RawPrediction r = parse_line(j, where);
-                        if (auto it = slot.find(r.item); it != slot.end()) {
+                        const auto key = std::make_pair(r.config, r.item);
+                        if (auto it = slot.find(key); it != slot.end()) {
                           spdlog::warn("{}: {} was already predicted at {}; the later line wins",
                                        where, r.item, it->second.second);
                           out[it->second.first] = std::move(r);
                           it->second.second = where;
                         } else {
-                          slot[r.item] = {out.size(), where};
+                          slot[key] = {out.size(), where};
                           out.push_back(std::move(r));
                         }
                       });

@@ -6,6 +6,9 @@
 #include <algorithm>
 #include <fstream>
 #include <iterator>
+#include <limits>
+#include <mutex>
+#include <set>
 
 namespace rar {
 namespace {
@@ -13,26 +16,88 @@ namespace {
 using json = nlohmann::json;
 namespace fs = std::filesystem;
 
-const json& field(const json& line, const char* key, const std::string& where) {
-  auto it = line.find(key);
-  if (it == line.end() || !it->is_string())
-    throw DataError(fmt::format("{}: field '{}': expected a string", where, key));
-  return *it;
+// Typed access to one line's fields: every error names where the line was read, its
+// config and item, and the field.
+class Fields {
+ public:
+  Fields(const json& line, std::string at) : line_(line), at_(std::move(at)) {}
+
+  [[noreturn]] void fail(const std::string& key, const std::string& expected) const {
+    throw DataError(fmt::format("{}: field '{}': expected {}", at_, key, expected));
+  }
+  const json* find(const char* key) {
+    seen_.insert(key);
+    auto it = line_.find(key);
+    return it == line_.end() || it->is_null() ? nullptr : &*it;
+  }
+  std::string str(const char* key, const std::string& fallback = "") {
+    const json* v = find(key);
+    if (!v) return fallback;
+    if (!v->is_string()) fail(key, "a string");
+    return v->get<std::string>();
+  }
+  std::string required_str(const char* key) {
+    const json* v = find(key);
+    if (!v || !v->is_string()) fail(key, "a string");
+    return v->get<std::string>();
+  }
+  template <typename Int>
+  std::optional<Int> integer(const char* key, Int min) {
+    const json* v = find(key);
+    if (!v) return std::nullopt;
+    if (!v->is_number_integer() || v->get<long long>() < min)
+      fail(key, fmt::format("an integer >= {}", min));
+    return v->get<Int>();
+  }
+  std::optional<double> number(const char* key) {
+    const json* v = find(key);
+    if (!v) return std::nullopt;
+    if (!v->is_number()) fail(key, "a number");
+    return v->get<double>();
+  }
+  bool boolean(const char* key, bool fallback) {
+    const json* v = find(key);
+    if (!v) return fallback;
+    if (!v->is_boolean()) fail(key, "true or false");
+    return v->get<bool>();
+  }
+  // The fields not asked for, as a JSON object's text; "" when none.
+  std::string rest() const {
+    json out = json::object();
+    for (auto it = line_.begin(); it != line_.end(); ++it)
+      if (!seen_.count(it.key())) out[it.key()] = it.value();
+    return out.empty() ? std::string() : out.dump();
+  }
+  const std::string& at() const { return at_; }
+
+ private:
+  const json& line_;
+  std::string at_;
+  std::set<std::string> seen_{"type"};
+};
+
+long part_id(const json& v, const std::string& at) {
+  if (!v.is_number_integer())
+    throw DataError(fmt::format("{}: expected an integer part id, got {}", at, v.dump()));
+  return v.get<long>();
 }
 
-EdgeSet read_edges(const json& list, const std::string& where) {
-  if (!list.is_array()) throw DataError(where + ": field 'edges': expected a list of [i, j]");
-  EdgeSet edges;
+// [[i, j], ...] or [{"part1": i, "part2": j}, ...], as given.
+std::vector<std::pair<long, long>> read_pairs(const json& list, const std::string& at) {
+  if (!list.is_array()) throw DataError(at + ": expected a list of [i, j] pairs");
+  std::vector<std::pair<long, long>> pairs;
   for (std::size_t k = 0; k < list.size(); ++k) {
-    const json& e = list[k];
-    if (!e.is_array() || e.size() != 2 || !e[0].is_number_integer() || !e[1].is_number_integer())
-      throw DataError(fmt::format("{}: field 'edges[{}]': expected [i, j] part ids", where, k));
-    int a = e[0].get<int>(), b = e[1].get<int>();
-    edges.emplace_back(std::min(a, b), std::max(a, b));
+    const json& c = list[k];
+    const std::string here = fmt::format("{}[{}]", at, k);
+    if (c.is_array() && c.size() == 2)
+      pairs.emplace_back(part_id(c[0], here), part_id(c[1], here));
+    else if (c.is_object() && c.contains("part1") && c.contains("part2"))
+      pairs.emplace_back(part_id(c["part1"], here + ".part1"),
+                         part_id(c["part2"], here + ".part2"));
+    else
+      throw DataError(here + ": expected [i, j] or {\"part1\": i, \"part2\": j}");
   }
-  std::sort(edges.begin(), edges.end());
-  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
-  return edges;
+  return pairs;
 }
 
 std::vector<RecordedHit> read_hits(const json& list, const std::string& where) {
@@ -60,6 +125,154 @@ std::vector<RecordedHit> read_hits(const json& list, const std::string& where) {
   return out;
 }
 
+json hits_json(const std::vector<RecordedHit>& hits) {
+  json out = json::array();
+  for (const RecordedHit& h : hits)
+    out.push_back({{"item", h.item},
+                   {"score", h.score ? json(*h.score) : json()},
+                   {"distance", h.distance ? json(*h.distance) : json()},
+                   {"retriever", h.retriever}});
+  return out;
+}
+
+std::vector<PromptMessage> read_prompt(const json& list, const std::string& at) {
+  if (!list.is_array()) throw DataError(at + ": field 'prompt': expected a list of messages");
+  std::vector<PromptMessage> out;
+  for (std::size_t i = 0; i < list.size(); ++i) {
+    const json& m = list[i];
+    const std::string here = fmt::format("{}: field 'prompt[{}]'", at, i);
+    if (!m.is_object() || !m.contains("content") || !m["content"].is_array())
+      throw DataError(here + ": expected {\"role\", \"content\": [...]}");
+    PromptMessage msg;
+    msg.role = m.value("role", "");
+    for (const json& p : m["content"]) {
+      if (p.is_object() && p.contains("image") && p["image"].is_string())
+        msg.parts.push_back({"", p["image"].get<std::string>()});
+      else if (p.is_object() && p.contains("text") && p["text"].is_string())
+        msg.parts.push_back({p["text"].get<std::string>(), {}});
+      else
+        throw DataError(here + ": a content part is neither {\"text\"} nor {\"image\"}");
+    }
+    out.push_back(std::move(msg));
+  }
+  return out;
+}
+
+json prompt_json(const std::vector<PromptMessage>& prompt) {
+  json out = json::array();
+  for (const PromptMessage& m : prompt) {
+    json parts = json::array();
+    for (const PromptPart& p : m.parts)
+      parts.push_back(p.is_image() ? json{{"image", p.image.string()}} : json{{"text", p.text}});
+    out.push_back({{"role", m.role}, {"content", std::move(parts)}});
+  }
+  return out;
+}
+
+std::optional<RequestParams> read_params(const json* p, const std::string& at) {
+  if (!p) return std::nullopt;
+  if (!p->is_object()) throw DataError(at + ": field 'params': expected an object");
+  Fields f(*p, at + ": params");
+  RequestParams r;
+  r.temperature = f.number("temperature").value_or(0);
+  r.max_tokens = f.integer<int>("max_tokens", 0).value_or(0);
+  r.top_p = f.number("top_p").value_or(1);
+  r.seed = f.integer<long>("seed", std::numeric_limits<long>::min());
+  r.json_schema = f.boolean("json_schema", true);
+  r.stream = f.boolean("stream", false);
+  return r;
+}
+
+json params_json(const RequestParams& p) {
+  return {{"temperature", p.temperature},
+          {"max_tokens", p.max_tokens},
+          {"top_p", p.top_p},
+          {"seed", p.seed ? json(*p.seed) : json()},
+          {"json_schema", p.json_schema},
+          {"stream", p.stream}};
+}
+
+// The request fields, when the line has any of them.
+std::optional<RequestRecord> read_request(Fields& f) {
+  const json* images = f.find("images");
+  const json* retrieved = f.find("retrieved");
+  const json* hits = f.find("retrieval_hits");
+  const json* prompt = f.find("prompt");
+  if (!images && !retrieved && !hits && !prompt) return std::nullopt;
+  RequestRecord r;
+  if (images) {
+    if (!images->is_number_integer() || images->get<long>() < 0)
+      f.fail("images", "an integer >= 0");
+    r.images = images->get<int>();
+  }
+  if (retrieved) {
+    if (!retrieved->is_array()) f.fail("retrieved", "a list of item ids");
+    for (const json& id : *retrieved) {
+      if (!id.is_string()) f.fail("retrieved", "a list of item ids");
+      r.retrieved.push_back(id.get<std::string>());
+    }
+  }
+  if (hits) {
+    r.retrieval_hits = read_hits(*hits, f.at());
+    r.has_retrieval_hits = true;
+  }
+  if (prompt) r.prompt = read_prompt(*prompt, f.at());
+  return r;
+}
+
+// The answer fields, when the line has any (a line whose request was never sent has none).
+std::optional<AnswerRecord> read_answer(Fields& f) {
+  AnswerRecord a;
+  bool any = false;
+  auto note = [&](auto v) {
+    any |= static_cast<bool>(v);
+    return v;
+  };
+  if (auto v = note(f.find("model")); v) a.model = f.str("model");
+  if (auto v = note(f.find("served_model")); v) a.served_model = f.str("served_model");
+  a.system_fingerprint = f.str("system_fingerprint");
+  if (auto v = note(f.find("request_hash")); v) a.request_hash = f.str("request_hash");
+  a.params = read_params(note(f.find("params")), f.at());
+  if (const json* u = note(f.find("usage"))) {
+    if (!u->is_object()) f.fail("usage", "an object");
+    Fields uf(*u, f.at() + ": usage");
+    a.usage.prompt_tokens = uf.integer<long>("prompt_tokens", 0).value_or(0);
+    a.usage.cached_prompt_tokens = uf.integer<long>("cached_prompt_tokens", 0).value_or(0);
+    a.usage.completion_tokens = uf.integer<long>("completion_tokens", 0).value_or(0);
+  }
+  note(f.find("cost_usd"));
+  a.cost_usd = f.number("cost_usd");
+  if (auto v = note(f.number("latency_s"))) a.latency_s = *v;
+  if (auto v = note(f.number("elapsed_s"))) a.elapsed_s = *v;
+  a.cached = f.boolean("cached", false);
+  if (auto v = note(f.integer<int>("attempts", 0))) a.attempts = *v;
+  a.finish_reason = f.str("finish_reason");
+  if (const json* t = note(f.find("raw_text"))) {
+    if (!t->is_string()) f.fail("raw_text", "a string");
+    a.raw_text = t->get<std::string>();
+  }
+  a.http_status = note(f.integer<int>("http_status", 0));
+  a.parse_strategy = f.str("parse_strategy");
+  any |= !a.parse_strategy.empty();
+  if (const json* d = note(f.find("dropped"))) {
+    if (!d->is_object()) f.fail("dropped", "an object");
+    Fields df(*d, f.at() + ": dropped");
+    a.dropped = DroppedEntries{df.integer<int>("out_of_range", 0).value_or(0),
+                               df.integer<int>("self_loops", 0).value_or(0),
+                               df.integer<int>("duplicates", 0).value_or(0),
+                               df.integer<int>("malformed", 0).value_or(0)};
+  }
+  if (f.find("partial")) a.partial = f.boolean("partial", false);
+  if (!any) return std::nullopt;
+  return a;
+}
+
+json edges_json(const std::vector<std::pair<long, long>>& pairs) {
+  json out = json::array();
+  for (const auto& [a, b] : pairs) out.push_back({a, b});
+  return out;
+}
+
 std::string slurp(const fs::path& file) {
   std::ifstream in(file, std::ios::binary);
   if (!in) throw DataError(file.string() + ": cannot open results file");
@@ -71,38 +284,167 @@ fs::path results_path(const fs::path& path) {
   return fs::is_directory(path, ec) ? path / "results.jsonl" : path;
 }
 
-}  // namespace
-
-bool is_final_status(const std::string& status) {
-  return status == "ok" || status == "parse_error" || status == "skipped";
+// A run or run_end line of a newer format than this binary reads: refused, so that a resume
+// never appends older lines to it and no command misreads it.
+void check_version(const json& line, const std::string& where) {
+  auto v = line.find("version");
+  if (v != line.end() && v->is_number_integer() && v->get<long>() > kResultsFormatVersion)
+    throw DataError(fmt::format(
+        "{}: field 'version': {} is newer than this rar-eval reads (up to {}); read it with "
+        "the rar-eval that wrote it, or a newer one",
+        where, v->get<long>(), kResultsFormatVersion));
 }
 
-ResultLine ResultLine::from_json(json line, const std::string& where) {
+}  // namespace
+
+const std::vector<StatusRule>& status_rules() {
+  static const std::vector<StatusRule> rules{
+      {Status::kOk, "ok", true, true},
+      {Status::kParseError, "parse_error", true, false},
+      {Status::kSkipped, "skipped", true, false},
+      {Status::kTruncated, "truncated", false, true},
+      {Status::kApiError, "api_error", false, false},
+      {Status::kSetupError, "setup_error", false, false},
+  };
+  return rules;
+}
+
+const StatusRule& status_rule(Status s) { return status_rules()[static_cast<std::size_t>(s)]; }
+
+const char* to_string(Status s) { return status_rule(s).name; }
+
+std::optional<Status> parse_status(std::string_view name) {
+  for (const StatusRule& r : status_rules())
+    if (name == r.name) return r.status;
+  return std::nullopt;
+}
+
+ResultLine ResultLine::from_json(const json& line, const std::string& where) {
   ResultLine r;
-  r.item = field(line, "item", where);
-  r.config = field(line, "config", where);
-  const std::string at = fmt::format("{} ({} {})", where, r.config, r.item);
-  r.status = field(line, "status", at);
-  r.method = line.contains("method") ? field(line, "method", at).get<std::string>() : r.config;
-  if (auto k = line.find("k"); k != line.end() && !k->is_null()) {
-    if (!k->is_number_integer()) throw DataError(at + ": field 'k': expected an integer");
-    r.k = k->get<int>();
+  r.where = where;
+  Fields head(line, where);
+  r.item = head.required_str("item");
+  r.config = head.required_str("config");
+  Fields f(line, fmt::format("{} ({} {})", where, r.config, r.item));
+  f.find("item");
+  f.find("config");
+  r.version = f.integer<int>("version", 1).value_or(1);
+  if (r.version > kResultsFormatVersion)
+    throw DataError(fmt::format(
+        "{}: field 'version': {} is newer than this rar-eval reads (up to {}); read it with "
+        "the rar-eval that wrote it, or a newer one",
+        f.at(), r.version, kResultsFormatVersion));
+  const std::string status = f.required_str("status");
+  const std::optional<Status> s = parse_status(status);
+  if (!s) {
+    std::string names;
+    for (const StatusRule& rule : status_rules())
+      names += std::string(names.empty() ? "" : ", ") + rule.name;
+    f.fail("status", "one of " + names + ", not '" + status + "'");
   }
-  if (auto s = line.find("retrieval"); s != line.end() && s->is_string()) r.retrieval = *s;
-  if (auto s = line.find("reason"); s != line.end() && s->is_string()) r.reason = *s;
-  r.offline = line.value("offline", false);
-  if (auto h = line.find("retrieval_hits"); h != line.end()) {
-    r.retrieval_hits = read_hits(*h, at);
-    r.has_retrieval_hits = true;
+  r.status = *s;
+  r.method = f.str("method", r.config);
+  r.k = f.integer<int>("k", 0).value_or(0);
+  r.retrieval = f.str("retrieval");
+  r.category = f.str("category");
+  r.parts_ct = f.integer<int>("parts_ct", 1).value_or(0);
+  r.reason = f.str("reason");
+  r.offline = f.boolean("offline", false);
+  r.request = read_request(f);
+  r.answer = read_answer(f);
+  if (const json* e = f.find("edges"))
+    r.entries = read_pairs(*e, f.at() + ": field 'edges'");
+  else if (status_rule(r.status).scores_entries)
+    throw DataError(f.at() + ": field 'edges': missing on a " + status + " line");
+  f.find("metrics");  // never trusted: every reader rescores the entries
+  if (auto m = line.find("metrics"); m != line.end()) r.extra = json{{"metrics", *m}}.dump();
+  if (std::string rest = f.rest(); !rest.empty()) {
+    json extra = r.extra.empty() ? json::object() : json::parse(r.extra);
+    extra.update(json::parse(rest));
+    r.extra = extra.dump();
   }
-  if (r.has_prediction()) {
-    auto e = line.find("edges");
-    if (e == line.end())
-      throw DataError(at + ": field 'edges': missing on a " + r.status + " line");
-    r.edges = read_edges(*e, at);
-  }
-  r.fields = std::move(line);
   return r;
+}
+
+json ResultLine::to_json() const {
+  json j = extra.empty() ? json::object() : json::parse(extra);
+  j.update({{"type", "item"}, {"version", version}, {"config", config}, {"item", item}});
+  if (!category.empty()) j["category"] = category;
+  if (parts_ct > 0) j["parts_ct"] = parts_ct;
+  j["method"] = method;
+  if (k > 0) j["k"] = k;
+  if (!retrieval.empty()) j["retrieval"] = retrieval;
+  if (offline) j["offline"] = true;
+  if (request) {
+    j["images"] = request->images;
+    j["retrieved"] = request->retrieved;
+    if (request->has_retrieval_hits) j["retrieval_hits"] = hits_json(request->retrieval_hits);
+    if (!request->prompt.empty()) j["prompt"] = prompt_json(request->prompt);
+  }
+  if (answer) {
+    const AnswerRecord& a = *answer;
+    j["model"] = a.model;
+    j["served_model"] = a.served_model;
+    if (!a.system_fingerprint.empty()) j["system_fingerprint"] = a.system_fingerprint;
+    j["request_hash"] = a.request_hash;
+    if (a.params) j["params"] = params_json(*a.params);
+    j["usage"] = {{"prompt_tokens", a.usage.prompt_tokens},
+                  {"cached_prompt_tokens", a.usage.cached_prompt_tokens},
+                  {"completion_tokens", a.usage.completion_tokens}};
+    j["cost_usd"] = a.cost_usd ? json(*a.cost_usd) : json();
+    j["latency_s"] = a.latency_s;
+    j["elapsed_s"] = a.elapsed_s;
+    j["cached"] = a.cached;
+    j["attempts"] = a.attempts;
+    j["finish_reason"] = a.finish_reason;
+    if (a.raw_text) j["raw_text"] = *a.raw_text;
+    if (a.http_status) j["http_status"] = *a.http_status;
+    if (!a.parse_strategy.empty()) j["parse_strategy"] = a.parse_strategy;
+    if (a.dropped)
+      j["dropped"] = {{"out_of_range", a.dropped->out_of_range},
+                      {"self_loops", a.dropped->self_loops},
+                      {"duplicates", a.dropped->duplicates},
+                      {"malformed", a.dropped->malformed}};
+    if (a.partial) j["partial"] = *a.partial;
+  }
+  j["status"] = to_string(status);
+  j["reason"] = reason;
+  j["edges"] = edges_json(entries);
+  if (score) {
+    json m = item_metrics_json(*score);
+    m.update({{"tp", score->tp}, {"fp", score->fp}, {"fn", score->fn}});
+    j["metrics"] = std::move(m);
+  }
+  return j;
+}
+
+Prediction scored_prediction(const ResultLine& line, const Item& item) {
+  if (!status_rule(line.status).scores_entries) return Prediction{item.id(), {}};
+  Prediction p = validate_prediction(RawPrediction{line.item, line.entries}, item.parts_ct);
+  p.item = item.id();
+  if (p.out_of_range + p.self_loops + p.duplicates > 0 && !line.where.empty()) {
+    // Every command that scores the line passes here, some more than once: say it once.
+    static std::mutex mu;
+    static std::set<std::string> warned;
+    std::lock_guard lock(mu);
+    if (warned.insert(line.where + "\n" + line.config).second)
+      spdlog::warn(
+          "{} ({} {}): {} out-of-range, {} self-loop and {} duplicate pairs dropped before "
+          "scoring (parts 0..{})",
+          line.where, line.config, line.item, p.out_of_range, p.self_loops, p.duplicates,
+          item.parts_ct - 1);
+  }
+  return p;
+}
+
+std::map<std::string, Prediction> config_predictions(const ResultsFile& results,
+                                                     const std::string& config,
+                                                     const std::vector<const Item*>& items) {
+  std::map<std::string, Prediction> out;
+  for (const Item* item : items)
+    if (const ResultLine* l = results.find(config, item->id()))
+      out[item->id()] = scored_prediction(*l, *item);
+  return out;
 }
 
 const ResultLine* ResultsFile::find(const std::string& config, const std::string& item) const {
@@ -144,11 +486,26 @@ void ResultsFile::add(const ResultsFile& other) {
   for (const auto& [key, line] : other.lines) add(line);
 }
 
-ResultsFile read_results(const fs::path& path) {
+ResultsFile read_results(const fs::path& path, const std::string& label) {
   ResultsFile out;
   const fs::path file = results_path(path);
   std::error_code ec;
   if (!fs::exists(file, ec)) return out;
+  if (!is_results_file(file)) {
+    // A plain predictions file: the one predictions reader, each line an offline ok line.
+    out.plain_predictions = true;
+    const std::string stem = label.empty() ? run_dir_name(file) : label;
+    for (RawPrediction& raw : read_predictions(file)) {
+      ResultLine l;
+      l.config = l.method = raw.config.empty() ? stem : raw.config;
+      l.item = raw.item;
+      l.offline = true;
+      l.entries = std::move(raw.pairs);
+      l.where = raw.where;
+      out.add(std::move(l));
+    }
+    return out;
+  }
   for_each_jsonl_line(slurp(file), file.string(), MalformedLines::kSkip,
                       [&](json& line, const std::string& where) {
                         if (!line.is_object()) {
@@ -156,16 +513,27 @@ ResultsFile read_results(const fs::path& path) {
                           return;
                         }
                         const std::string type = line.value("type", "");
+                        if (type == "run" || type == "run_end") check_version(line, where);
                         if (type == "run")
                           out.runs.push_back(std::move(line));
                         else if (type == "run_end")
                           out.run_ends.push_back(std::move(line));
                         else if (type == "item")
-                          out.add(ResultLine::from_json(std::move(line), where));
+                          out.add(ResultLine::from_json(line, where));
                         else
                           spdlog::warn("{}: unknown line type '{}'; ignored", where, type);
                       });
   return out;
+}
+
+std::string run_dir_name(const fs::path& path) {
+  std::error_code ec;
+  const bool dir = fs::is_directory(path, ec);
+  if (!dir && path.filename() != "results.jsonl") return path.stem().string();
+  fs::path p = fs::weakly_canonical(fs::absolute(path), ec);
+  if (ec) p = fs::absolute(path).lexically_normal();
+  if (p.filename().empty()) p = p.parent_path();  // a trailing separator
+  return (dir ? p : p.parent_path()).filename().string();
 }
 
 bool is_results_file(const fs::path& path) {

@@ -88,8 +88,8 @@ std::string item_set_note(const Report& r) {
     case ItemSet::kUnion:
       return fmt::format(
           "Item set: union (--item-set union): every method is scored on all {} items; items "
-          "a run has no line for are scored as empty predictions, like failures, and counted "
-          "in the Missing column.",
+          "a run has no line for are scored as empty predictions and counted in the Missing "
+          "column.",
           r.items);
   }
   return "";
@@ -129,8 +129,8 @@ Table main_table(const Report& r) {
       "predicted edges. " +
       item_set_note(r) + " " + bootstrap_note(r) +
       " MCC: Matthews correlation over all n(n-1)/2 candidate pairs (the paper has none). " +
-      "Failed: of those items, the ones whose status was not ok, scored as empty "
-      "predictions." +
+      "Failed: of those items, the ones whose status was not ok: a truncated answer is "
+      "scored on its complete entries, any other as an empty prediction." +
       (union_set ? " Missing: of those items, the ones the run has no line for, scored as "
                    "empty predictions."
                  : "");
@@ -356,8 +356,10 @@ std::vector<Table> report_tables(const Report& r) {
   if (auto s = retrieval_table(r)) out.push_back(*s);
   if (r.methods.size() > 1) out.push_back(paired_table(r));
   if (const Table* v = base_table("validation")) out.push_back(*v);
-  if (auto f = item_list_table(r, "failed_items", "Items that failed (scored as empty predictions)",
-                               "Failed", &MethodReport::failed_items))
+  if (auto f = item_list_table(
+          r, "failed_items",
+          "Items that did not end ok (truncated: scored on their complete entries; others: empty)",
+          "Failed", &MethodReport::failed_items))
     out.push_back(*f);
   if (auto m = item_list_table(r, "missing_items",
                                "Items a run has no line for (--item-set union: scored as empty "

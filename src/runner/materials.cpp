@@ -196,6 +196,7 @@ class StageMaterials : public MaterialSource {
       o.method = options_.rag_retriever;
       o.pages = PageScope::all;
       o.query = parse_rag_query(options_.rag_query);
+      o.query_template = options_.clip_query_template;
       o.filter = scope == RetrievalScope::kWithin ? CategoryFilter::within : CategoryFilter::cross;
       o.work_dir = options_.work_dir;  // the retrieval stage adds its own retrieval/
       o.clip_model = options_.clip_model.empty() ? default_clip_model_path() : options_.clip_model;

@@ -58,6 +58,91 @@ RunFingerprint run_fingerprint(const EndpointOptions& endpoint, const MaterialOp
   return fp;
 }
 
+std::map<std::string, ConfigSettings> config_fingerprints(const EndpointOptions& endpoint,
+                                                          const MaterialOptions& materials,
+                                                          const std::vector<RunConfig>& configs,
+                                                          const PromptSet& prompts) {
+  std::map<std::string, ConfigSettings> out;
+  for (const RunConfig& c : configs) {
+    const MethodSpec* spec = find_method(c.method.method);
+    if (!spec) continue;  // an offline predictor asks nothing
+    std::vector<std::string> templates = PromptSet::templates_of(*spec);
+    json s{{"model", endpoint.model},
+           {"temperature", endpoint.temperature},
+           {"top_p", endpoint.top_p},
+           {"max_tokens", endpoint.max_tokens},
+           {"seed", endpoint.seed ? json(*endpoint.seed) : json()},
+           {"json_schema", endpoint.json_schema},
+           {"images",
+            {{"format", endpoint.images.format},
+             {"max_side", endpoint.images.max_side},
+             {"quality", endpoint.images.quality},
+             {"detail", endpoint.images.detail}}},
+           {"dpi", materials.dpi}};
+    if (spec->uses_example_retrieval) {
+      s["rag_retriever"] = materials.rag_retriever;
+      s["rag_query"] = materials.rag_query;
+      const RetrieverSpec* r = find_retriever(materials.rag_retriever);
+      if (r && r->needs_weights)
+        s["clip_model"] =
+            (materials.clip_model.empty() ? default_clip_model_path() : materials.clip_model)
+                .string();
+      if (materials.rag_query == "text") templates.push_back("clip_query");
+    }
+    s["prompts"] = prompts.digest_of(templates);
+    out[c.id()] = std::move(s);
+  }
+  return out;
+}
+
+std::string settings_hex(const ConfigSettings& settings) { return sha256_hex(settings.dump()); }
+
+std::map<std::string, ConfigSettings> recorded_settings(const json& run_line) {
+  std::map<std::string, ConfigSettings> out;
+  auto fps = run_line.find("fingerprints");
+  if (fps == run_line.end() || !fps->is_object()) return out;
+  for (auto it = fps->begin(); it != fps->end(); ++it)
+    if (it->is_object() && it->contains("settings")) out[it.key()] = (*it)["settings"];
+  return out;
+}
+
+void check_resumable(const json& earlier, const std::string& file,
+                     const std::map<std::string, ConfigSettings>& now,
+                     const std::string& now_legacy, const std::string& advice) {
+  auto fps = earlier.find("fingerprints");
+  if (fps == earlier.end() || !fps->is_object()) {
+    const std::string fp = earlier.value("fingerprint", "");
+    if (!now_legacy.empty() && !fp.empty() && fp != now_legacy)
+      throw DataError(file +
+                      ": written with other model/sampling/image/prompt settings (fingerprint " +
+                      fp.substr(0, 12) + ", now " + now_legacy.substr(0, 12) + "); " + advice);
+    return;
+  }
+  for (const auto& [config, settings] : now) {
+    auto it = fps->find(config);
+    if (it == fps->end() || !it->is_object() || !it->contains("settings")) continue;
+    const json& before = (*it)["settings"];
+    if (before == settings) continue;
+    std::string changed;
+    auto note = [&](const std::string& key, const json& a, const json& b) {
+      changed += fmt::format("{}{} {} -> {}", changed.empty() ? "" : ", ", key,
+                             key == "prompts" ? a.dump().substr(0, 13) + "\"" : a.dump(),
+                             key == "prompts" ? b.dump().substr(0, 13) + "\"" : b.dump());
+    };
+    for (auto b = before.begin(); b != before.end(); ++b)
+      if (!settings.contains(b.key()) || settings[b.key()] != b.value())
+        note(b.key(), b.value(), settings.value(b.key(), json()));
+    for (auto a = settings.begin(); a != settings.end(); ++a)
+      if (!before.contains(a.key())) note(a.key(), json(), a.value());
+    throw DataError(fmt::format("{}: config {} was asked with other settings ({}{}); {}", file,
+                                config, changed,
+                                changed.find("prompts") != std::string::npos
+                                    ? "; prompts is the digest of the templates it renders"
+                                    : "",
+                                advice));
+  }
+}
+
 void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
                bool quiet) {
   const EndpointCheck check = client.check_endpoint();

@@ -24,19 +24,18 @@ Progress::~Progress() {
   if (bar_ && drawn_) std::fputs("\n", stderr);
 }
 
-void Progress::update(const RunTotals& t, const nlohmann::json& line) {
+void Progress::update(const RunTotals& t, const ResultLine& line) {
   if (quiet_) return;
   double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
   double eta = t.done > 0 ? elapsed / t.done * (total_ - t.done) : -1;
   int failed = t.done - t.ok;
   long tokens = t.billed_prompt_tokens + t.billed_completion_tokens;
   if (!bar_) {
-    std::string status = line.value("status", "");
-    std::string extra = status == "ok"
-                            ? fmt::format(" f1={:.3f}", line["metrics"]["f1"].get<double>())
-                            : " (" + line.value("reason", "") + ")";
-    spdlog::info("[{}/{}] {} {} {}{}", t.done, total_, line.value("config", ""),
-                 line.value("item", ""), status, extra);
+    std::string extra = line.status == Status::kOk && line.score
+                            ? fmt::format(" f1={:.3f}", line.score->f1)
+                            : " (" + line.reason + ")";
+    spdlog::info("[{}/{}] {} {} {}{}", t.done, total_, line.config, line.item,
+                 to_string(line.status), extra);
     return;
   }
   auto now = Clock::now();

@@ -3,7 +3,6 @@
 #pragma once
 
 #include <chrono>
-#include <nlohmann/json.hpp>
 
 #include "rar/runner.hpp"
 
@@ -16,7 +15,7 @@ class Progress {
   Progress(const Progress&) = delete;
   Progress& operator=(const Progress&) = delete;
   // After each written line, with the totals so far.
-  void update(const RunTotals& totals, const nlohmann::json& line);
+  void update(const RunTotals& totals, const ResultLine& line);
 
  private:
   using Clock = std::chrono::steady_clock;

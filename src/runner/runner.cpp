@@ -36,30 +36,51 @@ bool same_model(const std::string& requested, const std::string& served) {
   return served.empty() || served == requested || served.rfind(requested + "-", 0) == 0;
 }
 
+// The run line's "fingerprints": per config its settings and their SHA-256.
+json fingerprints_json(const std::map<std::string, ConfigSettings>& settings) {
+  json out = json::object();
+  for (const auto& [config, s] : settings)
+    out[config] = {{"sha256", settings_hex(s)}, {"settings", s}};
+  return out;
+}
+
 // Adds one written line to the invocation's totals.
-void count_line(RunTotals& totals, const json& line) {
+void count_line(RunTotals& totals, const ResultLine& line) {
   ++totals.done;
-  const std::string status = line.value("status", "");
-  if (status == "ok") ++totals.ok;
-  if (status == "parse_error") ++totals.parse_errors;
-  if (status == "truncated") ++totals.truncated;
-  if (status == "api_error") ++totals.api_errors;
-  if (status == "setup_error") ++totals.setup_errors;
-  if (status == "skipped") ++totals.skipped;
-  if (!line.contains("usage")) return;
-  const json& cost = line.value("cost_usd", json());
-  if (line.value("cached", false)) {
+  switch (line.status) {
+    case Status::kOk:
+      ++totals.ok;
+      break;
+    case Status::kParseError:
+      ++totals.parse_errors;
+      break;
+    case Status::kTruncated:
+      ++totals.truncated;
+      break;
+    case Status::kApiError:
+      ++totals.api_errors;
+      break;
+    case Status::kSetupError:
+      ++totals.setup_errors;
+      break;
+    case Status::kSkipped:
+      ++totals.skipped;
+      break;
+  }
+  if (!line.answer) return;
+  const AnswerRecord& a = *line.answer;
+  if (a.cached) {
     ++totals.cache_hits;
-    if (cost.is_number()) totals.cache_hits_cost_usd += cost.get<double>();
+    totals.cache_hits_cost_usd += a.cost_usd.value_or(0);
     return;
   }
-  if (status == "api_error") return;  // no answer, nothing billed
+  if (line.status == Status::kApiError) return;  // no answer, nothing billed
   ++totals.billed_answers;
-  totals.billed_prompt_tokens += line["usage"].value("prompt_tokens", 0L);
-  totals.billed_cached_prompt_tokens += line["usage"].value("cached_prompt_tokens", 0L);
-  totals.billed_completion_tokens += line["usage"].value("completion_tokens", 0L);
-  if (cost.is_number()) totals.billed_cost_usd += cost.get<double>();
-  totals.latencies_s.push_back(line.value("latency_s", 0.0));
+  totals.billed_prompt_tokens += a.usage.prompt_tokens;
+  totals.billed_cached_prompt_tokens += a.usage.cached_prompt_tokens;
+  totals.billed_completion_tokens += a.usage.completion_tokens;
+  totals.billed_cost_usd += a.cost_usd.value_or(0);
+  totals.latencies_s.push_back(a.latency_s);
 }
 
 }  // namespace
@@ -143,14 +164,8 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   fs::create_directories(options_.out_dir);
   const fs::path results = options_.out_dir / "results.jsonl";
   ResultsFile existing = read_results(results);
-  for (const json& run : existing.runs) {
-    std::string fp = run.value("fingerprint", "");
-    if (!options_.fingerprint.empty() && !fp.empty() && fp != options_.fingerprint)
-      throw DataError(results.string() +
-                      ": written with other model/sampling/image/prompt settings (fingerprint " +
-                      fp.substr(0, 12) + ", now " + options_.fingerprint.substr(0, 12) +
-                      "); resume with the same settings or choose another --out");
-  }
+  for (const json& run : existing.runs)
+    check_resumable(run, results.string(), options_.config_settings, options_.fingerprint);
   std::vector<std::string> ids;
   for (const RunConfig& c : configs) ids.push_back(c.id());
   // Made before the workers start: a predictor remembers per-item work across items.
@@ -164,6 +179,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
                   {"version", kResultsFormatVersion},
                   {"started_at", started_at},
                   {"fingerprint", options_.fingerprint},
+                  {"fingerprints", fingerprints_json(options_.config_settings)},
                   {"configs", ids},
                   {"items", items.size()},
                   {"config", options_.effective_config}}
@@ -193,27 +209,23 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   parallel_for(tasks.size(), std::max(1u, options_.workers), [&](std::size_t i) {
     if (stop || tripped) return;
     const auto& [solver, item] = tasks[i];
-    json line{
-        {"type", "item"},     {"version", kResultsFormatVersion}, {"config", solver->id()},
-        {"item", item->id()}, {"category", item->category},       {"parts_ct", item->parts_ct}};
-    solver->solve(*item, line);
-    if (line.value("status", "") == "cancelled") return;
+    std::optional<ResultLine> line = solver->solve(*item);
+    if (!line) return;  // cancelled: the run is stopping
     // Durable before it counts as done; outside `mu` (group commit). Text that is not UTF-8
     // (a server's error body, say) is written with U+FFFD rather than failing the line.
-    log.append(line.dump(-1, ' ', false, json::error_handler_t::replace));
+    log.append(line->to_json().dump(-1, ' ', false, json::error_handler_t::replace));
     std::lock_guard lock(mu);
-    count_line(totals, line);
-    const std::string status = line["status"];
-    consecutive_api_errors = status == "api_error" ? consecutive_api_errors + 1 : 0;
+    count_line(totals, *line);
+    consecutive_api_errors = line->status == Status::kApiError ? consecutive_api_errors + 1 : 0;
     if (options_.max_consecutive_api_errors > 0 &&
         consecutive_api_errors >= options_.max_consecutive_api_errors && !tripped) {
       totals.breaker = fmt::format("{} pairs in a row ended in api_error (last: {})",
-                                   consecutive_api_errors, line.value("reason", ""));
+                                   consecutive_api_errors, line->reason);
       tripped = true;
       if (client_) client_->cancel();  // in-flight requests end now and are not written
     }
-    if (!warned_model && client_ && line.contains("served_model")) {
-      const std::string served = line["served_model"];
+    if (!warned_model && client_ && line->answer) {
+      const std::string& served = line->answer->served_model;
       if (!same_model(client_->options().model, served)) {
         warned_model = true;
         spdlog::warn(
@@ -222,7 +234,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
             served, client_->options().model);
       }
     }
-    progress.update(totals, line);
+    progress.update(totals, *line);
   });
   totals.wall_s = std::chrono::duration<double>(Clock::now() - started).count();
   totals.interrupted = (stop || tripped) && totals.done + totals.resumed < totals.planned;

@@ -15,65 +15,73 @@ namespace {
 
 using json = nlohmann::json;
 
-json edges_json(const EdgeSet& edges) {
-  json out = json::array();
-  for (const Edge& e : edges) out.push_back({e.first, e.second});
-  return out;
+// A line for (config, item) with the item's fields, as every solver starts it.
+ResultLine new_line(const std::string& config, const std::string& method, const Item& item) {
+  ResultLine line;
+  line.config = config;
+  line.method = method;
+  line.item = item.id();
+  line.category = item.category;
+  line.parts_ct = item.parts_ct;
+  return line;
 }
 
-// The counts and every metric of the metric table (rar/metrics.hpp).
-json metrics_json(const ItemScore& s) {
-  json j = item_metrics_json(s);
-  j.update({{"tp", s.tp}, {"fp", s.fp}, {"fn", s.fn}});
-  return j;
+std::vector<std::pair<long, long>> entries_of(const EdgeSet& edges) {
+  return {edges.begin(), edges.end()};
 }
 
-// Every line ends the same way: its status and why, the edges scored and their metrics.
-void finish(json& line, const Item& item, const std::string& status, const std::string& reason,
-            const EdgeSet& edges) {
-  line["status"] = status;
-  line["reason"] = reason;
-  line["edges"] = edges_json(edges);
-  line["metrics"] = metrics_json(score_item(item, edges));
+// Every line ends the same way: its status and why, the prediction and its metrics (as
+// scored_prediction scores it, so the stored figures are what every reader computes).
+ResultLine finish(ResultLine line, const Item& item, Status status, const std::string& reason,
+                  const EdgeSet& edges) {
+  line.status = status;
+  line.reason = reason;
+  line.entries = entries_of(edges);
+  line.score = score_item(item, scored_prediction(line, item).edges);
+  return line;
 }
 
 // The messages as sent, for `rar-eval view`: text as it is and each image as its absolute
 // path (the file the client encoded), in order, so the prompt can be shown with the
 // images where they were.
-json prompt_json(const ChatRequest& request) {
-  json out = json::array();
+std::vector<PromptMessage> prompt_record(const ChatRequest& request) {
+  std::vector<PromptMessage> out;
   for (const Message& m : request.messages) {
-    json parts = json::array();
+    PromptMessage msg{m.role, {}};
     for (const ContentPart& p : m.content)
-      parts.push_back(p.is_image() ? json{{"image", std::filesystem::absolute(p.image).string()}}
-                                   : json{{"text", p.text}});
-    out.push_back({{"role", m.role}, {"content", std::move(parts)}});
+      msg.parts.push_back(p.is_image() ? PromptPart{"", std::filesystem::absolute(p.image)}
+                                       : PromptPart{p.text, {}});
+    out.push_back(std::move(msg));
   }
   return out;
 }
 
 // What the retriever said of each retrieved item: its score (higher is better), its
-// distance (null for a retriever without one, BM25) and which retriever it was.
-// A number that is not finite is written as null (JSON has no NaN; the reader takes null).
-json hits_json(const std::vector<RetrievalHit>& hits) {
-  json out = json::array();
-  for (const RetrievalHit& h : hits)
-    out.push_back(
-        {{"item", h.item ? json(h.item->id()) : json()},
-         {"score", std::isfinite(h.score) ? json(h.score) : json()},
-         {"distance", std::isfinite(h.distance) && h.distance >= 0 ? json(h.distance) : json()},
-         {"retriever", h.retriever}});
+// distance (none for a retriever without one, BM25) and which retriever it was. A number
+// that is not finite is recorded as none (JSON has no NaN).
+std::vector<RecordedHit> hits_record(const std::vector<RetrievalHit>& hits) {
+  std::vector<RecordedHit> out;
+  for (const RetrievalHit& h : hits) {
+    RecordedHit r;
+    r.item = h.item ? h.item->id() : "";
+    if (std::isfinite(h.score)) r.score = h.score;
+    if (std::isfinite(h.distance) && h.distance >= 0) r.distance = h.distance;
+    r.retriever = h.retriever;
+    out.push_back(std::move(r));
+  }
   return out;
 }
 
 // The request settings a results line records, as the client sent them.
-json params_json(const EndpointOptions& o) {
-  return {{"temperature", o.temperature},
-          {"max_tokens", o.max_tokens},
-          {"top_p", o.top_p},
-          {"seed", o.seed ? json(*o.seed) : json()},
-          {"json_schema", o.json_schema},
-          {"stream", o.stream}};
+RequestParams params_record(const EndpointOptions& o) {
+  RequestParams p;
+  p.temperature = o.temperature;
+  p.max_tokens = o.max_tokens;
+  p.top_p = o.top_p;
+  p.seed = o.seed;
+  p.json_schema = o.json_schema;
+  p.stream = o.stream;
+  return p;
 }
 
 class PredictorSolver final : public Solver {
@@ -85,15 +93,15 @@ class PredictorSolver final : public Solver {
     predictor_ = make_predictor(name_, options);
   }
   std::string id() const override { return name_; }
-  void solve(const Item& item, json& line) const override {
-    line["method"] = name_;
-    line["offline"] = true;
+  std::optional<ResultLine> solve(const Item& item) const override {
+    ResultLine line = new_line(name_, name_, item);
+    line.offline = true;
     try {
-      finish(line, item, "ok", "", predictor_->predict(item, dataset_));
+      return finish(std::move(line), item, Status::kOk, "", predictor_->predict(item, dataset_));
     } catch (const plugin::LoadError&) {  // no mesh reader at all: stops the run, writes no line
       throw;
     } catch (const std::exception& e) {  // an unreadable mesh: this item only
-      finish(line, item, "skipped", e.what(), {});
+      return finish(std::move(line), item, Status::kSkipped, e.what(), {});
     }
   }
 
@@ -113,53 +121,46 @@ class MethodSolver final : public Solver {
         prompts_(context.prompts) {}
   std::string id() const override { return config_.id(); }
 
-  void solve(const Item& item, json& line) const override {
-    line["method"] = config_.method;
-    if (spec_.takes_k) line["k"] = config_.k;
-    if (spec_.takes_scope) line["retrieval"] = to_string(config_.scope);
+  std::optional<ResultLine> solve(const Item& item) const override {
+    ResultLine line = new_line(config_.id(), config_.method, item);
+    if (spec_.takes_k) line.k = config_.k;
+    if (spec_.takes_scope) line.retrieval = to_string(config_.scope);
     if (!client_ || !materials_ || !prompts_)
-      return finish(line, item, "setup_error", "no VLM endpoint configured", {});
+      return finish(std::move(line), item, Status::kSetupError, "no VLM endpoint configured", {});
     BuiltRequest built;
     try {
       built = RequestBuilder(*prompts_, *materials_).build(config_, item);
     } catch (const MissingMaterial& e) {  // the item lacks it: asking again will not help
-      return finish(line, item, "skipped", e.what(), {});
+      return finish(std::move(line), item, Status::kSkipped, e.what(), {});
     } catch (const plugin::LoadError&) {  // no page or overview renderer: stops the run
       throw;
     } catch (const std::exception& e) {
-      return finish(line, item, "setup_error", e.what(), {});
+      return finish(std::move(line), item, Status::kSetupError, e.what(), {});
     }
-    line["images"] = built.images;
-    line["retrieved"] = built.retrieved;
-    line["retrieval_hits"] = hits_json(built.hits);
-    line["prompt"] = prompt_json(built.request);
+    line.request = RequestRecord{built.images, built.retrieved, hits_record(built.hits), true,
+                                 prompt_record(built.request)};
     ChatResult r;
     try {
       r = client_->complete(built.request);
     } catch (const std::exception& e) {  // an image that cannot be read or encoded
-      return finish(line, item, "setup_error", e.what(), {});
+      return finish(std::move(line), item, Status::kSetupError, e.what(), {});
     }
-    if (!r.ok && client_->cancelled()) {
-      line["status"] = "cancelled";
-      return;
-    }
-    record_answer(r, line);
+    if (!r.ok && client_->cancelled()) return std::nullopt;
+    AnswerRecord& answer = line.answer.emplace(answer_record(r));
     if (!r.ok) {
-      line["http_status"] = r.http_status;
-      return finish(line, item, "api_error", r.error, {});
+      answer.http_status = r.http_status;
+      return finish(std::move(line), item, Status::kApiError, r.error, {});
     }
     ParseResult p = parse_connections(r.text, item.id(), item.parts_ct);
-    line["parse_strategy"] = to_string(p.strategy);
-    line["dropped"] = {{"out_of_range", p.prediction.out_of_range},
-                       {"self_loops", p.prediction.self_loops},
-                       {"duplicates", p.prediction.duplicates},
-                       {"malformed", p.malformed_entries}};
+    answer.parse_strategy = to_string(p.strategy);
+    answer.dropped = DroppedEntries{p.prediction.out_of_range, p.prediction.self_loops,
+                                    p.prediction.duplicates, p.malformed_entries};
     // A cut answer is not final: asking again (more tokens, another sample) can complete
     // it. What it holds is scored meanwhile. One whose document happens to be complete is
     // ok.
     if (r.truncated() && (!p.ok() || p.partial())) {
-      line["partial"] = p.partial();
-      return finish(line, item, "truncated",
+      answer.partial = p.partial();
+      return finish(std::move(line), item, Status::kTruncated,
                     fmt::format("the answer was cut at --max-tokens {} (finish_reason length); {}",
                                 client_->options().max_tokens,
                                 p.partial() ? fmt::format("scored on the {} complete entries "
@@ -168,29 +169,29 @@ class MethodSolver final : public Solver {
                                             : "nothing before the cut could be read"),
                     p.prediction.edges);
     }
-    if (!p.ok()) return finish(line, item, "parse_error", p.error, {});
-    finish(line, item, "ok", "", p.prediction.edges);
+    if (!p.ok()) return finish(std::move(line), item, Status::kParseError, p.error, {});
+    return finish(std::move(line), item, Status::kOk, "", p.prediction.edges);
   }
 
  private:
   // What the client says of the answer (or the failure): model, tokens, cost, time.
-  void record_answer(const ChatResult& r, json& line) const {
+  AnswerRecord answer_record(const ChatResult& r) const {
     const EndpointOptions& o = client_->options();
-    line["model"] = o.model;
-    line["served_model"] = r.served_model;
-    if (!r.system_fingerprint.empty()) line["system_fingerprint"] = r.system_fingerprint;
-    line["request_hash"] = r.request_hash;
-    line["params"] = params_json(o);
-    line["usage"] = {{"prompt_tokens", r.usage.prompt_tokens},
-                     {"cached_prompt_tokens", r.usage.cached_prompt_tokens},
-                     {"completion_tokens", r.usage.completion_tokens}};
-    line["cost_usd"] = r.cost_known ? json(r.cost_usd) : json();
-    line["latency_s"] = r.latency_s;
-    line["elapsed_s"] = r.elapsed_s;
-    line["cached"] = r.cached;
-    line["attempts"] = r.attempts;
-    line["finish_reason"] = r.finish_reason;
-    if (r.ok) line["raw_text"] = r.text;
+    AnswerRecord a;
+    a.model = o.model;
+    a.served_model = r.served_model;
+    a.system_fingerprint = r.system_fingerprint;
+    a.request_hash = r.request_hash;
+    a.params = params_record(o);
+    a.usage = {r.usage.prompt_tokens, r.usage.cached_prompt_tokens, r.usage.completion_tokens};
+    if (r.cost_known) a.cost_usd = r.cost_usd;
+    a.latency_s = r.latency_s;
+    a.elapsed_s = r.elapsed_s;
+    a.cached = r.cached;
+    a.attempts = r.attempts;
+    a.finish_reason = r.finish_reason;
+    if (r.ok) a.raw_text = r.text;
+    return a;
   }
 
   MethodConfig config_;

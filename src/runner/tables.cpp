@@ -47,8 +47,9 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
                "strict JSON document, over parsed answers. Truncated answers (cut at "
                "--max-tokens) are scored on their complete entries."};
   for (const std::string& id : config_ids) {
-    std::map<std::string, Prediction> preds;
-    std::map<std::string, int> count;
+    std::map<Status, int> count;
+    std::map<std::string, int> strategy;
+    int missing = 0;
     long prompt = 0, completion = 0;
     double cost = 0;
     bool priced = false;
@@ -56,36 +57,29 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
     for (const Item* item : items) {
       const ResultLine* result = results.find(id, item->id());
       if (!result) {
-        ++count["missing"];
+        ++missing;
         continue;
       }
-      const json& line = result->fields;
-      const std::string& st = result->status;
-      ++count[st];
-      if (line.contains("parse_strategy"))
-        ++count["strategy:" + line["parse_strategy"].get<std::string>()];
-      if (const std::string m = line.value("served_model", ""); !m.empty()) served.insert(m);
-      if (line.contains("usage")) {
-        prompt += line["usage"].value("prompt_tokens", 0L);
-        completion += line["usage"].value("completion_tokens", 0L);
-      }
-      if (line.contains("cost_usd") && line["cost_usd"].is_number()) {
-        cost += line["cost_usd"].get<double>();
+      ++count[result->status];
+      if (!result->answer) continue;
+      const AnswerRecord& a = *result->answer;
+      if (!a.parse_strategy.empty()) ++strategy[a.parse_strategy];
+      if (!a.served_model.empty()) served.insert(a.served_model);
+      prompt += a.usage.prompt_tokens;
+      completion += a.usage.completion_tokens;
+      if (a.cost_usd) {
+        cost += *a.cost_usd;
         priced = true;
       }
-      if (!result->has_prediction() && st != "parse_error") continue;  // not answered
-      Prediction p;
-      p.item = item->id();
-      p.edges = result->edges;
-      preds[item->id()] = std::move(p);
     }
-    Scoreboard board = score_method(id, items, preds);
+    Scoreboard board = score_method(id, items, config_predictions(results, id, items));
     (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
-    int parsed = count["strategy:strict"] + count["strategy:fenced"] + count["strategy:balanced"] +
-                 count["strategy:partial"] + count["strategy:prose"];
-    int fallback = parsed - count["strategy:strict"];
+    int parsed = strategy["strict"] + strategy["fenced"] + strategy["balanced"] +
+                 strategy["partial"] + strategy["prose"];
+    int fallback = parsed - strategy["strict"];
     bool offline = is_predictor(id);
-    auto num = [&](const std::string& k) { return std::to_string(count[k]); };
+    auto num = [&](Status s) { return std::to_string(count[s]); };
+    auto by = [&](const char* s) { return std::to_string(strategy[s]); };
     std::string served_models;
     for (const std::string& m : served) served_models += (served_models.empty() ? "" : ", ") + m;
     status.rows.push_back(
@@ -93,11 +87,11 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
          offline                 ? "-"
          : served_models.empty() ? "?"
                                  : served_models,
-         std::to_string(items.size()), num("ok"), num("parse_error"), num("truncated"),
-         num("api_error"), num("setup_error"), num("skipped"), num("missing"),
-         offline ? "-" : num("strategy:strict"), offline ? "-" : num("strategy:fenced"),
-         offline ? "-" : num("strategy:balanced"), offline ? "-" : num("strategy:partial"),
-         offline ? "-" : num("strategy:prose"),
+         std::to_string(items.size()), num(Status::kOk), num(Status::kParseError),
+         num(Status::kTruncated), num(Status::kApiError), num(Status::kSetupError),
+         num(Status::kSkipped), std::to_string(missing), offline ? "-" : by("strict"),
+         offline ? "-" : by("fenced"), offline ? "-" : by("balanced"),
+         offline ? "-" : by("partial"), offline ? "-" : by("prose"),
          offline || parsed == 0 ? "-" : percent1(static_cast<double>(fallback) / parsed),
          offline ? "-" : std::to_string(prompt), offline ? "-" : std::to_string(completion),
          offline || !priced ? "-" : fmt_cost(cost)});
@@ -136,18 +130,20 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
                   const Dataset& dataset) {
   ResultsFile merged;
   std::vector<std::string> config_order;
-  std::string fingerprint;
+  // What the files before a run line were asked with: per config (check_resumable), and
+  // the legacy fingerprint of run lines that record nothing else.
+  std::map<std::string, ConfigSettings> settings;
+  std::string legacy;
   for (const fs::path& in : inputs) {
     fs::path file = fs::is_directory(in) ? in / "results.jsonl" : in;
     if (!fs::exists(file)) throw DataError("merge: " + file.string() + " does not exist");
     const ResultsFile r = read_results(file);
     for (const json& run : r.runs) {
-      std::string fp = run.value("fingerprint", "");
-      if (!fp.empty() && !fingerprint.empty() && fp != fingerprint)
-        throw DataError("merge: " + file.string() +
-                        " was written with other model/sampling/prompt settings than the "
-                        "files before it");
-      if (!fp.empty()) fingerprint = fp;
+      check_resumable(run, "merge: " + file.string(), settings, legacy,
+                      "merge only files asked with the same settings");
+      const auto recorded = recorded_settings(run);
+      settings.insert(recorded.begin(), recorded.end());
+      if (recorded.empty() && legacy.empty()) legacy = run.value("fingerprint", "");
       for (const json& c : run.value("configs", json::array()))
         if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
           config_order.push_back(c);

@@ -173,37 +173,22 @@ std::string pick_config(const ResultsFile& results, const std::filesystem::path&
 
 Plan plan_from_results(const std::filesystem::path& path, const Item& item,
                        const std::string& config) {
-  if (is_results_file(path)) {
-    const ResultsFile results = read_results(path);
-    const std::string chosen = pick_config(results, path, config);
-    const ResultLine* line = results.find(chosen, item.id());
-    if (!line)
-      throw DataError(fmt::format("{}: {}: no line for item {}", path.string(), chosen, item.id()));
-    if (!line->has_prediction())
-      throw DataError(fmt::format("{}: {}: item {} has status {} ({}): no plan", path.string(),
-                                  chosen, item.id(), line->status, line->reason));
-    for (const Edge& e : line->edges)
-      if (e.first < 0 || e.second >= item.parts_ct)
-        throw DataError(
-            fmt::format("{}: item {}: field edges: pair [{}, {}] names a part "
-                        "outside 0..{}",
-                        path.string(), item.id(), e.first, e.second, item.parts_ct - 1));
-    return plan_from_connections(item, line->edges,
-                                 "results:" + path.filename().string() + ":" + chosen);
-  }
-  // The same reader as `rar-eval score`, so any file it scores can drive the robot.
-  const auto lines = read_predictions(path);
-  for (const RawPrediction& raw : lines) {
-    if (raw.item != item.id()) continue;
-    const Prediction p = validate_prediction(raw, item.parts_ct);
-    if (p.out_of_range > 0)
-      throw DataError(
-          fmt::format("{}: item {}: field connections: {} pairs name parts outside "
-                      "0..{}",
-                      path.string(), item.id(), p.out_of_range, item.parts_ct - 1));
-    return plan_from_connections(item, p.edges, "results:" + path.filename().string());
-  }
-  throw DataError(path.string() + ": no line for item " + item.id());
+  // The one reader and scoring rule of `score`, `report` and the run's tables
+  // (rar/results.hpp), so the robot replays the prediction they score: invalid pairs
+  // dropped (and warned about), a failed line an error naming its status.
+  const ResultsFile results = read_results(path);
+  if (results.configs.empty()) throw DataError(path.string() + ": no line for item " + item.id());
+  const std::string chosen = pick_config(results, path, config);
+  const ResultLine* line = results.find(chosen, item.id());
+  if (!line)
+    throw DataError(fmt::format("{}: {}: no line for item {}", path.string(), chosen, item.id()));
+  if (!status_rule(line->status).scores_entries)
+    throw DataError(fmt::format("{}: {}: item {} has status {} ({}): no plan", path.string(),
+                                chosen, item.id(), to_string(line->status), line->reason));
+  const std::string source = results.plain_predictions
+                                 ? "results:" + path.filename().string()
+                                 : "results:" + path.filename().string() + ":" + chosen;
+  return plan_from_connections(item, scored_prediction(*line, item).edges, source);
 }
 
 Choice PlanChooser::next(const SceneState&) {

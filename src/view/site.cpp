@@ -102,14 +102,10 @@ json image_model(const SiteContext& c, const fs::path& page_dir, const fs::path&
 // The images a line's prompt holds, in order, as recorded by the runner ("prompt").
 std::vector<fs::path> prompt_images(const ResultLine& line) {
   std::vector<fs::path> out;
-  if (!line.fields.contains("prompt") || !line.fields["prompt"].is_array()) return out;
-  const json& p = line.fields["prompt"];
-  for (const auto& m : p) {
-    if (!m.is_object() || !m.contains("content") || !m["content"].is_array()) continue;
-    for (const auto& part : m["content"])
-      if (part.is_object() && part.contains("image") && part["image"].is_string())
-        out.emplace_back(part["image"].get<std::string>());
-  }
+  if (!line.request) return out;
+  for (const PromptMessage& m : line.request->prompt)
+    for (const PromptPart& part : m.parts)
+      if (part.is_image()) out.push_back(part.image);
   return out;
 }
 
@@ -246,9 +242,12 @@ std::string run_wall(const ResultsFile& results, double requests_elapsed) {
 // The item page of one (config, item) line.
 std::string item_page(const SiteContext& c, const RunInput& run, const ResultLine& line,
                       const Item& item, const fs::path& page_dir) {
-  const json& f = line.fields;
-  auto field = [&](const char* k) { return f.contains(k) ? f[k] : json(); };
-  const EdgeSet predicted = line.has_prediction() ? line.edges : EdgeSet{};
+  const std::optional<AnswerRecord>& answer = line.answer;
+  const std::optional<RequestRecord>& request = line.request;
+  const bool has_hits = request && request->has_retrieval_hits;
+  // What every command scores the line as (rar::scored_prediction): cleaned, dropped counted.
+  const Prediction scored = scored_prediction(line, item);
+  const EdgeSet& predicted = scored.edges;
   const ItemScore score = score_item(item, predicted);
 
   json m;
@@ -258,7 +257,7 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   m["config"] = line.config;
   m["category"] = item.category;
   m["parts"] = item.parts_ct;
-  m["status"] = line.status;
+  m["status"] = to_string(line.status);
   m["reason"] = line.reason;
   m["has_reason"] = !line.reason.empty();
 
@@ -301,24 +300,24 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
     im["caption"] = fmt::format("image {}: {}", i + 1, image_caption(c, p));
     // Its retrieval score: the hit of the item the image came from.
     std::string score = "score not recorded";
-    if (line.has_retrieval_hits) {
+    if (has_hits) {
       const std::string from = image_item(c, p);
-      auto hit = std::find_if(line.retrieval_hits.begin(), line.retrieval_hits.end(),
+      const std::vector<RecordedHit>& hits = request->retrieval_hits;
+      auto hit = std::find_if(hits.begin(), hits.end(),
                               [&](const RecordedHit& h) { return h.item == from; });
-      score = hit != line.retrieval_hits.end() ? hit_label(*hit)
-              : from.empty()                   ? "source item unknown; no score"
-                                               : "no score for " + from;
+      score = hit != hits.end() ? hit_label(*hit)
+              : from.empty()    ? "source item unknown; no score"
+                                : "no score for " + from;
     }
     im["score"] = score;
     retrieved.push_back(std::move(im));
   }
   json retrieved_items = json::array();
-  if (line.has_retrieval_hits)
-    for (const RecordedHit& h : line.retrieval_hits)
+  if (has_hits)
+    for (const RecordedHit& h : request->retrieval_hits)
       retrieved_items.push_back(h.item + " (" + hit_label(h) + ")");
-  else if (f.contains("retrieved") && f["retrieved"].is_array())
-    for (const auto& r : f["retrieved"])
-      if (r.is_string()) retrieved_items.push_back(r);
+  else if (request)
+    for (const std::string& r : request->retrieved) retrieved_items.push_back(r);
   m["retrieved"] = retrieved;
   m["retrieved_items"] = retrieved_items;
   m["retrieved_items_any"] = !retrieved_items.empty();
@@ -334,36 +333,33 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
                 "from and its retriever's score (BM25: higher is closer; CLIP or thumbnail "
                 "FAISS: squared L2 distance between unit vectors, lower is closer).{}",
                 images.size() - first_retrieved,
-                line.has_retrieval_hits ? ""
-                                        : " This line was written before the runner recorded "
-                                          "retrieval scores: score not recorded.");
+                has_hits ? ""
+                         : " This line was written before the runner recorded "
+                           "retrieval scores: score not recorded.");
 
   // The prompt, text as sent and each image where it was.
   json messages = json::array();
   int n_image = 0;
-  if (f.contains("prompt") && f["prompt"].is_array())
-    for (const auto& msg : f["prompt"]) {
-      if (!msg.is_object()) continue;
+  if (request)
+    for (const PromptMessage& msg : request->prompt) {
       json parts = json::array();
-      if (msg.contains("content") && msg["content"].is_array())
-        for (const auto& part : msg["content"]) {
-          if (!part.is_object()) continue;
-          if (part.contains("image") && part["image"].is_string()) {
-            ++n_image;
-            parts.push_back({{"is_text", false},
-                             {"is_image", true},
-                             {"text", ""},
-                             {"n", n_image},
-                             {"label", image_caption(c, part["image"].get<std::string>())}});
-          } else {
-            parts.push_back({{"is_text", true},
-                             {"is_image", false},
-                             {"text", part.value("text", "")},
-                             {"n", 0},
-                             {"label", ""}});
-          }
+      for (const PromptPart& part : msg.parts) {
+        if (part.is_image()) {
+          ++n_image;
+          parts.push_back({{"is_text", false},
+                           {"is_image", true},
+                           {"text", ""},
+                           {"n", n_image},
+                           {"label", image_caption(c, part.image)}});
+        } else {
+          parts.push_back({{"is_text", true},
+                           {"is_image", false},
+                           {"text", part.text},
+                           {"n", 0},
+                           {"label", ""}});
         }
-      messages.push_back({{"role", msg.value("role", "?")}, {"parts", parts}});
+      }
+      messages.push_back({{"role", msg.role.empty() ? "?" : msg.role}, {"parts", parts}});
     }
   m["messages"] = messages;
   m["prompt_note"] = messages.empty() ? "No prompt recorded for this line."
@@ -371,20 +367,25 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
                                         "image was sent.";
 
   m["raw_answer"] =
-      f.contains("raw_text") && f["raw_text"].is_string()
-          ? f["raw_text"].get<std::string>()
+      answer && answer->raw_text
+          ? *answer->raw_text
           : std::string(line.offline ? "(offline predictor: no answer)" : "(no answer recorded)");
-  m["parse"] = f.value("parse_strategy", line.offline ? "offline" : "-");
-  if (f.contains("dropped") && f["dropped"].is_object()) {
-    const json& d = f["dropped"];
-    auto n = [&](const char* k) { return d.contains(k) ? d[k].dump() : std::string("0"); };
+  m["parse"] = answer && !answer->parse_strategy.empty() ? answer->parse_strategy
+               : line.offline                            ? "offline"
+                                                         : "-";
+  // What validation dropped: from the model's answer when it was parsed, and what the
+  // scoring rule dropped from the recorded entries (a line edited by hand).
+  const DroppedEntries d = answer && answer->dropped ? *answer->dropped : DroppedEntries{};
+  const int out_of_range = d.out_of_range + scored.out_of_range;
+  const int self_loops = d.self_loops + scored.self_loops;
+  const int duplicates = d.duplicates + scored.duplicates;
+  if ((answer && answer->dropped) || out_of_range + self_loops + duplicates > 0)
     m["dropped"] = fmt::format(
         "Dropped by validation: {} out of range, {} self-loops, {} duplicates, {} malformed "
         "entries.",
-        n("out_of_range"), n("self_loops"), n("duplicates"), n("malformed"));
-  } else {
+        out_of_range, self_loops, duplicates, d.malformed);
+  else
     m["dropped"] = "";
-  }
 
   // The graph, on one layout of the parts.
   m["graph"] = c.templates.render("graph", graph_model(item, predicted));
@@ -398,28 +399,21 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   fact("TP / FP / FN", fmt::format("{} / {} / {}", score.tp, score.fp, score.fn));
   fact("Predicted / true connections",
        fmt::format("{} / {}", predicted.size(), item.connections.size()));
-  const json usage = field("usage");
-  if (usage.is_object())
-    fact(
-        "Tokens (prompt / cached / completion)",
-        fmt::format("{} / {} / {}", usage.value("prompt_tokens", 0L),
-                    usage.value("cached_prompt_tokens", 0L), usage.value("completion_tokens", 0L)));
-  if (field("latency_s").is_number())
-    fact("Latency", fmt::format("{:.2f} s", field("latency_s").get<double>()));
-  if (field("elapsed_s").is_number())
-    fact("Elapsed (with retries)", fmt::format("{:.2f} s", field("elapsed_s").get<double>()));
-  if (field("attempts").is_number()) fact("Attempts", field("attempts").dump());
-  if (f.contains("cost_usd"))
-    fact("Cost", field("cost_usd").is_number()
-                     ? fmt::format("${:.4f}", field("cost_usd").get<double>())
-                     : std::string("unknown (no price for the model)"));
-  if (field("cached").is_boolean()) fact("Cache hit", field("cached").get<bool>() ? "yes" : "no");
-  if (field("served_model").is_string())
-    fact("Served model", field("served_model").get<std::string>());
-  if (field("finish_reason").is_string())
-    fact("Finish reason", field("finish_reason").get<std::string>());
-  if (field("request_hash").is_string())
-    fact("Request hash", field("request_hash").get<std::string>());
+  if (answer) {
+    const AnswerRecord& a = *answer;
+    fact("Tokens (prompt / cached / completion)",
+         fmt::format("{} / {} / {}", a.usage.prompt_tokens, a.usage.cached_prompt_tokens,
+                     a.usage.completion_tokens));
+    fact("Latency", fmt::format("{:.2f} s", a.latency_s));
+    fact("Elapsed (with retries)", fmt::format("{:.2f} s", a.elapsed_s));
+    fact("Attempts", std::to_string(a.attempts));
+    fact("Cost", a.cost_usd ? fmt::format("${:.4f}", *a.cost_usd)
+                            : std::string("unknown (no price for the model)"));
+    fact("Cache hit", a.cached ? "yes" : "no");
+    if (!a.served_model.empty()) fact("Served model", a.served_model);
+    if (!a.finish_reason.empty()) fact("Finish reason", a.finish_reason);
+    if (!a.request_hash.empty()) fact("Request hash", a.request_hash);
+  }
   m["facts"] = facts;
 
   const fs::path episode =
@@ -456,7 +450,7 @@ std::string compare_page(const SiteContext& c, const RunInput& run, const Side& 
     const EdgeSet tp_b = intersect(pb->second.edges, item->connections);
     auto status = [&](const Side& side) {
       const ResultLine* l = side.results->find(side.run->config, id);
-      return l ? l->status : std::string("floor");
+      return l ? std::string(to_string(l->status)) : std::string("floor");
     };
     auto href = [&](const Side& side) {
       return side.results->find(side.run->config, id)
@@ -542,11 +536,15 @@ std::string run_page(const SiteContext& c, const RunInput& run, const fs::path& 
   for (const auto& [key, line] : run.results.lines) {
     const Item* item = c.dataset.find(line.item);
     if (!item) continue;
-    const ItemScore s = score_item(*item, line.has_prediction() ? line.edges : EdgeSet{});
-    const std::string parse = line.fields.value("parse_strategy", line.offline ? "offline" : "-");
+    const ItemScore s = score_item(*item, scored_prediction(line, *item).edges);
+    const std::string parse = line.answer && !line.answer->parse_strategy.empty()
+                                  ? line.answer->parse_strategy
+                              : line.offline ? "offline"
+                                             : "-";
+    const std::string status = to_string(line.status);
     const std::string bucket = part_bucket(item->parts_ct);
     categories.insert(item->category);
-    statuses.insert(line.status);
+    statuses.insert(status);
     buckets_seen.insert(bucket);
     parses.insert(parse);
     items.push_back({{"item", line.item},
@@ -554,7 +552,7 @@ std::string run_page(const SiteContext& c, const RunInput& run, const fs::path& 
                      {"category", item->category},
                      {"bucket", bucket},
                      {"parts", item->parts_ct},
-                     {"status", line.status},
+                     {"status", status},
                      {"parse", parse},
                      {"f1", num(s.f1)},
                      {"mcc", num(s.mcc)},
@@ -576,8 +574,7 @@ std::string served_models(const ResultsFile& r) {
   std::set<std::string> served;
   bool offline = false;
   for (const auto& [_, l] : r.lines) {
-    if (l.fields.contains("served_model") && l.fields["served_model"].is_string())
-      served.insert(l.fields["served_model"].get<std::string>());
+    if (l.answer && !l.answer->served_model.empty()) served.insert(l.answer->served_model);
     offline |= l.offline;
   }
   std::string s;
@@ -899,22 +896,20 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     double cost = 0, elapsed = 0;
     bool priced = false;
     for (const auto& [_, l] : r.results.lines) {
-      if (l.fields.contains("usage") && l.fields["usage"].is_object()) {
-        prompt_tokens += l.fields["usage"].value("prompt_tokens", 0L);
-        completion_tokens += l.fields["usage"].value("completion_tokens", 0L);
-      }
-      if (l.fields.contains("cost_usd") && l.fields["cost_usd"].is_number()) {
-        cost += l.fields["cost_usd"].get<double>();
+      if (!l.answer) continue;
+      prompt_tokens += l.answer->usage.prompt_tokens;
+      completion_tokens += l.answer->usage.completion_tokens;
+      if (l.answer->cost_usd) {
+        cost += *l.answer->cost_usd;
         priced = true;
       }
-      if (l.fields.contains("elapsed_s") && l.fields["elapsed_s"].is_number())
-        elapsed += l.fields["elapsed_s"].get<double>();
+      elapsed += l.answer->elapsed_s;
     }
     for (const MethodReport& mr : r.report.methods) {
       if (mr.floor) continue;
       std::map<std::string, int> counts;
       for (const auto& [key, l] : r.results.lines)
-        if (key.first == mr.board.method) ++counts[l.status];
+        if (key.first == mr.board.method) ++counts[to_string(l.status)];
       std::string st;
       for (const auto& [s, n] : counts) st += fmt::format("{}{} {}", st.empty() ? "" : ", ", s, n);
       const Interval f1 = mr.overall.at(Metric::kF1), mcc = mr.overall.at(Metric::kMcc);

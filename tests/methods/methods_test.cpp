@@ -128,7 +128,7 @@ TEST(Prompts, MissingPlaceholderValueAndMissingDir) {
   }
   EXPECT_THROW(p.render("no-such-template", {}), std::invalid_argument);
   EXPECT_THROW(PromptSet::load("/nonexistent/prompts"), DataError);
-  EXPECT_EQ(p.digest().size(), 64u);
+  EXPECT_EQ(p.legacy_digest().size(), 64u);
 }
 
 // Prompts are plain text: the oracle's JSON reaches the model as written, not HTML-escaped.
@@ -194,8 +194,8 @@ TEST(MethodRegistry, ExpansionFollowsTheParametersAMethodTakes) {
   EXPECT_NO_THROW(expand_run_configs({"zero-shot"}, {0}, {}));  // k is not zero-shot's
 }
 
-// The digest hashes the templates in the order from before the registry (then any later
-// method's), so runs started before it keep their fingerprint and resume.
+// The legacy digest hashes the templates of the five original methods in their order from
+// before the registry, so runs started before per-config fingerprints still resume.
 TEST(Prompts, DigestKeepsItsOrder) {
   const fs::path dir = PromptSet::default_dir();
   std::string all;
@@ -203,7 +203,7 @@ TEST(Prompts, DigestKeepsItsOrder) {
                            "rag_example", "oracle", "answer"})
     all += std::string(name) + ".txt\n" + read_file(dir / (std::string(name) + ".txt")) + "\n";
   all += "response_format.json\n" + read_file(dir / "response_format.json") + "\n";
-  EXPECT_EQ(PromptSet::load(dir).digest(), sha256_hex(all));
+  EXPECT_EQ(PromptSet::load(dir).legacy_digest(), sha256_hex(all));
 }
 
 // Item ids recorded as page "images": what the builder sends, without the dataset.

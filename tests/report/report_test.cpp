@@ -73,27 +73,30 @@ std::vector<const Item*> all_items(const Dataset& ds) { return ds.select("all");
 
 }  // namespace
 
-TEST(ReadRuns, GroupsRunnerLinesByConfigAndToleratesLayouts) {
+// A run's results are read by the one results reader: grouped by config, the line that
+// counts per (config, item), entries validated by the one scoring rule.
+TEST(ReadRuns, GroupsRunnerLinesByConfig) {
   Dataset ds = dataset();
   TempDir dir;
-  write(
-      dir.path() / "run1/results.jsonl",
-      R"({"method": "zero-shot", "item": "Chair/a", "status": "ok", "connections": [[0, 1], [1, 2], [2, 3]], "metrics": {"f1": 0.0}}
-{"method": "zero-shot", "item": "Chair/b", "status": "api_error", "connections": [[0, 1]]}
-{"method": "rag-images", "k": 3, "retrieval": "within", "item": "Chair/a", "status": "ok", "parsed": {"edges": [{"part1": 0, "part2": 1}]}}
-{"config": {"method": "rag-images", "k": 1, "retrieval": "within"}, "item": "Chair/a", "status": "ok", "predicted": [[1, 0], [0, 1], [5, 6]]}
+  write(dir.path() / "run1/results.jsonl",
+        R"({"type": "run", "version": 1}
+{"type": "item", "config": "zero-shot", "method": "zero-shot", "item": "Chair/a", "status": "ok", "edges": [[0, 1], [1, 2], [2, 3]], "metrics": {"f1": 0.0}}
+{"type": "item", "config": "zero-shot", "method": "zero-shot", "item": "Chair/b", "status": "api_error", "edges": []}
+{"type": "item", "config": "rag-images/k=3/within", "method": "rag-images", "k": 3, "retrieval": "within", "item": "Chair/a", "status": "ok", "edges": [[0, 1]]}
+{"type": "item", "config": "rag-images/k=1/within", "method": "rag-images", "k": 1, "retrieval": "within", "item": "Chair/a", "status": "ok", "edges": [[1, 0], [0, 1], [5, 6]]}
 
-{"method": "zero-shot", "item": "Chair/b", "status": "ok", "connections": [[0, 1]]}
-{"method": "zero-shot", "item": "Nope/x", "status": "ok", "connections": []}
-{"method": "zero-shot", "item": "Table/c", "status": "parse_error", "reason": "no JSON"}
-{"config": "my label", "item": "Table/d", "status": "ok", "connections": []}
-{"method": "zero-sh)");
+{"type": "item", "config": "zero-shot", "method": "zero-shot", "item": "Chair/b", "status": "ok", "edges": [[0, 1]]}
+{"type": "item", "config": "zero-shot", "method": "zero-shot", "item": "Nope/x", "status": "ok", "edges": []}
+{"type": "item", "config": "zero-shot", "method": "zero-shot", "item": "Table/c", "status": "parse_error", "reason": "no JSON"}
+{"type": "item", "config": "my label", "item": "Table/d", "status": "ok", "edges": []}
+{"type": "item", "config": "zero-sh)");
   auto runs = read_runs(dir.path() / "run1", ds);
   ASSERT_EQ(runs.size(), 4u);
   EXPECT_EQ(runs[0].config, "zero-shot");
-  EXPECT_EQ(runs[1].config, "rag-images k=3 within");
-  EXPECT_EQ(runs[2].config, "rag-images k=1 within");
+  EXPECT_EQ(runs[1].config, "rag-images/k=3/within");
+  EXPECT_EQ(runs[2].config, "rag-images/k=1/within");
   EXPECT_EQ(runs[3].config, "my label");
+  EXPECT_EQ(runs[3].method, "my label");  // no method: the config
   EXPECT_EQ(runs[1].method, "rag-images");
   EXPECT_EQ(runs[1].k, 3);
   EXPECT_EQ(runs[1].retrieval, "within");
@@ -110,6 +113,35 @@ TEST(ReadRuns, GroupsRunnerLinesByConfigAndToleratesLayouts) {
   EXPECT_EQ(k1.edges, (EdgeSet{{0, 1}}));
   EXPECT_EQ(k1.duplicates, 1);
   EXPECT_EQ(k1.out_of_range, 1);
+}
+
+// A plain predictions file has one set of field names (docs/FORMATS.md, "Predictions"):
+// item, connections as [i, j] or {part1, part2}, and an optional config label. A line in
+// another layout is an error naming the file, line and field, not a guess.
+TEST(ReadRuns, PlainPredictionsHaveOneSetOfFieldNames) {
+  Dataset ds = dataset();
+  TempDir dir;
+  write(dir.path() / "mine.jsonl",
+        R"({"item": "Chair/a", "connections": [{"part1": 0, "part2": 1}]}
+{"item": "Chair/a", "config": "other", "connections": [[1, 2], [2, 1]]}
+)");
+  auto runs = read_runs(dir.path() / "mine.jsonl", ds);
+  ASSERT_EQ(runs.size(), 2u);
+  EXPECT_EQ(runs[0].config, "mine");
+  EXPECT_EQ(runs[0].predictions.at("Chair/a").edges, (EdgeSet{{0, 1}}));
+  EXPECT_EQ(runs[1].config, "other");
+  EXPECT_EQ(runs[1].predictions.at("Chair/a").duplicates, 1);
+  write(dir.path() / "layout.jsonl",
+        R"({"method": "zero-shot", "item": "Chair/a", "status": "ok", "predicted": [[0, 1]]}
+)");
+  try {
+    read_runs(dir.path() / "layout.jsonl", ds);
+    ADD_FAILURE() << "a line without connections was read";
+  } catch (const DataError& e) {
+    EXPECT_NE(std::string(e.what()).find("layout.jsonl:1 (Chair/a): field 'connections'"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 // A truncated line (an answer cut at the token limit) is scored on the complete entries it
@@ -157,10 +189,11 @@ TEST(ReadRuns, BadInputNamesFileLineAndField) {
       {"bad.jsonl:2", "malformed JSON"});
   expect_error("{\"method\": \"m\", \"item\": \"Chair/a\", \"status\": \"ok\"}\n",
                {"bad.jsonl:1", "Chair/a", "'connections'"});
-  expect_error("{\"method\": \"m\", \"item\": \"Chair/a\", \"edges\": [[0, \"x\"]]}\n",
+  const std::string item = R"({"type": "item", "config": "m", "item": "Chair/a", )";
+  expect_error(item + R"("status": "ok"})" + "\n", {"bad.jsonl:1", "Chair/a", "'edges'"});
+  expect_error(item + R"("status": "ok", "edges": [[0, "x"]]})" + "\n",
                {"Chair/a", "'edges'", "integer"});
-  expect_error("{\"method\": \"m\", \"item\": \"Chair/a\", \"k\": \"3\", \"edges\": []}\n",
-               {"'k'"});
+  expect_error(item + R"("status": "ok", "k": "3", "edges": []})" + "\n", {"'k'"});
   expect_error("{\"method\": \"m\", \"connections\": []}\n", {"bad.jsonl:1", "'item'"});
   EXPECT_THROW(read_runs(dir.path() / "nothing-here", ds), DataError);
   std::filesystem::create_directories(dir.path() / "empty-dir");
@@ -254,8 +287,8 @@ TEST(BuildReport, RescoresEdgesAndScoresFailuresAsEmpty) {
   // Stored metrics claim perfection; the edges are wrong; the report must not trust them.
   write(
       dir.path() / "results.jsonl",
-      R"({"method": "zero-shot", "item": "Chair/a", "status": "ok", "connections": [[0, 3]], "metrics": {"f1": 1.0}}
-{"method": "zero-shot", "item": "Chair/b", "status": "api_error", "connections": [[0, 1], [0, 2]], "metrics": {"f1": 1.0}}
+      R"({"type": "item", "config": "zero-shot", "item": "Chair/a", "status": "ok", "edges": [[0, 3]], "metrics": {"f1": 1.0}}
+{"type": "item", "config": "zero-shot", "item": "Chair/b", "status": "api_error", "edges": [[0, 1], [0, 2]], "metrics": {"f1": 1.0}}
 )");
   auto runs = read_runs(dir.path(), ds);
   ReportOptions o;

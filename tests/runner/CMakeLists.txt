@@ -1,3 +1,6 @@
 rar_test(runner_test SOURCES runner_test.cpp DEPS rar_runner rar_assets rar_dataset fake_vlm)
 # The commands' plugins (librar_http, _plot, _faiss, _clip_torch) missing: runs the CLI.
 rar_test(runner_plugins_test SOURCES plugins_missing_test.cpp DEPS rar_dataset)
+# The typed results record: one verdict per file in every command, versions, per-config
+# fingerprints.
+rar_test(results_record_test SOURCES results_record_test.cpp DEPS rar_runner rar_dataset fake_vlm)

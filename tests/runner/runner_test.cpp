@@ -77,8 +77,12 @@ TEST_F(RunnerTest, EveryMethodEndToEnd) {
   for (const auto& s : server.requests()) EXPECT_TRUE(s.valid) << s.problem;
 
   std::vector<json> lines = item_lines(out / "results.jsonl");
-  // zero-shot, cover-page, 4 rag-images configs, full-manual, oracle, chain: 9 x 4 items.
-  ASSERT_EQ(lines.size(), 36u);
+  // Every method of the registry, times 2 k and 2 scopes where it takes them, and chain,
+  // over 4 items (zero-shot, cover-page, 4 rag-images configs, full-manual, oracle, ...).
+  std::size_t vlm_configs = 0;
+  for (const MethodSpec& m : method_registry())
+    vlm_configs += (m.takes_k ? 2 : 1) * (m.takes_scope ? 2 : 1);
+  ASSERT_EQ(lines.size(), (vlm_configs + 1) * 4);
   int vlm_lines = 0;
   std::multiset<int> sent_images, server_images;
   for (const json& l : lines) {
@@ -100,7 +104,7 @@ TEST_F(RunnerTest, EveryMethodEndToEnd) {
     if (m == "oracle") EXPECT_EQ(l["metrics"]["f1"], 1.0);  // the fake echoes the truth
   }
   for (const auto& s : server.requests()) server_images.insert(s.images);
-  EXPECT_EQ(vlm_lines, 32);
+  EXPECT_EQ(vlm_lines, static_cast<int>(vlm_configs * 4));
   EXPECT_EQ(sent_images, server_images);  // what results say was sent is what arrived
 
   std::string tables = read_file(out / "tables.md");
@@ -174,7 +178,7 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
   EXPECT_EQ(server.request_count(), before + 2);
   ResultsFile res = read_results(out2 / "results.jsonl");
   int ok = 0;
-  for (const auto& [k, l] : res.lines) ok += l.status == "ok";
+  for (const auto& [k, l] : res.lines) ok += l.status == Status::kOk;
   EXPECT_EQ(ok, 4);
 }
 
@@ -190,7 +194,7 @@ TEST_F(RunnerTest, CutAnswersAreNotCached) {
   EXPECT_EQ(server.request_count(), before + 1);  // 3 cache hits, the cut one asked again
   ResultsFile res = read_results(tmp.path() / "b" / "results.jsonl");
   int ok = 0;
-  for (const auto& [k, l] : res.lines) ok += l.status == "ok";
+  for (const auto& [k, l] : res.lines) ok += l.status == Status::kOk;
   EXPECT_EQ(ok, 4);
 }
 
@@ -209,7 +213,7 @@ TEST_F(RunnerTest, ConsecutiveApiErrorsStopTheRun) {
   EXPECT_EQ(again.exit_code, 1) << again.out;  // one API error is left
   ResultsFile res = read_results(out / "results.jsonl");
   std::map<std::string, int> status;
-  for (const auto& [k, l] : res.lines) ++status[l.status];
+  for (const auto& [k, l] : res.lines) ++status[to_string(l.status)];
   EXPECT_EQ(status["ok"], 3);
   EXPECT_EQ(status["api_error"], 1);
 }
@@ -372,7 +376,8 @@ TEST_F(RunnerTest, ConfigFileWithFlagsOverriding) {
   EXPECT_EQ(c["prices"]["fake-vlm"]["input_per_mtok"], 2.5);
   for (const auto& [k, l] : res.lines) {
     EXPECT_EQ(l.method, "zero-shot");
-    EXPECT_GT(l.fields["cost_usd"].get<double>(), 0);
+    ASSERT_TRUE(l.answer && l.answer->cost_usd);
+    EXPECT_GT(*l.answer->cost_usd, 0);
   }
   std::ofstream(cfg) << "metod = \"zero-shot\"\n";
   auto bad = test::rar_eval(args(tmp.path() / "bad", "--config '" + cfg.string() + "'"));
@@ -481,7 +486,7 @@ TEST(RunnerUnits, ConfigsShardsAndTornLines) {
                    << R"({"type":"item","config":"c","item":"A/y","sta)";
   ResultsFile r = read_results(f);
   ASSERT_EQ(r.lines.size(), 1u);
-  EXPECT_EQ(r.lines.begin()->second.status, "ok");  // a later failure never replaces it
+  EXPECT_EQ(r.lines.begin()->second.status, Status::kOk);  // a later failure never replaces it
 }
 
 // Every setting that shapes a request is part of the run's fingerprint.
@@ -503,13 +508,14 @@ TEST(RunnerUnits, RetrievalHitsAndRunEndsReadBack) {
          "\n";
   ResultsFile r = read_results(f);
   const ResultLine* x = r.find("c", "A/x");
-  ASSERT_TRUE(x && x->has_retrieval_hits);
-  ASSERT_EQ(x->retrieval_hits.size(), 2u);
-  EXPECT_FALSE(x->retrieval_hits[0].score);
-  EXPECT_EQ(x->retrieval_hits[0].distance, 0.5);
-  EXPECT_EQ(x->retrieval_hits[1].score, 3.5);
-  EXPECT_FALSE(x->retrieval_hits[1].distance);
-  EXPECT_FALSE(r.find("c", "A/w")->has_retrieval_hits);
+  ASSERT_TRUE(x && x->request && x->request->has_retrieval_hits);
+  const std::vector<RecordedHit>& hits = x->request->retrieval_hits;
+  ASSERT_EQ(hits.size(), 2u);
+  EXPECT_FALSE(hits[0].score);
+  EXPECT_EQ(hits[0].distance, 0.5);
+  EXPECT_EQ(hits[1].score, 3.5);
+  EXPECT_FALSE(hits[1].distance);
+  EXPECT_FALSE(r.find("c", "A/w")->request);
   EXPECT_EQ(r.timed_runs(), 1u);
   EXPECT_DOUBLE_EQ(r.wall_s(), 2.5);
   std::ofstream(f) << R"({"type":"item","config":"c","item":"A/x","status":"ok","edges":[],)"

@@ -92,7 +92,13 @@ TEST(PlanFile, ResultsLineGivesPlanFromPredictedConnections) {
   const Plan p = plan_from_results(tmp.path() / "r.jsonl", item);
   EXPECT_EQ(p.order, (std::vector<int>{0, 1, 2, 3}));  // 0 and 2 tie at two; lowest id
   EXPECT_EQ(p.connections, (EdgeSet{{0, 1}, {0, 2}, {2, 3}}));
-  EXPECT_THROW(plan_from_results(tmp.path() / "r.jsonl", toy_item(2, {})), DataError);
+  // Pairs outside the item's parts are dropped by the one scoring rule, as score and report
+  // drop them: the robot replays what they score.
+  EXPECT_EQ(plan_from_results(tmp.path() / "r.jsonl", toy_item(2, {})).connections,
+            (EdgeSet{{0, 1}}));
+  Item absent = toy_item(2, {});
+  absent.name = "absent";
+  EXPECT_THROW(plan_from_results(tmp.path() / "r.jsonl", absent), DataError);
 }
 
 class RealItems : public ::testing::Test {
