@@ -1,20 +1,17 @@
-// The paper's prediction methods as request builders, one registry entry each.
+// The prediction methods as request builders, one registry entry each.
 //
 // Every method sends the same baseline (category, name, part count, the labelled parts
 // overview image), the same system instruction (identify each part in the overview, find
 // it in the diagrams, infer the connections) and the same output schema
-// {"connections": [{"part1": i, "part2": j}]}. They differ ONLY in what they retrieve:
-//   zero-shot    nothing
-//   cover-page   the first page of the manual that document retrieval (BM25) finds
-//   rag-images   the full manuals of the k items most similar to the target (CLIP/FAISS),
-//                within its category or across all, each labelled with its item's name
-//   full-manual  every page of that manual
-//   oracle       the ground-truth connections, as a document (the upper bound)
-// so a method is a MethodSpec: a name, the parameters it takes, the prompt files it
-// renders and one retrieval hook. method_registry() lists them; the method names, config
-// ids, run-config expansion (rar/runner.hpp), the prompt files loaded and `run --method`'s
-// help all come from it. A new method is one entry in methods.cpp plus its prompt file.
-// All wording lives in prompts/*.txt with {{named}} placeholders; none is in C++.
+// {"connections": [{"part1": i, "part2": j}]}. They differ ONLY in what they retrieve (the
+// paper's: zero-shot nothing; cover-page the first page of the manual BM25 finds;
+// full-manual all its pages; rag-images the manuals of the k most similar items; oracle the
+// ground truth as a document), so a method is a MethodSpec: a name, the parameters it
+// takes, the prompt files it renders and one retrieval hook. method_registry() is the one
+// list (`rar-eval run --help` prints it); the method names, config ids, run-config
+// expansion (rar/runner.hpp), the prompt files loaded, pre-flight and each config's
+// fingerprint all come from it. A new method is one entry in methods.cpp plus its prompt
+// files. All wording lives in prompts/*.txt with {{named}} placeholders; none is in C++.
 #pragma once
 
 #include <filesystem>
