@@ -22,6 +22,7 @@
 #include <set>
 #include <thread>
 
+#include "rar/methods.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
 
@@ -157,7 +158,9 @@ TEST_F(LlamaRun, EveryMethodWithAndWithoutTheSchema) {
                "gpt-4o-does-not-exist");
   EXPECT_EQ(r.exit_code, 0) << r.out;
   auto lines = last_lines(out / "results.jsonl");
-  ASSERT_EQ(lines.size(), 6u * 4u) << r.out;
+  std::size_t configs = 0;  // every method of the registry, twice where it takes a scope
+  for (const rar::MethodSpec& m : rar::method_registry()) configs += m.takes_scope ? 2 : 1;
+  ASSERT_EQ(lines.size(), configs * 4u) << r.out;
   std::set<std::string> served;
   for (const auto& [k, l] : lines) {
     EXPECT_TRUE(l["status"] == "ok" || l["status"] == "truncated") << l.dump();

@@ -151,24 +151,35 @@ TEST(MethodConfig, Ids) {
   EXPECT_THROW(parse_retrieval_scope("everywhere"), std::invalid_argument);
 }
 
-// The registry is the list of methods: names, report order, parameters, prompt files.
-TEST(MethodRegistry, FiveMethodsInReportOrder) {
-  const std::vector<std::string> names{"zero-shot", "cover-page", "rag-images", "full-manual",
+// The registry is the list of methods: the paper's five in report order (any later method
+// after or between them), each complete; a method takes k and a scope exactly when it
+// retrieves examples, and its prompt files load.
+TEST(MethodRegistry, EveryMethodIsCompleteAndThePapersAreInReportOrder) {
+  const std::vector<std::string> paper{"zero-shot", "cover-page", "rag-images", "full-manual",
                                        "oracle"};
-  EXPECT_EQ(method_names(), names);
-  ASSERT_EQ(method_registry().size(), names.size());
+  std::vector<std::string> seen;
+  for (const std::string& n : method_names())
+    if (std::find(paper.begin(), paper.end(), n) != paper.end()) seen.push_back(n);
+  EXPECT_EQ(seen, paper);
+  ASSERT_EQ(method_registry().size(), method_names().size());
+  const PromptSet prompts = PromptSet::load(PromptSet::default_dir());
+  std::set<std::string> names;
   for (const MethodSpec& m : method_registry()) {
+    EXPECT_TRUE(names.insert(m.name).second) << m.name << " twice";
     EXPECT_EQ(find_method(m.name), &m);
     EXPECT_TRUE(is_method(m.name));
     EXPECT_FALSE(m.summary.empty()) << m.name;
     EXPECT_TRUE(m.retrieve) << m.name;
-    // Only rag-images has parameters, and it alone retrieves examples.
-    EXPECT_EQ(m.takes_k, m.name == "rag-images") << m.name;
-    EXPECT_EQ(m.takes_scope, m.name == "rag-images") << m.name;
-    EXPECT_EQ(m.uses_example_retrieval, m.name == "rag-images") << m.name;
-    EXPECT_EQ(m.uses_document_retrieval, m.name == "cover-page" || m.name == "full-manual")
-        << m.name;
+    EXPECT_EQ(m.takes_k, m.uses_example_retrieval) << m.name;
+    EXPECT_EQ(m.takes_scope, m.uses_example_retrieval) << m.name;
+    for (const std::string& t : PromptSet::templates_of(m))
+      EXPECT_NO_THROW(prompts.text(t)) << m.name << ": " << t;
   }
+  EXPECT_TRUE(find_method("rag-images")->uses_example_retrieval);
+  EXPECT_TRUE(find_method("cover-page")->uses_document_retrieval);
+  EXPECT_TRUE(find_method("full-manual")->uses_document_retrieval);
+  EXPECT_FALSE(find_method("zero-shot")->uses_document_retrieval);
+  EXPECT_FALSE(find_method("oracle")->uses_example_retrieval);
   EXPECT_EQ(find_method("few-shot"), nullptr);
   EXPECT_FALSE(is_method("chain"));  // a predictor, not a method
 }
@@ -239,11 +250,14 @@ TEST(MethodRegistry, EveryMethodBuildsThroughItsHook) {
   FakeMaterials materials(items);
   PromptSet prompts = PromptSet::load(PromptSet::default_dir());
   RequestBuilder builder(prompts, materials);
+  // The paper's methods' images; every method sends at least the overview.
   std::map<std::string, int> images = {
       {"zero-shot", 1}, {"cover-page", 2}, {"rag-images", 7}, {"full-manual", 4}, {"oracle", 1}};
   for (const MethodSpec& m : method_registry()) {
     BuiltRequest b = builder.build({m.name, 2, RetrievalScope::kWithin}, items[0]);
-    EXPECT_EQ(b.images, images.at(m.name)) << m.name;
+    if (images.count(m.name)) EXPECT_EQ(b.images, images.at(m.name)) << m.name;
+    EXPECT_GE(b.images, 1) << m.name;
+    EXPECT_EQ(b.hits.size(), b.retrieved.size()) << m.name;
     ASSERT_EQ(b.request.messages.size(), 2u);
     const Message& user = b.request.messages[1];
     EXPECT_EQ(user.content[1].image, "c0-overview.png") << m.name;
