@@ -103,6 +103,41 @@ Retrieved retrieve_similar_manuals(const PromptSet& prompts, MaterialSource& mat
   return r;
 }
 
+// similar-overviews: the parts overviews of the k items most similar to the target and no
+// manual page, an ablation of rag-images: does the model need the manuals, or only a
+// similar object?
+Retrieved retrieve_similar_overviews(const PromptSet& prompts, MaterialSource& materials,
+                                     const MethodConfig& config, const Item& target) {
+  if (config.k < 1) throw std::invalid_argument(config.method + " needs k >= 1");
+  std::vector<RetrievalHit> hits = materials.similar_items(target, config.k, config.scope);
+  hits.erase(
+      std::remove_if(hits.begin(), hits.end(), [](const RetrievalHit& h) { return !h.item; }),
+      hits.end());
+  if (hits.empty())
+    throw MissingMaterial(target.id() + ": example retrieval (" + to_string(config.scope) +
+                          ") found no similar item");
+  Retrieved r;
+  const std::string k = std::to_string(hits.size());
+  r.content.push_back({prompts.render("similar_overviews_intro", {{"k", k}}), {}});
+  for (std::size_t i = 0; i < hits.size(); ++i) {
+    const Item& similar = *hits[i].item;
+    fs::path overview = materials.overview_image(similar);
+    if (overview.empty())
+      throw MissingMaterial(target.id() + ": no parts overview image of " + similar.id());
+    r.content.push_back(
+        {prompts.render("similar_overview", {{"rank", std::to_string(i + 1)},
+                                             {"k", k},
+                                             {"category", similar.category},
+                                             {"name", similar.name},
+                                             {"parts_ct", std::to_string(similar.parts_ct)}}),
+         {}});
+    r.content.push_back({"", overview});
+    r.items.push_back(similar.id());
+    r.hits.push_back(hits[i]);
+  }
+  return r;
+}
+
 Retrieved retrieve_ground_truth(const PromptSet& prompts, MaterialSource&, const MethodConfig&,
                                 const Item& target) {
   json conns = json::array();
@@ -146,6 +181,14 @@ const std::vector<MethodSpec>& method_registry() {
        .uses_document_retrieval = true,
        .prompt_files = {"full_manual"},
        .retrieve = retrieve_full_manual},
+      {.name = "similar-overviews",
+       .summary = "the parts overviews of the k items most similar to the target, no manual "
+                  "page (--k, --retrieval): whether the manual or only a similar object helps",
+       .takes_k = true,
+       .takes_scope = true,
+       .uses_example_retrieval = true,
+       .prompt_files = {"similar_overviews_intro", "similar_overview"},
+       .retrieve = retrieve_similar_overviews},
       {.name = "oracle",
        .summary = "the ground-truth connections, as a document (the upper bound)",
        .prompt_files = {"oracle"},

@@ -4,6 +4,8 @@
 // data's retrieval is the point (cross-category retrieval leaving the category).
 #include "rar/methods.hpp"
 
+#include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -271,6 +273,35 @@ TEST(MethodRegistry, EveryMethodBuildsThroughItsHook) {
             (std::vector<std::string>{"Chair/c1", "Chair/c2"}));
   EXPECT_THROW(builder.build({"rag-images", 0}, items[0]), std::invalid_argument);
   EXPECT_THROW(builder.build({"few-shot"}, items[0]), std::invalid_argument);
+}
+
+// similar-overviews: the overviews of the k most similar items after the target's own, each
+// introduced by its item's name, and no manual page.
+TEST(MethodRegistry, SimilarOverviewsSendsTheOverviewsOfSimilarItemsAndNoPage) {
+  std::vector<Item> items(3);
+  for (int i = 0; i < 3; ++i) {
+    items[i].category = "Chair";
+    items[i].name = "c" + std::to_string(i);
+    items[i].parts_ct = 3 + i;
+  }
+  FakeMaterials materials(items);
+  PromptSet prompts = PromptSet::load(PromptSet::default_dir());
+  BuiltRequest b = RequestBuilder(prompts, materials).build({"similar-overviews", 2}, items[0]);
+  EXPECT_EQ(b.images, 3);
+  EXPECT_EQ(b.retrieved, (std::vector<std::string>{"Chair/c1", "Chair/c2"}));
+  ASSERT_EQ(b.hits.size(), 2u);
+  EXPECT_EQ(b.hits[0].retriever, "clip");
+  std::vector<std::string> images, texts;
+  for (const ContentPart& p : b.request.messages[1].content)
+    (p.is_image() ? images : texts).push_back(p.is_image() ? p.image.string() : p.text);
+  EXPECT_EQ(images,
+            (std::vector<std::string>{"c0-overview.png", "c1-overview.png", "c2-overview.png"}));
+  const std::string all = fmt::format("{}", fmt::join(texts, "\n"));
+  EXPECT_NE(all.find("Similar item 2 of 2: the parts overview of Chair c2 (5 parts)"),
+            std::string::npos)
+      << all;
+  EXPECT_THROW(RequestBuilder(prompts, materials).build({"similar-overviews", 0}, items[0]),
+               std::invalid_argument);
 }
 
 // The retriever's hits reach the built request, one per retrieved item, in its order, with
