@@ -43,13 +43,28 @@ struct PredictorOptions {
 std::unique_ptr<Predictor> make_predictor(const std::string& name,
                                           const PredictorOptions& options = {});
 
-// Every item's prediction by the predictor `name`, keyed by item id: the one loop that
-// `score` and `report` use for their floors. With options.cache_dir set (the work dir),
-// the mesh-based predictors reuse what `run` and `predictors` computed there.
-std::map<std::string, Prediction> predict_items(const std::string& name,
-                                                const std::vector<const Item*>& items,
-                                                const Dataset& dataset,
-                                                const PredictorOptions& options = {});
+// One item through `predictor` by the one error policy of every command (the runner,
+// `score --floors`, `predictors score`, `report` and `view` floors): its edges, or, when the
+// item cannot be predicted (an unreadable mesh), the reason it is skipped (this item only:
+// scored as an empty prediction and counted as failed). plugin::LoadError (no mesh reader
+// at all) propagates: every item would fail alike.
+struct ItemPrediction {
+  EdgeSet edges;
+  std::string skipped;  // why the item was skipped; empty when predicted
+  bool ok() const { return skipped.empty(); }
+};
+ItemPrediction predict_item(const Predictor& predictor, const Item& item, const Dataset& dataset);
+
+// Every item's prediction by the predictor `name`, keyed by item id (a skipped item is an
+// empty prediction, also listed with its reason in `skipped`, and warned about): the one
+// loop of the floors. With options.cache_dir set (the work dir), the mesh-based predictors
+// reuse what `run` and `predictors` computed there.
+struct PredictorRun {
+  std::map<std::string, Prediction> predictions;  // every item
+  std::map<std::string, std::string> skipped;     // item id -> reason
+};
+PredictorRun predict_items(const std::string& name, const std::vector<const Item*>& items,
+                           const Dataset& dataset, const PredictorOptions& options = {});
 
 // The trivial floors, usable directly.
 EdgeSet complete_graph(int parts_ct);

@@ -175,21 +175,11 @@ void run_score(const GlobalOptions& g, const PredictorsOptions& o) {
       throw CLI::ValidationError("--methods", "unknown predictor '" + name + "'");
     PredictorOptions po;
     if (!o.no_cache) po.cache_dir = g.work;
-    const std::unique_ptr<Predictor> p = make_predictor(name, po);
     const auto start = std::chrono::steady_clock::now();
-    std::map<std::string, Prediction> preds;
-    for (const Item* item : items) {
-      try {
-        preds[item->id()] = Prediction{item->id(), p->predict(*item, ds)};
-      } catch (const plugin::LoadError&) {
-        throw;  // no mesh reader: every item would fail alike
-      } catch (const std::exception& e) {
-        spdlog::error("{}: {}: {}", name, item->id(), e.what());  // scored as empty
-      }
-    }
+    const PredictorRun run = predict_items(name, items, ds, po);
     spdlog::info("{}: {} items in {:.1f} s", name, items.size(),
                  std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
-    boards.push_back(score_method(name, items, preds));
+    boards.push_back(score_method(name, items, run.predictions));
   }
   if (o.format == "json")
     std::cout << scoreboards_json(boards).dump(2) << "\n";

@@ -77,7 +77,7 @@ void run_score(const GlobalOptions& g, const ScoreOptions& o) {
       throw CLI::ValidationError("--floors", "unknown predictor '" + name + "'");
     PredictorOptions po;
     po.cache_dir = g.work;  // the cache `run` and `predictors` fill
-    floors.push_back(score_method(name, items, predict_items(name, items, ds, po)));
+    floors.push_back(score_method(name, items, predict_items(name, items, ds, po).predictions));
   }
   auto tables = results_tables(methods, floors);
   std::vector<Scoreboard> all = methods;

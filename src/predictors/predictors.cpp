@@ -5,6 +5,10 @@
 #include <map>
 #include <stdexcept>
 
+#include <spdlog/spdlog.h>
+
+#include "rar/plugin.hpp"
+
 namespace rar {
 
 EdgeSet complete_graph(int n) {
@@ -102,14 +106,30 @@ std::unique_ptr<Predictor> make_predictor(const std::string& name,
   throw std::invalid_argument("unknown predictor '" + name + "' (valid: " + valid + ")");
 }
 
-std::map<std::string, Prediction> predict_items(const std::string& name,
-                                                const std::vector<const Item*>& items,
-                                                const Dataset& dataset,
-                                                const PredictorOptions& options) {
+ItemPrediction predict_item(const Predictor& predictor, const Item& item, const Dataset& dataset) {
+  try {
+    return {predictor.predict(item, dataset), ""};
+  } catch (const plugin::LoadError&) {
+    throw;
+  } catch (const std::exception& e) {
+    const std::string why = e.what();
+    return {{}, why.empty() ? "the predictor failed without a reason" : why};
+  }
+}
+
+PredictorRun predict_items(const std::string& name, const std::vector<const Item*>& items,
+                           const Dataset& dataset, const PredictorOptions& options) {
   auto predictor = make_predictor(name, options);
-  std::map<std::string, Prediction> out;
-  for (const Item* item : items)
-    out[item->id()] = Prediction{item->id(), predictor->predict(*item, dataset)};
+  PredictorRun out;
+  for (const Item* item : items) {
+    ItemPrediction p = predict_item(*predictor, *item, dataset);
+    if (!p.ok()) {
+      spdlog::warn("{}: {} skipped (scored as an empty prediction): {}", name, item->id(),
+                   p.skipped);
+      out.skipped[item->id()] = p.skipped;
+    }
+    out.predictions[item->id()] = Prediction{item->id(), std::move(p.edges)};
+  }
   return out;
 }
 

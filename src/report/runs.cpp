@@ -78,7 +78,9 @@ Run predictor_run(const std::string& name, const Dataset& dataset,
                   const std::vector<const Item*>& items, const PredictorOptions& options) {
   Run run{name, name};
   run.source = name;
-  run.predictions = predict_items(name, items, dataset, options);
+  PredictorRun p = predict_items(name, items, dataset, options);
+  run.predictions = std::move(p.predictions);
+  for (const auto& [item, why] : p.skipped) run.failed_items.push_back(item);
   return run;
 }
 

@@ -96,13 +96,11 @@ class PredictorSolver final : public Solver {
   std::optional<ResultLine> solve(const Item& item) const override {
     ResultLine line = new_line(name_, name_, item);
     line.offline = true;
-    try {
-      return finish(std::move(line), item, Status::kOk, "", predictor_->predict(item, dataset_));
-    } catch (const plugin::LoadError&) {  // no mesh reader at all: stops the run, writes no line
-      throw;
-    } catch (const std::exception& e) {  // an unreadable mesh: this item only
-      return finish(std::move(line), item, Status::kSkipped, e.what(), {});
-    }
+    // No mesh reader at all throws (stops the run, writes no line); an unreadable mesh
+    // skips this item only.
+    ItemPrediction p = predict_item(*predictor_, item, dataset_);
+    if (!p.ok()) return finish(std::move(line), item, Status::kSkipped, p.skipped, {});
+    return finish(std::move(line), item, Status::kOk, "", p.edges);
   }
 
  private:

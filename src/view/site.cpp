@@ -923,6 +923,21 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
                               {"mcc_low", num(mcc.low)},
                               {"mcc_high", num(mcc.high)}});
     }
+    if (configs_json.empty())  // floors only: the run's row still shows
+      configs_json.push_back({{"config", "-"},
+                              {"items", "-"},
+                              {"statuses", "-"},
+                              {"f1", "-"},
+                              {"f1_low", "-"},
+                              {"f1_high", "-"},
+                              {"mcc", "-"},
+                              {"mcc_low", "-"},
+                              {"mcc_high", "-"}});
+    // One table row per config; the run's own cells span them (index.mustache).
+    for (std::size_t i = 0; i < configs_json.size(); ++i) {
+      configs_json[i]["first"] = i == 0;
+      configs_json[i]["rows"] = configs_json.size();
+    }
     index_runs.push_back({{"id", r.id},
                           {"href", "runs/" + r.id + "/index.html"},
                           {"source", r.source},

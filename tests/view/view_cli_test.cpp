@@ -112,7 +112,7 @@ TEST(ViewCli, SiteOfFixtureResultsHasEveryPageAndNoDeadLink) {
   EXPECT_LT(home.find("data-run=\"vlm\""), home.find("data-run=\"offline\"")) << "newest first";
   EXPECT_NE(home.find("class=\"run-link\" href=\"runs/vlm/index.html\""), std::string::npos);
   // Wall time: the sum of the run segments' records, labelled; a single real run's own.
-  EXPECT_NE(home.find("<td class=\"wall\">1.5 min (sum of 2 run segments)</td>"), std::string::npos)
+  EXPECT_NE(home.find("class=\"wall\">1.5 min (sum of 2 run segments)</td>"), std::string::npos)
       << home;
   EXPECT_EQ(home.find("sum over requests"), std::string::npos) << "every run recorded its end";
 
