@@ -5,6 +5,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <cerrno>
+#include <cstring>
 #include <stdexcept>
 
 namespace rar::vlm_detail {
@@ -13,6 +15,24 @@ namespace {
 std::runtime_error sql_error(const std::filesystem::path& path, sqlite3* db, const char* what) {
   return std::runtime_error(std::string("response cache ") + path.string() + ": " + what + ": " +
                             (db ? sqlite3_errmsg(db) : "out of memory"));
+}
+
+// Why a cache could not be opened, with the hint that fits the cause: a file that is not
+// SQLite is another file (choose another), anything else is the file system refusing
+// writes (a read-only or full work dir), where "not a rar-eval cache?" would send the
+// reader the wrong way.
+std::runtime_error open_error(const std::filesystem::path& path, int code, const std::string& why) {
+  const int primary = code & 0xff;
+  if (primary == SQLITE_NOTADB || primary == SQLITE_CORRUPT)
+    return std::runtime_error("response cache " + path.string() + ": " + why +
+                              " (not a rar-eval cache? use --cache to choose another file)");
+  const std::string dir = path.has_parent_path() ? path.parent_path().string() : std::string(".");
+  return std::runtime_error("response cache " + path.string() + " cannot be written: " + why +
+                            " (SQLite needs to write the file and create its -wal and -shm "
+                            "files in " +
+                            dir +
+                            ": is it read-only or full? choose a writable file with --cache, "
+                            "or run with --no-cache)");
 }
 
 // A statement that finalizes itself.
@@ -29,7 +49,7 @@ ResponseCache::ResponseCache(const std::filesystem::path& path) : path_(path) {
   if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
   // Create the file ourselves so that it is never, even briefly, readable by others.
   int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
-  if (fd < 0) throw std::runtime_error("cannot create response cache " + path.string());
+  if (fd < 0) throw open_error(path, SQLITE_CANTOPEN, std::strerror(errno));
   ::fchmod(fd, 0600);
   ::close(fd);
   // sqlite3_open_v2 may hand back a handle even when it fails; db_ closes it either way.
@@ -37,7 +57,8 @@ ResponseCache::ResponseCache(const std::filesystem::path& path) : path_(path) {
   int rc =
       sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_FULLMUTEX, nullptr);
   db_.reset(db);
-  if (rc != SQLITE_OK) throw sql_error(path, db_.get(), "open");
+  if (rc != SQLITE_OK)
+    throw open_error(path, rc, db_ ? sqlite3_errmsg(db_.get()) : "out of memory");
   sqlite3_busy_timeout(db_.get(), 30000);
   const char* setup =
       "PRAGMA journal_mode=WAL;"
@@ -51,8 +72,7 @@ ResponseCache::ResponseCache(const std::filesystem::path& path) : path_(path) {
   if (sqlite3_exec(db_.get(), setup, nullptr, nullptr, &msg) != SQLITE_OK) {
     std::string text = msg ? msg : "unknown error";
     sqlite3_free(msg);
-    throw std::runtime_error("response cache " + path.string() + ": " + text +
-                             " (not a rar-eval cache? use --cache to choose another file)");
+    throw open_error(path, sqlite3_extended_errcode(db_.get()), text);
   }
 }
 

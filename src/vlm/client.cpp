@@ -340,6 +340,10 @@ struct VlmClient::Impl {
   EndpointOptions opt;
   CacheOptions cache_opt;
   std::unique_ptr<vlm_detail::ResponseCache> cache;
+  // The cache is an optimisation: a read or write that fails is warned about once (with
+  // the reason) and the request goes on; an answer received (and paid for) is never
+  // thrown away because it could not be stored.
+  std::atomic<bool> cache_read_warned{false}, cache_write_warned{false};
   std::filesystem::path image_dir;
   std::string api_key;  // from the environment; memory only
   std::atomic<bool> cancel{false};
@@ -740,40 +744,47 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     }
   };
 
+  std::optional<std::string> stored;
   if (im.cache && im.cache_opt.mode == CacheMode::kUse) {
-    if (auto stored = im.cache->get(result.request_hash)) {
-      json a = json::parse(*stored, nullptr, false);
-      auto str = [&](const char* key) {
-        return a.contains(key) && a[key].is_string() ? a[key].get<std::string>() : std::string();
-      };
-      auto num = [&](const char* key) {
-        return a.contains(key) && a[key].is_number_integer() ? a[key].get<long>() : 0L;
-      };
-      if (a.is_object() && a.contains("text") && a["text"].is_string()) {
-        if (str("finish_reason") == "length") {
-          // Written by a version that cached cut answers: ask again.
-          spdlog::debug(
-              "response cache entry {} is a cut answer (finish_reason length); asking "
-              "the model again",
-              result.request_hash.substr(0, 12));
-        } else {
-          result.ok = true;
-          result.cached = true;
-          result.text = a["text"];
-          result.finish_reason = str("finish_reason");
-          result.usage.prompt_tokens = num("prompt_tokens");
-          result.usage.completion_tokens = num("completion_tokens");
-          result.usage.cached_prompt_tokens = num("cached_prompt_tokens");
-          result.served_model = str("served_model");
-          result.system_fingerprint = str("system_fingerprint");
-          result.http_status = 200;
-          price();
-          return done();
-        }
+    try {
+      stored = im.cache->get(result.request_hash);
+    } catch (const std::exception& e) {
+      if (!im.cache_read_warned.exchange(true))
+        spdlog::warn("{}; asking the model instead (warned once)", e.what());
+    }
+  }
+  if (stored) {
+    json a = json::parse(*stored, nullptr, false);
+    auto str = [&](const char* key) {
+      return a.contains(key) && a[key].is_string() ? a[key].get<std::string>() : std::string();
+    };
+    auto num = [&](const char* key) {
+      return a.contains(key) && a[key].is_number_integer() ? a[key].get<long>() : 0L;
+    };
+    if (a.is_object() && a.contains("text") && a["text"].is_string()) {
+      if (str("finish_reason") == "length") {
+        // Written by a version that cached cut answers: ask again.
+        spdlog::debug(
+            "response cache entry {} is a cut answer (finish_reason length); asking "
+            "the model again",
+            result.request_hash.substr(0, 12));
       } else {
-        spdlog::warn("response cache entry {} is unreadable; asking the model again",
-                     result.request_hash.substr(0, 12));
+        result.ok = true;
+        result.cached = true;
+        result.text = a["text"];
+        result.finish_reason = str("finish_reason");
+        result.usage.prompt_tokens = num("prompt_tokens");
+        result.usage.completion_tokens = num("completion_tokens");
+        result.usage.cached_prompt_tokens = num("cached_prompt_tokens");
+        result.served_model = str("served_model");
+        result.system_fingerprint = str("system_fingerprint");
+        result.http_status = 200;
+        price();
+        return done();
       }
+    } else {
+      spdlog::warn("response cache entry {} is unreadable; asking the model again",
+                   result.request_hash.substr(0, 12));
     }
   }
 
@@ -802,14 +813,24 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
       price();
       // A cut answer is an answer, but not one to keep: asking again may do better.
       if (im.cache && im.cache_opt.mode != CacheMode::kOff && !result.truncated()) {
-        json stored{{"text", result.text},
-                    {"finish_reason", result.finish_reason},
-                    {"prompt_tokens", result.usage.prompt_tokens},
-                    {"completion_tokens", result.usage.completion_tokens},
-                    {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
-                    {"served_model", result.served_model},
-                    {"system_fingerprint", result.system_fingerprint}};
-        im.cache->put(result.request_hash, im.opt.model, stored.dump());
+        json entry{{"text", result.text},
+                   {"finish_reason", result.finish_reason},
+                   {"prompt_tokens", result.usage.prompt_tokens},
+                   {"completion_tokens", result.usage.completion_tokens},
+                   {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
+                   {"served_model", result.served_model},
+                   {"system_fingerprint", result.system_fingerprint}};
+        try {
+          im.cache->put(result.request_hash, im.opt.model, entry.dump());
+        } catch (const std::exception& e) {
+          if (!im.cache_write_warned.exchange(true))
+            spdlog::warn(
+                "{}; the answers are kept in the results, but not in the cache (this warning "
+                "is shown once)",
+                e.what());
+          else
+            spdlog::debug("{}", e.what());
+        }
       }
       return done();
     }

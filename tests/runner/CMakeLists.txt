@@ -1,3 +1,5 @@
-rar_test(runner_test SOURCES runner_test.cpp DEPS rar_runner rar_assets rar_dataset fake_vlm)
+find_package(SQLite3 REQUIRED)  # tests/sqlite_fault.hpp injects cache write failures
+rar_test(runner_test SOURCES runner_test.cpp
+         DEPS rar_runner rar_assets rar_dataset fake_vlm SQLite::SQLite3)
 # The commands' plugins (librar_http, _plot, _faiss, _clip_torch) missing: runs the CLI.
 rar_test(runner_plugins_test SOURCES plugins_missing_test.cpp DEPS rar_dataset)

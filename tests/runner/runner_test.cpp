@@ -19,6 +19,7 @@
 #include "rar/assets.hpp"
 #include "rar/predictors.hpp"
 #include "rar/util.hpp"
+#include "sqlite_fault.hpp"
 #include "support.hpp"
 
 namespace rar {
@@ -192,6 +193,31 @@ TEST_F(RunnerTest, CutAnswersAreNotCached) {
   int ok = 0;
   for (const auto& [k, l] : res.lines) ok += l.status == "ok";
   EXPECT_EQ(ok, 4);
+}
+
+// A response cache that cannot be written (a full disk) costs nothing but the cache: every
+// answer received is recorded and counted as billed, the reason is warned once, and a
+// resume asks nothing again.
+TEST_F(RunnerTest, AFailedCacheWriteKeepsEveryAnswer) {
+  test::fail_cache_writes(tmp.path() / "cache.sqlite", "database or disk is full (injected)");
+  fs::path out = tmp.path() / "nocache";
+  auto r = test::rar_eval(args(out, "--method zero-shot"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  for (const json& l : lines) {
+    EXPECT_EQ(l["status"], "ok") << l.dump();
+    EXPECT_FALSE(l["cached"].get<bool>());
+  }
+  EXPECT_NE(r.out.find("billed now: 4 answers from the server"), std::string::npos) << r.out;
+  std::size_t first = r.out.find("database or disk is full (injected)");
+  ASSERT_NE(first, std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("database or disk is full (injected)", first + 1), std::string::npos)
+      << "warned more than once: " << r.out;
+  const int asked = server.request_count();
+  auto again = test::rar_eval(args(out, "--method zero-shot"));
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  EXPECT_EQ(server.request_count(), asked);  // nothing billed twice
 }
 
 // The circuit breaker: N pairs in a row ending in api_error stop the run, keeping them.

@@ -2,10 +2,12 @@
 // fault, the cache, credentials, limits and cancellation; the served model, cut answers,
 // prompt-cache pricing, streaming (SSE, idle timeout) and the endpoint pre-flight check.
 #include <arpa/inet.h>
+#include <grp.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -13,12 +15,15 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <thread>
 
+#include "captured_log.hpp"
 #include "fake_vlm_server.hpp"
 #include "rar/image.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
+#include "sqlite_fault.hpp"
 #include "vlm/cache.hpp"
 
 namespace rar {
@@ -268,6 +273,95 @@ TEST_F(ClientTest, NoCacheAndRefresh) {
   VlmClient use(endpoint(), cache, dir.path() / "work");
   EXPECT_TRUE(use.complete(request()).cached);
   EXPECT_EQ(server.request_count(), 3);
+}
+
+int count_of(const std::string& text, const std::string& what) {
+  int n = 0;
+  for (std::size_t p = 0; (p = text.find(what, p)) != std::string::npos; p += what.size()) ++n;
+  return n;
+}
+
+// The cache is an optimisation: a write that fails (a full disk, a read-only database)
+// keeps the answer, which was received and paid for, and warns once with the reason.
+TEST_F(ClientTest, AFailedCacheWriteKeepsTheAnswerAndWarnsOnce) {
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  test::fail_cache_writes(cache.path, "database or disk is full (injected)");
+  test::CapturedLog log;
+  VlmClient client(endpoint(), cache, dir.path() / "work");
+  for (const char* text : {"Parts: part_0 part_1", "Parts: part_0 part_1 part_2"}) {
+    ChatResult r;
+    ASSERT_NO_THROW(r = client.complete(request(text)));
+    ASSERT_TRUE(r.ok) << r.error;
+    EXPECT_FALSE(r.cached);
+    EXPECT_EQ(r.attempts, 1);  // the answer is not asked for again either
+    EXPECT_FALSE(r.text.empty());
+  }
+  EXPECT_EQ(server.request_count(), 2);
+  const std::string warned = log.text();
+  EXPECT_EQ(count_of(warned, "database or disk is full (injected)"), 1) << warned;
+  EXPECT_NE(warned.find(cache.path.string()), std::string::npos) << warned;
+  EXPECT_NE(warned.find("kept"), std::string::npos) << warned;
+}
+
+// Opening a cache the file system will not let us write (a read-only work dir) says that,
+// and why; "not a rar-eval cache?" is kept for a file that is not SQLite. Run in a child
+// process as an unprivileged user, because root writes to read-only directories anyway.
+std::string open_cache_as_nobody(const fs::path& path) {
+  int fds[2];
+  if (::pipe(fds) != 0) return "pipe failed";
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    ::close(fds[0]);
+    std::string said = "opened";
+    if (::geteuid() == 0 &&
+        (::setgroups(0, nullptr) != 0 || ::setresgid(65534, 65534, 65534) != 0 ||
+         ::setresuid(65534, 65534, 65534) != 0))
+      said = "cannot drop privileges";
+    else
+      try {
+        vlm_detail::ResponseCache cache(path);
+        cache.put("k", "m", "{}");
+      } catch (const std::exception& e) {
+        said = e.what();
+      }
+    (void)!::write(fds[1], said.data(), said.size());
+    ::_exit(0);
+  }
+  ::close(fds[1]);
+  std::string out;
+  char buf[4096];
+  for (ssize_t n; (n = ::read(fds[0], buf, sizeof buf)) > 0;) out.append(buf, n);
+  ::close(fds[0]);
+  ::waitpid(pid, nullptr, 0);
+  return out;
+}
+
+TEST(ResponseCacheOpen, ReadOnlyDirSaysTheCacheCannotBeWrittenAndWhy) {
+  TempDir tmp;
+  fs::permissions(tmp.path(), fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec |
+                                  fs::perms::others_read | fs::perms::others_exec);
+  const fs::path ro = tmp.path() / "work";
+  fs::create_directories(ro);
+  // A cache that exists and is the user's own, in a directory it cannot write.
+  { vlm_detail::ResponseCache(ro / "existing.sqlite").put("k0", "m", "{}"); }
+  ASSERT_EQ(::chown((ro / "existing.sqlite").c_str(), 65534, 65534), 0);
+  fs::permissions(ro, fs::perms::owner_read | fs::perms::owner_exec | fs::perms::group_read |
+                          fs::perms::group_exec | fs::perms::others_read | fs::perms::others_exec);
+  for (const char* name : {"existing.sqlite", "new.sqlite"}) {
+    const std::string said = open_cache_as_nobody(ro / name);
+    EXPECT_NE(said.find("cannot be written: "), std::string::npos) << name << ": " << said;
+    EXPECT_NE(said.find("read-only or full"), std::string::npos) << name << ": " << said;
+    EXPECT_EQ(said.find("not a rar-eval cache"), std::string::npos) << name << ": " << said;
+  }
+  fs::permissions(ro, fs::perms::owner_all);
+  // A file that is not a database keeps its own hint.
+  std::ofstream(ro / "notes.sqlite") << std::string(4096, 'x');
+  try {
+    vlm_detail::ResponseCache c(ro / "notes.sqlite");
+    ADD_FAILURE() << "a text file was opened as a cache";
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("not a rar-eval cache?"), std::string::npos) << e.what();
+  }
 }
 
 TEST_F(ClientTest, RequestHashCoversParametersTextAndImageBytes) {
