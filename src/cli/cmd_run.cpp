@@ -15,6 +15,7 @@
 #include "cli/options.hpp"
 #include "rar/config.hpp"
 #include "rar/dataset.hpp"
+#include "rar/dir_lock.hpp"
 #include "rar/methods.hpp"
 #include "rar/predictors.hpp"
 #include "rar/retrieval.hpp"
@@ -171,6 +172,9 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
       throw CLI::ValidationError(e.what());
     }
   }
+  // One run per --out at a time, held to the end (tables included): a second one would
+  // ask, and bill, every pair again. Taken before the pre-flight so it is refused at once.
+  const DirLock out_lock(f.out, "this run");
   Dataset ds = Dataset::load(data_dir(g));
   std::vector<const Item*> items = ds.select(f.items);
   if (f.limit > 0 && items.size() > static_cast<std::size_t>(f.limit))

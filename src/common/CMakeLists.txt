@@ -1,5 +1,5 @@
 find_package(OpenSSL REQUIRED)
-rar_stage(common SOURCES util.cpp template.cpp plugin.cpp file_hashes.cpp
+rar_stage(common SOURCES util.cpp template.cpp plugin.cpp file_hashes.cpp dir_lock.cpp
           PUBLIC nlohmann_json::nlohmann_json
           PRIVATE Threads::Threads spdlog::spdlog ${CMAKE_DL_LIBS})
 # OpenSSL's libcrypto, loaded by the first hash (src/common/crypto_plugin.hpp).

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <set>
 
+#include "rar/dir_lock.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 #include "rar/runner.hpp"
@@ -134,6 +135,7 @@ void write_tables(const fs::path& out_dir, const ResultsFile& results,
 
 int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
                   const Dataset& dataset) {
+  const DirLock lock(out_dir, "this merge");  // no run or merge writes it meanwhile
   ResultsFile merged;
   std::vector<std::string> config_order;
   std::string fingerprint;

@@ -13,6 +13,7 @@
 #include <system_error>
 #include <unordered_map>
 
+#include "rar/dir_lock.hpp"
 #include "rar/image.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
@@ -689,7 +690,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
   const Templates templates = Templates::load(
       options.templates_dir.empty() ? default_templates_dir() : options.templates_dir);
   const fs::path out = fs::absolute(out_given).lexically_normal();
-  fs::create_directories(out);
+  const DirLock lock(out, "writing this site");  // one writer of a site at a time
   SiteContext c{dataset, options, templates, out, read_work_index(options.work_dir), {}, {}};
   for (const auto& [id, e] : c.index) {
     if (!e.overview.empty()) c.origin_by_tail[tail(e.overview)] = {id, -1};

@@ -17,6 +17,7 @@
 #include "fake_vlm_server.hpp"
 #include "fixture_dataset.hpp"
 #include "rar/assets.hpp"
+#include "rar/dir_lock.hpp"
 #include "rar/predictors.hpp"
 #include "rar/util.hpp"
 #include "sqlite_fault.hpp"
@@ -359,6 +360,60 @@ TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
   EXPECT_DOUBLE_EQ(res.wall_s(), res.run_ends[0]["wall_s"].get<double>() +
                                      res.run_ends[1]["wall_s"].get<double>());
   EXPECT_TRUE(res.run_ends[1].contains("finished_at"));
+}
+
+// One writer per --out: a second run into the same dir while the first is running is
+// refused at once, naming the first one's pid, and asks nothing; the .lock file the first
+// leaves behind locks nothing once it has ended (the kernel drops a flock with its holder).
+TEST_F(RunnerTest, ASecondRunIntoTheSameOutIsRefusedNamingTheFirst) {
+  server.set_delay(1.0);  // 4 pairs one at a time: the first run lasts > 4 s
+  fs::path out = tmp.path() / "busy";
+  const std::string methods = "--method zero-shot --concurrency 1 --no-cache";
+  pid_t pid = spawn(args(out, methods), tmp.path() / "first.log");
+  wait_for_lines(out / "results.jsonl", 1);  // the first one is inside its run
+  auto second = test::rar_eval(args(out, methods));
+  // Refused while the first still runs (3 answers of 1 s each are left: no race).
+  int status = 0;
+  EXPECT_EQ(::waitpid(pid, &status, WNOHANG), 0) << "the first run ended before the second did";
+  EXPECT_EQ(second.exit_code, 1) << second.out;
+  EXPECT_NE(second.out.find("in use by another rar-eval (pid " + std::to_string(pid)),
+            std::string::npos)
+      << second.out;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << read_file(tmp.path() / "first.log");
+  EXPECT_EQ(item_lines(out / "results.jsonl").size(), 4u);  // every pair asked once
+  EXPECT_EQ(server.request_count(), 4);
+  ASSERT_TRUE(fs::exists(out / ".lock"));
+  server.set_delay(0);
+  auto third = test::rar_eval(args(out, methods));  // the stale file does not stop it
+  EXPECT_EQ(third.exit_code, 0) << third.out;
+  EXPECT_EQ(server.request_count(), 4);
+}
+
+// merge --out and view --out take the same lock: here this test process holds it.
+TEST_F(RunnerTest, MergeAndViewRefuseAnOutDirInUse) {
+  fs::path run = tmp.path() / "run";
+  ASSERT_EQ(test::rar_eval(args(run, "--method chain")).exit_code, 0);
+  const std::string global = "--data '" + data.string() + "' --work '" + work.string() + "' ";
+  const std::string pid = "(pid " + std::to_string(::getpid());
+  fs::path merged = tmp.path() / "merged", site = tmp.path() / "site";
+  {
+    DirLock a(merged, "test"), b(site, "test");
+    auto m =
+        test::rar_eval(global + "merge '" + run.string() + "' --out '" + merged.string() + "'");
+    EXPECT_EQ(m.exit_code, 1) << m.out;
+    EXPECT_NE(m.out.find(pid), std::string::npos) << m.out;
+    EXPECT_FALSE(fs::exists(merged / "results.jsonl"));
+    auto v = test::rar_eval(global + "view '" + run.string() + "' --out '" + site.string() +
+                            "' --resamples 10");
+    EXPECT_EQ(v.exit_code, 1) << v.out;
+    EXPECT_NE(v.out.find(pid), std::string::npos) << v.out;
+    EXPECT_FALSE(fs::exists(site / "index.html"));
+    EXPECT_THROW(DirLock(site, "test"), DirLockBusy);  // also within one process
+  }
+  auto m = test::rar_eval(global + "merge '" + run.string() + "' --out '" + merged.string() + "'");
+  EXPECT_EQ(m.exit_code, 0) << m.out;
 }
 
 TEST_F(RunnerTest, ShardsMergeToTheWholeRun) {
