@@ -3,6 +3,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <csignal>
 #include <cstdlib>
 #include <exception>
 #include <iostream>
@@ -22,6 +23,10 @@ std::filesystem::path data_dir(const GlobalOptions& g) {
 
 int main(int argc, char** argv) {
   using namespace rar::cli;
+  // A write past the file size limit (ulimit -f) raises SIGXFSZ, whose default kills the
+  // process with no message and no run_end. Ignored, the write fails with EFBIG, which the
+  // writers report like a full disk: the run stops with the reason and keeps what it wrote.
+  ::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{
       "rar-eval: evaluation harness for Retrieval-Augmented Robotics on IKEA-Manual.\n"
       "Predicts which furniture parts connect (from VLMs fed retrieved manuals, or offline\n"

@@ -90,6 +90,10 @@ std::string write_all_and_sync(int fd, std::string_view bytes) {
     ssize_t w = ::write(fd, p, left);
     if (w < 0) {
       if (errno == EINTR) continue;
+      // EFBIG: main() ignores SIGXFSZ, so a file size limit fails the write like a full
+      // disk (ENOSPC) instead of killing the process without a word.
+      if (errno == EFBIG)
+        return std::string(std::strerror(errno)) + " (the file size limit, ulimit -f)";
       return std::strerror(errno);
     }
     p += w;

@@ -189,6 +189,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   std::atomic<bool> tripped{false};  // the circuit breaker
   int consecutive_api_errors = 0;
   bool warned_model = false;
+  std::string log_error;  // why results.jsonl could not be appended to
   const auto started = Clock::now();
   parallel_for(tasks.size(), std::max(1u, options_.workers), [&](std::size_t i) {
     if (stop || tripped) return;
@@ -200,7 +201,17 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
     if (line.value("status", "") == "cancelled") return;
     // Durable before it counts as done; outside `mu` (group commit). Text that is not UTF-8
     // (a server's error body, say) is written with U+FFFD rather than failing the line.
-    log.append(line.dump(-1, ' ', false, json::error_handler_t::replace));
+    try {
+      log.append(line.dump(-1, ' ', false, json::error_handler_t::replace));
+    } catch (const std::runtime_error& e) {
+      // A full disk or the file size limit: no later line can be kept either, so stop
+      // asking (and paying) now; what is on disk stays and a resume asks the rest.
+      std::lock_guard lock(mu);
+      if (log_error.empty()) log_error = e.what();
+      tripped = true;
+      if (client_) client_->cancel();
+      return;
+    }
     std::lock_guard lock(mu);
     count_line(totals, line);
     const std::string status = line["status"];
@@ -224,6 +235,10 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
     }
     progress.update(totals, line);
   });
+  if (!log_error.empty())
+    throw std::runtime_error("stopped: " + log_error +
+                             ". Every line written before is kept; make room, then run the same "
+                             "command to resume");
   totals.wall_s = std::chrono::duration<double>(Clock::now() - started).count();
   totals.interrupted = (stop || tripped) && totals.done + totals.resumed < totals.planned;
   // The invocation's end, so that its wall time (from its run line, solvers made) is read

@@ -489,6 +489,41 @@ TEST(RunnerOffline, NoEndpointRunsThePredictorsAndSaysHowToGetOne) {
   EXPECT_EQ(vlm.exit_code, 2);
 }
 
+// A run that reaches the file size limit (ulimit -f) stops like one on a full disk: the
+// write fails with EFBIG (SIGXFSZ is ignored), the run ends with the reason and exit 1,
+// every line written before is kept, and a run without the limit resumes to the end.
+TEST(RunnerOffline, AFileSizeLimitStopsTheRunWithTheReason) {
+  test::FixtureDataset fixture;
+  test::TempDir tmp;
+  const std::string run = "--data '" + fixture.root().string() + "' --work '" +
+                          (tmp.path() / "work").string() + "' run --items " +
+                          test::FixtureDataset::ids() +
+                          " --method chain,star,complete --progress plain --out ";
+  // The sizes of a whole run: its run line, then 18 item lines.
+  const fs::path whole = tmp.path() / "whole";
+  ASSERT_EQ(test::rar_eval(run + "'" + whole.string() + "'").exit_code, 0);
+  const std::string text = read_file(whole / "results.jsonl");
+  const std::size_t run_line = text.find('\n') + 1;
+  // bash's ulimit -f counts 1024-byte blocks: the run line fits, not all the items do.
+  const std::size_t blocks = (run_line + (text.size() - run_line) / 2) / 1024;
+  ASSERT_GT(blocks * 1024, run_line);
+  ASSERT_LT(blocks * 1024 + 1024, text.size());
+  const fs::path out = tmp.path() / "limited";
+  auto r = test::run_command("bash -c 'ulimit -f " + std::to_string(blocks) + " && exec \"$0\" " +
+                             "\"$@\"' '" + RAR_EVAL_BIN + "' " + run + "'" + out.string() + "'");
+  EXPECT_EQ(r.exit_code, 1) << r.out;
+  EXPECT_NE(r.out.find("File too large (the file size limit, ulimit -f)"), std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("run the same command to resume"), std::string::npos) << r.out;
+  // Whole lines only: the last write was cut at the limit, and the torn rest is skipped.
+  const std::size_t kept = read_results(out / "results.jsonl").lines.size();
+  EXPECT_GT(kept, 0u);
+  EXPECT_LT(kept, 18u);
+  auto resumed = test::rar_eval(run + "'" + out.string() + "'");
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.out;
+  EXPECT_EQ(read_file(out / "tables.md"), read_file(whole / "tables.md"));
+}
+
 // The fixture the suites above run on: complete items in the official layout, manuals
 // that poppler renders page by page with their text, the same bytes on every run.
 TEST(FixtureDataset, CompleteRenderableAndDeterministic) {
