@@ -84,7 +84,10 @@ struct Run {
 // "parsed"), as [i, j] pairs or {"part1", "part2"} objects. A later line for the same
 // (config, item) replaces an earlier one (resumed runs). An unparsable last line (a crash)
 // is skipped with a warning; any other bad line throws DataError naming file, line, field.
+// A path with no line at all (an empty results dir or file) is a DataError too, with
+// empty_results_message(path), the words `view` uses for the same input.
 std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset);
+std::string empty_results_message(const std::filesystem::path& path);
 
 // The runs of several paths (`report --results A --results B ...`), in order. The configs of
 // the first path keep their labels; every config of a later path is labelled by its run,

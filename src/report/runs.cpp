@@ -203,15 +203,24 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
 
 std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset) {
   namespace fs = std::filesystem;
-  if (fs::is_directory(path)) {
-    fs::path file = path / "results.jsonl";
-    if (!fs::exists(file))
-      throw DataError(fmt::format("{}: no results.jsonl in this directory", path.string()));
-    return read_runs_file(file, dataset);
-  }
+  const bool dir = fs::is_directory(path);
+  const fs::path file = dir ? path / "results.jsonl" : path;
+  if (dir && !fs::exists(file))
+    throw DataError(fmt::format("{}: no results.jsonl in this directory", path.string()));
   if (!fs::exists(path))
     throw DataError(fmt::format("{}: no such file or directory", path.string()));
-  return read_runs_file(path, dataset);
+  std::vector<Run> runs = read_runs_file(file, dataset);
+  // A report of nothing but the floors is not what was asked for (and `view` refuses the
+  // same input): an empty run is an error that says so.
+  if (runs.empty()) throw DataError(empty_results_message(path));
+  return runs;
+}
+
+std::string empty_results_message(const std::filesystem::path& path) {
+  return fmt::format(
+      "{}: no item lines: the results {} is empty (nothing has been run into it yet, or no "
+      "line of it could be read)",
+      path.string(), std::filesystem::is_directory(path) ? "dir" : "file");
 }
 
 std::vector<Run> read_all_runs(const std::vector<std::filesystem::path>& paths,

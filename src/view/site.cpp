@@ -8,8 +8,10 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <mutex>
 #include <numbers>
 #include <set>
+#include <sstream>
 #include <system_error>
 #include <unordered_map>
 
@@ -85,6 +87,73 @@ struct SiteContext {
   WorkIndex index;
   std::unordered_map<std::string, ImageOrigin> origin_by_tail;
   std::map<fs::path, Thumbnail> thumbs;  // by source path, after make_thumbnails
+  // Where a prompt's images may be read from (canonical): the work dir and the dataset.
+  // A results line is untrusted: its prompt may name any file ("/private/photo.png"),
+  // which the site would otherwise thumbnail and copy for anyone who opens it.
+  std::vector<fs::path> image_roots;
+  std::set<fs::path> foreign;  // prompt images outside them, as resolved: never read
+};
+
+// Whether `p` is a file under one of the image roots, by canonical paths (so neither
+// "work/../../x" nor a symlink in the work dir that points elsewhere passes).
+bool from_this_run(const SiteContext& c, const fs::path& p) {
+  std::error_code ec;
+  const fs::path real = fs::weakly_canonical(p, ec);
+  if (ec) return false;
+  for (const fs::path& root : c.image_roots) {
+    const fs::path rel = real.lexically_relative(root);
+    if (!rel.empty() && *rel.begin() != ".." && rel != ".") return true;
+  }
+  return false;
+}
+
+// The site's own files, so that a new build removes the pages of an old one that it does not
+// write again (an item no longer in the results) and nothing else: OUT/.rar-view-files
+// lists every file the last build wrote, relative to OUT; files that are not in it (a
+// user's, the .lock) are never deleted.
+class SiteFiles {
+ public:
+  explicit SiteFiles(fs::path out) : out_(std::move(out)) {}
+  void add(const fs::path& file) {
+    std::lock_guard lock(mu_);
+    files_.insert(file.lexically_relative(out_).generic_string());
+  }
+  // Deletes what the previous build listed and this one did not write, then lists this one's.
+  void finish() {
+    const fs::path manifest = out_ / kManifest;
+    std::error_code ec;
+    if (fs::is_regular_file(manifest, ec)) {
+      std::istringstream in(read_file(manifest));
+      int removed = 0;
+      for (std::string line; std::getline(in, line);) {
+        const fs::path rel = fs::path(line).lexically_normal();
+        // Only plain relative paths inside the site (a damaged list deletes nothing else).
+        if (line.empty() || rel.is_absolute() || rel.empty() || *rel.begin() == ".." ||
+            files_.count(rel.generic_string()) || rel == kManifest)
+          continue;
+        const fs::path file = out_ / rel;
+        if (!fs::is_regular_file(fs::symlink_status(file, ec))) continue;
+        if (fs::remove(file, ec)) ++removed;
+        // Directories it leaves empty go too (runs/OLD/items/), up to the site itself.
+        for (fs::path d = file.parent_path(); d != out_ && d.string().size() > out_.string().size();
+             d = d.parent_path())
+          if (!fs::is_empty(d, ec) || ec || !fs::remove(d, ec)) break;
+      }
+      if (removed > 0)
+        spdlog::info("{}: removed {} files of the previous site that this one does not have",
+                     out_.string(), removed);
+    }
+    std::string text;
+    for (const std::string& f : files_) text += f + "\n";
+    write_file_atomic(manifest, text);
+  }
+
+  static constexpr const char* kManifest = ".rar-view-files";
+
+ private:
+  fs::path out_;
+  std::mutex mu_;
+  std::set<std::string> files_;
 };
 
 // An image as a page shows it: the thumbnail in OUT/thumbs, and the full image (a copy in
@@ -275,9 +344,15 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   } else if (auto e = c.index.find(line.item); e != c.index.end()) {
     overview = e->second.overview;
   }
-  json ov = overview.empty() ? json() : image_model(c, page_dir, overview);
-  json missing = json::array();
-  if (!ov.is_null()) {
+  const bool overview_foreign = in_prompt && c.foreign.count(overview) > 0;
+  json ov = overview.empty() || overview_foreign ? json() : image_model(c, page_dir, overview);
+  json missing = json::array(), foreign = json::array();
+  m["overview_foreign"] = overview_foreign ? json(images.front().string()) : json(false);
+  if (overview_foreign) {
+    m["overview"] = false;
+    m["overview_missing"] = "";
+    foreign.push_back(images.front().string());
+  } else if (!ov.is_null()) {
     ov["in_prompt"] = in_prompt;
     m["overview"] = ov;
     m["overview_missing"] = "";
@@ -294,6 +369,10 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   json retrieved = json::array();
   for (std::size_t i = first_retrieved; i < images.size(); ++i) {
     const fs::path p = resolve_image(c, images[i]);
+    if (c.foreign.count(p)) {
+      foreign.push_back(images[i].string());
+      continue;
+    }
     json im = image_model(c, page_dir, p);
     if (im.is_null()) {
       missing.push_back(p.filename().string());
@@ -325,6 +404,8 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   m["retrieved_items_any"] = !retrieved_items.empty();
   m["missing_images"] = missing;
   m["missing_images_any"] = !missing.empty();
+  m["foreign_images"] = foreign;
+  m["foreign_images_any"] = !foreign.empty();
   m["retrieved_note"] =
       line.offline ? "An offline predictor: nothing was retrieved or sent."
       : images.empty()
@@ -691,7 +772,18 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       options.templates_dir.empty() ? default_templates_dir() : options.templates_dir);
   const fs::path out = fs::absolute(out_given).lexically_normal();
   const DirLock lock(out, "writing this site");  // one writer of a site at a time
-  SiteContext c{dataset, options, templates, out, read_work_index(options.work_dir), {}, {}};
+  SiteContext c{dataset, options, templates, out, read_work_index(options.work_dir),
+                {},      {},      {},        {}};
+  for (const fs::path& root : {options.work_dir, dataset.root()}) {
+    std::error_code root_ec;
+    const fs::path real = fs::weakly_canonical(fs::absolute(root), root_ec);
+    if (!root_ec && !real.empty()) c.image_roots.push_back(real);
+  }
+  SiteFiles files(out);
+  auto put_page = [&files](const fs::path& p, const std::string& html) {
+    write_page(p, html);
+    files.add(p);
+  };
   for (const auto& [id, e] : c.index) {
     if (!e.overview.empty()) c.origin_by_tail[tail(e.overview)] = {id, -1};
     for (std::size_t i = 0; i < e.pages.size(); ++i)
@@ -709,11 +801,13 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     RunInput& r = inputs[i];
     r.dir = results[i];
     r.results = read_results(r.dir);
-    if (r.results.lines.empty())
-      throw DataError(r.dir.string() + ": no item lines (not a results dir of rar-eval run?)");
-    fs::path named = fs::absolute(r.dir).lexically_normal();
+    if (r.results.lines.empty()) throw DataError(empty_results_message(r.dir));
+    // The directory's real name, as the report names it: "runA/", "." and "x/.." name a
+    // directory too (their lexical file name is empty or a dot).
+    fs::path named = fs::weakly_canonical(fs::absolute(r.dir));
     if (named.filename() == "results.jsonl" || named.extension() == ".jsonl")
       named = named.filename() == "results.jsonl" ? named.parent_path() : named.replace_extension();
+    if (named.filename().empty()) named = "root";  // the file system's root itself
     r.source = named.filename().string();
     r.file = fs::is_directory(r.dir) ? fs::absolute(r.dir / "results.jsonl").lexically_normal()
                                      : fs::absolute(r.dir).lexically_normal();
@@ -755,7 +849,16 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
   for (const RunInput& r : inputs)
     for (const auto& [_, line] : r.results.lines) {
       std::vector<fs::path> imgs = prompt_images(line);
-      for (const fs::path& p : imgs) sources.insert(resolve_image(c, p));
+      for (const fs::path& p : imgs) {
+        const fs::path resolved = resolve_image(c, p);
+        if (from_this_run(c, resolved))
+          sources.insert(resolved);
+        else if (c.foreign.insert(resolved).second)
+          spdlog::warn(
+              "{}: {} {}: the prompt names the image {}, which is outside the work dir and the "
+              "dataset; not read, shown as not from this run",
+              r.source, line.config, line.item, p.string());
+      }
       if (imgs.empty())
         if (auto e = c.index.find(line.item); e != c.index.end() && !e->second.overview.empty())
           sources.insert(e->second.overview);
@@ -790,11 +893,13 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     stats.thumbnails_made += t.made;
     const fs::path dest = out / "thumbs" / (t.key + ".jpg");
     if (!fs::exists(dest, ec)) fs::copy_file(t.thumb, dest, fs::copy_options::overwrite_existing);
+    files.add(dest);
     if (options.copy_images) {
       const fs::path full = out / "images" / (t.key + t.source.extension().string());
       fs::create_directories(full.parent_path());
       if (!fs::exists(full, ec))
         fs::copy_file(t.source, full, fs::copy_options::overwrite_existing);
+      files.add(full);
     }
     c.thumbs.emplace(t.source, t);
   }
@@ -810,6 +915,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     if (options.plots) {
       try {
         plots = write_plots(r.report, run_dir / "plots");
+        for (const auto& [file, caption] : plots) files.add(run_dir / "plots" / file);
       } catch (const std::exception& e) {
         spdlog::warn("{}: no plots on the run page: {}", r.id, e.what());
       }
@@ -824,9 +930,9 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       auto a = by_label.find(t.a), b = by_label.find(t.b);
       if (a == by_label.end() || b == by_label.end()) continue;
       const std::string name = compare_page_name(t.a, t.b);
-      write_page(run_dir / "compare" / name,
-                 compare_page(c, r, {t.a, a->second, &r.results, "../items/"},
-                              {t.b, b->second, &r.results, "../items/"}));
+      put_page(run_dir / "compare" / name,
+               compare_page(c, r, {t.a, a->second, &r.results, "../items/"},
+                            {t.b, b->second, &r.results, "../items/"}));
       compare[{t.a, t.b}] = name;
       ++stats.compare_pages;
     }
@@ -856,9 +962,9 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
         const PairedTest t = paired_test(fa, fb, bo);
         const std::string la = config + " [" + r.id + "]", lb = config + " [" + other.id + "]";
         const std::string name = slug(config) + "--vs-run--" + other.id + ".html";
-        write_page(run_dir / "compare" / name,
-                   compare_page(c, r, {la, a->second, &r.results, "../items/"},
-                                {lb, b->second, &other.results, "../../" + other.id + "/items/"}));
+        put_page(run_dir / "compare" / name,
+                 compare_page(c, r, {la, a->second, &r.results, "../items/"},
+                              {lb, b->second, &other.results, "../../" + other.id + "/items/"}));
         ++stats.compare_pages;
         cross.push_back({{"a", la},
                          {"b", lb},
@@ -874,7 +980,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       }
     }
     const std::string served = served_models(r.results);
-    write_page(run_dir / "index.html", run_page(c, r, run_dir, plots, compare, cross, served));
+    put_page(run_dir / "index.html", run_page(c, r, run_dir, plots, compare, cross, served));
 
     std::vector<const ResultLine*> lines;
     int unknown = 0;
@@ -889,7 +995,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     parallel_for(lines.size(), options.workers, [&](std::size_t i) {
       const ResultLine& line = *lines[i];
       const fs::path page = run_dir / "items" / item_page_name(line.config, line.item);
-      write_page(page, item_page(c, r, line, *dataset.find(line.item), page.parent_path()));
+      put_page(page, item_page(c, r, line, *dataset.find(line.item), page.parent_path()));
     });
     stats.item_pages += static_cast<int>(lines.size());
     spdlog::debug("view: {}: {} item pages written at {:.2f} s", r.id, lines.size(), since());
@@ -952,7 +1058,8 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
              {"run_count", sorted.size()},
              {"resamples", options.resamples},
              {"runs", sorted}};
-  write_page(out / "index.html", templates.render("index", index));
+  put_page(out / "index.html", templates.render("index", index));
+  files.finish();
   return stats;
 }
 

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "fixture_dataset.hpp"
 #include "support.hpp"
 
 using rar::test::rar_eval;
@@ -387,4 +388,26 @@ TEST(ReportCli, MissingResultsIsADataError) {
                     q(dir.path() / "o"));
   EXPECT_EQ(r.exit_code, 3) << r.out;
   EXPECT_NE(r.out.find("nope"), std::string::npos) << r.out;
+}
+
+// An empty results dir is an error that says so (exit 3), for report as for view, not a
+// report of the floors alone.
+TEST(ReportCli, AnEmptyResultsDirIsAnErrorSayingSo) {
+  rar::test::FixtureDataset fx;
+  TempDir dir;
+  const std::filesystem::path empty = dir.path() / "empty";
+  rar::test::write_text(empty / "results.jsonl", "");
+  const std::string global = "--data " + q(fx.root()) + " --work " + q(dir.path() / "work") + " ";
+  auto r = rar_eval(global + "report -r " + q(empty) + " --resamples 10 --out " +
+                    q(dir.path() / "report"));
+  EXPECT_EQ(r.exit_code, 3) << r.out;
+  EXPECT_NE(r.out.find(empty.string() + ": no item lines: the results dir is empty"),
+            std::string::npos)
+      << r.out;
+  EXPECT_EQ(r.out.find("floors only"), std::string::npos) << r.out;
+  auto v = rar_eval(global + "view " + q(empty) + " --out " + q(dir.path() / "site"));
+  EXPECT_EQ(v.exit_code, 3) << v.out;
+  EXPECT_NE(v.out.find(empty.string() + ": no item lines: the results dir is empty"),
+            std::string::npos)
+      << v.out;
 }

@@ -11,6 +11,7 @@
 #include <regex>
 #include <set>
 
+#include "captured_log.hpp"
 #include "fixture_dataset.hpp"
 #include "rar/image.hpp"
 #include "rar/runner.hpp"
@@ -379,4 +380,171 @@ TEST(ViewSite, ShowsTheSimEpisodeOfAnItem) {
   EXPECT_TRUE(fs::exists(page.parent_path() / m[1].str())) << m[1];
   // An item with no episode says so.
   EXPECT_EQ(html.find("No sim episode"), std::string::npos);
+}
+
+namespace {
+
+// An item line of config `config` for `item` whose prompt names `images`.
+std::string item_line(const std::string& config, const std::string& item,
+                      const std::vector<fs::path>& images) {
+  json content = json::array({json{{"text", "Parts of " + item}}});
+  for (const fs::path& p : images) content.push_back(json{{"image", p.string()}});
+  return json{{"type", "item"},
+              {"version", 1},
+              {"config", config},
+              {"method", "zero-shot"},
+              {"item", item},
+              {"status", "ok"},
+              {"reason", ""},
+              {"edges", json::array({json::array({0, 1})})},
+              {"raw_text", "[[0, 1]]"},
+              {"prompt", json::array({json{{"role", "user"}, {"content", content}}})}}
+             .dump() +
+         "\n";
+}
+
+rar::view::SiteOptions site_options(const fs::path& work) {
+  rar::view::SiteOptions o;
+  o.work_dir = work;
+  o.resamples = 20;
+  o.plots = false;
+  o.floors = {};
+  o.templates_dir = fs::path(RAR_SOURCE_DIR) / "templates/view";
+  return o;
+}
+
+std::set<std::string> files_under(const fs::path& dir) {
+  std::set<std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) out.insert(e.path().lexically_relative(dir).generic_string());
+  return out;
+}
+
+}  // namespace
+
+// A results line is untrusted: an image its prompt names outside the work dir and the
+// dataset is never read (no thumbnail, no copy); the page says it is not from this run and
+// the viewer warns naming it.
+TEST(ViewSite, ReadsNoImageOutsideTheWorkDirAndTheDataset) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  TempDir dir;
+  const fs::path work = dir.path() / "work";
+  const rar::Image img{8, 6, 3, 8, std::vector<std::uint8_t>(8 * 6 * 3, 120)};
+  const fs::path inside = work / "overviews" / "ov.png";
+  fs::create_directories(inside.parent_path());
+  rar::write_png(inside, img);
+  const fs::path photo = dir.path() / "private" / "photo.png";
+  fs::create_directories(photo.parent_path());
+  rar::write_png(photo, rar::Image{9, 9, 3, 8, std::vector<std::uint8_t>(9 * 9 * 3, 7)});
+  // A symlink in the work dir to the private file is not "in the work dir" either.
+  const fs::path link = work / "overviews" / "link.png";
+  fs::create_symlink(photo, link);
+  const fs::path sneaky = work / ".." / "private" / "photo.png";
+  rar::test::write_text(dir.path() / "res/results.jsonl",
+                        item_line("zero-shot", "Chair/tiny", {photo, inside}) +
+                            item_line("zero-shot", "Table/mini", {inside, link, sneaky}));
+  rar::view::SiteOptions o = site_options(work);
+  o.copy_images = true;
+  rar::test::CapturedLog log;
+  const fs::path out = dir.path() / "site";
+  const auto stats = rar::view::write_site({dir.path() / "res"}, ds, out, o);
+  EXPECT_EQ(stats.thumbnails, 1);  // the work dir's overview only
+  const std::string said = log.text();
+  EXPECT_NE(said.find(photo.string()), std::string::npos) << said;
+  EXPECT_NE(said.find(link.string()), std::string::npos) << said;
+  EXPECT_NE(said.find("outside the work dir and the dataset"), std::string::npos) << said;
+  // Nothing in the site came from the private file: one thumbnail, one copy, both of ov.png.
+  const std::string photo_bytes = slurp(photo);
+  for (const std::string& f : files_under(out)) EXPECT_NE(slurp(out / f), photo_bytes) << f;
+  EXPECT_EQ(std::distance(fs::directory_iterator(out / "thumbs"), fs::directory_iterator()), 1);
+  EXPECT_EQ(std::distance(fs::directory_iterator(out / "images"), fs::directory_iterator()), 1);
+  const fs::path items = out / "runs" / "res" / "items";
+  const std::string chair =
+      slurp(items / ("zero-shot--" + rar::view::slug("Chair/tiny") + ".html"));
+  EXPECT_NE(chair.find("Not from this run: the prompt names <code>" + photo.string()),
+            std::string::npos)
+      << chair;
+  const std::string table =
+      slurp(items / ("zero-shot--" + rar::view::slug("Table/mini") + ".html"));
+  EXPECT_NE(table.find("<img id=\"overview\""), std::string::npos);
+  EXPECT_NE(table.find("id=\"foreign-images\""), std::string::npos) << table;
+  EXPECT_NE(table.find("<code>" + link.string() + "</code>"), std::string::npos) << table;
+}
+
+// "res/", "res/." and "x/.." name the run by the directory's real name (as report does),
+// never by the slug of an empty string.
+TEST(ViewSite, RunsAreNamedByTheirDirectorysRealName) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  TempDir dir;
+  for (const char* name : {"runA", "runB", "runC"})
+    rar::test::write_text(dir.path() / name / "results.jsonl",
+                          item_line("chain", "Chair/tiny", {}));
+  fs::create_directories(dir.path() / "runC" / "sub");
+  const fs::path out = dir.path() / "site";
+  rar::view::write_site({dir.path().string() + "/runA/", dir.path() / "runB" / ".",
+                         dir.path() / "runC" / "sub" / ".."},
+                        ds, out, site_options(dir.path() / "work"));
+  const std::string home = slurp(out / "index.html");
+  for (const char* name : {"runA", "runB", "runC"}) {
+    EXPECT_NE(home.find(std::string("data-run=\"") + name + "\""), std::string::npos) << name;
+    EXPECT_TRUE(fs::exists(out / "runs" / name / "index.html")) << name;
+  }
+  EXPECT_EQ(home.find("e3b0c442"), std::string::npos) << "the slug of an empty name";
+}
+
+// Building into an existing site removes the pages the new one does not have, and nothing
+// the site did not write (a user's notes, the lock file).
+TEST(ViewSite, ARebuildRemovesItsStalePagesAndNothingElse) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  TempDir dir;
+  const fs::path res = dir.path() / "res", out = dir.path() / "site";
+  rar::test::write_text(res / "results.jsonl", item_line("chain", "Chair/tiny", {}) +
+                                                   item_line("chain", "Table/mini", {}) +
+                                                   item_line("star", "Table/mini", {}));
+  const auto o = site_options(dir.path() / "work");
+  rar::view::write_site({res}, ds, out, o);
+  const fs::path items = out / "runs" / "res" / "items";
+  const fs::path table = items / ("chain--" + rar::view::slug("Table/mini") + ".html");
+  ASSERT_TRUE(fs::exists(table));
+  rar::test::write_text(out / "notes.txt", "mine");
+  rar::test::write_text(items / "annotations.html", "mine too");
+  const auto first = files_under(out);
+
+  rar::test::write_text(res / "results.jsonl", item_line("chain", "Chair/tiny", {}));
+  rar::test::write_text(dir.path() / "other" / "results.jsonl",
+                        item_line("chain", "Chair/tiny", {}));
+  rar::view::write_site({res}, ds, out, o);
+  EXPECT_FALSE(fs::exists(table));
+  EXPECT_TRUE(fs::exists(items / ("chain--" + rar::view::slug("Chair/tiny") + ".html")));
+  EXPECT_EQ(slurp(out / "notes.txt"), "mine");
+  EXPECT_EQ(slurp(items / "annotations.html"), "mine too");
+  EXPECT_TRUE(fs::exists(out / ".lock"));
+  // A run no longer given: its whole directory goes.
+  rar::view::write_site({dir.path() / "other"}, ds, out, o);
+  EXPECT_FALSE(fs::exists(items / ("chain--" + rar::view::slug("Chair/tiny") + ".html")));
+  EXPECT_EQ(slurp(items / "annotations.html"), "mine too");  // so its dir stays
+  EXPECT_TRUE(fs::exists(out / "runs" / "other" / "index.html"));
+  EXPECT_FALSE(fs::exists(out / "runs" / "res" / "index.html"));
+  EXPECT_EQ(slurp(out / "notes.txt"), "mine");
+  EXPECT_LT(files_under(out).size(), first.size());
+}
+
+// An empty results dir is an error that says so, for the viewer as for the report.
+TEST(ViewSite, AnEmptyResultsDirIsAnErrorSayingSo) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  TempDir dir;
+  rar::test::write_text(dir.path() / "empty" / "results.jsonl", "");
+  try {
+    rar::view::write_site({dir.path() / "empty"}, ds, dir.path() / "site",
+                          site_options(dir.path() / "work"));
+    ADD_FAILURE() << "an empty results dir made a site";
+  } catch (const rar::DataError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find((dir.path() / "empty").string()), std::string::npos) << what;
+    EXPECT_NE(what.find("the results dir is empty"), std::string::npos) << what;
+  }
 }
