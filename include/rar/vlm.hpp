@@ -201,6 +201,12 @@ class VlmClient {
 
   const EndpointOptions& options() const;
 
+  // `text` with the API key replaced by "[redacted]": the exact key and, when it has 12
+  // characters or more, its masked forms (its first 6 characters, then 3 or more of '.',
+  // '*' or an ellipsis, then its last 4). Answers and errors come back redacted already; the
+  // runner passes every string of a results line through it too.
+  std::string redact(std::string text) const;
+
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;

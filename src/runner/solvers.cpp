@@ -114,6 +114,23 @@ class MethodSolver final : public Solver {
   std::string id() const override { return config_.id(); }
 
   void solve(const Item& item, json& line) const override {
+    ask(item, line);
+    // The key never reaches a results line: a server may repeat it in an answer or an
+    // error, and a local error may quote a request. Every string the line holds is checked.
+    if (client_) redact_strings(line, *client_);
+  }
+
+ private:
+  static void redact_strings(json& j, const VlmClient& client) {
+    if (j.is_string()) {
+      std::string redacted = client.redact(j.get_ref<const std::string&>());
+      if (redacted != j.get_ref<const std::string&>()) j = std::move(redacted);
+    } else if (j.is_structured()) {
+      for (json& v : j) redact_strings(v, client);
+    }
+  }
+
+  void ask(const Item& item, json& line) const {
     line["method"] = config_.method;
     if (spec_.takes_k) line["k"] = config_.k;
     if (spec_.takes_scope) line["retrieval"] = to_string(config_.scope);
@@ -172,7 +189,6 @@ class MethodSolver final : public Solver {
     finish(line, item, "ok", "", p.prediction.edges);
   }
 
- private:
   // What the client says of the answer (or the failure): model, tokens, cost, time.
   void record_answer(const ChatResult& r, json& line) const {
     const EndpointOptions& o = client_->options();

@@ -336,6 +336,43 @@ const Dialect kAzure{"azure",
 
 const Dialect& dialect_of(const EndpointOptions& o) { return o.azure ? kAzure : kOpenAi; }
 
+namespace {
+
+// The key and, for a key of 12 characters or more, the masked forms servers echo in their
+// errors ("Incorrect API key provided: sk-abc...wxyz", or with asterisks): its first 6
+// characters, 3 or more of '.', '*' or U+2026, and its last 4.
+std::string redact_key(std::string s, const std::string& key) {
+  if (key.size() < 4) return s;
+  static const std::string kRedacted = "[redacted]";
+  for (std::size_t p = 0; (p = s.find(key, p)) != std::string::npos; p += kRedacted.size())
+    s.replace(p, key.size(), kRedacted);
+  if (key.size() < 12) return s;
+  const std::string head = key.substr(0, 6), tail = key.substr(key.size() - 4);
+  for (std::size_t p = 0; (p = s.find(head, p)) != std::string::npos;) {
+    std::size_t q = p + head.size(), dots = 0;
+    while (q < s.size()) {
+      if (s[q] == '.' || s[q] == '*') {
+        ++q;
+        ++dots;
+      } else if (s.compare(q, 3, "\xE2\x80\xA6") == 0) {  // an ellipsis
+        q += 3;
+        dots += 3;
+      } else {
+        break;
+      }
+    }
+    if (dots >= 3 && s.compare(q, tail.size(), tail) == 0) {
+      s.replace(p, q + tail.size() - p, kRedacted);
+      p += kRedacted.size();
+    } else {
+      p += 1;
+    }
+  }
+  return s;
+}
+
+}  // namespace
+
 struct VlmClient::Impl {
   EndpointOptions opt;
   CacheOptions cache_opt;
@@ -364,12 +401,7 @@ struct VlmClient::Impl {
   std::unordered_map<std::string, ImagePtr> images;  // by content key (Impl::image)
 
   // Replaces every occurrence of the key, so that no error can carry it.
-  std::string redact(std::string s) const {
-    if (api_key.size() < 4) return s;
-    for (std::size_t p; (p = s.find(api_key)) != std::string::npos;)
-      s.replace(p, api_key.size(), "[redacted]");
-    return s;
-  }
+  std::string redact(std::string s) const { return redact_key(std::move(s), api_key); }
 
   ImagePtr image(const std::filesystem::path& path);
   json canonical(const ChatRequest& req, const std::vector<ImagePtr>& imgs, bool wire) const;
@@ -631,6 +663,8 @@ VlmClient::~VlmClient() = default;
 
 const EndpointOptions& VlmClient::options() const { return impl_->opt; }
 
+std::string VlmClient::redact(std::string text) const { return impl_->redact(std::move(text)); }
+
 void VlmClient::cancel() {
   impl_->cancel = true;
   impl_->cv.notify_all();
@@ -804,7 +838,8 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     result.http_status = static_cast<int>(r.status);
     if (a.kind == Attempt::kOk) {
       result.ok = true;
-      result.text = std::move(a.text);
+      // A server may repeat the key in its answer: never kept, in the results or the cache.
+      result.text = im.redact(std::move(a.text));
       result.finish_reason = std::move(a.finish_reason);
       result.usage = a.usage;
       result.served_model = std::move(a.served_model);

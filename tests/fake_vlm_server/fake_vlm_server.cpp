@@ -481,6 +481,17 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
 
   long prompt_tokens = static_cast<long>(seen.user_text.size() / 4) + 85L * seen.images;
   std::string text = reply.text.empty() ? default_answer(seen.user_text) : reply.text;
+  if (reply.echo_key) {
+    std::string key = auth.rfind("Bearer ", 0) == 0 ? auth.substr(7) : auth;
+    const std::string masked =
+        key.size() >= 10 ? key.substr(0, 6) + "..." + key.substr(key.size() - 4) : key;
+    auto put = [&text](const std::string& what, const std::string& by) {
+      for (std::size_t p = 0; (p = text.find(what, p)) != std::string::npos; p += by.size())
+        text.replace(p, what.size(), by);
+    };
+    put("{key}", key);
+    put("{masked}", masked);
+  }
   Meta meta;
   meta.model = reply.served_model ? *reply.served_model : expect.model;
   if (meta.model->empty()) meta.model.reset();
@@ -550,7 +561,9 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
       return;
     case FakeReply::kStatus400:
       res.status = 400;
-      res.set_content(R"({"error": {"message": "Invalid image", "type": "invalid_request"}})",
+      res.set_content(reply.echo_key
+                          ? json{{"error", {{"message", text}, {"type", "invalid_request"}}}}.dump()
+                          : R"({"error": {"message": "Invalid image", "type": "invalid_request"}})",
                       "application/json");
       return;
     case FakeReply::kDrop:

@@ -66,6 +66,11 @@ struct FakeReply {
   double chunk_interval_s = 0;
   int stall_after_chunks = -1;
   double stall_s = 0;
+  // A server that repeats the credential it got: "{key}" in `text` becomes the key received
+  // and "{masked}" its first 6 characters, "..." and its last 4 (as OpenAI's 401 says
+  // "Incorrect API key provided: sk-abc...wxyz"); a kStatus400 then sends `text` as its
+  // error message.
+  bool echo_key = false;
 };
 
 struct FakeExpectations {

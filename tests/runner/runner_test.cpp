@@ -221,6 +221,49 @@ TEST_F(RunnerTest, AFailedCacheWriteKeepsEveryAnswer) {
   EXPECT_EQ(server.request_count(), asked);  // nothing billed twice
 }
 
+// A server that repeats the key, whole or masked, in an answer or an error: the results
+// lines hold "[redacted]" instead, in raw_text and reason alike, and no file holds either.
+TEST_F(RunnerTest, TheKeyAServerEchoesIsRedactedFromEveryLine) {
+  const std::string key = kKey, masked = key.substr(0, 6) + "..." + key.substr(key.size() - 4);
+  server.script({{.kind = FakeReply::kAnswer,
+                  .text = R"({"connections": [[0, 1]]} sent with {key})",
+                  .echo_key = true},
+                 {.kind = FakeReply::kAnswer,
+                  .text = "I cannot tell. (Your key {masked} and {key}.)",
+                  .echo_key = true},
+                 {.kind = FakeReply::kStatus400,
+                  .text = "Incorrect API key provided: {masked}",
+                  .echo_key = true}});
+  fs::path out = tmp.path() / "echo";
+  auto r = test::rar_eval(args(out, "--method zero-shot --concurrency 1 --no-cache"));
+  EXPECT_EQ(r.exit_code, 1) << r.out;  // the refused pair is an api_error
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  std::map<std::string, std::string> by_status;
+  for (const json& l : lines) {
+    const std::string text = l.dump();
+    EXPECT_EQ(text.find(key), std::string::npos) << text;
+    EXPECT_EQ(text.find(masked), std::string::npos) << text;
+    by_status[l["status"]] += l.value("raw_text", "") + "|" + l.value("reason", "") + "|";
+  }
+  EXPECT_NE(by_status["ok"].find(R"({"connections": [[0, 1]]} sent with [redacted])"),
+            std::string::npos)
+      << by_status["ok"];
+  EXPECT_NE(by_status["parse_error"].find("Your key [redacted] and [redacted]."), std::string::npos)
+      << by_status["parse_error"];
+  EXPECT_NE(by_status["api_error"].find("Incorrect API key provided: [redacted]"),
+            std::string::npos)
+      << by_status["api_error"];
+  EXPECT_EQ(r.out.find(key), std::string::npos);
+  EXPECT_EQ(r.out.find(masked), std::string::npos);
+  for (const auto& e : fs::recursive_directory_iterator(tmp.path()))
+    if (e.is_regular_file() && e.file_size() < (64u << 20)) {
+      const std::string bytes = read_file(e.path());
+      EXPECT_EQ(bytes.find(key), std::string::npos) << e.path();
+      EXPECT_EQ(bytes.find(masked), std::string::npos) << e.path();
+    }
+}
+
 // The circuit breaker: N pairs in a row ending in api_error stop the run, keeping them.
 TEST_F(RunnerTest, ConsecutiveApiErrorsStopTheRun) {
   server.script({{FakeReply::kStatus400}, {FakeReply::kStatus400}, {FakeReply::kStatus400}});
