@@ -21,6 +21,11 @@ std::string base64_encode(std::string_view bytes);
 // These three load OpenSSL's libcrypto through the plugin librar_crypto.so on first use
 // (include/rar/plugin.hpp), so that commands which never hash do not map it.
 
+// `text` made safe to print on a terminal: valid UTF-8 and printable ASCII as they are;
+// control characters (C0, DEL, C1) and bytes that are not UTF-8 as \xNN, so that a
+// message quoting a damaged file neither garbles the terminal nor hides what was there.
+std::string printable(std::string_view text);
+
 // Whole-file read; throws std::runtime_error naming the file.
 std::string read_file(const std::filesystem::path& path);
 

@@ -57,6 +57,51 @@ std::string base64_encode(std::string_view bytes) {
 
 std::string sha256_file(const std::filesystem::path& path) { return sha256_hex(read_file(path)); }
 
+std::string printable(std::string_view text) {
+  std::string out;
+  out.reserve(text.size());
+  auto escape = [&out](unsigned char c) {
+    static const char* digits = "0123456789abcdef";
+    out += "\\x";
+    out += digits[c >> 4];
+    out += digits[c & 15];
+  };
+  auto cont = [&](std::size_t i) {
+    return i < text.size() && (static_cast<unsigned char>(text[i]) & 0xc0) == 0x80;
+  };
+  for (std::size_t i = 0; i < text.size();) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    if (c < 0x80) {
+      if (c < 0x20 || c == 0x7f)
+        escape(c);
+      else
+        out += static_cast<char>(c);
+      ++i;
+      continue;
+    }
+    // The length of a well-formed sequence starting here (no overlongs, no surrogates,
+    // nothing above U+10FFFF), or 0.
+    std::size_t n = 0;
+    const auto c1 = i + 1 < text.size() ? static_cast<unsigned char>(text[i + 1]) : 0;
+    if (c >= 0xc2 && c <= 0xdf && cont(i + 1))
+      n = c == 0xc2 && c1 < 0xa0 ? 0 : 2;  // U+0080..U+009F are C1 controls: escaped
+    else if (c >= 0xe0 && c <= 0xef && cont(i + 1) && cont(i + 2) && !(c == 0xe0 && c1 < 0xa0) &&
+             !(c == 0xed && c1 >= 0xa0))
+      n = 3;
+    else if (c >= 0xf0 && c <= 0xf4 && cont(i + 1) && cont(i + 2) && cont(i + 3) &&
+             !(c == 0xf0 && c1 < 0x90) && !(c == 0xf4 && c1 >= 0x90))
+      n = 4;
+    if (n == 0) {
+      escape(c);
+      ++i;
+    } else {
+      out.append(text.substr(i, n));
+      i += n;
+    }
+  }
+  return out;
+}
+
 std::string read_file(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw io_error("cannot open", path);

@@ -9,6 +9,8 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "rar/util.hpp"
+
 namespace rar {
 using nlohmann::json;
 
@@ -206,6 +208,8 @@ void for_each_jsonl_line(std::string_view text, const std::string& source, Malfo
     } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
       std::string why = e.what();
       if (auto p = why.find("syntax error"); p != std::string::npos) why = why.substr(p);
+      // The parser quotes the bytes it stopped at, which may be anything (\xff, ESC).
+      why = printable(why);
       if (last_unterminated) {
         spdlog::warn("{}: torn last line (no newline, not JSON; a crash mid-write?) ignored",
                      where);

@@ -6,8 +6,10 @@
 
 #include <fstream>
 
+#include "captured_log.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
+#include "rar/util.hpp"
 #include "support.hpp"
 
 using namespace rar;
@@ -83,7 +85,7 @@ TEST(Score, MacroMicroAndBreakdowns) {
   Item b = make_item("Table", "b", 7, {{0, 1}});
   Item c = make_item("Table", "c", 3, {{0, 2}});
   std::map<std::string, Prediction> preds;
-  preds["Chair/a"] = Prediction{"Chair/a", {{0, 1}}};                 // P 1, R .5, F1 2/3
+  preds["Chair/a"] = Prediction{"Chair/a", {{0, 1}}};                  // P 1, R .5, F1 2/3
   preds["Table/b"] = Prediction{"Table/b", {{0, 1}, {2, 3}, {4, 5}}};  // P 1/3, R 1, F1 .5
   // Table/c is missing: scored as empty.
   Scoreboard sb = score_method("m", {&a, &b, &c}, preds);
@@ -117,10 +119,13 @@ TEST(Floors, GraphsAreWhatTheySay) {
 TEST(Predictions, ReadsBothShapesAndNamesBadLines) {
   test::TempDir tmp;
   auto p = tmp.path() / "p.jsonl";
-  std::ofstream(p) << R"({"item": "Chair/a", "connections": [[0, 1], [2, 1]]})" "\n"
+  std::ofstream(p) << R"({"item": "Chair/a", "connections": [[0, 1], [2, 1]]})"
+                      "\n"
                    << "\n"
-                   << R"({"item": "Table/b", "connections": [{"part1": 3, "part2": 0}]})" "\n"
-                   << R"({"item": "Chair/a", "connections": [[0, 2]]})" "\n";
+                   << R"({"item": "Table/b", "connections": [{"part1": 3, "part2": 0}]})"
+                      "\n"
+                   << R"({"item": "Chair/a", "connections": [[0, 2]]})"
+                      "\n";
   auto preds = read_predictions(p);
   ASSERT_EQ(preds.size(), 2u);
   EXPECT_EQ(preds[0].item, "Chair/a");
@@ -128,8 +133,10 @@ TEST(Predictions, ReadsBothShapesAndNamesBadLines) {
   EXPECT_EQ(preds[1].pairs, (std::vector<std::pair<long, long>>{{3, 0}}));
 
   auto bad = tmp.path() / "bad.jsonl";
-  std::ofstream(bad) << R"({"item": "Chair/a", "connections": [[0, 1]]})" "\n"
-                     << R"({"item": "Chair/b", "connections": [[0, "x"]]})" "\n";
+  std::ofstream(bad) << R"({"item": "Chair/a", "connections": [[0, 1]]})"
+                        "\n"
+                     << R"({"item": "Chair/b", "connections": [[0, "x"]]})"
+                        "\n";
   try {
     read_predictions(bad);
     FAIL();
@@ -139,20 +146,25 @@ TEST(Predictions, ReadsBothShapesAndNamesBadLines) {
     EXPECT_NE(m.find("Chair/b"), std::string::npos) << m;
   }
   auto noitem = tmp.path() / "noitem.jsonl";
-  std::ofstream(noitem) << R"({"connections": []})" "\n";
+  std::ofstream(noitem) << R"({"connections": []})"
+                           "\n";
   EXPECT_THROW(read_predictions(noitem), DataError);
 }
 
 TEST(Predictions, TornLastLineIsSkipped) {
   test::TempDir tmp;
   auto p = tmp.path() / "torn.jsonl";
-  std::ofstream(p) << R"({"item": "Chair/a", "connections": [[0, 1]]})" "\n"
+  std::ofstream(p) << R"({"item": "Chair/a", "connections": [[0, 1]]})"
+                      "\n"
                    << R"({"item": "Chair/b", "connec)";
   auto preds = read_predictions(p);
   ASSERT_EQ(preds.size(), 1u);
   EXPECT_EQ(preds[0].item, "Chair/a");
   // A malformed line in the middle is an error, not silently skipped.
-  std::ofstream(p) << R"({"item": "Chair/b", "connec)" "\n" << R"({"item": "Chair/a", "connections": []})" "\n";
+  std::ofstream(p) << R"({"item": "Chair/b", "connec)"
+                      "\n"
+                   << R"({"item": "Chair/a", "connections": []})"
+                      "\n";
   EXPECT_THROW(read_predictions(p), DataError);
 }
 
@@ -221,4 +233,38 @@ TEST(MetricTable, PerItemJsonHasEveryMetricAndExactAsABool) {
   EXPECT_EQ(j["exact"], true);
   EXPECT_EQ(j["f1"], 1.0);
   EXPECT_EQ(j["mcc"], 1.0);
+}
+
+// The parser's message quotes the bytes it stopped at; on a terminal they are escaped
+// (\xff, \x1b), never printed raw, both in the warning of a skipped line and in the error.
+TEST(JsonlLines, MessagesAboutAMalformedLineEscapeBytesThatAreNotText) {
+  const std::string text =
+      "{\"item\": \"A/x\"}\n{\"item\": \"\xff\xfe\"}\n\x1b[31m\n{\"item\": \"A/y\"}\n";
+  int read = 0;
+  {
+    rar::test::CapturedLog log;
+    rar::for_each_jsonl_line(text, "f.jsonl", rar::MalformedLines::kSkip,
+                             [&](nlohmann::json&, const std::string&) { ++read; });
+    const std::string said = log.text();
+    EXPECT_NE(said.find("f.jsonl:2"), std::string::npos) << said;
+    EXPECT_NE(said.find("\\xff"), std::string::npos) << said;
+    EXPECT_EQ(said.find('\xff'), std::string::npos) << said;
+    EXPECT_EQ(said.find('\x1b'), std::string::npos) << said;
+  }
+  EXPECT_EQ(read, 2);
+  try {
+    rar::for_each_jsonl_line(text, "f.jsonl", rar::MalformedLines::kTornLastOnly,
+                             [](nlohmann::json&, const std::string&) {});
+    ADD_FAILURE() << "a malformed line was read";
+  } catch (const rar::DataError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("f.jsonl:2"), std::string::npos) << what;
+    EXPECT_NE(what.find("\\xff"), std::string::npos) << what;
+    EXPECT_EQ(what.find('\xff'), std::string::npos) << what;
+  }
+  // Well-formed UTF-8 stays as it is; controls and broken sequences become \xNN.
+  const std::string utf8 = "caf\xc3\xa9 \xe2\x9c\x93 \xf0\x9f\x98\x80";
+  EXPECT_EQ(rar::printable(utf8), utf8);
+  EXPECT_EQ(rar::printable("a\tb\x7f\xc2\x9b\xed\xa0\x80\xc0\xaf\xe2\x9c"),
+            "a\\x09b\\x7f\\xc2\\x9b\\xed\\xa0\\x80\\xc0\\xaf\\xe2\\x9c");
 }
