@@ -305,7 +305,8 @@ TEST_F(ClientTest, AFailedCacheWriteKeepsTheAnswerAndWarnsOnce) {
 
 // Opening a cache the file system will not let us write (a read-only work dir) says that,
 // and why; "not a rar-eval cache?" is kept for a file that is not SQLite. Run in a child
-// process as an unprivileged user, because root writes to read-only directories anyway.
+// process, as the unprivileged user nobody when the test runs as root (who writes to
+// read-only directories anyway).
 std::string open_cache_as_nobody(const fs::path& path) {
   int fds[2];
   if (::pipe(fds) != 0) return "pipe failed";
@@ -344,7 +345,8 @@ TEST(ResponseCacheOpen, ReadOnlyDirSaysTheCacheCannotBeWrittenAndWhy) {
   fs::create_directories(ro);
   // A cache that exists and is the user's own, in a directory it cannot write.
   { vlm_detail::ResponseCache(ro / "existing.sqlite").put("k0", "m", "{}"); }
-  ASSERT_EQ(::chown((ro / "existing.sqlite").c_str(), 65534, 65534), 0);
+  if (::geteuid() == 0)  // the child drops to nobody: the file must be its own
+    ASSERT_EQ(::chown((ro / "existing.sqlite").c_str(), 65534, 65534), 0);
   fs::permissions(ro, fs::perms::owner_read | fs::perms::owner_exec | fs::perms::group_read |
                           fs::perms::group_exec | fs::perms::others_read | fs::perms::others_exec);
   for (const char* name : {"existing.sqlite", "new.sqlite"}) {
