@@ -1,4 +1,5 @@
 rar_test(common_test NO_CLI SOURCES durable_log_test.cpp template_test.cpp plugin_test.cpp
+                                      dir_lock_test.cpp
          DEPS rar_common)
 
 # A plugin built like rar_plugin()'s, for the loader's tests (not installed).
