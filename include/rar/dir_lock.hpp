@@ -28,8 +28,9 @@ class DirLockBusy : public std::runtime_error {
 class DirLock {
  public:
   // Creates `dir` and DIR/.lock when missing and takes the lock without waiting; `what`
-  // names the command for the message ("run --out"). Throws DirLockBusy when another
-  // process holds it, std::runtime_error naming the file when it cannot be made.
+  // names the command for the message ("this run"). Throws DirLockBusy when another
+  // process holds it, std::runtime_error naming the file when it cannot be made. On a file
+  // system without flock (ENOLCK) it warns and holds nothing.
   DirLock(const std::filesystem::path& dir, const std::string& what);
   ~DirLock();  // releases it (closing the file)
   DirLock(const DirLock&) = delete;

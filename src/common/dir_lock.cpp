@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <signal.h>
+#include <spdlog/spdlog.h>
 #include <sys/file.h>
 #include <unistd.h>
 
@@ -58,8 +59,15 @@ DirLock::DirLock(const std::filesystem::path& dir, const std::string& what) {
     if (errno == EINTR) continue;
     const int error = errno;
     if (error != EWOULDBLOCK) {
+      // A file system without flock (some network mounts: ENOLCK): the lock is a guard,
+      // not a reason to refuse the work, so say so and go on without it.
+      spdlog::warn(
+          "cannot lock {}: {}; going on without the lock (two commands writing {} at "
+          "once would not be stopped)",
+          file.string(), std::strerror(error), dir.string());
       ::close(fd_);
-      throw std::runtime_error("cannot lock " + file.string() + ": " + std::strerror(error));
+      fd_ = -1;
+      return;
     }
     auto [pid, command] = read_holder(fd_);
     ::close(fd_);
