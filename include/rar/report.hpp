@@ -80,7 +80,10 @@ struct Run {
 // one Run per config, each line scored by rar::scored_prediction (the run's tables and
 // `score` score it alike). A line of a (config, item) counts by ResultsFile::add's rule.
 // Bad lines throw DataError naming file, line and field.
+// A path with no line at all (an empty results dir or file) is a DataError too, with
+// empty_results_message(path), the words `view` uses for the same input.
 std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dataset);
+std::string empty_results_message(const std::filesystem::path& path);
 
 // The runs of several paths (`report --results A --results B ...`), in order. The configs of
 // the first path keep their labels; every config of a later path is labelled by its run,

@@ -120,6 +120,28 @@ class MethodSolver final : public Solver {
   std::string id() const override { return config_.id(); }
 
   std::optional<ResultLine> solve(const Item& item) const override {
+    std::optional<ResultLine> line = ask(item);
+    // The key never reaches a results line: a server may repeat it in an answer or an
+    // error, and a local error may quote a request. Every string the line holds is checked.
+    if (line && client_) redact_strings(*line, *client_);
+    return line;
+  }
+
+ private:
+  static void redact_strings(ResultLine& line, const VlmClient& client) {
+    auto redact = [&](std::string& text) { text = client.redact(text); };
+    redact(line.reason);
+    if (line.request)
+      for (PromptMessage& m : line.request->prompt)
+        for (PromptPart& p : m.parts) redact(p.text);
+    if (line.answer) {
+      AnswerRecord& a = *line.answer;
+      for (std::string* t : {&a.served_model, &a.system_fingerprint, &a.finish_reason}) redact(*t);
+      if (a.raw_text) redact(*a.raw_text);
+    }
+  }
+
+  std::optional<ResultLine> ask(const Item& item) const {
     ResultLine line = new_line(config_.id(), config_.method, item);
     if (spec_.takes_k) line.k = config_.k;
     if (spec_.takes_scope) line.retrieval = to_string(config_.scope);
@@ -171,7 +193,6 @@ class MethodSolver final : public Solver {
     return finish(std::move(line), item, Status::kOk, "", p.prediction.edges);
   }
 
- private:
   // What the client says of the answer (or the failure): model, tokens, cost, time.
   AnswerRecord answer_record(const ChatResult& r) const {
     const EndpointOptions& o = client_->options();

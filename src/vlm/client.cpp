@@ -336,10 +336,51 @@ const Dialect kAzure{"azure",
 
 const Dialect& dialect_of(const EndpointOptions& o) { return o.azure ? kAzure : kOpenAi; }
 
+namespace {
+
+// The key and, for a key of 12 characters or more, the masked forms servers echo in their
+// errors ("Incorrect API key provided: sk-abc...wxyz", or with asterisks): its first 6
+// characters, 3 or more of '.', '*' or U+2026, and its last 4.
+std::string redact_key(std::string s, const std::string& key) {
+  if (key.size() < 4) return s;
+  static const std::string kRedacted = "[redacted]";
+  for (std::size_t p = 0; (p = s.find(key, p)) != std::string::npos; p += kRedacted.size())
+    s.replace(p, key.size(), kRedacted);
+  if (key.size() < 12) return s;
+  const std::string head = key.substr(0, 6), tail = key.substr(key.size() - 4);
+  for (std::size_t p = 0; (p = s.find(head, p)) != std::string::npos;) {
+    std::size_t q = p + head.size(), dots = 0;
+    while (q < s.size()) {
+      if (s[q] == '.' || s[q] == '*') {
+        ++q;
+        ++dots;
+      } else if (s.compare(q, 3, "\xE2\x80\xA6") == 0) {  // an ellipsis
+        q += 3;
+        dots += 3;
+      } else {
+        break;
+      }
+    }
+    if (dots >= 3 && s.compare(q, tail.size(), tail) == 0) {
+      s.replace(p, q + tail.size() - p, kRedacted);
+      p += kRedacted.size();
+    } else {
+      p += 1;
+    }
+  }
+  return s;
+}
+
+}  // namespace
+
 struct VlmClient::Impl {
   EndpointOptions opt;
   CacheOptions cache_opt;
   std::unique_ptr<vlm_detail::ResponseCache> cache;
+  // The cache is an optimisation: a read or write that fails is warned about once (with
+  // the reason) and the request goes on; an answer received (and paid for) is never
+  // thrown away because it could not be stored.
+  std::atomic<bool> cache_read_warned{false}, cache_write_warned{false};
   std::filesystem::path image_dir;
   std::string api_key;  // from the environment; memory only
   std::atomic<bool> cancel{false};
@@ -360,12 +401,7 @@ struct VlmClient::Impl {
   std::unordered_map<std::string, ImagePtr> images;  // by content key (Impl::image)
 
   // Replaces every occurrence of the key, so that no error can carry it.
-  std::string redact(std::string s) const {
-    if (api_key.size() < 4) return s;
-    for (std::size_t p; (p = s.find(api_key)) != std::string::npos;)
-      s.replace(p, api_key.size(), "[redacted]");
-    return s;
-  }
+  std::string redact(std::string s) const { return redact_key(std::move(s), api_key); }
 
   ImagePtr image(const std::filesystem::path& path);
   json canonical(const ChatRequest& req, const std::vector<ImagePtr>& imgs, bool wire) const;
@@ -627,6 +663,8 @@ VlmClient::~VlmClient() = default;
 
 const EndpointOptions& VlmClient::options() const { return impl_->opt; }
 
+std::string VlmClient::redact(std::string text) const { return impl_->redact(std::move(text)); }
+
 void VlmClient::cancel() {
   impl_->cancel = true;
   impl_->cv.notify_all();
@@ -740,40 +778,47 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     }
   };
 
+  std::optional<std::string> stored;
   if (im.cache && im.cache_opt.mode == CacheMode::kUse) {
-    if (auto stored = im.cache->get(result.request_hash)) {
-      json a = json::parse(*stored, nullptr, false);
-      auto str = [&](const char* key) {
-        return a.contains(key) && a[key].is_string() ? a[key].get<std::string>() : std::string();
-      };
-      auto num = [&](const char* key) {
-        return a.contains(key) && a[key].is_number_integer() ? a[key].get<long>() : 0L;
-      };
-      if (a.is_object() && a.contains("text") && a["text"].is_string()) {
-        if (str("finish_reason") == "length") {
-          // Written by a version that cached cut answers: ask again.
-          spdlog::debug(
-              "response cache entry {} is a cut answer (finish_reason length); asking "
-              "the model again",
-              result.request_hash.substr(0, 12));
-        } else {
-          result.ok = true;
-          result.cached = true;
-          result.text = a["text"];
-          result.finish_reason = str("finish_reason");
-          result.usage.prompt_tokens = num("prompt_tokens");
-          result.usage.completion_tokens = num("completion_tokens");
-          result.usage.cached_prompt_tokens = num("cached_prompt_tokens");
-          result.served_model = str("served_model");
-          result.system_fingerprint = str("system_fingerprint");
-          result.http_status = 200;
-          price();
-          return done();
-        }
+    try {
+      stored = im.cache->get(result.request_hash);
+    } catch (const std::exception& e) {
+      if (!im.cache_read_warned.exchange(true))
+        spdlog::warn("{}; asking the model instead (warned once)", e.what());
+    }
+  }
+  if (stored) {
+    json a = json::parse(*stored, nullptr, false);
+    auto str = [&](const char* key) {
+      return a.contains(key) && a[key].is_string() ? a[key].get<std::string>() : std::string();
+    };
+    auto num = [&](const char* key) {
+      return a.contains(key) && a[key].is_number_integer() ? a[key].get<long>() : 0L;
+    };
+    if (a.is_object() && a.contains("text") && a["text"].is_string()) {
+      if (str("finish_reason") == "length") {
+        // Written by a version that cached cut answers: ask again.
+        spdlog::debug(
+            "response cache entry {} is a cut answer (finish_reason length); asking "
+            "the model again",
+            result.request_hash.substr(0, 12));
       } else {
-        spdlog::warn("response cache entry {} is unreadable; asking the model again",
-                     result.request_hash.substr(0, 12));
+        result.ok = true;
+        result.cached = true;
+        result.text = a["text"];
+        result.finish_reason = str("finish_reason");
+        result.usage.prompt_tokens = num("prompt_tokens");
+        result.usage.completion_tokens = num("completion_tokens");
+        result.usage.cached_prompt_tokens = num("cached_prompt_tokens");
+        result.served_model = str("served_model");
+        result.system_fingerprint = str("system_fingerprint");
+        result.http_status = 200;
+        price();
+        return done();
       }
+    } else {
+      spdlog::warn("response cache entry {} is unreadable; asking the model again",
+                   result.request_hash.substr(0, 12));
     }
   }
 
@@ -793,7 +838,8 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     result.http_status = static_cast<int>(r.status);
     if (a.kind == Attempt::kOk) {
       result.ok = true;
-      result.text = std::move(a.text);
+      // A server may repeat the key in its answer: never kept, in the results or the cache.
+      result.text = im.redact(std::move(a.text));
       result.finish_reason = std::move(a.finish_reason);
       result.usage = a.usage;
       result.served_model = std::move(a.served_model);
@@ -802,14 +848,24 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
       price();
       // A cut answer is an answer, but not one to keep: asking again may do better.
       if (im.cache && im.cache_opt.mode != CacheMode::kOff && !result.truncated()) {
-        json stored{{"text", result.text},
-                    {"finish_reason", result.finish_reason},
-                    {"prompt_tokens", result.usage.prompt_tokens},
-                    {"completion_tokens", result.usage.completion_tokens},
-                    {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
-                    {"served_model", result.served_model},
-                    {"system_fingerprint", result.system_fingerprint}};
-        im.cache->put(result.request_hash, im.opt.model, stored.dump());
+        json entry{{"text", result.text},
+                   {"finish_reason", result.finish_reason},
+                   {"prompt_tokens", result.usage.prompt_tokens},
+                   {"completion_tokens", result.usage.completion_tokens},
+                   {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
+                   {"served_model", result.served_model},
+                   {"system_fingerprint", result.system_fingerprint}};
+        try {
+          im.cache->put(result.request_hash, im.opt.model, entry.dump());
+        } catch (const std::exception& e) {
+          if (!im.cache_write_warned.exchange(true))
+            spdlog::warn(
+                "{}; the answers are kept in the results, but not in the cache (this warning "
+                "is shown once)",
+                e.what());
+          else
+            spdlog::debug("{}", e.what());
+        }
       }
       return done();
     }

@@ -17,8 +17,10 @@
 #include "fake_vlm_server.hpp"
 #include "fixture_dataset.hpp"
 #include "rar/assets.hpp"
+#include "rar/dir_lock.hpp"
 #include "rar/predictors.hpp"
 #include "rar/util.hpp"
+#include "sqlite_fault.hpp"
 #include "support.hpp"
 
 namespace rar {
@@ -198,6 +200,74 @@ TEST_F(RunnerTest, CutAnswersAreNotCached) {
   EXPECT_EQ(ok, 4);
 }
 
+// A response cache that cannot be written (a full disk) costs nothing but the cache: every
+// answer received is recorded and counted as billed, the reason is warned once, and a
+// resume asks nothing again.
+TEST_F(RunnerTest, AFailedCacheWriteKeepsEveryAnswer) {
+  test::fail_cache_writes(tmp.path() / "cache.sqlite", "database or disk is full (injected)");
+  fs::path out = tmp.path() / "nocache";
+  auto r = test::rar_eval(args(out, "--method zero-shot"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  for (const json& l : lines) {
+    EXPECT_EQ(l["status"], "ok") << l.dump();
+    EXPECT_FALSE(l["cached"].get<bool>());
+  }
+  EXPECT_NE(r.out.find("billed now: 4 answers from the server"), std::string::npos) << r.out;
+  std::size_t first = r.out.find("database or disk is full (injected)");
+  ASSERT_NE(first, std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("database or disk is full (injected)", first + 1), std::string::npos)
+      << "warned more than once: " << r.out;
+  const int asked = server.request_count();
+  auto again = test::rar_eval(args(out, "--method zero-shot"));
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  EXPECT_EQ(server.request_count(), asked);  // nothing billed twice
+}
+
+// A server that repeats the key, whole or masked, in an answer or an error: the results
+// lines hold "[redacted]" instead, in raw_text and reason alike, and no file holds either.
+TEST_F(RunnerTest, TheKeyAServerEchoesIsRedactedFromEveryLine) {
+  const std::string key = kKey, masked = key.substr(0, 6) + "..." + key.substr(key.size() - 4);
+  server.script({{.kind = FakeReply::kAnswer,
+                  .text = R"({"connections": [[0, 1]]} sent with {key})",
+                  .echo_key = true},
+                 {.kind = FakeReply::kAnswer,
+                  .text = "I cannot tell. (Your key {masked} and {key}.)",
+                  .echo_key = true},
+                 {.kind = FakeReply::kStatus400,
+                  .text = "Incorrect API key provided: {masked}",
+                  .echo_key = true}});
+  fs::path out = tmp.path() / "echo";
+  auto r = test::rar_eval(args(out, "--method zero-shot --concurrency 1 --no-cache"));
+  EXPECT_EQ(r.exit_code, 1) << r.out;  // the refused pair is an api_error
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  std::map<std::string, std::string> by_status;
+  for (const json& l : lines) {
+    const std::string text = l.dump();
+    EXPECT_EQ(text.find(key), std::string::npos) << text;
+    EXPECT_EQ(text.find(masked), std::string::npos) << text;
+    by_status[l["status"]] += l.value("raw_text", "") + "|" + l.value("reason", "") + "|";
+  }
+  EXPECT_NE(by_status["ok"].find(R"({"connections": [[0, 1]]} sent with [redacted])"),
+            std::string::npos)
+      << by_status["ok"];
+  EXPECT_NE(by_status["parse_error"].find("Your key [redacted] and [redacted]."), std::string::npos)
+      << by_status["parse_error"];
+  EXPECT_NE(by_status["api_error"].find("Incorrect API key provided: [redacted]"),
+            std::string::npos)
+      << by_status["api_error"];
+  EXPECT_EQ(r.out.find(key), std::string::npos);
+  EXPECT_EQ(r.out.find(masked), std::string::npos);
+  for (const auto& e : fs::recursive_directory_iterator(tmp.path()))
+    if (e.is_regular_file() && e.file_size() < (64u << 20)) {
+      const std::string bytes = read_file(e.path());
+      EXPECT_EQ(bytes.find(key), std::string::npos) << e.path();
+      EXPECT_EQ(bytes.find(masked), std::string::npos) << e.path();
+    }
+}
+
 // The circuit breaker: N pairs in a row ending in api_error stop the run, keeping them.
 TEST_F(RunnerTest, ConsecutiveApiErrorsStopTheRun) {
   server.script({{FakeReply::kStatus400}, {FakeReply::kStatus400}, {FakeReply::kStatus400}});
@@ -339,6 +409,60 @@ TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
   EXPECT_TRUE(res.run_ends[1].contains("finished_at"));
 }
 
+// One writer per --out: a second run into the same dir while the first is running is
+// refused at once, naming the first one's pid, and asks nothing; the .lock file the first
+// leaves behind locks nothing once it has ended (the kernel drops a flock with its holder).
+TEST_F(RunnerTest, ASecondRunIntoTheSameOutIsRefusedNamingTheFirst) {
+  server.set_delay(1.0);  // 4 pairs one at a time: the first run lasts > 4 s
+  fs::path out = tmp.path() / "busy";
+  const std::string methods = "--method zero-shot --concurrency 1 --no-cache";
+  pid_t pid = spawn(args(out, methods), tmp.path() / "first.log");
+  wait_for_lines(out / "results.jsonl", 1);  // the first one is inside its run
+  auto second = test::rar_eval(args(out, methods));
+  // Refused while the first still runs (3 answers of 1 s each are left: no race).
+  int status = 0;
+  EXPECT_EQ(::waitpid(pid, &status, WNOHANG), 0) << "the first run ended before the second did";
+  EXPECT_EQ(second.exit_code, 1) << second.out;
+  EXPECT_NE(second.out.find("in use by another rar-eval (pid " + std::to_string(pid)),
+            std::string::npos)
+      << second.out;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << read_file(tmp.path() / "first.log");
+  EXPECT_EQ(item_lines(out / "results.jsonl").size(), 4u);  // every pair asked once
+  EXPECT_EQ(server.request_count(), 4);
+  ASSERT_TRUE(fs::exists(out / ".lock"));
+  server.set_delay(0);
+  auto third = test::rar_eval(args(out, methods));  // the stale file does not stop it
+  EXPECT_EQ(third.exit_code, 0) << third.out;
+  EXPECT_EQ(server.request_count(), 4);
+}
+
+// merge --out and view --out take the same lock: here this test process holds it.
+TEST_F(RunnerTest, MergeAndViewRefuseAnOutDirInUse) {
+  fs::path run = tmp.path() / "run";
+  ASSERT_EQ(test::rar_eval(args(run, "--method chain")).exit_code, 0);
+  const std::string global = "--data '" + data.string() + "' --work '" + work.string() + "' ";
+  const std::string pid = "(pid " + std::to_string(::getpid());
+  fs::path merged = tmp.path() / "merged", site = tmp.path() / "site";
+  {
+    DirLock a(merged, "test"), b(site, "test");
+    auto m =
+        test::rar_eval(global + "merge '" + run.string() + "' --out '" + merged.string() + "'");
+    EXPECT_EQ(m.exit_code, 1) << m.out;
+    EXPECT_NE(m.out.find(pid), std::string::npos) << m.out;
+    EXPECT_FALSE(fs::exists(merged / "results.jsonl"));
+    auto v = test::rar_eval(global + "view '" + run.string() + "' --out '" + site.string() +
+                            "' --resamples 10");
+    EXPECT_EQ(v.exit_code, 1) << v.out;
+    EXPECT_NE(v.out.find(pid), std::string::npos) << v.out;
+    EXPECT_FALSE(fs::exists(site / "index.html"));
+    EXPECT_THROW(DirLock(site, "test"), DirLockBusy);  // also within one process
+  }
+  auto m = test::rar_eval(global + "merge '" + run.string() + "' --out '" + merged.string() + "'");
+  EXPECT_EQ(m.exit_code, 0) << m.out;
+}
+
 TEST_F(RunnerTest, ShardsMergeToTheWholeRun) {
   const std::string methods = "--method zero-shot,star --no-cache";
   fs::path whole = tmp.path() / "whole";
@@ -411,6 +535,41 @@ TEST(RunnerOffline, NoEndpointRunsThePredictorsAndSaysHowToGetOne) {
   auto vlm =
       test::rar_eval(global + "run --method zero-shot --out '" + (tmp.path() / "v").string() + "'");
   EXPECT_EQ(vlm.exit_code, 2);
+}
+
+// A run that reaches the file size limit (ulimit -f) stops like one on a full disk: the
+// write fails with EFBIG (SIGXFSZ is ignored), the run ends with the reason and exit 1,
+// every line written before is kept, and a run without the limit resumes to the end.
+TEST(RunnerOffline, AFileSizeLimitStopsTheRunWithTheReason) {
+  test::FixtureDataset fixture;
+  test::TempDir tmp;
+  const std::string run = "--data '" + fixture.root().string() + "' --work '" +
+                          (tmp.path() / "work").string() + "' run --items " +
+                          test::FixtureDataset::ids() +
+                          " --method chain,star,complete --progress plain --out ";
+  // The sizes of a whole run: its run line, then 18 item lines.
+  const fs::path whole = tmp.path() / "whole";
+  ASSERT_EQ(test::rar_eval(run + "'" + whole.string() + "'").exit_code, 0);
+  const std::string text = read_file(whole / "results.jsonl");
+  const std::size_t run_line = text.find('\n') + 1;
+  // bash's ulimit -f counts 1024-byte blocks: the run line fits, not all the items do.
+  const std::size_t blocks = (run_line + (text.size() - run_line) / 2) / 1024;
+  ASSERT_GT(blocks * 1024, run_line);
+  ASSERT_LT(blocks * 1024 + 1024, text.size());
+  const fs::path out = tmp.path() / "limited";
+  auto r = test::run_command("bash -c 'ulimit -f " + std::to_string(blocks) + " && exec \"$0\" " +
+                             "\"$@\"' '" + RAR_EVAL_BIN + "' " + run + "'" + out.string() + "'");
+  EXPECT_EQ(r.exit_code, 1) << r.out;
+  EXPECT_NE(r.out.find("File too large (the file size limit, ulimit -f)"), std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("run the same command to resume"), std::string::npos) << r.out;
+  // Whole lines only: the last write was cut at the limit, and the torn rest is skipped.
+  const std::size_t kept = read_results(out / "results.jsonl").lines.size();
+  EXPECT_GT(kept, 0u);
+  EXPECT_LT(kept, 18u);
+  auto resumed = test::rar_eval(run + "'" + out.string() + "'");
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.out;
+  EXPECT_EQ(read_file(out / "tables.md"), read_file(whole / "tables.md"));
 }
 
 // The fixture the suites above run on: complete items in the official layout, manuals
