@@ -619,10 +619,26 @@ TEST(RunnerUnits, ConfigsShardsAndTornLines) {
                                     {RetrievalScope::kWithin, RetrievalScope::kCross});
   std::vector<std::string> ids;
   for (const auto& c : configs) ids.push_back(c.id());
-  EXPECT_EQ(ids,
-            (std::vector<std::string>{"zero-shot", "cover-page", "rag-images/k=1/within",
-                                      "rag-images/k=1/cross", "rag-images/k=3/within",
-                                      "rag-images/k=3/cross", "full-manual", "oracle", "chain"}));
+  // "all" is every method of the registry in its order, k then scope multiplying those that
+  // take them: the paper's in this order, with any later method between or after them.
+  const std::vector<std::string> paper{"zero-shot",
+                                       "cover-page",
+                                       "rag-images/k=1/within",
+                                       "rag-images/k=1/cross",
+                                       "rag-images/k=3/within",
+                                       "rag-images/k=3/cross",
+                                       "full-manual",
+                                       "oracle",
+                                       "chain"};
+  std::vector<std::string> papers;
+  for (const std::string& id : ids)
+    if (std::find(paper.begin(), paper.end(), id) != paper.end()) papers.push_back(id);
+  EXPECT_EQ(papers, paper);
+  std::size_t expected = 1;  // chain
+  for (const MethodSpec& m : method_registry())
+    expected += (m.takes_k ? 2 : 1) * (m.takes_scope ? 2 : 1);
+  EXPECT_EQ(ids.size(), expected);
+  EXPECT_EQ(ids.back(), "chain");
   EXPECT_THROW(expand_run_configs({"few-shot"}, {3}, {}), std::invalid_argument);
   EXPECT_EQ(parse_shard("2/5"), std::make_pair(2, 5));
   for (const char* bad : {"5/5", "-1/2", "1", "a/b", "1/0", "1/2x"})
