@@ -326,6 +326,26 @@ Episode run_plan(const Item& item, const Plan& plan, const EpisodeConfig& config
 // nothing that depends on the wall clock, so equal episodes give equal bytes.
 std::string episode_log_json(const Episode& episode);
 
+// An episode log read back (the reader of episode_log_json's format): what `rar-eval view`
+// shows of it. Throws rar::DataError naming the file and the field.
+struct EpisodeLogSummary {
+  struct Step {
+    int step = 0, part = -1;
+    bool valid = false, executed = false;
+    std::vector<int> fixed_to;
+    std::string chooser;
+  };
+  std::string item, outcome, stop_reason;
+  int parts = 0, valid_placed = 0;
+  std::vector<Step> steps;
+};
+EpisodeLogSummary read_episode_log(const std::filesystem::path& file);
+
+// The file stem of an item's episode files (Category/name -> Category_name): its log
+// STEM.episode.json and contact sheet STEM.contact.png, as `rar-eval sim` writes them into
+// its --out and `rar-eval view` finds them.
+std::string episode_stem(const std::string& item_id);
+
 // The paper's Table 7 (Item, Parts, Actions, Success) as Markdown, plus path, sim time,
 // wall time and real-time factor.
 std::string episode_table_markdown(const std::vector<Episode>& episodes);

@@ -42,19 +42,12 @@ struct SimOptions {
   int max_pages = 0;
 };
 
-std::string file_stem(const std::string& id) {
-  std::string s = id;
-  for (char& c : s)
-    if (c == '/') c = '_';
-  return s;
-}
-
 // The paper's Reason-Act loop for one item, a screenshot per question.
 sim::Episode run_closed_loop(const GlobalOptions& g, const SimOptions& o, const Item& item,
                              const sim::EpisodeConfig& cfg, const std::filesystem::path& out,
                              sim::FrameSink* frames) {
   const sim::ClosedLoopMaterial m = sim::closed_loop_material(
-      item, g.work, o.prompts, o.max_pages, out / (file_stem(item.id()) + ".screenshots"),
+      item, g.work, o.prompts, o.max_pages, out / (sim::episode_stem(item.id()) + ".screenshots"),
       [](const std::string& w) { spdlog::warn("{}", w); });
   CacheOptions cache;
   cache.path = o.cache;
@@ -129,7 +122,7 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
   std::vector<sim::Episode> episodes;
   for (const Item* item : items) {
     std::unique_ptr<sim::FrameRecorder> recorder;
-    const std::string stem = file_stem(item->id());
+    const std::string stem = sim::episode_stem(item->id());
     if (!o.frames.empty() || o.contact_sheet)
       recorder = std::make_unique<sim::FrameRecorder>(
           o.frames.empty() ? std::filesystem::path{}

@@ -1,10 +1,12 @@
 // The episode log (JSON, deterministic) and the Table 7 style summary.
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
 #include "rar/sim.hpp"
+#include "rar/util.hpp"
 
 namespace rar::sim {
 
@@ -18,6 +20,62 @@ double round6(double v) { return std::round(v * 1e6) / 1e6; }
 ordered_json pose_json(const Pose2& p) { return {round6(p.x), round6(p.y), round6(p.yaw)}; }
 
 }  // namespace
+
+std::string episode_stem(const std::string& item_id) {
+  std::string s = item_id;
+  std::replace(s.begin(), s.end(), '/', '_');
+  return s;
+}
+
+EpisodeLogSummary read_episode_log(const std::filesystem::path& file) {
+  const nlohmann::json j = nlohmann::json::parse(read_file(file), nullptr, false);
+  auto fail = [&](const std::string& field, const std::string& expected) {
+    return DataError(fmt::format("{}: field '{}': expected {}", file.string(), field, expected));
+  };
+  if (j.is_discarded() || !j.is_object()) throw fail("(document)", "a JSON object");
+  auto str = [&](const nlohmann::json& o, const char* key, const std::string& at) {
+    auto it = o.find(key);
+    if (it == o.end() || !it->is_string()) throw fail(at + key, "a string");
+    return it->get<std::string>();
+  };
+  auto integer = [&](const nlohmann::json& o, const char* key, const std::string& at) {
+    auto it = o.find(key);
+    if (it == o.end() || !it->is_number_integer()) throw fail(at + key, "an integer");
+    return it->get<int>();
+  };
+  auto boolean = [&](const nlohmann::json& o, const char* key, const std::string& at) {
+    auto it = o.find(key);
+    if (it == o.end() || !it->is_boolean()) throw fail(at + key, "true or false");
+    return it->get<bool>();
+  };
+  EpisodeLogSummary out;
+  out.item = str(j, "item", "");
+  out.outcome = str(j, "outcome", "");
+  out.stop_reason = str(j, "stop_reason", "");
+  out.parts = integer(j, "parts", "");
+  out.valid_placed = integer(j, "valid_placed", "");
+  auto steps = j.find("steps");
+  if (steps == j.end() || !steps->is_array()) throw fail("steps", "a list");
+  for (std::size_t i = 0; i < steps->size(); ++i) {
+    const nlohmann::json& s = (*steps)[i];
+    const std::string at = fmt::format("steps[{}].", i);
+    if (!s.is_object()) throw fail(at.substr(0, at.size() - 1), "an object");
+    EpisodeLogSummary::Step step;
+    step.step = integer(s, "step", at);
+    step.part = integer(s, "part", at);
+    step.valid = boolean(s, "valid", at);
+    step.executed = boolean(s, "executed", at);
+    step.chooser = str(s, "chooser", at);
+    auto f = s.find("fixed_to");
+    if (f == s.end() || !f->is_array()) throw fail(at + "fixed_to", "a list of part ids");
+    for (const auto& p : *f) {
+      if (!p.is_number_integer()) throw fail(at + "fixed_to", "a list of part ids");
+      step.fixed_to.push_back(p.get<int>());
+    }
+    out.steps.push_back(std::move(step));
+  }
+  return out;
+}
 
 std::string episode_log_json(const Episode& ep) {
   ordered_json j;
