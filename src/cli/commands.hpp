@@ -1,5 +1,5 @@
 // Subcommands of rar-eval. Each file src/cli/cmd_<name>.cpp adds its subcommands to the
-// app; main.cpp only calls these and maps exceptions to the exit codes of DESIGN.md.
+// app; main.cpp only calls these and maps exceptions to the exit codes (README.md, "Commands").
 #pragma once
 
 #include <CLI/CLI.hpp>
@@ -9,7 +9,7 @@
 
 namespace rar::cli {
 
-// Exit codes (DESIGN.md): 0 ok, 1 runtime failure, 2 usage error, 3 data error.
+// Exit codes (README.md, "Commands"): 0 ok, 1 runtime failure, 2 usage error, 3 data error.
 enum ExitCode { kOk = 0, kRuntime = 1, kUsage = 2, kData = 3 };
 
 // Options every subcommand shares; filled by main before the subcommand runs.

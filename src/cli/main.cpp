@@ -1,5 +1,5 @@
 // rar-eval: the command-line entry. Parses global flags, lets each subcommand file add its
-// own, and turns exceptions into the exit codes of DESIGN.md.
+// own, and turns exceptions into the exit codes (README.md, "Commands").
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
