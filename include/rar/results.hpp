@@ -168,12 +168,48 @@ struct ResultLine {
 // was read.
 Prediction scored_prediction(const ResultLine& line, const Item& item);
 
+// What a run line records of one VLM config's settings ("fingerprints": config ->
+// {"sha256", "settings"}): rar::config_fingerprints' settings by name and their SHA-256.
+struct ConfigFingerprintRecord {
+  std::string sha256;
+  nlohmann::json settings = nlohmann::json::object();
+};
+
+// One {"type": "run"} line: what an invocation ran, with which settings.
+struct RunRecord {
+  int version = kResultsFormatVersion;
+  std::string started_at;  // UTC, ISO 8601
+  // The run-wide fingerprint of before per-config fingerprints ("" for an offline run).
+  std::string fingerprint;
+  std::map<std::string, ConfigFingerprintRecord> fingerprints;  // by config id
+  std::vector<std::string> configs;
+  long items = 0;
+  // Every setting as it took effect (docs/FORMATS.md, "Results"), for people and merge;
+  // no command reads a setting back from it.
+  nlohmann::json config = nlohmann::json::object();
+
+  // Throws rar::DataError naming `where` and the field.
+  static RunRecord from_json(const nlohmann::json& line, const std::string& where);
+  nlohmann::json to_json() const;
+};
+
+// One {"type": "run_end"} line: an invocation that ended (finished or stopped cleanly).
+struct RunEndRecord {
+  int version = kResultsFormatVersion;
+  std::string started_at, finished_at;
+  std::optional<double> wall_s;  // from its run line to its end
+  long lines = 0;                // item lines it wrote
+  bool interrupted = false;
+
+  static RunEndRecord from_json(const nlohmann::json& line, const std::string& where);
+  nlohmann::json to_json() const;
+};
+
 struct ResultsFile {
-  std::vector<nlohmann::json> runs;  // the {"type": "run"} lines, in file order
-  // The {"type": "run_end"} lines, in file order: one per invocation that ended (finished
-  // or stopped cleanly), with its "wall_s" and "finished_at"; an invocation killed, or
-  // written before the runner recorded its end, has none.
-  std::vector<nlohmann::json> run_ends;
+  std::vector<RunRecord> runs;  // the run lines, in file order
+  // The run_end lines, in file order: one per invocation that ended; an invocation killed,
+  // or written before the runner recorded its end, has none.
+  std::vector<RunEndRecord> run_ends;
   // Whether it was a plain predictions file (every line offline, no run lines).
   bool plain_predictions = false;
 

@@ -114,11 +114,9 @@ std::string settings_hex(const ConfigSettings& settings);
 // changed, or, for a run line with only a legacy fingerprint, when it differs from
 // `now_legacy` (unless either is empty: an offline run). `advice` ends the message.
 void check_resumable(
-    const nlohmann::json& earlier, const std::string& file,
+    const RunRecord& earlier, const std::string& file,
     const std::map<std::string, ConfigSettings>& now, const std::string& now_legacy,
     const std::string& advice = "resume with the same settings or choose another --out");
-// The per-config settings a run line records ("fingerprints"); empty for older lines.
-std::map<std::string, ConfigSettings> recorded_settings(const nlohmann::json& run_line);
 
 // Pre-flight, before the first request and before the results file is touched: the
 // endpoint answers (VlmClient::check_endpoint: GET /models, else a one-token completion),

@@ -463,19 +463,79 @@ void ResultsFile::add(ResultLine line) {
     it->second = std::move(line);
 }
 
+RunRecord RunRecord::from_json(const json& line, const std::string& where) {
+  RunRecord r;
+  Fields f(line, where);
+  r.version = f.integer<int>("version", 1).value_or(1);
+  r.started_at = f.str("started_at");
+  r.fingerprint = f.str("fingerprint");
+  if (const json* fps = f.find("fingerprints")) {
+    if (!fps->is_object()) f.fail("fingerprints", "an object of config: {sha256, settings}");
+    for (auto it = fps->begin(); it != fps->end(); ++it) {
+      const json& v = it.value();
+      if (!v.is_object() || !v.contains("settings") || !v["settings"].is_object())
+        f.fail("fingerprints." + it.key(), "{\"sha256\", \"settings\": {...}}");
+      r.fingerprints[it.key()] = {v.value("sha256", ""), v["settings"]};
+    }
+  }
+  if (const json* c = f.find("configs")) {
+    if (!c->is_array()) f.fail("configs", "a list of config ids");
+    for (const json& id : *c) {
+      if (!id.is_string()) f.fail("configs", "a list of config ids");
+      r.configs.push_back(id.get<std::string>());
+    }
+  }
+  r.items = f.integer<long>("items", 0).value_or(0);
+  if (const json* c = f.find("config")) {
+    if (!c->is_object()) f.fail("config", "an object of settings");
+    r.config = *c;
+  }
+  return r;
+}
+
+json RunRecord::to_json() const {
+  json fps = json::object();
+  for (const auto& [id, fp] : fingerprints)
+    fps[id] = {{"sha256", fp.sha256}, {"settings", fp.settings}};
+  return {{"type", "run"},
+          {"version", version},
+          {"started_at", started_at},
+          {"fingerprint", fingerprint},
+          {"fingerprints", fps},
+          {"configs", configs},
+          {"items", items},
+          {"config", config}};
+}
+
+RunEndRecord RunEndRecord::from_json(const json& line, const std::string& where) {
+  RunEndRecord r;
+  Fields f(line, where);
+  r.version = f.integer<int>("version", 1).value_or(1);
+  r.started_at = f.str("started_at");
+  r.finished_at = f.str("finished_at");
+  r.wall_s = f.number("wall_s");
+  r.lines = f.integer<long>("lines", 0).value_or(0);
+  r.interrupted = f.boolean("interrupted", false);
+  return r;
+}
+
+json RunEndRecord::to_json() const {
+  json j{{"type", "run_end"},          {"version", version}, {"started_at", started_at},
+         {"finished_at", finished_at}, {"lines", lines},     {"interrupted", interrupted}};
+  if (wall_s) j["wall_s"] = *wall_s;
+  return j;
+}
+
 double ResultsFile::wall_s() const {
   double sum = 0;
-  for (const json& e : run_ends)
-    if (auto w = e.find("wall_s"); w != e.end() && w->is_number()) sum += w->get<double>();
+  for (const RunEndRecord& e : run_ends) sum += e.wall_s.value_or(0);
   return sum;
 }
 
 std::size_t ResultsFile::timed_runs() const {
   return static_cast<std::size_t>(
-      std::count_if(run_ends.begin(), run_ends.end(), [](const json& e) {
-        auto w = e.find("wall_s");
-        return w != e.end() && w->is_number();
-      }));
+      std::count_if(run_ends.begin(), run_ends.end(),
+                    [](const RunEndRecord& e) { return e.wall_s.has_value(); }));
 }
 
 void ResultsFile::add(const ResultsFile& other) {
@@ -515,9 +575,9 @@ ResultsFile read_results(const fs::path& path, const std::string& label) {
                         const std::string type = line.value("type", "");
                         if (type == "run" || type == "run_end") check_version(line, where);
                         if (type == "run")
-                          out.runs.push_back(std::move(line));
+                          out.runs.push_back(RunRecord::from_json(line, where));
                         else if (type == "run_end")
-                          out.run_ends.push_back(std::move(line));
+                          out.run_ends.push_back(RunEndRecord::from_json(line, where));
                         else if (type == "item")
                           out.add(ResultLine::from_json(line, where));
                         else

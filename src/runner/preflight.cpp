@@ -97,21 +97,11 @@ std::map<std::string, ConfigSettings> config_fingerprints(const EndpointOptions&
 
 std::string settings_hex(const ConfigSettings& settings) { return sha256_hex(settings.dump()); }
 
-std::map<std::string, ConfigSettings> recorded_settings(const json& run_line) {
-  std::map<std::string, ConfigSettings> out;
-  auto fps = run_line.find("fingerprints");
-  if (fps == run_line.end() || !fps->is_object()) return out;
-  for (auto it = fps->begin(); it != fps->end(); ++it)
-    if (it->is_object() && it->contains("settings")) out[it.key()] = (*it)["settings"];
-  return out;
-}
-
-void check_resumable(const json& earlier, const std::string& file,
+void check_resumable(const RunRecord& earlier, const std::string& file,
                      const std::map<std::string, ConfigSettings>& now,
                      const std::string& now_legacy, const std::string& advice) {
-  auto fps = earlier.find("fingerprints");
-  if (fps == earlier.end() || !fps->is_object()) {
-    const std::string fp = earlier.value("fingerprint", "");
+  if (earlier.fingerprints.empty()) {  // written before fingerprints were per config
+    const std::string& fp = earlier.fingerprint;
     if (!now_legacy.empty() && !fp.empty() && fp != now_legacy)
       throw DataError(file +
                       ": written with other model/sampling/image/prompt settings (fingerprint " +
@@ -119,9 +109,9 @@ void check_resumable(const json& earlier, const std::string& file,
     return;
   }
   for (const auto& [config, settings] : now) {
-    auto it = fps->find(config);
-    if (it == fps->end() || !it->is_object() || !it->contains("settings")) continue;
-    const json& before = (*it)["settings"];
+    auto it = earlier.fingerprints.find(config);
+    if (it == earlier.fingerprints.end()) continue;
+    const json& before = it->second.settings;
     if (before == settings) continue;
     std::string changed;
     auto note = [&](const std::string& key, const json& a, const json& b) {

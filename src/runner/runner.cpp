@@ -36,14 +36,6 @@ bool same_model(const std::string& requested, const std::string& served) {
   return served.empty() || served == requested || served.rfind(requested + "-", 0) == 0;
 }
 
-// The run line's "fingerprints": per config its settings and their SHA-256.
-json fingerprints_json(const std::map<std::string, ConfigSettings>& settings) {
-  json out = json::object();
-  for (const auto& [config, s] : settings)
-    out[config] = {{"sha256", settings_hex(s)}, {"settings", s}};
-  return out;
-}
-
 // Adds one written line to the invocation's totals.
 void count_line(RunTotals& totals, const ResultLine& line) {
   ++totals.done;
@@ -164,7 +156,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   fs::create_directories(options_.out_dir);
   const fs::path results = options_.out_dir / "results.jsonl";
   ResultsFile existing = read_results(results);
-  for (const json& run : existing.runs)
+  for (const RunRecord& run : existing.runs)
     check_resumable(run, results.string(), options_.config_settings, options_.fingerprint);
   std::vector<std::string> ids;
   for (const RunConfig& c : configs) ids.push_back(c.id());
@@ -175,15 +167,16 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   DurableLog log(results);
   const std::string started_at = utc_now();
   const auto wall_started = Clock::now();
-  log.append(json{{"type", "run"},
-                  {"version", kResultsFormatVersion},
-                  {"started_at", started_at},
-                  {"fingerprint", options_.fingerprint},
-                  {"fingerprints", fingerprints_json(options_.config_settings)},
-                  {"configs", ids},
-                  {"items", items.size()},
-                  {"config", options_.effective_config}}
-                 .dump());
+  RunRecord run_line;
+  run_line.started_at = started_at;
+  run_line.fingerprint = options_.fingerprint;
+  for (const auto& [config, settings] : options_.config_settings)
+    run_line.fingerprints[config] = {settings_hex(settings), settings};
+  run_line.configs = ids;
+  run_line.items = static_cast<long>(items.size());
+  run_line.config = options_.effective_config;
+  // A setting's text that is not UTF-8 (a work dir's name) is written with U+FFFD.
+  log.append(run_line.to_json().dump(-1, ' ', false, json::error_handler_t::replace));
 
   RunTotals totals;
   std::vector<std::pair<const Solver*, const Item*>> tasks;
@@ -255,14 +248,13 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   totals.interrupted = (stop || tripped) && totals.done + totals.resumed < totals.planned;
   // The invocation's end, so that its wall time (from its run line, solvers made) is read
   // back; a resumed run adds one per segment. A killed run writes none.
-  log.append(json{{"type", "run_end"},
-                  {"version", kResultsFormatVersion},
-                  {"started_at", started_at},
-                  {"finished_at", utc_now()},
-                  {"wall_s", std::chrono::duration<double>(Clock::now() - wall_started).count()},
-                  {"lines", totals.done},
-                  {"interrupted", totals.interrupted}}
-                 .dump());
+  RunEndRecord end;
+  end.started_at = started_at;
+  end.finished_at = utc_now();
+  end.wall_s = std::chrono::duration<double>(Clock::now() - wall_started).count();
+  end.lines = totals.done;
+  end.interrupted = totals.interrupted;
+  log.append(end.to_json().dump());
   return totals;
 }
 

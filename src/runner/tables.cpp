@@ -140,13 +140,12 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
     fs::path file = fs::is_directory(in) ? in / "results.jsonl" : in;
     if (!fs::exists(file)) throw DataError("merge: " + file.string() + " does not exist");
     const ResultsFile r = read_results(file);
-    for (const json& run : r.runs) {
+    for (const RunRecord& run : r.runs) {
       check_resumable(run, "merge: " + file.string(), settings, legacy,
                       "merge only files asked with the same settings");
-      const auto recorded = recorded_settings(run);
-      settings.insert(recorded.begin(), recorded.end());
-      if (recorded.empty() && legacy.empty()) legacy = run.value("fingerprint", "");
-      for (const json& c : run.value("configs", json::array()))
+      for (const auto& [config, fp] : run.fingerprints) settings.emplace(config, fp.settings);
+      if (run.fingerprints.empty() && legacy.empty()) legacy = run.fingerprint;
+      for (const std::string& c : run.configs)
         if (std::find(config_order.begin(), config_order.end(), c) == config_order.end())
           config_order.push_back(c);
     }
@@ -164,8 +163,9 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
     if (!dataset.find(id)) spdlog::warn("merge: item '{}' is not in the dataset; not scored", id);
 
   std::string text;
-  for (const json& run : merged.runs) text += run.dump() + "\n";
-  for (const json& end : merged.run_ends) text += end.dump() + "\n";
+  for (const RunRecord& run : merged.runs)
+    text += run.to_json().dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
+  for (const RunEndRecord& end : merged.run_ends) text += end.to_json().dump() + "\n";
   int lines = 0;
   for (const std::string& c : config_order)
     for (const Item* item : items)

@@ -257,7 +257,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       id = slug(named.filename().string()) + "-" + std::to_string(k);
     ids.insert(id);
     r.id = id;
-    if (!r.results.runs.empty()) r.started = r.results.runs.front().value("started_at", "");
+    if (!r.results.runs.empty()) r.started = r.results.runs.front().started_at;
     r.runs = read_runs(r.dir, dataset);
     std::vector<const Item*> items;
     for (const Item& it : dataset.items())

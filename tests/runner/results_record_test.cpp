@@ -182,8 +182,10 @@ TEST_F(ResultsRecordTest, FingerprintsArePerConfig) {
   ASSERT_EQ(r.exit_code, 0) << r.out;
   ResultsFile first = read_results(out);
   ASSERT_EQ(first.runs.size(), 1u);
-  ASSERT_TRUE(first.runs[0]["fingerprints"].contains("zero-shot")) << first.runs[0].dump();
-  EXPECT_EQ(first.runs[0]["fingerprints"]["zero-shot"]["settings"]["model"], "fake-vlm");
+  ASSERT_TRUE(first.runs[0].fingerprints.count("zero-shot")) << first.runs[0].to_json().dump();
+  const ConfigFingerprintRecord& zero_fp = first.runs[0].fingerprints.at("zero-shot");
+  EXPECT_EQ(zero_fp.settings["model"], "fake-vlm");
+  EXPECT_EQ(zero_fp.sha256, settings_hex(zero_fp.settings));
 
   // A template zero-shot never sends: resumable, and the rest of the items are asked.
   std::ofstream(prompts / "full_manual.txt", std::ios::app) << "\nOne line more.\n";

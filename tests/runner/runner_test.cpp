@@ -400,13 +400,12 @@ TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
   ASSERT_EQ(res.runs.size(), 2u);
   ASSERT_EQ(res.run_ends.size(), 2u);
   EXPECT_EQ(res.timed_runs(), 2u);
-  EXPECT_TRUE(res.run_ends[0]["interrupted"].get<bool>());
-  EXPECT_FALSE(res.run_ends[1]["interrupted"].get<bool>());
-  EXPECT_EQ(res.run_ends[0]["started_at"], res.runs[0]["started_at"]);
-  EXPECT_GE(res.run_ends[0]["wall_s"].get<double>(), 0.5) << "at least one delayed answer";
-  EXPECT_DOUBLE_EQ(res.wall_s(), res.run_ends[0]["wall_s"].get<double>() +
-                                     res.run_ends[1]["wall_s"].get<double>());
-  EXPECT_TRUE(res.run_ends[1].contains("finished_at"));
+  EXPECT_TRUE(res.run_ends[0].interrupted);
+  EXPECT_FALSE(res.run_ends[1].interrupted);
+  EXPECT_EQ(res.run_ends[0].started_at, res.runs[0].started_at);
+  EXPECT_GE(*res.run_ends[0].wall_s, 0.5) << "at least one delayed answer";
+  EXPECT_DOUBLE_EQ(res.wall_s(), *res.run_ends[0].wall_s + *res.run_ends[1].wall_s);
+  EXPECT_FALSE(res.run_ends[1].finished_at.empty());
 }
 
 // One writer per --out: a second run into the same dir while the first is running is
@@ -493,7 +492,7 @@ TEST_F(RunnerTest, ConfigFileWithFlagsOverriding) {
   ASSERT_EQ(r.exit_code, 0) << r.out;
   ResultsFile res = read_results(out / "results.jsonl");
   ASSERT_EQ(res.runs.size(), 1u);
-  const json& c = res.runs[0]["config"];
+  const json& c = res.runs[0].config;
   EXPECT_EQ(c["method"], "zero-shot");  // the flag wins
   EXPECT_EQ(c["max-retries"], 2);       // from the file
   EXPECT_EQ(c["no-cache"], true);
