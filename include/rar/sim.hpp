@@ -395,7 +395,11 @@ class FrameRecorder : public FrameSink {
 Choice parse_next_part(const std::string& text);
 
 struct ClosedLoopMaterial {
-  std::filesystem::path prompt_file;                // prompts/sim_next_part.txt
+  std::filesystem::path prompt_file;  // prompts/sim_next_part.txt
+  // The answer's JSON schema (prompts/sim_next_part_format.json: the next part's id, or
+  // done), sent as response_format as every method sends its own unless --no-json-schema;
+  // empty = none.
+  std::filesystem::path response_format_file;
   std::vector<std::filesystem::path> manual_pages;  // the retrieved manual, in page order
   std::filesystem::path parts_overview;             // the labelled overview image
   std::filesystem::path screenshot_dir;             // screenshot-NNN.png, one per request
@@ -403,10 +407,11 @@ struct ClosedLoopMaterial {
 
 // The paper's material for one item: the item's own full manual (what the paper's BM25
 // retrieval returns for it; its first max_pages pages, 0 = all) and its parts overview,
-// rendered or found in work_dir (rar/assets.hpp), the template sim_next_part.txt from
-// prompts_dir (empty: rar::default_prompts_dir()), screenshots into screenshot_dir. Throws
-// DataError naming the item when it has no readable manual page, or the template when it is
-// missing. Each of the overview's warnings (placeholder tiles) goes to on_warning.
+// rendered or found in work_dir (rar/assets.hpp), the template sim_next_part.txt and the
+// answer's schema sim_next_part_format.json from prompts_dir (empty:
+// rar::default_prompts_dir()), screenshots into screenshot_dir. Throws DataError naming the
+// item when it has no readable manual page, or the template or schema when it is missing. Each of
+// the overview's warnings (placeholder tiles) goes to on_warning.
 ClosedLoopMaterial closed_loop_material(
     const Item& item, const std::filesystem::path& work_dir,
     const std::filesystem::path& prompts_dir, int max_pages,

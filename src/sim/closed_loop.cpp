@@ -2,6 +2,7 @@
 // parts overview go to the VLM, which names the next part.
 #include <fmt/format.h>
 
+#include <cctype>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
@@ -38,9 +39,14 @@ ClosedLoopMaterial closed_loop_material(const Item& item, const std::filesystem:
   if (on_warning)
     for (const auto& w : overview.warnings) on_warning(w);
   ClosedLoopMaterial m;
-  m.prompt_file = (prompts_dir.empty() ? default_prompts_dir() : prompts_dir) / "sim_next_part.txt";
+  const std::filesystem::path dir = prompts_dir.empty() ? default_prompts_dir() : prompts_dir;
+  m.prompt_file = dir / "sim_next_part.txt";
   if (!std::filesystem::exists(m.prompt_file))
     throw DataError("sim --closed-loop: prompt template " + m.prompt_file.string() + " not found");
+  m.response_format_file = dir / "sim_next_part_format.json";
+  if (!std::filesystem::exists(m.response_format_file))
+    throw DataError("sim --closed-loop: the answer's schema " + m.response_format_file.string() +
+                    " not found");
   for (const auto& p : pages.pages) {
     if (max_pages > 0 && static_cast<int>(m.manual_pages.size()) >= max_pages) break;
     m.manual_pages.push_back(p.image);
@@ -50,11 +56,43 @@ ClosedLoopMaterial closed_loop_material(const Item& item, const std::filesystem:
   return m;
 }
 
+namespace {
+
+// The value after `"key"` and a colon in a cut reply (`{"next_part": 3, "do` or
+// `{"done" : true,`), as the connections parser salvages the complete entries of a cut
+// document; "" when there is none.
+std::string salvaged_value(const std::string& text, const std::string& key) {
+  const std::size_t k = text.find("\"" + key + "\"");
+  if (k == std::string::npos) return "";
+  std::size_t i = text.find_first_not_of(" \t\r\n", k + key.size() + 2);
+  if (i == std::string::npos || text[i] != ':') return "";
+  i = text.find_first_not_of(" \t\r\n", i + 1);
+  if (i == std::string::npos) return "";
+  std::size_t end = i;
+  while (end < text.size() && (std::isalnum(static_cast<unsigned char>(text[end])) ||
+                               text[end] == '_' || text[end] == '-'))
+    ++end;
+  // A value that reaches the end of the text may itself be cut ("tr", "1" of "12").
+  return end < text.size() ? text.substr(i, end - i) : "";
+}
+
+}  // namespace
+
 Choice parse_next_part(const std::string& text) {
   Choice c;
   c.raw = text;
   const auto found = first_json_object(text);
   if (!found) {
+    // A document cut before its end: what it completed still counts.
+    if (salvaged_value(text, "done") == "true") {
+      c.done = true;
+      return c;
+    }
+    const std::string part = salvaged_value(text, "next_part");
+    if (!part.empty() && part.find_first_not_of("0123456789") == std::string::npos) {
+      c.part = std::stoi(part);
+      return c;
+    }
     c.error = "reply holds no JSON object";
     return c;
   }
@@ -92,12 +130,19 @@ struct VlmChooser::Impl {
   const Item& item;
   ClosedLoopMaterial material;
   std::string prompt_template;
+  nlohmann::json response_format;  // null: none
   SceneRenderer renderer;
   Stats stats;
 
   Impl(VlmClient& c, const Item& i, ClosedLoopMaterial m, int w, int h)
       : client(c), item(i), material(std::move(m)), renderer(w, h) {
     prompt_template = read_file(material.prompt_file);
+    if (!material.response_format_file.empty()) {
+      response_format =
+          nlohmann::json::parse(read_file(material.response_format_file), nullptr, false);
+      if (response_format.is_discarded() || !response_format.is_object())
+        throw DataError(material.response_format_file.string() + ": not a JSON object");
+    }
   }
 };
 
@@ -137,6 +182,9 @@ Choice VlmChooser::next(const SceneState& scene) {
   if (!m.material.parts_overview.empty()) user.content.push_back({"", m.material.parts_overview});
   user.content.push_back({"", shot});
   req.messages.push_back(std::move(user));
+  // The same constraint every method's request carries (sent unless --no-json-schema):
+  // without it a small model answers prose where its schema-bound answer is valid JSON.
+  if (!m.response_format.is_null()) req.response_format = m.response_format;
 
   ++m.stats.requests;
   const ChatResult r = m.client.complete(req);
@@ -150,7 +198,13 @@ Choice VlmChooser::next(const SceneState& scene) {
     c.error = "vlm request failed: " + r.error;
     return c;
   }
-  return parse_next_part(r.text);
+  Choice c = parse_next_part(r.text);
+  if (!c.error.empty() && r.truncated())
+    c.error = fmt::format(
+        "the answer was cut at --max-tokens {} (finish_reason length) before it "
+        "held a choice: {}",
+        m.client.options().max_tokens, c.error);
+  return c;
 }
 
 }  // namespace rar::sim

@@ -298,6 +298,30 @@ TEST_F(LlamaRun, MissingClipWeightsFailThePreflight) {
 
 // Defect 4: a wrong port fails in seconds; a context too small for the prompts trips the
 // circuit breaker; API errors make the exit code non-zero.
+// The closed loop's chooser sends its answer's schema as every method does: against the
+// random model, whose free text never held a JSON object, every step's answer is now read
+// (a step may still name a part that is not a good choice: that is the model's, not the
+// reader's, failure).
+TEST_F(LlamaRun, ClosedLoopAnswersInItsSchema) {
+  LlamaServer server(tmp.path() / "srv");
+  RAR_REQUIRE_LLAMA_SERVER(server);
+  const fs::path out = tmp.path() / "sim";
+  auto r = test::rar_eval("--data " + quote(data) + " --work " + quote(RAR_TEST_WORK_DIR) +
+                          " sim --closed-loop --item Bench/applaro --base-url " + server.url() +
+                          " --model tiny-vlm --api-key-env RAR_LLAMA_TEST_NO_KEY --max-pages 1 "
+                          "--image-max-side 256 --max-tokens 200 --continue-after-invalid "
+                          "--cache " +
+                          quote(tmp.path() / "sim-cache.sqlite") + " --out " + quote(out));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const json ep = json::parse(read_file(out / "Bench_applaro.episode.json"));
+  EXPECT_FALSE(ep["stop_reason"].get<std::string>().empty()) << ep.dump().substr(0, 400);
+  for (const json& e : ep["chooser_errors"]) {
+    const std::string error = e["error"];
+    EXPECT_EQ(error.find("holds no JSON object"), std::string::npos) << e.dump();
+    EXPECT_EQ(error.find("has no \"next_part\""), std::string::npos) << e.dump();
+  }
+}
+
 TEST_F(LlamaRun, DeadEndpointAndSmallContextFailFast) {
   fs::path out = tmp.path() / "dead";
   std::string dead_url;

@@ -25,6 +25,19 @@ TEST(ParseNextPart, ReadsTheFormsModelsWrite) {
   EXPECT_FALSE(parse_next_part(R"({"part": 2})").error.empty());
 }
 
+// A reply cut at the token limit (what a schema-bound small model leaves after padding
+// with whitespace): the value it completed is read; one it did not complete is not.
+TEST(ParseNextPart, SalvagesWhatACutReplyCompleted) {
+  const Choice done = parse_next_part("{\"done\"\n\n  \t\t\t:\n  true,");
+  EXPECT_TRUE(done.done) << done.error;
+  const Choice part = parse_next_part("{\"next_part\" : 12,\n \"do");
+  EXPECT_TRUE(part.error.empty()) << part.error;
+  EXPECT_EQ(part.part, 12);
+  EXPECT_FALSE(parse_next_part("{\"next_part\": 1").error.empty()) << "1 may be 12, cut";
+  EXPECT_FALSE(parse_next_part("{\"done\": tr").error.empty());
+  EXPECT_FALSE(parse_next_part("{\"next_part\": \"leg\",").error.empty());
+}
+
 // rar::first_json_object (parse.hpp), the one balanced-object finder, as parse_next_part
 // uses it: string-aware, skipping candidates that are not JSON objects.
 TEST(FirstJsonObject, FindsTheFirstObjectThatParses) {
@@ -90,9 +103,17 @@ TEST(ClosedLoop, PromptPlaceholdersAreCheckedAndFilledVerbatim) {
 
   m.prompt_file = tmp.path() / "good.txt";
   write_file_atomic(m.prompt_file, "Assemble the {{category}} {{name}} (step {{step}}).\n");
+  m.response_format_file = default_prompts_dir() / "sim_next_part_format.json";
   VlmChooser chooser(client, item, m, 64, 64);
   EXPECT_EQ(chooser.next(scene).part, 0);
   ASSERT_EQ(server.requests().size(), 1u);
+  // The chooser's request carries its answer's schema, as every method's does.
+  const nlohmann::json body = server.requests()[0].body;
+  const nlohmann::json format = body.value("response_format", nlohmann::json::object());
+  EXPECT_EQ(format.value("type", ""), "json_schema") << body.dump();
+  EXPECT_EQ(format["json_schema"]["name"], "next_part");
+  EXPECT_EQ(format["json_schema"]["schema"]["required"],
+            nlohmann::json::parse(R"(["next_part", "done"])"));
   EXPECT_NE(server.requests()[0].user_text.find(R"(Assemble the Toy a "b" <c> & d (step 1).)"),
             std::string::npos)
       << server.requests()[0].user_text;
