@@ -17,48 +17,60 @@ std::vector<std::string> split_list(const std::string& s) {
   return out;
 }
 
+void add_run_settings(CLI::App& cmd, RunSettings& s,
+                      const std::function<bool(const RunSetting&)>& keep,
+                      const std::function<void()>& after) {
+  for (const RunSetting& e : run_settings_table()) {
+    if (!keep(e)) continue;
+    // Choices alone are in the type name already ({jpeg,png}).
+    const std::string valid = e.choices && !e.non_empty ? "" : e.valid_text();
+    const std::string help = e.help + (valid.empty() ? "" : "; valid: " + valid);
+    if (e.type == SettingType::kBool) {
+      bool* value = std::get<bool*>(e.ref(s));
+      cmd.add_flag_function(
+          e.flag(),
+          [value, after](std::int64_t count) {
+            *value = count > 0;
+            if (after) after();
+          },
+          help);
+      continue;
+    }
+    auto set = [&e, &s, after](const std::string& text) {
+      try {
+        set_run_setting(e, text, s);
+      } catch (const SettingError& ex) {
+        throw CLI::ValidationError(ex.what());
+      }
+      if (after) after();
+    };
+    std::string type = e.value_name;
+    if (type.empty() && e.choices) {
+      for (const std::string& c : e.choices()) type += (type.empty() ? "{" : ",") + c;
+      type += "}";
+    }
+    if (type.empty()) {
+      static const std::map<SettingType, std::string> names = {
+          {SettingType::kInt, "INT"},         {SettingType::kReal, "FLOAT"},
+          {SettingType::kText, "TEXT"},       {SettingType::kPath, "PATH"},
+          {SettingType::kIntList, "INT,..."}, {SettingType::kTextList, "TEXT,..."},
+          {SettingType::kShard, "i/n"}};
+      type = names.at(e.type);
+    }
+    cmd.add_option_function<std::string>(e.flag(), set, help)
+        ->type_name(type)
+        ->default_str(run_setting_text(e, s));
+  }
+}
+
 void add_endpoint_options(CLI::App& cmd, EndpointOptions& e) {
-  auto opt = [&cmd](const std::string& name, auto& value, const std::string& help) {
-    return cmd.add_option(name, value, help)->capture_default_str();
-  };
-  opt("--base-url", e.base_url, "OpenAI-compatible base URL, e.g. https://api.openai.com/v1");
-  opt("--model", e.model, "Model name (Azure: also the default deployment)");
-  opt("--api-key-env", e.api_key_env,
-      "NAME of the environment variable holding the API key (never the key)");
-  cmd.add_flag("--azure", e.azure,
-               "Azure OpenAI style: deployment URL, api-version, api-key header");
-  opt("--azure-deployment", e.azure_deployment, "Azure deployment (default: --model)");
-  opt("--azure-api-version", e.azure_api_version, "Azure api-version");
-  opt("--temperature", e.temperature, "Sampling temperature");
-  opt("--max-tokens", e.max_tokens, "Answer token limit");
-  opt("--max-tokens-field", e.max_tokens_field,
-      "Request field for --max-tokens: max_tokens, or max_completion_tokens (newer OpenAI "
-      "models reject max_tokens)")
-      ->check(CLI::IsMember({"max_tokens", "max_completion_tokens"}));
-  opt("--top-p", e.top_p, "Nucleus sampling");
-  opt("--timeout", e.timeout_s,
-      "Seconds per HTTP request; with --stream, the longest silence between chunks");
-  cmd.add_flag("--stream", e.stream,
-               "Stream answers (server-sent events, usage from the last chunk), so that a long "
-               "generation is not cut by --timeout");
-  opt("--connect-timeout", e.connect_timeout_s, "Seconds to connect");
-  opt("--ca-bundle", e.ca_bundle,
-      "PEM file of CA certificates to trust instead of the system store")
-      ->type_name("PEM");
-  cmd.add_flag("--insecure", e.insecure,
-               "Do not verify the server's TLS certificate (self-signed test servers only; "
-               "warned about and recorded in the results)");
-  opt("--max-retries", e.max_retries, "Retries on 429/5xx/network errors");
-  opt("--backoff-initial", e.backoff_initial_s, "First backoff, seconds (doubles)");
-  opt("--backoff-max", e.backoff_max_s, "Longest backoff, seconds");
-  opt("--concurrency", e.concurrency, "Requests in flight (and items worked on) at once");
-  opt("--rpm", e.rpm, "Requests per minute limit (0: none)");
-  opt("--tpm", e.tpm, "Tokens per minute limit (0: none)");
-  opt("--image-format", e.images.format, "jpeg or png")->check(CLI::IsMember({"jpeg", "png"}));
-  opt("--image-max-side", e.images.max_side, "Longest image side sent, pixels");
-  opt("--image-quality", e.images.quality, "JPEG quality 1-100");
-  opt("--detail", e.images.detail, "Image detail: low, high or auto")
-      ->check(CLI::IsMember({"low", "high", "auto"}));
+  // The table binds RunSettings; the endpoint part of one owned by the command is copied
+  // to `e` as each flag is parsed.
+  auto s = std::make_shared<RunSettings>();
+  s->endpoint = e;
+  add_run_settings(
+      cmd, *s, [](const RunSetting& r) { return r.endpoint; },
+      [s, &e] { e = s->endpoint; });  // keeps `s` alive with the options
 }
 
 }  // namespace rar::cli

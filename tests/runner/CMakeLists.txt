@@ -6,3 +6,5 @@ rar_test(runner_plugins_test SOURCES plugins_missing_test.cpp DEPS rar_dataset)
 # The typed results record: one verdict per file in every command, versions, per-config
 # fingerprints.
 rar_test(results_record_test SOURCES results_record_test.cpp DEPS rar_runner rar_dataset fake_vlm)
+# The run settings table: its four forms, bad values and broken templates (runs the CLI).
+rar_test(run_settings_test SOURCES run_settings_test.cpp DEPS rar_runner rar_dataset fake_vlm)

@@ -494,8 +494,8 @@ TEST_F(RunnerTest, ConfigFileWithFlagsOverriding) {
   ResultsFile res = read_results(out / "results.jsonl");
   ASSERT_EQ(res.runs.size(), 1u);
   const json& c = res.runs[0]["config"];
-  EXPECT_EQ(c["method"], "zero-shot");  // the flag wins
-  EXPECT_EQ(c["max-retries"], 2);       // from the file
+  EXPECT_EQ(c["method"], json::array({"zero-shot"}));  // the flag wins; lists typed
+  EXPECT_EQ(c["max-retries"], 2);                      // from the file
   EXPECT_EQ(c["no-cache"], true);
   EXPECT_EQ(c["prices"]["fake-vlm"]["input_per_mtok"], 2.5);
   for (const auto& [k, l] : res.lines) {
