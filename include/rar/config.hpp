@@ -1,7 +1,8 @@
 // The `rar-eval run` config file: TOML whose top-level keys are the run's long flag names
 // without dashes (base-url = "https://...", k = [1, 3, 5]) and whose [prices."model"]
 // tables give list prices. This stage only reads and checks the file's shape; which keys
-// exist and what their values mean is the CLI's business (flags override the file).
+// exist and what their values mean is the run settings table's business
+// (rar/run_settings.hpp, apply_run_config_file; flags override the file).
 //
 //   RunConfigFile cfg = read_run_config("bench.toml");
 //   for (const ConfigSetting& s : cfg.settings) ...;   // s.key, s.value
