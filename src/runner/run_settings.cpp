@@ -394,12 +394,16 @@ void check_run_setting(const RunSetting& e, RunSettings& s) {
           [&](fs::path*) {},
           [&](std::vector<int>* v) {
             if (e.non_empty && v->empty())
-              throw SettingError(e.flag() + ": the list is empty (valid: " + e.valid_text() + ")");
+              throw SettingError(
+                  e.flag() +
+                  ": the list is empty (an empty shell variable?); valid: " + e.valid_text());
             for (int i : *v) check_number(e, i, std::to_string(i));
           },
           [&](std::vector<std::string>* v) {
             if (e.non_empty && v->empty())
-              throw SettingError(e.flag() + ": the list is empty (valid: " + e.valid_text() + ")");
+              throw SettingError(
+                  e.flag() +
+                  ": the list is empty (an empty shell variable?); valid: " + e.valid_text());
             for (const std::string& x : *v) check_choice(e, x);
           },
           [&](std::optional<Shard>* v) {
