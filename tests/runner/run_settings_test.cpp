@@ -105,6 +105,9 @@ TEST(RunSettingsTable, EveryEntryReachesTheCliTheConfigFileTheRunLineAndTheFinge
   // 1. The CLI: `run --help` lists every flag.
   const auto help = test::rar_eval("run --help");
   ASSERT_EQ(help.exit_code, 0) << help.out;
+  // `sim --closed-loop` takes the endpoint entries too.
+  const auto sim_help = test::rar_eval("sim --help");
+  ASSERT_EQ(sim_help.exit_code, 0) << sim_help.out;
 
   // 3. The run line's config, as `run` writes it (fake server, one item).
   test::FixtureDataset fixture;
@@ -144,6 +147,7 @@ TEST(RunSettingsTable, EveryEntryReachesTheCliTheConfigFileTheRunLineAndTheFinge
   for (const RunSetting& e : run_settings_table()) {
     SCOPED_TRACE(e.name);
     EXPECT_NE(help.out.find(e.flag() + " "), std::string::npos);
+    if (e.endpoint) EXPECT_NE(sim_help.out.find(e.flag() + " "), std::string::npos);
     // 2. The config file takes its key, and the value it holds is the one given.
     RunSettings s;
     const std::string toml = e.toml_key() + " = " + toml_value(e, s) + "\n";
