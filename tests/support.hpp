@@ -1,13 +1,18 @@
 // Helpers shared by the test suites.
 #pragma once
 
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <array>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <stdexcept>
 #include <string>
 
 namespace rar::test {
@@ -48,6 +53,43 @@ class TempDir {
 
  private:
   std::filesystem::path path_;
+};
+
+// A TCP port on 127.0.0.1 that refuses connections for as long as this object lives: a
+// socket bound to it (without SO_REUSEADDR) and never listened on. A connection to it is
+// refused at once (ECONNREFUSED: no socket listens there), no other socket can bind the port
+// meanwhile, and the kernel hands it out neither to bind(port 0) nor as a client's local
+// port. A port that was merely released (a server stopped) can be taken at once by a
+// server of a test running in parallel (ctest -j), which then answers instead.
+class DeadPort {
+ public:
+  DeadPort() {
+    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    addr.sin_port = 0;
+    socklen_t len = sizeof addr;
+    if (fd_ < 0 || ::bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 ||
+        ::getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len) != 0) {
+      if (fd_ >= 0) ::close(fd_);
+      throw std::runtime_error("DeadPort: cannot bind a socket on 127.0.0.1");
+    }
+    port_ = ntohs(addr.sin_port);
+  }
+  ~DeadPort() { ::close(fd_); }
+  DeadPort(const DeadPort&) = delete;
+  DeadPort& operator=(const DeadPort&) = delete;
+
+  int port() const { return port_; }
+  // http://127.0.0.1:<port><path>, e.g. a base URL "http://127.0.0.1:<port>/v1".
+  std::string url(const std::string& path = "/v1") const {
+    return "http://127.0.0.1:" + std::to_string(port_) + path;
+  }
+
+ private:
+  int fd_ = -1;
+  int port_ = 0;
 };
 
 struct CommandResult {

@@ -1,6 +1,14 @@
 // VlmClient against the fake server over real HTTP on 127.0.0.1: answers, every scripted
 // fault, the cache, credentials, limits and cancellation; the served model, cut answers,
 // prompt-cache pricing, streaming (SSE, idle timeout) and the endpoint pre-flight check.
+//
+// Timing: this suite runs on two loaded cores and under ASan (Debug), where an ordinary
+// request can take a second. No wall-clock bound decides a test unless time is what it
+// tests, and then the bound is at least 10x from both what is expected and what a failure
+// would take (a slow answer 60 s against a timeout of 3 s, a bound of 30 s where a
+// correct client takes well under a second and a broken one waits 60 s). A dead endpoint
+// is a test::DeadPort (bound, never listened on, held for the test's life), never a port
+// that was merely released.
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
@@ -19,6 +27,7 @@
 #include "rar/image.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
+#include "support.hpp"
 #include "vlm/cache.hpp"
 
 namespace rar {
@@ -178,9 +187,11 @@ TEST_F(ClientTest, HonoursRetryAfter) {
 }
 
 TEST_F(ClientTest, SlowAnswerPastTheTimeoutIsRetried) {
+  // The retried request (two images) must be answered within the timeout: 3 s is far above
+  // an ordinary answer even under ASan, and the slow answer takes 20 times as long.
   EndpointOptions e = endpoint();
-  e.timeout_s = 0.4;
-  server.script({{FakeReply::kSlow, "", 0, 1.5}});
+  e.timeout_s = 3;
+  server.script({{FakeReply::kSlow, "", 0, 60}});
   VlmClient client(e, {}, dir.path() / "work");
   ChatResult r = client.complete(request());
   ASSERT_TRUE(r.ok) << r.error;
@@ -390,8 +401,11 @@ TEST_F(ClientTest, AzureStyle) {
 TEST_F(ClientTest, ConcurrencyIsBounded) {
   EndpointOptions e = endpoint();
   e.concurrency = 2;
-  server.set_delay(0.2);
+  server.set_delay(0.5);
   VlmClient client(e, {}, dir.path() / "work");
+  // The images are encoded once here, so that the six calls only send: two of them then
+  // overlap at the server for most of its 0.5 s delay, however slowly the threads start.
+  client.request_hash(request("q"));
   std::vector<std::thread> threads;
   std::atomic<int> ok{0};
   for (int i = 0; i < 6; ++i)
@@ -402,7 +416,7 @@ TEST_F(ClientTest, ConcurrencyIsBounded) {
 }
 
 TEST_F(ClientTest, CancelStopsInFlightAndWaitingCalls) {
-  server.set_delay(5);
+  server.set_delay(60);  // the server's wait ends when it stops, at the end of the test
   VlmClient client(endpoint(), {}, dir.path() / "work");
   std::thread canceller([&] {
     std::this_thread::sleep_for(std::chrono::milliseconds(200));
@@ -412,7 +426,7 @@ TEST_F(ClientTest, CancelStopsInFlightAndWaitingCalls) {
   canceller.join();
   EXPECT_FALSE(r.ok);
   EXPECT_EQ(r.error, "cancelled");
-  EXPECT_LT(r.elapsed_s, 4.0);
+  EXPECT_LT(r.elapsed_s, 30);                   // cancelled after 0.2 s; the answer would take 60 s
   EXPECT_FALSE(client.complete(request()).ok);  // stays cancelled
 }
 
@@ -436,23 +450,27 @@ TEST_F(ClientTest, ImagesAreReencodedWithinMaxSide) {
 }
 
 TEST(ClientOptions, RejectsUnusableOptions) {
+  test::DeadPort dead;
+  TempDir work;
   EndpointOptions e;
-  EXPECT_THROW(VlmClient(e, {}, "w"), std::invalid_argument);
-  e.base_url = "http://127.0.0.1:1/v1";
-  EXPECT_THROW(VlmClient(e, {}, "w"), std::invalid_argument);
+  EXPECT_THROW(VlmClient(e, {}, work.path()), std::invalid_argument);
+  e.base_url = dead.url();
+  EXPECT_THROW(VlmClient(e, {}, work.path()), std::invalid_argument);
   e.model = "m";
   e.images.format = "gif";
-  EXPECT_THROW(VlmClient(e, {}, "w"), std::invalid_argument);
+  EXPECT_THROW(VlmClient(e, {}, work.path()), std::invalid_argument);
 }
 
 TEST(ClientNetwork, ConnectionRefusedIsRetriedThenReported) {
+  test::DeadPort dead;  // refuses every connection until the test ends
+  TempDir work;
   EndpointOptions e;
-  e.base_url = "http://127.0.0.1:1/v1";  // nothing listens on port 1
+  e.base_url = dead.url();
   e.model = "m";
   e.api_key_env = "";
   e.max_retries = 1;
   e.backoff_initial_s = 0.01;
-  VlmClient client(e, {}, fs::temp_directory_path() / "rar-vlm-test-unused");
+  VlmClient client(e, {}, work.path());
   ChatRequest r;
   r.messages.push_back({"user", {{"hello", {}}}});
   ChatResult res = client.complete(r);
@@ -545,21 +563,6 @@ TEST(ClientTls, VerifiesByDefaultTrustsACaBundleAndWarnsWhenInsecure) {
 // Served model, cut answers, prompt caching, latency, streaming and the pre-flight check.
 namespace rar {
 namespace {
-
-// A port on 127.0.0.1 where nothing listens: bound, then closed.
-int closed_port() {
-  int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  addr.sin_port = 0;
-  socklen_t len = sizeof addr;
-  if (fd < 0 || ::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 ||
-      ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len) != 0)
-    throw std::runtime_error("cannot bind a socket on 127.0.0.1");
-  ::close(fd);
-  return ntohs(addr.sin_port);
-}
 
 bool contains(const std::string& text, const std::string& part) {
   return text.find(part) != std::string::npos;
@@ -709,7 +712,7 @@ TEST_F(ClientTest, TimeoutWithoutStreamSaysSoAndPointsAtStream) {
   EndpointOptions e = endpoint();
   e.timeout_s = 0.4;
   e.max_retries = 0;
-  server.script({{FakeReply::kSlow, "", 0, 3}});
+  server.script({{FakeReply::kSlow, "", 0, 60}});  // 150 times the timeout
   VlmClient client(e, {}, dir.path() / "work");
   ChatResult r = client.complete(request());
   ASSERT_FALSE(r.ok);
@@ -765,34 +768,39 @@ TEST_F(ClientTest, StreamedCutAnswerIsMarkedLengthAndNotCached) {
 
 TEST_F(ClientTest, StreamIdleTimeoutDoesNotCutASteadyStream) {
   EndpointOptions e = streaming(endpoint());
-  e.timeout_s = 0.5;
+  e.timeout_s = 1;
   e.max_retries = 0;
-  // ~13 chunks 0.1 s apart: the answer takes longer than the timeout, but never pauses
-  // for as long.
-  server.script({{.kind = FakeReply::kAnswer, .chunk_interval_s = 0.1}});
+  // At least 25 chunks (8 bytes each) 0.1 s apart: the answer takes more than twice the
+  // timeout in all, but never pauses for a tenth of it.
+  std::string text = R"({"connections": [)";
+  for (int i = 0; i < 20; ++i) text += (i ? ", [" : "[") + std::to_string(i) + ", 20]";
+  text += "]}";
+  ASSERT_GE(text.size(), 25u * 8u);
+  server.script({{.kind = FakeReply::kAnswer, .text = text, .chunk_interval_s = 0.1}});
   VlmClient client(e, {}, dir.path() / "work");
   ChatResult r = client.complete(request());
   ASSERT_TRUE(r.ok) << r.error;
   EXPECT_EQ(r.attempts, 1);
-  EXPECT_GT(r.latency_s, e.timeout_s);
-  EXPECT_EQ(r.text,
-            FakeVlmServer::default_answer("Parts: part_0 part_1 part_2 part_3\noverview\n"));
+  EXPECT_GT(r.latency_s, 2 * e.timeout_s);
+  EXPECT_EQ(r.text, text);
 }
 
 TEST_F(ClientTest, StalledStreamFailsWithAnIdleTimeout) {
+  // An idle timeout of 2 s: far above any pause of an ordinary answer (the retry below
+  // must stream within it, two images, under ASan), 30 times below the stall.
   EndpointOptions e = streaming(endpoint());
-  e.timeout_s = 0.5;
+  e.timeout_s = 2;
   e.max_retries = 0;
-  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 3, .stall_s = 20}});
+  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 3, .stall_s = 60}});
   VlmClient client(e, {}, dir.path() / "work");
   ChatResult r = client.complete(request());
   ASSERT_FALSE(r.ok);
-  EXPECT_TRUE(contains(r.error, "timed out: no data for 0.5 s")) << r.error;
-  EXPECT_LT(r.elapsed_s, 10);
+  EXPECT_TRUE(contains(r.error, "timed out: no data for 2 s")) << r.error;
+  EXPECT_LT(r.elapsed_s, 30);  // the idle timeout, not the end of the 60 s stall
 
   // Retried like any timeout: the next attempt streams normally.
   e.max_retries = 1;
-  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 3, .stall_s = 20}});
+  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 3, .stall_s = 60}});
   VlmClient retrying(e, {}, dir.path() / "work");
   ChatResult ok = retrying.complete(request());
   ASSERT_TRUE(ok.ok) << ok.error;
@@ -832,7 +840,7 @@ INSTANTIATE_TEST_SUITE_P(Faults, StreamFaultTest,
                          [](const auto& info) { return std::string(info.param.name); });
 
 TEST_F(ClientTest, CancelStopsAStream) {
-  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 2, .stall_s = 20}});
+  server.script({{.kind = FakeReply::kAnswer, .stall_after_chunks = 2, .stall_s = 60}});
   EndpointOptions e = streaming(endpoint());
   e.timeout_s = 30;
   VlmClient client(e, {}, dir.path() / "work");
@@ -844,7 +852,7 @@ TEST_F(ClientTest, CancelStopsAStream) {
   canceller.join();
   EXPECT_FALSE(r.ok);
   EXPECT_EQ(r.error, "cancelled");
-  EXPECT_LT(r.elapsed_s, 10);
+  EXPECT_LT(r.elapsed_s, 30);  // cancelled after 0.3 s; the stall lasts 60 s
 }
 
 TEST_F(ClientTest, CheckEndpointListsTheModels) {
@@ -876,12 +884,16 @@ TEST_F(ClientTest, CheckEndpointReportsARejectedKeyWithoutPrintingIt) {
 }
 
 TEST(ClientCheck, ConnectionRefusedIsReportedAtOnce) {
+  test::DeadPort dead;
   EndpointOptions e;
-  e.base_url = "http://127.0.0.1:" + std::to_string(closed_port()) + "/v1";
+  e.base_url = dead.url();
   e.model = "m";
   e.api_key_env = "";
   e.max_retries = 6;
-  e.backoff_initial_s = 5;  // a retried failure would take far longer than the bound below
+  // A retry would wait at least 30 s (equal jitter: half the 60 s cap is fixed); a refused
+  // connection is reported in milliseconds. The bound of 10 s lies between.
+  e.backoff_initial_s = 60;
+  e.backoff_max_s = 60;
   TempDir work;
   VlmClient client(e, {}, work.path());
   auto start = std::chrono::steady_clock::now();
@@ -890,8 +902,8 @@ TEST(ClientCheck, ConnectionRefusedIsReportedAtOnce) {
   EXPECT_FALSE(c.ok);
   EXPECT_TRUE(contains(c.error, "cannot connect to " + e.base_url + "/models")) << c.error;
   EXPECT_TRUE(contains(c.error, "--base-url")) << c.error;
-  EXPECT_LT(wall, 5);
-  EXPECT_LT(c.seconds, 5);
+  EXPECT_LT(wall, 10);
+  EXPECT_LT(c.seconds, 10);
 }
 
 TEST_F(ClientTest, CheckEndpointFallsBackToACompletionWithoutModels) {
