@@ -2,6 +2,12 @@
 // resume after SIGKILL, SIGTERM, shards, config files, the key. On the fixture dataset
 // (tests/fixture_dataset.hpp), which every machine has: nothing here depends on the real
 // figures, and the real data is run end to end by tests/llama and tests/cli.
+//
+// Timing: these tests run beside builds on two cores (ctest -j2), where an ordinary request
+// can take a second. No wall-clock figure decides a test unless time is what it tests, and
+// then with a margin of 10x or more: the request timeout is 5 s where a slow fault waits
+// 60 s, and a run is killed while each of its answers takes 1 s at the server. A dead
+// endpoint is a test::DeadPort, held for the test's life.
 #include "rar/runner.hpp"
 
 #include <gtest/gtest.h>
@@ -130,10 +136,12 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
                  {FakeReply::kTruncated},
                  {FakeReply::kHtml},
                  {FakeReply::kEmptyChoices},
-                 {FakeReply::kSlow, "", 0, 3.0}});
+                 {FakeReply::kSlow, "", 0, 60}});  // outlasts the 5 s timeout 12 times over
   fs::path out = tmp.path() / "faults";
+  // An ordinary answer takes milliseconds (a second on a loaded machine): far inside the
+  // timeout, so that only the scripted faults cost an attempt.
   auto r =
-      test::rar_eval(args(out, "--method zero-shot --concurrency 1 --timeout 1 --max-retries 8"));
+      test::rar_eval(args(out, "--method zero-shot --concurrency 1 --timeout 5 --max-retries 8"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
   std::vector<json> lines = item_lines(out / "results.jsonl");
   ASSERT_EQ(lines.size(), 4u);
@@ -216,14 +224,9 @@ TEST_F(RunnerTest, ConsecutiveApiErrorsStopTheRun) {
 
 // A dead endpoint is found by the pre-flight in a moment, before the results file exists.
 TEST_F(RunnerTest, PreflightFindsADeadEndpoint) {
-  int port;
-  {
-    FakeVlmServer gone;
-    port = gone.port();
-  }
+  test::DeadPort dead;  // refuses connections until the test ends; nobody else can bind it
   std::string a = args(tmp.path() / "dead", "--method zero-shot");
-  a = a.replace(a.find(server.base_url()), server.base_url().size(),
-                "http://127.0.0.1:" + std::to_string(port) + "/v1");
+  a = a.replace(a.find(server.base_url()), server.base_url().size(), dead.url());
   auto r = test::rar_eval(a);
   EXPECT_EQ(r.exit_code, 1) << r.out;
   EXPECT_NE(r.out.find("pre-flight"), std::string::npos) << r.out;
@@ -283,7 +286,9 @@ TEST_F(RunnerTest, KillNineThenResumeGivesIdenticalTables) {
   fs::path whole = tmp.path() / "whole";
   ASSERT_EQ(test::rar_eval(args(whole, methods)).exit_code, 0);
 
-  server.set_delay(0.3);
+  // 1 s per answer, two at a time: after the 4th line the 8 others take at least 4 s, in
+  // which the test (polling every 50 ms) kills the run.
+  server.set_delay(1.0);
   fs::path killed = tmp.path() / "killed";
   pid_t pid = spawn(args(killed, methods), tmp.path() / "killed.log");
   wait_for_lines(killed / "results.jsonl", 4);
@@ -303,7 +308,7 @@ TEST_F(RunnerTest, KillNineThenResumeGivesIdenticalTables) {
 }
 
 TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
-  server.set_delay(0.5);
+  server.set_delay(1.0);  // 6 s of answers are left when the 2nd line is written
   fs::path out = tmp.path() / "term";
   const std::string methods = "--method zero-shot,oracle --concurrency 1 --no-cache";
   pid_t pid = spawn(args(out, methods), tmp.path() / "term.log");
@@ -329,7 +334,7 @@ TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
   EXPECT_TRUE(res.run_ends[0]["interrupted"].get<bool>());
   EXPECT_FALSE(res.run_ends[1]["interrupted"].get<bool>());
   EXPECT_EQ(res.run_ends[0]["started_at"], res.runs[0]["started_at"]);
-  EXPECT_GE(res.run_ends[0]["wall_s"].get<double>(), 0.5) << "at least one delayed answer";
+  EXPECT_GE(res.run_ends[0]["wall_s"].get<double>(), 1.0) << "at least one delayed answer";
   EXPECT_DOUBLE_EQ(res.wall_s(), res.run_ends[0]["wall_s"].get<double>() +
                                      res.run_ends[1]["wall_s"].get<double>());
   EXPECT_TRUE(res.run_ends[1].contains("finished_at"));
