@@ -1,8 +1,11 @@
 // Plans and whole episodes: the order rule, plan files, outcomes on real items,
-// determinism, and the CLI.
+// determinism, and the CLI; how an episode ends: predicted edges wrong under the truth
+// (partial or failed, the invalid step named), a goal the robot cannot reach, the step
+// limit, an early "done" from the chooser, and --continue-after-invalid.
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <nlohmann/json.hpp>
 
 #include "rar/dataset.hpp"
 #include "rar/sim.hpp"
@@ -95,6 +98,164 @@ TEST(PlanFile, ResultsLineGivesPlanFromPredictedConnections) {
   EXPECT_THROW(plan_from_results(tmp.path() / "r.jsonl", toy_item(2, {})), DataError);
 }
 
+// ---- how episodes end, on a toy item: a chain 0-1-2-3 --------------------------------
+
+const Item& chain4() {
+  static const Item item = toy_item(4, {{0, 1}, {1, 2}, {2, 3}});
+  return item;
+}
+
+// A chooser that plays back a list of answers, then says done.
+class ScriptedChooser : public PartChooser {
+ public:
+  explicit ScriptedChooser(std::vector<Choice> script) : script_(std::move(script)) {}
+  Choice next(const SceneState&) override {
+    if (i_ < script_.size()) return script_[i_++];
+    return {-1, true, "script over", ""};
+  }
+  std::size_t asked() const { return i_; }
+
+ private:
+  std::vector<Choice> script_;
+  std::size_t i_ = 0;
+};
+
+Choice part(int p) { return {p, false, "part " + std::to_string(p), ""}; }
+
+// Predicted connections 0-1, 1-3, 2-3: the plan grows from part 1 (two predicted neighbours,
+// the lowest id of the two with two) breadth first: 1, 0, 3, 2. Under the truth part 3
+// touches only 2, which is not placed yet: step 2 is invalid, and the episode stops there,
+// partial, with the two valid parts.
+TEST(EpisodeEnd, PredictedEdgesWrongUnderTheTruthStopPartialAtTheInvalidStep) {
+  const Plan plan = plan_from_connections(chain4(), {{0, 1}, {1, 3}, {2, 3}}, "predicted");
+  ASSERT_EQ(plan.order, (std::vector<int>{1, 0, 3, 2}));
+  const Episode ep = run_plan(chain4(), plan, EpisodeConfig{});
+  EXPECT_EQ(ep.outcome, "partial");
+  EXPECT_EQ(ep.valid_placed, 2);
+  EXPECT_EQ(ep.first_invalid_step, 2);
+  EXPECT_EQ(ep.stop_reason, "step 2: part 3 has no ground-truth connection to the placed parts");
+  ASSERT_EQ(ep.steps.size(), 3u);
+  EXPECT_TRUE(ep.steps[0].valid && ep.steps[1].valid);
+  EXPECT_FALSE(ep.steps[2].valid);
+  EXPECT_TRUE(ep.steps[2].executed);  // the robot placed it; the plan was wrong
+  // The cube is fixed by what the plan believes: 3 to 1, an edge the truth does not have.
+  EXPECT_EQ(ep.steps[2].fixed_to, std::vector<int>{1});
+  EXPECT_EQ(ep.steps[1].fixed_to, std::vector<int>{1});
+  EXPECT_EQ(ep.action_count(), 3);
+  const auto log = nlohmann::json::parse(episode_log_json(ep));
+  EXPECT_EQ(log["first_invalid_step"], 2);
+  EXPECT_EQ(log["outcome"], "partial");
+  EXPECT_EQ(log["steps"][2]["valid"], false);
+}
+
+// Predicted 0-2, 1-3, 2-3: the plan is 2, 0, 3, 1; part 0 touches only 1 in the truth, so
+// the second step is invalid and one valid part is a failed episode.
+TEST(EpisodeEnd, WrongSecondStepIsAFailedEpisode) {
+  const Plan plan = plan_from_connections(chain4(), {{0, 2}, {1, 3}, {2, 3}}, "predicted");
+  ASSERT_EQ(plan.order, (std::vector<int>{2, 0, 3, 1}));
+  const Episode ep = run_plan(chain4(), plan, EpisodeConfig{});
+  EXPECT_EQ(ep.outcome, "failed");
+  EXPECT_EQ(ep.valid_placed, 1);
+  EXPECT_EQ(ep.first_invalid_step, 1);
+  EXPECT_EQ(ep.stop_reason, "step 1: part 0 has no ground-truth connection to the placed parts");
+  ASSERT_EQ(ep.steps.size(), 2u);
+  EXPECT_EQ(ep.steps[1].fixed_to, std::vector<int>{2});
+}
+
+// --continue-after-invalid: the same wrong plan runs to its end. Part 2 (step 3) is valid
+// again, but valid_placed counts only up to the first invalid step, so all four placed is
+// still partial; the first invalid step stays recorded.
+TEST(EpisodeEnd, ContinueAfterInvalidPlacesEveryPartAndStaysPartial) {
+  const Plan plan = plan_from_connections(chain4(), {{0, 1}, {1, 3}, {2, 3}}, "predicted");
+  EpisodeConfig config;
+  config.stop_at_invalid = false;
+  const Episode ep = run_plan(chain4(), plan, config);
+  ASSERT_EQ(ep.steps.size(), 4u);
+  for (const StepRecord& s : ep.steps) EXPECT_TRUE(s.executed) << s.part;
+  EXPECT_EQ(ep.steps[2].part, 3);
+  EXPECT_FALSE(ep.steps[2].valid);
+  EXPECT_EQ(ep.steps[3].part, 2);
+  EXPECT_TRUE(ep.steps[3].valid);
+  EXPECT_EQ(ep.steps[3].fixed_to, std::vector<int>{3});  // the plan's 2-3
+  EXPECT_EQ(ep.first_invalid_step, 2);
+  EXPECT_EQ(ep.valid_placed, 2);
+  EXPECT_EQ(ep.outcome, "partial");
+  EXPECT_EQ(ep.stop_reason, "");  // it ended because every part was placed
+  EXPECT_EQ(ep.actions.size(), 16u);
+}
+
+// A goal the robot cannot reach in time: each drive to a waypoint may last 1 s, in which
+// the robot (0.4 m/s at most) covers 0.4 m; its first waypoint, where the path leaves the
+// centre for the transit ring, is 1.6 m away.
+TEST(EpisodeEnd, UnreachableGoalFailsTheActionAndNamesIt) {
+  EpisodeConfig config;
+  config.control.time_limit = 1.0;
+  const Episode ep = run_plan(chain4(), ground_truth_plan(chain4()), config);
+  EXPECT_EQ(ep.outcome, "failed");
+  EXPECT_EQ(ep.valid_placed, 0);
+  EXPECT_EQ(ep.first_invalid_step, -1);  // no step was invalid: the robot failed
+  ASSERT_EQ(ep.steps.size(), 1u);
+  EXPECT_FALSE(ep.steps[0].executed);
+  ASSERT_EQ(ep.actions.size(), 1u);
+  EXPECT_EQ(ep.actions[0].kind, "navigate_to_part");
+  EXPECT_FALSE(ep.actions[0].ok);
+  EXPECT_EQ(ep.actions[0].reason, "time limit on the way to waypoint 0");
+  const int first = ground_truth_plan(chain4()).order[0];
+  EXPECT_EQ(ep.stop_reason, "step 0: navigate_to_part part " + std::to_string(first) +
+                                ": time limit on the way to waypoint 0");
+}
+
+// The step limit counts questions, answered or not: a chooser that keeps naming parts that
+// do not exist or are placed stops at 2 x parts + 5 = 13, every error recorded and counted
+// in Actions.
+TEST(EpisodeEnd, StepLimitStopsAChooserThatKeepsErring) {
+  std::vector<Choice> script{part(1)};
+  for (int i = 0; i < 20; ++i) script.push_back(i % 2 ? part(1) : part(7));
+  ScriptedChooser chooser(script);
+  const Episode ep = run_episode(chain4(), chooser, chain4().connections, "script", {});
+  EXPECT_EQ(chooser.asked(), 13u);
+  EXPECT_EQ(ep.stop_reason, "step limit 13 reached");
+  ASSERT_EQ(ep.steps.size(), 1u);
+  ASSERT_EQ(ep.chooser_errors.size(), 12u);
+  EXPECT_EQ(ep.chooser_errors[0].error, "unknown part 7");
+  EXPECT_EQ(ep.chooser_errors[1].error, "part 1 is already placed");
+  EXPECT_EQ(ep.chooser_errors[0].step, 1);
+  EXPECT_EQ(ep.action_count(), 13);
+  EXPECT_EQ(ep.outcome, "failed");
+
+  // A limit below the plan's length: two valid steps, then the limit.
+  EpisodeConfig two;
+  two.max_steps = 2;
+  const Episode cut = run_plan(chain4(), ground_truth_plan(chain4()), two);
+  EXPECT_EQ(cut.stop_reason, "step limit 2 reached");
+  EXPECT_EQ(cut.steps.size(), 2u);
+  EXPECT_EQ(cut.valid_placed, 2);
+  EXPECT_EQ(cut.outcome, "partial");
+  EXPECT_EQ(cut.first_invalid_step, -1);
+}
+
+// The chooser may end the episode early: what was validly placed stands.
+TEST(EpisodeEnd, EarlyDoneFromTheChooserEndsTheEpisode) {
+  ScriptedChooser chooser({part(1), part(2), {-1, true, R"({"done": true})", ""}, part(0)});
+  const Episode ep = run_episode(chain4(), chooser, chain4().connections, "script", {});
+  EXPECT_EQ(chooser.asked(), 3u);  // never asked again after done
+  EXPECT_EQ(ep.stop_reason, R"(chooser said done: {"done": true})");
+  EXPECT_EQ(ep.steps.size(), 2u);
+  EXPECT_EQ(ep.valid_placed, 2);
+  EXPECT_EQ(ep.outcome, "partial");
+  EXPECT_EQ(ep.action_count(), 2);
+
+  // Done at once: nothing placed, failed. A plan that ends early is a done too.
+  ScriptedChooser at_once({{-1, true, "done", ""}});
+  const Episode none = run_episode(chain4(), at_once, chain4().connections, "script", {});
+  EXPECT_TRUE(none.steps.empty());
+  EXPECT_EQ(none.outcome, "failed");
+  const Episode shorter = run_plan(chain4(), Plan{{1, 2, 3}, chain4().connections, "t"}, {});
+  EXPECT_EQ(shorter.stop_reason, "chooser said done: plan done");
+  EXPECT_EQ(shorter.valid_placed, 3);
+  EXPECT_EQ(shorter.outcome, "partial");
+}
+
 class RealItems : public ::testing::Test {
  protected:
   static const Dataset& data() {
@@ -178,6 +339,24 @@ TEST(SimCli, DeterministicAcrossProcessesAndDataErrors) {
   EXPECT_EQ(r.exit_code, 3) << r.out;
   EXPECT_NE(r.out.find("bad.txt"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("part 9"), std::string::npos) << r.out;
+
+  // --continue-after-invalid: Table/lack's plan 0 2 5 1 3 4 is invalid at step 2 (part 5
+  // touches only part 1); with the flag every part is placed and the log keeps step 2.
+  write_file_atomic(tmp.path() / "wrong.txt", "0 2 5 1 3 4");
+  const std::string lack = "--data '" + dir.string() + "' sim --item Table/lack --plan '" +
+                           (tmp.path() / "wrong.txt").string() + "' --out '";
+  for (bool cont : {false, true}) {
+    const std::filesystem::path out = tmp.path() / (cont ? "continued" : "stopped");
+    const auto c =
+        rar::test::rar_eval(lack + out.string() + "'" + (cont ? " --continue-after-invalid" : ""));
+    ASSERT_EQ(c.exit_code, 0) << c.out;
+    const auto log = nlohmann::json::parse(read_file(out / "Table_lack.episode.json"));
+    EXPECT_EQ(log["outcome"], "partial") << cont;
+    EXPECT_EQ(log["valid_placed"], 2) << cont;
+    EXPECT_EQ(log["first_invalid_step"], 2) << cont;
+    EXPECT_EQ(log["steps"].size(), cont ? 6u : 3u);
+    EXPECT_EQ(log["steps"][2]["valid"], false);
+  }
 
   const auto usage = rar::test::rar_eval("--data '" + dir.string() + "' sim");
   EXPECT_EQ(usage.exit_code, 2) << usage.out;
