@@ -6,8 +6,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <fstream>
 
+#include "rar/image.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
 
@@ -370,6 +372,101 @@ TEST(Plots, WrittenDeterministicallyAsPng) {
   // Without varying k there is no k plot.
   Report flat = build_report({runs[0], runs[2]}, 1, all_items(ds), o);
   EXPECT_EQ(write_plots(flat, a.path()).size(), 3u);
+}
+
+// One pair's figures in report.json, known: A right on every item, B wrong (empty) on Chair/b
+// and Table/d, so the per-item F1 differences in item order are d = (0, 1, 0, 1, 0).
+// - estimate 2/5 = 0.4;
+// - interval: a resample's mean is (ones drawn) / 5; it is 0 with probability 0.6^5 = 7.8 %,
+//   above 2.5 %, so low = 0; at least 0.8 with 5 * 0.4^4 * 0.6 + 0.4^5 = 8.7 % and exactly 1
+//   with 1.0 %, so high = 0.8;
+// - p: a flip keeps |sum| = 2 when both ones keep or both lose their sign, 2 of 4 patterns,
+//   so the exact p is 0.5; 10,000 seeded flips count 4,995 extreme
+//   (`tests/report/bootstrap_reference.py '{"case": "paired", "a": [1, 1, 1, 1, 1],
+//   "b": [1, 0, 1, 0, 1], "resamples": 10000, "seed": 1}'`): p = 4996 / 10001.
+TEST(BuildReport, PairedTestOfAKnownPairInReportJson) {
+  Dataset ds = dataset();
+  std::vector<rar::Run> runs{truth_run("A", ds), truth_run("B", ds, {"Chair/b", "Table/d"})};
+  ReportOptions o;  // the defaults: 10,000 resamples, seed 1, level 0.95
+  Report r = build_report(runs, 0, all_items(ds), o);
+  const nlohmann::json j = report_json(r);
+  EXPECT_EQ(j["bootstrap"]["resamples"], 10000);
+  EXPECT_EQ(j["bootstrap"]["seed"], 1);
+  const nlohmann::json* f1 = nullptr;
+  for (const auto& p : j["paired"])
+    if (p["a"] == "A" && p["b"] == "B" && p["metric"] == "f1") f1 = &p;
+  ASSERT_TRUE(f1) << j["paired"].dump();
+  EXPECT_EQ((*f1)["items"], 5);
+  EXPECT_DOUBLE_EQ((*f1)["mean_a"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ((*f1)["mean_b"].get<double>(), 0.6);
+  EXPECT_DOUBLE_EQ((*f1)["difference"]["estimate"].get<double>(), 0.4);
+  EXPECT_EQ((*f1)["difference"]["low"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ((*f1)["difference"]["high"].get<double>(), 0.8);
+  EXPECT_DOUBLE_EQ((*f1)["p_value"].get<double>(), 4996.0 / 10001.0);
+  EXPECT_NEAR((*f1)["p_value"].get<double>(), 0.5, 0.01);  // the exact p
+  // The same in numbers.csv, to its 6 decimals.
+  const std::string csv = report_numbers_csv(r);
+  EXPECT_NE(csv.find("paired_tests,A vs B,f1 p_value,0.499550"), std::string::npos) << csv;
+}
+
+// What the bar charts show, read back from their pixels. The layout is the one of
+// src/report/plots_cairo.cpp: a 960 x 540 canvas whose plot area spans x 75..730 and
+// y 460 (F1 0) .. 55 (F1 1), so F1 v is a bar 405 v pixels high; G groups of width 655 / G,
+// M bars in 80 % of each. A is right on every item and B wrong on Chair/b and Table/d, so
+// by part count (1-5: a, b, c; 6-10: d; 11-15: e) A's bars are 1, 1, 1 and B's 2/3, 0, 1.
+TEST(Plots, BarsAreAsHighAsTheirF1AndMarkersWhereTheirPrecisionAndRecallAre) {
+  Dataset ds = dataset();
+  std::vector<rar::Run> runs{truth_run("A", ds), truth_run("B", ds, {"Chair/b", "Table/d"})};
+  ReportOptions o;
+  o.bootstrap.resamples = 200;
+  Report r = build_report(runs, 0, all_items(ds), o);
+  TempDir dir;
+  write_plots(r, dir.path());
+  const Image bars = to_rgb8(read_image(dir.path() / "f1_by_parts.png"));
+  ASSERT_EQ(bars.width, 960);
+  ASSERT_EQ(bars.height, 540);
+  auto pixel = [](const Image& img, int x, int y) {
+    const std::uint8_t* p = img.data.data() + (static_cast<std::size_t>(y) * img.width + x) * 3;
+    return std::array<int, 3>{p[0], p[1], p[2]};
+  };
+  // In a column a quarter into the bar (clear of the whisker at its centre): the colour
+  // just above the x axis (row 458; the axis line at 460 blends into row 459) and the
+  // height from the axis to the highest row of that colour in one run.
+  const double gw = 655.0 / 3, bw = gw * 0.8 / 2;
+  auto bar = [&](int group, int method) {
+    const int x = static_cast<int>(75 + group * gw + gw * 0.1 + method * bw + 1 + (bw - 2) / 4);
+    const auto colour = pixel(bars, x, 458);
+    int top = 458;
+    while (top > 0 && pixel(bars, x, top - 1) == colour) --top;
+    return std::make_pair(460 - top, colour);
+  };
+  const std::array<int, 3> white{255, 255, 255};
+  const double want[2][3] = {{1, 1, 1}, {2.0 / 3, 0, 1}};
+  for (int m = 0; m < 2; ++m)
+    for (int g = 0; g < 3; ++g) {
+      auto [h, colour] = bar(g, m);
+      SCOPED_TRACE("method " + std::to_string(m) + ", group " + std::to_string(g));
+      if (want[m][g] == 0) {
+        EXPECT_EQ(colour, white);  // no bar: the plot area's background
+        continue;
+      }
+      EXPECT_NE(colour, white);
+      EXPECT_NEAR(h, 405 * want[m][g], 1.0);
+      EXPECT_EQ(colour, bar(0, m).second) << "a method keeps its colour across groups";
+    }
+  EXPECT_NE(bar(0, 0).second, bar(0, 1).second);
+
+  // Precision against recall: A at (1, 1), B at (3/5, 3/5) (two of five items empty, so
+  // both means lose 2/5); each dot (radius 5.5) is drawn in its method's bar colour.
+  const Image pr = to_rgb8(read_image(dir.path() / "precision_recall.png"));
+  auto at = [&](double recall, double precision) {
+    return pixel(pr, static_cast<int>(75 + recall * 655), static_cast<int>(460 - precision * 405));
+  };
+  EXPECT_DOUBLE_EQ(r.methods[1].overall.at(Metric::kPrecision).estimate, 0.6);
+  EXPECT_DOUBLE_EQ(r.methods[1].overall.at(Metric::kRecall).estimate, 0.6);
+  EXPECT_EQ(at(0.6, 0.6), bar(0, 1).second);
+  EXPECT_EQ(at(1.0, 1.0), bar(0, 0).second);
+  EXPECT_EQ(at(0.35, 0.25), white);  // off every grid line, iso-line and marker
 }
 
 TEST(Gate, PassesOnItsOwnBaselineAndTripsOnAPlantedDrop) {
