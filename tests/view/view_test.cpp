@@ -163,13 +163,13 @@ TEST(GraphModel, OneLayoutTpFpFnWithDistinctLineStyles) {
 TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
   TempDir dir;
   // A dataset with a hostile item name beside one plain item.
-  const std::string hostile_name = R"(q\"'&<>ü)";  // JSON text: q"'&<>ü
+  const std::string hostile_name = R"(q<script>\"'&<>ü)";  // JSON text: q<script>"'&<>ü
   rar::test::write_text(
       dir.path() / "data/main_data.json",
       "[" + rar::test::main_data_entry("Chair", hostile_name, 3, {{0, 1}, {0, 2}}) + ",\n" +
           rar::test::main_data_entry("Table", "plain", 3, {{0, 1}, {1, 2}}) + "]\n");
   const rar::Dataset ds = rar::Dataset::load(dir.path() / "data");
-  const std::string hostile_item = "Chair/q\"'&<>ü";
+  const std::string hostile_item = "Chair/q<script>\"'&<>ü";
   ASSERT_TRUE(ds.find(hostile_item));
 
   // A work dir with an overview and a page per item in its index.
@@ -191,7 +191,7 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
   const rar::WorkIndex back = rar::read_work_index(work);
   ASSERT_EQ(back.size(), 2u);
 
-  const std::string hostile_config = "zero-shot\"'&<>";
+  const std::string hostile_config = "zero-shot<script>alert(2)</script>\"'&<>";
   const auto answers = hostile_answers();
   std::string lines =
       json{{"type", "run"}, {"version", 1}, {"started_at", "2026-01-02T03:04:05Z"}}.dump() + "\n";
@@ -234,7 +234,7 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
                   {"version", 1},
                   {"config", "c" + std::to_string(k)},
                   {"method", "zero-shot"},
-                  {"item", "Table/plain"},
+                  {"item", k == 0 ? hostile_item : std::string("Table/plain")},
                   {"status", "parse_error"},
                   {"reason", answers[k].substr(0, 64)},
                   {"edges", json::array()},
@@ -295,8 +295,22 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
   // The run page carries the hostile config and item in data attributes, escaped once.
   const fs::path run_dir = out / "runs" / rar::view::slug("run<1>");
   const std::string run_page = slurp(run_dir / "index.html");
-  EXPECT_NE(run_page.find("data-config=\"zero-shot&quot;&apos;&amp;&lt;&gt;\""), std::string::npos);
-  EXPECT_NE(run_page.find("data-item=\"Chair/q&quot;&apos;&amp;&lt;&gt;ü\""), std::string::npos);
+  const std::string config_html =
+      "zero-shot&lt;script&gt;alert(2)&lt;/script&gt;&quot;&apos;&amp;&lt;&gt;";
+  const std::string item_html = "Chair/q&lt;script&gt;&quot;&apos;&amp;&lt;&gt;ü";
+  EXPECT_NE(run_page.find("data-config=\"" + config_html + "\""), std::string::npos);
+  EXPECT_NE(run_page.find("data-item=\"" + item_html + "\""), std::string::npos);
+  // The report's tables, spliced into the page unescaped ({{{html}}} in run.mustache), were
+  // rendered by the escaping engine: the hostile config names their rows (main results,
+  // paired tests), the hostile item is a failed item of c0, each escaped exactly once.
+  std::string report_tables;
+  for (std::size_t at = run_page.find("<section class=\"report-table\""); at != std::string::npos;
+       at = run_page.find("<section class=\"report-table\"", at + 1))
+    report_tables += run_page.substr(at, run_page.find("</section>", at) - at);
+  ASSERT_FALSE(report_tables.empty());
+  EXPECT_EQ(report_tables.find("<script"), std::string::npos);
+  EXPECT_NE(report_tables.find("<td>" + config_html + "</td>"), std::string::npos) << report_tables;
+  EXPECT_NE(report_tables.find(item_html), std::string::npos) << report_tables;
   EXPECT_NE(run_page.find("<table id=\"items\">"), std::string::npos);
   EXPECT_NE(run_page.find("<table id=\"paired\">"), std::string::npos);
   const std::string home = slurp(out / "index.html");
