@@ -167,7 +167,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
                   {"configs", ids},
                   {"items", items.size()},
                   {"config", options_.effective_config}}
-                 .dump());
+                 .dump(-1, ' ', false, json::error_handler_t::replace));  // paths need not be UTF-8
 
   RunTotals totals;
   std::vector<std::pair<const Solver*, const Item*>> tasks;

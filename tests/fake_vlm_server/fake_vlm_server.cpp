@@ -545,13 +545,19 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
       [[fallthrough]];
     case FakeReply::kStatus500:
       res.status = 500;
-      res.set_content(R"({"error": {"message": "The server had an error", "type": "server"}})",
-                      "application/json");
+      if (!reply.text.empty())
+        res.set_content(reply.text, "text/plain");
+      else
+        res.set_content(R"({"error": {"message": "The server had an error", "type": "server"}})",
+                        "application/json");
       return;
     case FakeReply::kStatus400:
       res.status = 400;
-      res.set_content(R"({"error": {"message": "Invalid image", "type": "invalid_request"}})",
-                      "application/json");
+      if (!reply.text.empty())
+        res.set_content(reply.text, "text/plain");
+      else
+        res.set_content(R"({"error": {"message": "Invalid image", "type": "invalid_request"}})",
+                        "application/json");
       return;
     case FakeReply::kDrop:
       res.set_content_provider(1000, "application/json",

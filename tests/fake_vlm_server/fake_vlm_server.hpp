@@ -43,14 +43,14 @@ struct FakeReply {
   enum Kind {
     kAnswer,        // 200 with `text` (default answerer's text when empty)
     kStatus429,     // 429 with Retry-After: retry_after_s
-    kStatus500,     // 500 with a JSON error body
+    kStatus500,     // 500 with a JSON error body (`text` as a text/plain body instead, when set)
     kDrop,          // headers sent, then the connection is closed without the body
     kSlow,          // waits delay_s, then answers normally (to outlast a client timeout)
     kTruncated,     // 200 with a JSON body cut in the middle
     kHtml,          // 200 with an HTML page (a proxy's error page)
     kEmptyChoices,  // 200 with "choices": []
     kLength,        // 200, text cut short, finish_reason "length"
-    kStatus400,     // 400, a request the server refuses (not retryable)
+    kStatus400,     // 400, a request the server refuses (not retryable); `text`: as for 500
     kStreamError,   // streamed: one chunk, then data: {"error": ...} (code 500); else as 500
   };
   Kind kind = kAnswer;

@@ -186,6 +186,33 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
   EXPECT_EQ(ok, 4);
 }
 
+// docs/RELIABILITY.md: a server's error body that is not UTF-8 becomes an ASCII excerpt in
+// the line's reason, and other text that is not UTF-8 (here the prompt's image paths, under a
+// work dir whose name is not UTF-8) is written as U+FFFD: every line is written, and reads
+// back as JSON.
+TEST_F(RunnerTest, TextThatIsNotUtf8IsWrittenNotLost) {
+  work = tmp.path() / "work-\xff\xfe";
+  server.script({{FakeReply::kStatus400, "refused \xff\xfe\x01 \xc3\x28"}});
+  fs::path out = tmp.path() / "utf8";
+  auto r = test::rar_eval(args(out, "--method zero-shot --concurrency 1 --no-cache"));
+  EXPECT_EQ(r.exit_code, 1) << r.out;                           // the one API error is not final
+  std::vector<json> lines = item_lines(out / "results.jsonl");  // json::parse is strict UTF-8
+  ASSERT_EQ(lines.size(), 4u) << r.out;
+  std::map<std::string, int> status;
+  for (const json& l : lines) {
+    ++status[l["status"]];
+    if (l["status"] == "api_error") {
+      const std::string reason = l["reason"];
+      EXPECT_NE(reason.find("refused ??  ?("), std::string::npos) << reason;
+      for (char c : reason) EXPECT_LT(static_cast<unsigned char>(c), 0x80) << reason;
+    } else {
+      EXPECT_NE(l["prompt"].dump().find("work-\xEF\xBF\xBD"), std::string::npos) << l["prompt"];
+    }
+  }
+  EXPECT_EQ(status["api_error"], 1);
+  EXPECT_EQ(status["ok"], 3);
+}
+
 // A cut answer never enters the response cache: a fresh --out with the same cache asks
 // the server again instead of replaying it.
 TEST_F(RunnerTest, CutAnswersAreNotCached) {

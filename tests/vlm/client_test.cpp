@@ -220,6 +220,24 @@ TEST_F(ClientTest, ClientErrorsAreNotRetried) {
   EXPECT_NE(r.error.find("Invalid image"), std::string::npos) << r.error;
 }
 
+// docs/RELIABILITY.md: an error body that is not UTF-8 (or has control characters) becomes
+// an ASCII excerpt: bytes above 0x7f are '?', control characters spaces.
+TEST_F(ClientTest, ErrorBodyThatIsNotUtf8BecomesAnAsciiExcerpt) {
+  server.script({{FakeReply::kStatus400,
+                  "bad \xff\xfe\x01"
+                  "body \xc3\x28 end"}});
+  VlmClient client(endpoint(), {}, dir.path() / "work");
+  ChatResult r = client.complete(request());
+  ASSERT_FALSE(r.ok);
+  EXPECT_EQ(r.http_status, 400);
+  EXPECT_NE(r.error.find("bad ?? body ?( end"), std::string::npos) << r.error;
+  for (char c : r.error) {
+    EXPECT_LT(static_cast<unsigned char>(c), 0x80) << r.error;
+    EXPECT_GE(static_cast<unsigned char>(c), 0x20) << r.error;
+  }
+  EXPECT_NO_THROW((void)nlohmann::json(r.error).dump());  // strict dump: valid UTF-8
+}
+
 TEST_F(ClientTest, LengthFinishIsAnAnswerMarkedLength) {
   server.script({{FakeReply::kLength}});
   VlmClient client(endpoint(), {}, dir.path() / "work");
