@@ -106,7 +106,7 @@ TEST_F(FaissThumbnail, TiesAreOrderedByIdWhateverTheCorpusOrder) {
   EXPECT_EQ(forward[0].distance, forward[1].distance);
 }
 
-TEST_F(FaissThumbnail, IndexIsSavedAndRebuiltOnlyWhenACoverChanges) {
+TEST_F(FaissThumbnail, IndexIsSavedAndRebuiltOnlyWhenACoverTheItemSetOrTheEmbedderChanges) {
   options.work_dir = tmp.path() / "work";
   auto listing = [&] {
     std::map<std::string, fs::file_time_type> files;
@@ -125,6 +125,22 @@ TEST_F(FaissThumbnail, IndexIsSavedAndRebuiltOnlyWhenACoverChanges) {
   const auto changed = ids(make_retriever(corpus, options)->retrieve(target, 2));
   EXPECT_EQ(listing().size(), 2u);
   EXPECT_EQ(changed, (std::vector<std::string>{"Chair/c_far", "Chair/c_near"}));
+
+  // Another item set: a new key (one item fewer), and the full set again finds its index.
+  Corpus fewer(corpus.begin(), corpus.end() - 1);
+  EXPECT_EQ(ids(make_retriever(fewer, options)->retrieve(target, 2)), changed);
+  EXPECT_EQ(listing().size(), 3u);
+  const auto three = listing();
+  make_retriever(corpus, options)->retrieve(target, 2);
+  EXPECT_EQ(listing(), three);  // loaded, not rewritten
+  // Another embedder (the thumbnail's side is in its fingerprint, as CLIP's checkpoint
+  // hash is in CLIP's): a new key.
+  options.thumbnail_side = 8;
+  make_retriever(corpus, options)->retrieve(target, 2);
+  EXPECT_EQ(listing().size(), 4u);
+  options.thumbnail_side = 16;
+  make_retriever(corpus, options)->retrieve(target, 2);
+  EXPECT_EQ(listing().size(), 4u);
 }
 
 TEST_F(FaissThumbnail, ErrorsForWhatTheQueryLacks) {
