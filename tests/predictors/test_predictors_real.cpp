@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <map>
 #include <memory>
@@ -30,12 +31,15 @@ const std::filesystem::path kWork = RAR_TEST_WORK_DIR;
 // macro scores by the formulas of docs/METRICS.md, is checked beside them (plain_macro).
 constexpr double kGeometricF1 = 0.878, kGeometricP = 0.880, kGeometricR = 0.888;
 constexpr double kShapePriorF1 = 0.681, kShapePriorP = 0.615, kShapePriorR = 0.823;
+constexpr double kGeometricMcc = 0.804, kShapePriorMcc = 0.363;
+// Exact match is a share of the 102 items: 58.8 % is 60 items, 7.8 % is 8.
+constexpr int kGeometricExactItems = 60, kShapePriorExactItems = 8;
 constexpr double kTolerance = 0.005;
 
-// Macro precision, recall and F1 of the predictions by the formulas of docs/METRICS.md,
-// computed here without the metrics library.
+// Macro precision, recall, F1, exact match and MCC of the predictions by the formulas of
+// docs/METRICS.md, computed here without the metrics library.
 struct PlainMacro {
-  double p = 0, r = 0, f1 = 0;
+  double p = 0, r = 0, f1 = 0, exact = 0, mcc = 0;
 };
 PlainMacro plain_macro(const std::vector<const Item*>& items,
                        const std::map<std::string, Prediction>& predictions) {
@@ -50,10 +54,19 @@ PlainMacro plain_macro(const std::vector<const Item*>& items,
     m.p += p;
     m.r += r;
     m.f1 += p + r > 0 ? 2 * p * r / (p + r) : 0;
+    const std::set<Edge> predicted(pred.begin(), pred.end());
+    m.exact += predicted == truth;
+    // MCC over all n(n-1)/2 candidate pairs; 0 when a factor under the root is 0.
+    const double pairs = item->parts_ct * (item->parts_ct - 1) / 2.0;
+    const double fp = predicted.size() - tp, fn = truth.size() - tp, tn = pairs - tp - fp - fn;
+    const double d = (tp + fp) * (tp + fn) * (tn + fp) * (tn + fn);
+    m.mcc += d > 0 ? (tp * tn - fp * fn) / std::sqrt(d) : 0;
   }
   m.p /= items.size();
   m.r /= items.size();
   m.f1 /= items.size();
+  m.exact /= items.size();
+  m.mcc /= items.size();
   return m;
 }
 
@@ -116,10 +129,14 @@ TEST_F(RealData, GeometricScoresAsDocumented) {
   EXPECT_NEAR(s.overall.f1, kGeometricF1, kTolerance);
   EXPECT_NEAR(s.overall.precision, kGeometricP, kTolerance);
   EXPECT_NEAR(s.overall.recall, kGeometricR, kTolerance);
+  EXPECT_NEAR(s.overall.mcc, kGeometricMcc, kTolerance);
+  EXPECT_NEAR(s.overall.exact * items_.size(), kGeometricExactItems, 1e-9);
   const PlainMacro m = plain_macro(items_, predictions);
   EXPECT_NEAR(s.overall.f1, m.f1, 1e-9);
   EXPECT_NEAR(s.overall.precision, m.p, 1e-9);
   EXPECT_NEAR(s.overall.recall, m.r, 1e-9);
+  EXPECT_NEAR(s.overall.exact, m.exact, 1e-9);
+  EXPECT_NEAR(s.overall.mcc, m.mcc, 1e-9);
 }
 
 TEST_F(RealData, PartsWithoutMeshesAreInNoContact) {
@@ -160,10 +177,14 @@ TEST_F(RealData, ShapePriorScoresAsDocumented) {
   EXPECT_NEAR(s.overall.f1, kShapePriorF1, kTolerance);
   EXPECT_NEAR(s.overall.precision, kShapePriorP, kTolerance);
   EXPECT_NEAR(s.overall.recall, kShapePriorR, kTolerance);
+  EXPECT_NEAR(s.overall.mcc, kShapePriorMcc, kTolerance);
+  EXPECT_NEAR(s.overall.exact * items_.size(), kShapePriorExactItems, 1e-9);
   const PlainMacro m = plain_macro(items_, predictions);
   EXPECT_NEAR(s.overall.f1, m.f1, 1e-9);
   EXPECT_NEAR(s.overall.precision, m.p, 1e-9);
   EXPECT_NEAR(s.overall.recall, m.r, 1e-9);
+  EXPECT_NEAR(s.overall.exact, m.exact, 1e-9);
+  EXPECT_NEAR(s.overall.mcc, m.mcc, 1e-9);
 }
 
 }  // namespace
