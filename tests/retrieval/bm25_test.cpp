@@ -2,6 +2,7 @@
 // self-retrieval claim on the real 102 items.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
@@ -115,6 +116,25 @@ TEST(Bm25Retriever, CoverOrAllPagesAndTextField) {
 
   Corpus no_text = {doc("Chair", "a", 1), doc("Chair", "b", 1)};
   EXPECT_THROW(make_retriever(no_text, o), DataError);
+}
+
+// docs/RETRIEVAL.md: equal scores are ordered by item id, not by corpus order. Two manuals
+// with the same text score the same for any query; the lower id comes first either way.
+TEST(Bm25Retriever, EqualScoresAreOrderedByIdWhateverTheCorpusOrder) {
+  Corpus corpus = {doc("Chair", "q", 1, {"nothing shared"}), doc("Chair", "zeta", 1, {"chair"}),
+                   doc("Chair", "alpha", 1, {"chair"})};
+  RetrievalOptions o;
+  o.field = Bm25Field::text;
+  const auto forward = make_retriever(corpus, o)->retrieve(corpus[0], 5);
+  ASSERT_EQ(forward.size(), 2u);
+  EXPECT_EQ(forward[0].score, forward[1].score);
+  EXPECT_EQ(forward[0].id, "Chair/alpha");
+  EXPECT_EQ(forward[1].id, "Chair/zeta");
+  std::reverse(corpus.begin(), corpus.end());
+  const auto backward = make_retriever(corpus, o)->retrieve(corpus[2], 5);
+  ASSERT_EQ(backward.size(), 2u);
+  EXPECT_EQ(backward[0].id, "Chair/alpha");
+  EXPECT_EQ(backward[1].id, "Chair/zeta");
 }
 
 // Page counts for BM25 on names come from the page manifests, never from the PDFs: the
