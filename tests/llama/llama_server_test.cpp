@@ -8,16 +8,25 @@
 // settings cannot be mixed in one results file, failures are fast and loud, the served
 // model, latency, tokens and cost are recorded on one basis, and kills and restarts of
 // either side resume to the tables of an uninterrupted run.
+//
+// Timing: the suite runs beside builds on two cores (ctest -j2). No wall-clock figure
+// decides a test unless time is what it tests, and then with a margin of 10x or more. A dead
+// endpoint is a test::DeadPort (bound, never listened on, held for the test's life); a
+// server that must come back on its port after a SIGKILL gets a port no other test can take
+// meanwhile (fixed_port_server), and the run waiting for it retries for 20 s or more.
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <regex>
 #include <set>
 #include <thread>
@@ -112,6 +121,35 @@ class LlamaServer {
     GTEST_SKIP() << "llama-server not built (tools/build-llama-server.sh):\n"    \
                  << (server).start_output();                                     \
   }
+
+// Ports below the kernel's ephemeral range (/proc/sys/net/ipv4/ip_local_port_range), in a
+// random order: the kernel never gives them to bind(port 0) or to a client's connection, so
+// while a server on one is down (killed, about to restart) no server or client of another
+// test can take it; only an explicit bind could, and every other server here binds port 0.
+std::vector<int> ports_below_the_ephemeral_range() {
+  int low = 32768, high = 60999;
+  std::ifstream("/proc/sys/net/ipv4/ip_local_port_range") >> low >> high;
+  std::vector<int> ports;
+  for (int p = std::max(1024, low - 8000); p < low; ++p) ports.push_back(p);
+  std::mt19937 gen(static_cast<unsigned>(::getpid()) ^
+                   static_cast<unsigned>(Clock::now().time_since_epoch().count()));
+  std::shuffle(ports.begin(), ports.end(), gen);
+  return ports;
+}
+
+// A server on such a port (the first of up to 20 that llama-server could bind; a port some
+// other process holds is skipped), so that `restart` after kill9() finds its port free.
+std::unique_ptr<LlamaServer> fixed_port_server(const fs::path& state) {
+  std::unique_ptr<LlamaServer> server;
+  std::vector<int> ports = ports_below_the_ephemeral_range();
+  for (std::size_t i = 0; i < std::min<std::size_t>(20, ports.size()); ++i) {
+    server.reset();
+    server = std::make_unique<LlamaServer>(state, "--port " + std::to_string(ports[i]));
+    if (server->running() || server->start_output().find("is in use") == std::string::npos) break;
+  }
+  if (!server) server = std::make_unique<LlamaServer>(state);  // no such port: port 0
+  return server;
+}
 
 class LlamaRun : public ::testing::Test {
  protected:
@@ -296,25 +334,24 @@ TEST_F(LlamaRun, MissingClipWeightsFailThePreflight) {
 // Defect 4: a wrong port fails in seconds; a context too small for the prompts trips the
 // circuit breaker; API errors make the exit code non-zero.
 TEST_F(LlamaRun, DeadEndpointAndSmallContextFailFast) {
+  // 512 tokens of context are enough for the pre-flight, not for any method's prompt.
+  LlamaServer small(tmp.path() / "small", "-c 512 --parallel 1");
+  RAR_REQUIRE_LLAMA_SERVER(small);
+
+  // A dead endpoint: refused at once, and not retried. A retry would wait at least 60 s
+  // (half the 120 s backoff is fixed); a refused pre-flight takes well under 2 s.
   fs::path out = tmp.path() / "dead";
-  std::string dead_url;
-  {
-    LlamaServer gone(tmp.path() / "gone");
-    RAR_REQUIRE_LLAMA_SERVER(gone);
-    dead_url = gone.url();
-  }  // stopped: nothing listens on its port now
+  test::DeadPort dead;
   auto t0 = Clock::now();
-  auto r = run(dead_url, out, "--method zero-shot --concurrency 4");
+  auto r = run(dead.url(), out,
+               "--method zero-shot --concurrency 4 --backoff-initial 120 --backoff-max 120");
   double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   EXPECT_EQ(r.exit_code, 1) << r.out;
   EXPECT_NE(r.out.find("pre-flight"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("cannot connect"), std::string::npos) << r.out;
-  EXPECT_LT(seconds, 20) << "a dead endpoint was retried instead of failing at once";
+  EXPECT_LT(seconds, 30) << "a dead endpoint was retried instead of failing at once";
   EXPECT_FALSE(fs::exists(out / "results.jsonl"));
 
-  // 512 tokens of context are enough for the pre-flight, not for any method's prompt.
-  LlamaServer small(tmp.path() / "small", "-c 512 --parallel 1");
-  RAR_REQUIRE_LLAMA_SERVER(small);
   fs::path tiny = tmp.path() / "tiny";
   auto s = run(small.url(), tiny,
                "--method zero-shot,oracle --concurrency 1 "
@@ -429,7 +466,8 @@ TEST_F(LlamaRun, StreamedAnswers) {
 // More requests in flight than the server has slots queue at the server; a server killed
 // mid-run and restarted, and rar-eval SIGKILLed, each resume to the uninterrupted tables.
 TEST_F(LlamaRun, ConcurrencyKillsAndRestartsResumeToTheSameTables) {
-  LlamaServer server(tmp.path() / "srv");
+  std::unique_ptr<LlamaServer> owned = fixed_port_server(tmp.path() / "srv");
+  LlamaServer& server = *owned;
   RAR_REQUIRE_LLAMA_SERVER(server);
   const std::string methods = "--method zero-shot,cover-page,oracle --k 1 --no-cache ";
   fs::path whole = tmp.path() / "whole";
@@ -438,13 +476,15 @@ TEST_F(LlamaRun, ConcurrencyKillsAndRestartsResumeToTheSameTables) {
   ASSERT_EQ(item_lines(whole / "results.jsonl").size(), 12u);
 
   // The server dies after the first lines; restarted on the same port, retries resume.
+  // Forty retries wait 20 s at least (each at least half of its backoff, capped at 1 s):
+  // ten times what a restart takes on a loaded machine (0.2 s unloaded).
   fs::path restarted = tmp.path() / "restarted";
   pid_t pid = fork();
   if (pid == 0) {
     std::string cmd = std::string("exec '") + RAR_EVAL_BIN + "' " +
                       args(server.url(), restarted,
                            methods +
-                               "--concurrency 1 --max-retries 8 --backoff-initial 0.5 "
+                               "--concurrency 1 --max-retries 40 --backoff-initial 0.5 "
                                "--backoff-max 1") +
                       " > " + quote(tmp.path() / "restarted.log") + " 2>&1";
     execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
@@ -478,7 +518,7 @@ TEST_F(LlamaRun, ConcurrencyKillsAndRestartsResumeToTheSameTables) {
     execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
     _exit(127);
   }
-  for (int i = 0; i < 600 && item_lines(killed / "results.jsonl").size() < 4; ++i)
+  for (int i = 0; i < 600 && item_lines(killed / "results.jsonl").size() < 2; ++i)
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   ::kill(pid, SIGKILL);
   ::waitpid(pid, &status, 0);
