@@ -259,8 +259,9 @@ struct GateFailure {
   std::string message() const;   // names table, method, metric, value, baseline, allowed drop
 };
 // Compares every baseline cell with the report: a main_results cell in the direction of its
-// metric's higher_is_better, the per-group F1 cells as higher-is-better. An item-count
-// mismatch is a failure too.
+// metric's higher_is_better, the per-group F1 cells as higher-is-better. The cells of a
+// deterministic predictor (a floor, or a run's offline predictor: predictor_names()) may
+// move by at most max_drop either way. An item-count mismatch is a failure too.
 std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baseline, double max_drop);
 
 // Fixed-precision formatting used by every table.

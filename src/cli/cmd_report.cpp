@@ -214,7 +214,9 @@ void add_report_command(CLI::App& app, GlobalOptions& g) {
       "are labelled by their run: 'zero-shot [runB]'.\n"
       "Regression gate: with --baseline FILE, exits with code 1 naming each table cell (table, "
       "method, metric, value, baseline, allowed drop) that fell more than --max-drop below the "
-      "baseline, or that is missing. Write a baseline with --write-baseline FILE.");
+      "baseline, or that is missing; the cells of deterministic predictors (the floors, offline "
+      "predictors) fail when they move more than --max-drop either way. Write a baseline with "
+      "--write-baseline FILE.");
   cmd->add_option("-r,--results", o->results,
                   "A run: a directory holding results.jsonl, or a results / predictions .jsonl "
                   "file (repeatable)")

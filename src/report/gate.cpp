@@ -1,10 +1,14 @@
 // Regression gate: a committed baseline of table cells and a check that no figure of a new
-// report fell more than an allowed drop below it.
+// report fell more than an allowed drop below it, nor, for a deterministic predictor, rose
+// more than as much above it.
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <set>
 
+#include "rar/predictors.hpp"
 #include "rar/report.hpp"
 
 namespace rar {
@@ -95,6 +99,14 @@ std::string GateFailure::message() const {
   if (missing)
     return fmt::format("table '{}', method '{}', {}: missing from this report (baseline {:.4f})",
                        cell.table, cell.row, cell.column, cell.value);
+  if (higher_is_better ? value > cell.value : value < cell.value)  // better: deterministic
+    return fmt::format(
+        "table '{}', method '{}', {}: {:.4f} is {:.4f} {} the baseline {:.4f}, better than a "
+        "deterministic predictor can get (allowed change {:.4f} either way): a change to the "
+        "scorer, the loader or the predictor; if it is intended, rewrite the baseline "
+        "(--write-baseline)",
+        cell.table, cell.row, cell.column, value, std::fabs(value - cell.value),
+        value > cell.value ? "above" : "below", cell.value, max_drop);
   if (!higher_is_better)  // a metric whose lower is better: a rise is the regression
     return fmt::format(
         "table '{}', method '{}', {}: {:.4f} is {:.4f} above the baseline {:.4f} (lower is "
@@ -113,6 +125,14 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
     failures.push_back(
         {{"report", "all", "items", double(baseline.items)}, false, double(r.items), max_drop});
   auto cells = cells_of(r);
+  // The floors and the offline predictors are deterministic: the same data gives the same
+  // figures, so one that moves the good way beyond the allowance is as wrong as a drop (an
+  // inflating bug in the scorer or a predictor would otherwise pass).
+  std::set<std::string> deterministic;
+  const auto& predictors = predictor_names();
+  for (const auto& mr : r.methods)
+    if (mr.floor || std::find(predictors.begin(), predictors.end(), mr.method) != predictors.end())
+      deterministic.insert(mr.board.method);
   for (const auto& c : baseline.cells) {
     auto it = cells.find({c.table, c.row, c.column});
     if (it == cells.end()) {
@@ -123,8 +143,11 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
     const MetricSpec* m = c.table == "main_results" ? find_metric(c.column) : nullptr;
     const bool higher = m ? m->higher_is_better : true;
     // A tiny tolerance so that a figure equal to the baseline up to rounding passes.
-    if (higher ? it->second < c.value - max_drop - 1e-9 : it->second > c.value + max_drop + 1e-9)
-      failures.push_back({c, false, it->second, max_drop, higher});
+    const double v = it->second;
+    const bool worse = higher ? v < c.value - max_drop - 1e-9 : v > c.value + max_drop + 1e-9;
+    const bool too_good = deterministic.count(c.row) > 0 &&
+                          (higher ? v > c.value + max_drop + 1e-9 : v < c.value - max_drop - 1e-9);
+    if (worse || too_good) failures.push_back({c, false, v, max_drop, higher});
   }
   return failures;
 }

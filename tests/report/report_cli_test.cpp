@@ -40,15 +40,34 @@ std::string baseline_methods() {
 
 }  // namespace
 
-// The project's own CI gate: the offline predictors must not fall below the committed
-// baseline. Reproduce the baseline with the command in docs/METRICS.md.
+// The project's own CI gate: the offline predictors must reproduce the committed baseline
+// within 0.01 either way (they are deterministic: a rise is an inflating change, not an
+// improvement). Reproduce the baseline with the command in docs/METRICS.md. The mesh
+// distances and shape features are computed in a work dir of this test's own, never read
+// from a cache another build or test left.
 TEST(ReportCli, OfflinePredictorsPassTheCommittedBaselineGate) {
   RAR_REQUIRE_REAL_DATA(data);
-  TempDir out;
-  auto r = rar_eval("--data " + q(data) + " -q report --floors " + baseline_methods() +
-                    " --resamples 200 --out " + q(out.path()) + " --baseline " + q(kBaseline) +
-                    " --max-drop 0.01");
+  TempDir out, work;
+  const std::string report = "--data " + q(data) + " --work " + q(work.path()) +
+                             " -q report --floors " + baseline_methods() +
+                             " --resamples 200 --out " + q(out.path()) +
+                             " --max-drop 0.01 --baseline ";
+  auto r = rar_eval(report + q(kBaseline));
   EXPECT_EQ(r.exit_code, 0) << r.out;
+
+  // The same figures against a baseline 0.05 lower everywhere, as if it had been written
+  // before a bug inflated them: every cell fails, as above the baseline.
+  auto j = nlohmann::json::parse(slurp(kBaseline));
+  for (auto& c : j["cells"]) c["value"] = c["value"].get<double>() - 0.05;
+  const auto lowered = out.path() / "lowered.json";
+  std::ofstream(lowered) << j.dump(1);
+  auto inflated = rar_eval(report + q(lowered));
+  EXPECT_EQ(inflated.exit_code, 1) << inflated.out;
+  EXPECT_NE(inflated.out.find("gate: FAILED, " + std::to_string(j["cells"].size()) + " of " +
+                              std::to_string(j["cells"].size()) + " baseline cells"),
+            std::string::npos)
+      << inflated.out;
+  EXPECT_NE(inflated.out.find("above the baseline"), std::string::npos) << inflated.out;
 }
 
 TEST(ReportCli, GateTripsOnAPlantedDropAndNamesTheCell) {

@@ -511,6 +511,48 @@ TEST(Gate, PassesOnItsOwnBaselineAndTripsOnAPlantedDrop) {
   EXPECT_TRUE(check_baseline(good, baseline_of(worse), 0.0).empty());
 }
 
+// The floors and offline predictors are deterministic: a figure above their baseline is an
+// inflating change to the scorer or a predictor, and fails like a drop; a model's run may
+// improve freely. Here the baseline is lowered by 0.05 (as if it had been written before a
+// bug inflated the figures) under an allowance of 0.01.
+TEST(Gate, DeterministicPredictorsFailWhenTheyRiseToo) {
+  Dataset ds = dataset();
+  ReportOptions o;
+  o.bootstrap.resamples = 100;
+  auto items = all_items(ds);
+  // "m" a model's run; "star" an offline predictor in a run (not a floor); "chain" a floor.
+  Report r = build_report({truth_run("m", ds, {"Chair/b"}), predictor_run("star", ds, items),
+                           predictor_run("chain", ds, items)},
+                          1, items, o);
+  Baseline lowered = baseline_of(r);
+  for (auto& c : lowered.cells) c.value -= 0.05;
+  std::map<std::string, int> failed_rows;
+  for (const auto& f : check_baseline(r, lowered, 0.01)) {
+    ++failed_rows[f.cell.row];
+    EXPECT_FALSE(f.missing);
+    const std::string msg = f.message();
+    EXPECT_NE(msg.find("above the baseline"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("deterministic predictor"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("0.0500"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("--write-baseline"), std::string::npos) << msg;
+  }
+  EXPECT_EQ(failed_rows.count("m"), 0u) << "a model's run may improve";
+  std::size_t star_cells = 0, chain_cells = 0;
+  for (const auto& c : lowered.cells) {
+    star_cells += c.row == "star";
+    chain_cells += c.row == "chain";
+  }
+  // Every cell above 0.05 rose by 0.05; a cell at 0 (F1 of a group the floor misses) can
+  // only have been lowered below 0 and rose too.
+  EXPECT_EQ(failed_rows["star"], static_cast<int>(star_cells));
+  EXPECT_EQ(failed_rows["chain"], static_cast<int>(chain_cells));
+  // Within the allowance either way: passes.
+  EXPECT_TRUE(check_baseline(r, lowered, 0.06).empty());
+  Baseline raised = baseline_of(r);
+  for (auto& c : raised.cells) c.value += 0.005;
+  EXPECT_TRUE(check_baseline(r, raised, 0.01).empty());
+}
+
 TEST(Gate, CellsAndColumnsFollowTheMetricTable) {
   Dataset ds = dataset();
   ReportOptions o;
