@@ -21,9 +21,13 @@
 namespace rar {
 namespace {
 
-// Bump when the distance computation changes, so that cached results are not reused.
+// The cache file's format. What computed the distances is in the key: RAR_CONTACTS_CODE, a
+// digest of this file, surface_distance.*, the mesh loader and the Bullet and assimp
+// versions, made by src/predictors/CMakeLists.txt, so a changed algorithm never reads a stale
+// cache and no version has to be bumped by hand.
 constexpr const char* kContactsFormat = "rar-contacts";
 constexpr int kContactsVersion = 1;
+constexpr const char* kContactsCode = RAR_CONTACTS_CODE;
 
 bool is_missing(const Item& item, int part) {
   return part >= static_cast<int>(item.assets.meshes.size()) || item.assets.meshes[part].empty() ||
@@ -31,10 +35,12 @@ bool is_missing(const Item& item, int part) {
              item.assets.missing_parts.end();
 }
 
-// The cache key covers every input of the result: mesh contents, the cap and the version.
+// The cache key covers every input of the result: mesh contents, the cap, the format and the
+// code that computed it.
 std::string cache_key(const Item& item, double cap_fraction) {
   std::string text = std::string(kContactsFormat) + " v" + std::to_string(kContactsVersion) +
-                     "\ncap_fraction " + nlohmann::json(cap_fraction).dump() + "\n";
+                     "\ncode " + kContactsCode + "\ncap_fraction " +
+                     nlohmann::json(cap_fraction).dump() + "\n";
   for (int p = 0; p < item.parts_ct; ++p)
     text +=
         is_missing(item, p) ? std::string("missing\n") : sha256_file(item.assets.meshes[p]) + "\n";

@@ -163,12 +163,16 @@ EdgeSet predict_pairs(const TrainedPrior& prior, const ItemPairs& target) {
 
 namespace {
 
+// The format of the cache file; the code that computed the features is in the key
+// (RAR_SHAPES_CODE: a digest of shape_prior_features.cpp, shape_prior.hpp and the mesh loader,
+// with the Bullet and assimp versions; src/predictors/CMakeLists.txt).
 constexpr const char* kShapesFormat = "rar-shapes";
 constexpr int kShapesVersion = 1;
 
 std::vector<PartShape> cached_shapes(const Item& item, const ShapePriorOptions& options) {
   if (options.cache_dir.empty()) return describe_item(item, options.workers);
-  std::string key_text = std::string(kShapesFormat) + " v" + std::to_string(kShapesVersion) + "\n";
+  std::string key_text = std::string(kShapesFormat) + " v" + std::to_string(kShapesVersion) +
+                         "\ncode " + RAR_SHAPES_CODE + "\n";
   for (int p = 0; p < item.parts_ct; ++p) {
     const bool present =
         p < static_cast<int>(item.assets.meshes.size()) && !item.assets.meshes[p].empty() &&
