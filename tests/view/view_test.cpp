@@ -318,6 +318,55 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
             std::string::npos);
 }
 
+// A category is spliced into the report tables too (F1 by category: a row per category, a
+// column per method) and into the run page's filters: a hostile one shows as text there,
+// escaped exactly once, beside a hostile config in the same tables.
+TEST(ViewSite, HostileCategoryInTheReportTablesIsEscapedOnce) {
+  TempDir dir;
+  const std::string category_json = R"(Cat<script>&\"')";  // JSON text: Cat<script>&"'
+  rar::test::write_text(
+      dir.path() / "data/main_data.json",
+      "[" + rar::test::main_data_entry(category_json, "x", 3, {{0, 1}, {1, 2}}) + "]\n");
+  const rar::Dataset ds = rar::Dataset::load(dir.path() / "data");
+  const std::string item = "Cat<script>&\"'/x";
+  ASSERT_TRUE(ds.find(item));
+  const std::string config = "cfg<script>&\"'";
+  rar::test::write_text(
+      dir.path() / "results/r/results.jsonl",
+      json{{"type", "run"}, {"version", 1}, {"started_at", "2026-01-02T03:04:05Z"}}.dump() + "\n" +
+          json{{"type", "item"},
+               {"version", 1},
+               {"config", config},
+               {"method", "zero-shot"},
+               {"item", item},
+               {"status", "ok"},
+               {"edges", json::array({json::array({0, 1})})},
+               {"raw_text", "[[0, 1]]"}}
+              .dump() +
+          "\n");
+  rar::view::SiteOptions o;
+  o.work_dir = dir.path() / "work";
+  o.resamples = 20;
+  o.plots = false;
+  o.floors = {"chain"};
+  o.templates_dir = fs::path(RAR_SOURCE_DIR) / "templates/view";
+  const fs::path out = dir.path() / "site";
+  rar::view::write_site({dir.path() / "results/r"}, ds, out, o);
+  const std::string page = slurp(out / "runs" / rar::view::slug("r") / "index.html");
+  std::string tables;
+  for (std::size_t at = page.find("<section class=\"report-table\""); at != std::string::npos;
+       at = page.find("<section class=\"report-table\"", at + 1))
+    tables += page.substr(at, page.find("</section>", at) - at);
+  ASSERT_NE(tables.find("id=\"table-by_category\""), std::string::npos) << tables;
+  EXPECT_EQ(tables.find("<script"), std::string::npos);
+  EXPECT_EQ(tables.find("&amp;amp;"), std::string::npos);  // never escaped twice
+  EXPECT_NE(tables.find("<td>Cat&lt;script&gt;&amp;&quot;&apos;</td>"), std::string::npos)
+      << tables;
+  EXPECT_NE(tables.find("<td>cfg&lt;script&gt;&amp;&quot;&apos;</td>"), std::string::npos)
+      << tables;
+  EXPECT_EQ(count(page, "<script>"), 1u);  // the viewer's own
+}
+
 TEST(WorkIndex, MergesAndStoresPathsRelativeToTheWorkDir) {
   TempDir dir;
   const fs::path work = dir.path() / "w";
