@@ -469,6 +469,12 @@ TEST_F(LlamaRun, ConcurrencyKillsAndRestartsResumeToTheSameTables) {
   std::unique_ptr<LlamaServer> owned = fixed_port_server(tmp.path() / "srv");
   LlamaServer& server = *owned;
   RAR_REQUIRE_LLAMA_SERVER(server);
+  {
+    int low = 32768, high = 60999;
+    std::ifstream("/proc/sys/net/ipv4/ip_local_port_range") >> low >> high;
+    const std::string& url = server.url();
+    EXPECT_LT(std::stoi(url.substr(url.rfind(':') + 1)), low) << "not below the ephemeral range";
+  }
   const std::string methods = "--method zero-shot,cover-page,oracle --k 1 --no-cache ";
   fs::path whole = tmp.path() / "whole";
   auto w = run(server.url(), whole, methods + "--concurrency 6");
