@@ -2,6 +2,12 @@
 // resume after SIGKILL, SIGTERM, shards, config files, the key. On the fixture dataset
 // (tests/fixture_dataset.hpp), which every machine has: nothing here depends on the real
 // figures, and the real data is run end to end by tests/llama and tests/cli.
+//
+// Timing: these tests run beside builds on two cores (ctest -j2), where an ordinary request
+// can take a second. No wall-clock figure decides a test unless time is what it tests, and
+// then with a margin of 10x or more: the request timeout is 5 s where a slow fault waits
+// 60 s, and a run is killed while each of its answers takes 1 s at the server. A dead
+// endpoint is a test::DeadPort, held for the test's life.
 #include "rar/runner.hpp"
 
 #include <gtest/gtest.h>
@@ -136,10 +142,12 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
                  {FakeReply::kTruncated},
                  {FakeReply::kHtml},
                  {FakeReply::kEmptyChoices},
-                 {FakeReply::kSlow, "", 0, 3.0}});
+                 {FakeReply::kSlow, "", 0, 60}});  // outlasts the 5 s timeout 12 times over
   fs::path out = tmp.path() / "faults";
+  // An ordinary answer takes milliseconds (a second on a loaded machine): far inside the
+  // timeout, so that only the scripted faults cost an attempt.
   auto r =
-      test::rar_eval(args(out, "--method zero-shot --concurrency 1 --timeout 1 --max-retries 8"));
+      test::rar_eval(args(out, "--method zero-shot --concurrency 1 --timeout 5 --max-retries 8"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
   std::vector<json> lines = item_lines(out / "results.jsonl");
   ASSERT_EQ(lines.size(), 4u);
@@ -182,6 +190,33 @@ TEST_F(RunnerTest, FaultsEndOkAfterRetryOrRecordedFailed) {
   int ok = 0;
   for (const auto& [k, l] : res.lines) ok += l.status == Status::kOk;
   EXPECT_EQ(ok, 4);
+}
+
+// docs/RELIABILITY.md: a server's error body that is not UTF-8 becomes an ASCII excerpt in
+// the line's reason, and other text that is not UTF-8 (here the prompt's image paths, under a
+// work dir whose name is not UTF-8) is written as U+FFFD: every line is written, and reads
+// back as JSON.
+TEST_F(RunnerTest, TextThatIsNotUtf8IsWrittenNotLost) {
+  work = tmp.path() / "work-\xff\xfe";
+  server.script({{FakeReply::kStatus400, "refused \xff\xfe\x01 \xc3\x28"}});
+  fs::path out = tmp.path() / "utf8";
+  auto r = test::rar_eval(args(out, "--method zero-shot --concurrency 1 --no-cache"));
+  EXPECT_EQ(r.exit_code, 1) << r.out;                           // the one API error is not final
+  std::vector<json> lines = item_lines(out / "results.jsonl");  // json::parse is strict UTF-8
+  ASSERT_EQ(lines.size(), 4u) << r.out;
+  std::map<std::string, int> status;
+  for (const json& l : lines) {
+    ++status[l["status"]];
+    if (l["status"] == "api_error") {
+      const std::string reason = l["reason"];
+      EXPECT_NE(reason.find("refused ??  ?("), std::string::npos) << reason;
+      for (char c : reason) EXPECT_LT(static_cast<unsigned char>(c), 0x80) << reason;
+    } else {
+      EXPECT_NE(l["prompt"].dump().find("work-\xEF\xBF\xBD"), std::string::npos) << l["prompt"];
+    }
+  }
+  EXPECT_EQ(status["api_error"], 1);
+  EXPECT_EQ(status["ok"], 3);
 }
 
 // A cut answer never enters the response cache: a fresh --out with the same cache asks
@@ -290,14 +325,9 @@ TEST_F(RunnerTest, ConsecutiveApiErrorsStopTheRun) {
 
 // A dead endpoint is found by the pre-flight in a moment, before the results file exists.
 TEST_F(RunnerTest, PreflightFindsADeadEndpoint) {
-  int port;
-  {
-    FakeVlmServer gone;
-    port = gone.port();
-  }
+  test::DeadPort dead;  // refuses connections until the test ends; nobody else can bind it
   std::string a = args(tmp.path() / "dead", "--method zero-shot");
-  a = a.replace(a.find(server.base_url()), server.base_url().size(),
-                "http://127.0.0.1:" + std::to_string(port) + "/v1");
+  a = a.replace(a.find(server.base_url()), server.base_url().size(), dead.url());
   auto r = test::rar_eval(a);
   EXPECT_EQ(r.exit_code, 1) << r.out;
   EXPECT_NE(r.out.find("pre-flight"), std::string::npos) << r.out;
@@ -357,7 +387,9 @@ TEST_F(RunnerTest, KillNineThenResumeGivesIdenticalTables) {
   fs::path whole = tmp.path() / "whole";
   ASSERT_EQ(test::rar_eval(args(whole, methods)).exit_code, 0);
 
-  server.set_delay(0.3);
+  // 1 s per answer, two at a time: after the 4th line the 8 others take at least 4 s, in
+  // which the test (polling every 50 ms) kills the run.
+  server.set_delay(1.0);
   fs::path killed = tmp.path() / "killed";
   pid_t pid = spawn(args(killed, methods), tmp.path() / "killed.log");
   wait_for_lines(killed / "results.jsonl", 4);
@@ -377,7 +409,7 @@ TEST_F(RunnerTest, KillNineThenResumeGivesIdenticalTables) {
 }
 
 TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
-  server.set_delay(0.5);
+  server.set_delay(1.0);  // 6 s of answers are left when the 2nd line is written
   fs::path out = tmp.path() / "term";
   const std::string methods = "--method zero-shot,oracle --concurrency 1 --no-cache";
   pid_t pid = spawn(args(out, methods), tmp.path() / "term.log");
@@ -403,7 +435,7 @@ TEST_F(RunnerTest, SigtermStopsCleanlyAndResumes) {
   EXPECT_TRUE(res.run_ends[0].interrupted);
   EXPECT_FALSE(res.run_ends[1].interrupted);
   EXPECT_EQ(res.run_ends[0].started_at, res.runs[0].started_at);
-  EXPECT_GE(*res.run_ends[0].wall_s, 0.5) << "at least one delayed answer";
+  EXPECT_GE(*res.run_ends[0].wall_s, 1.0) << "at least one delayed answer";
   EXPECT_DOUBLE_EQ(res.wall_s(), *res.run_ends[0].wall_s + *res.run_ends[1].wall_s);
   EXPECT_FALSE(res.run_ends[1].finished_at.empty());
 }
