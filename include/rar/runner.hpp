@@ -255,10 +255,26 @@ void write_tables(const std::filesystem::path& out_dir, const ResultsFile& resul
                   const std::vector<std::string>& config_ids, const std::vector<const Item*>& items,
                   const Dataset& dataset);
 
+// What the inputs of a merge say of their shards: the split (0 when no input was run with
+// --shard), the indices absent, and a run line to rebuild a shard's item selection from.
+struct MergeShards {
+  int count = 0;
+  std::vector<int> missing;
+  std::optional<RunRecord> template_run;
+};
+// Throws std::invalid_argument naming the files when the inputs cannot be one run's
+// shards: a shard given by two inputs, shards of different splits, or a sharded input
+// beside an unsharded one. An input may hold several shards (an earlier merge's output).
+MergeShards check_shards(const std::vector<std::pair<std::filesystem::path, ResultsFile>>& inputs);
+
 // Joins shard results files into <out>/results.jsonl (finished lines preferred over
 // api_error ones, sorted by config then dataset order) and writes its tables. Returns the
-// number of item lines written. Throws rar::DataError when shards disagree on fingerprint.
+// number of item lines written. Throws rar::DataError when shards disagree on settings,
+// std::invalid_argument when they are not one run's shards (check_shards) or a shard is
+// missing, unless `allow_partial`: then the missing shards' items are in the tables as
+// missing and summary.json's "missing_shards" names the shards.
 int merge_results(const std::vector<std::filesystem::path>& inputs,
-                  const std::filesystem::path& out_dir, const Dataset& dataset);
+                  const std::filesystem::path& out_dir, const Dataset& dataset,
+                  bool allow_partial = false);
 
 }  // namespace rar

@@ -272,9 +272,18 @@ void add_run_command(CLI::App& app, GlobalOptions& g) {
       ->required()
       ->check(CLI::ExistingPath);
   merge->add_option("--out", *merge_out, "Merged results dir")->capture_default_str();
-  merge->callback([inputs, merge_out, &g] {
+  auto allow_partial = std::make_shared<bool>(false);
+  merge->add_flag("--allow-partial", *allow_partial,
+                  "Merge even when a shard of the split is missing: its items are counted as "
+                  "missing and summary.json names the absent shards");
+  merge->callback([inputs, merge_out, allow_partial, &g] {
     Dataset ds = Dataset::load(data_dir(g));
-    int n = merge_results(*inputs, *merge_out, ds);
+    int n = 0;
+    try {
+      n = merge_results(*inputs, *merge_out, ds, *allow_partial);
+    } catch (const std::invalid_argument& e) {  // not one run's shards: the inputs given
+      throw CLI::ValidationError(e.what());
+    }
     std::cout << read_file(*merge_out / "tables.md");
     std::cout << "merged " << n << " item lines from " << inputs->size() << " inputs into "
               << (*merge_out / "results.jsonl").string() << "\n";

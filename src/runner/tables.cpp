@@ -127,8 +127,87 @@ void write_tables(const fs::path& out_dir, const ResultsFile& results,
   write_file_atomic(out_dir / "summary.json", summary.dump(2) + "\n");
 }
 
+namespace {
+
+// The --shard a run line was run with, from its recorded settings ({"index", "count"}, or
+// the "i/n" text of files written before settings were typed); none when unsharded.
+std::optional<std::pair<int, int>> shard_of(const RunRecord& run) {
+  auto it = run.config.find("shard");
+  if (it == run.config.end() || it->is_null()) return std::nullopt;
+  if (it->is_object() && it->contains("index") && it->contains("count") &&
+      (*it)["index"].is_number_integer() && (*it)["count"].is_number_integer())
+    return std::make_pair((*it)["index"].get<int>(), (*it)["count"].get<int>());
+  if (it->is_string() && !it->get<std::string>().empty()) return parse_shard(*it);
+  return std::nullopt;
+}
+
+std::string shard_name(std::pair<int, int> s) { return fmt::format("{}/{}", s.first, s.second); }
+
+// The items a shard of `run`'s selection holds: its --items, --limit and the shard split, as
+// `run` chose them.
+std::vector<const Item*> shard_selection(const RunRecord& run, const Dataset& dataset,
+                                         std::pair<int, int> shard) {
+  std::string ids = "all";
+  if (auto it = run.config.find("items"); it != run.config.end()) {
+    if (it->is_string()) ids = it->get<std::string>();
+    if (it->is_array()) {
+      ids.clear();
+      for (const json& v : *it)
+        if (v.is_string()) ids += (ids.empty() ? "" : ",") + v.get<std::string>();
+    }
+  }
+  std::vector<const Item*> items = dataset.select(ids);
+  if (auto it = run.config.find("limit"); it != run.config.end() && it->is_number_integer() &&
+                                          it->get<long>() > 0 &&
+                                          items.size() > static_cast<std::size_t>(it->get<long>()))
+    items.resize(static_cast<std::size_t>(it->get<long>()));
+  return shard_items(items, shard.first, shard.second);
+}
+
+}  // namespace
+
+MergeShards check_shards(const std::vector<std::pair<fs::path, ResultsFile>>& inputs) {
+  MergeShards out;
+  std::map<int, fs::path> by_index;
+  std::optional<fs::path> unsharded;
+  for (const auto& [file, results] : inputs) {
+    // One shard's file has one spec (in each run line of its resumes); a merged file holds
+    // several.
+    std::set<std::pair<int, int>> specs;
+    for (const RunRecord& run : results.runs)
+      if (const auto s = shard_of(run)) {
+        specs.insert(*s);
+        if (!out.template_run) out.template_run = run;
+      }
+    if (specs.empty()) {
+      unsharded = file;
+      continue;
+    }
+    for (const auto& spec : specs) {
+      if (out.count != 0 && out.count != spec.second)
+        throw std::invalid_argument(fmt::format(
+            "merge: {} is shard {}, but {} is a shard of {}: shards of different splits",
+            file.string(), shard_name(spec), by_index.begin()->second.string(), out.count));
+      out.count = spec.second;
+      if (auto it = by_index.find(spec.first); it != by_index.end() && it->second != file)
+        throw std::invalid_argument(fmt::format("merge: shard {} is given twice: {} and {}",
+                                                shard_name(spec), it->second.string(),
+                                                file.string()));
+      by_index[spec.first] = file;
+    }
+  }
+  if (out.count == 0) return out;  // no shards: results of any runs, joined as they are
+  if (unsharded)
+    throw std::invalid_argument(fmt::format(
+        "merge: {} was not run with --shard, but {} is shard {}/{}", unsharded->string(),
+        by_index.begin()->second.string(), by_index.begin()->first, out.count));
+  for (int i = 0; i < out.count; ++i)
+    if (!by_index.count(i)) out.missing.push_back(i);
+  return out;
+}
+
 int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
-                  const Dataset& dataset) {
+                  const Dataset& dataset, bool allow_partial) {
   const DirLock lock(out_dir, "this merge");  // no run or merge writes it meanwhile
   ResultsFile merged;
   std::vector<std::string> config_order;
@@ -136,10 +215,28 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
   // the legacy fingerprint of run lines that record nothing else.
   std::map<std::string, ConfigSettings> settings;
   std::string legacy;
+  std::vector<std::pair<fs::path, ResultsFile>> read;
   for (const fs::path& in : inputs) {
     fs::path file = fs::is_directory(in) ? in / "results.jsonl" : in;
     if (!fs::exists(file)) throw DataError("merge: " + file.string() + " does not exist");
-    const ResultsFile r = read_results(file);
+    read.emplace_back(file, read_results(file));
+  }
+  // A lost shard (a preempted or failed array task) must not pass as a complete run.
+  const MergeShards shards = check_shards(read);
+  std::vector<std::string> missing_shards;
+  for (int i : shards.missing) missing_shards.push_back(shard_name({i, shards.count}));
+  if (!missing_shards.empty()) {
+    std::string list;
+    for (const std::string& m : missing_shards) list += (list.empty() ? "" : ", ") + m;
+    if (!allow_partial)
+      throw std::invalid_argument(fmt::format(
+          "merge: shard{} {} {} missing; merge every shard, or give --allow-partial to write "
+          "the tables with their items counted as missing",
+          missing_shards.size() > 1 ? "s" : "", list, missing_shards.size() > 1 ? "are" : "is"));
+    spdlog::warn("merge: shard{} {} missing (--allow-partial): their items are counted as missing",
+                 missing_shards.size() > 1 ? "s" : "", list);
+  }
+  for (const auto& [file, r] : read) {
     for (const RunRecord& run : r.runs) {
       check_resumable(run, "merge: " + file.string(), settings, legacy,
                       "merge only files asked with the same settings");
@@ -157,8 +254,14 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
   std::vector<const Item*> items;
   std::set<std::string> present;
   for (const auto& [key, line] : merged.lines) present.insert(line.item);
+  // The items of missing shards (--allow-partial) are in the tables, as missing.
+  std::set<std::string> wanted = present;
+  if (shards.template_run)
+    for (int i : shards.missing)
+      for (const Item* it : shard_selection(*shards.template_run, dataset, {i, shards.count}))
+        wanted.insert(it->id());
   for (const Item& item : dataset.items())
-    if (present.count(item.id())) items.push_back(&item);
+    if (wanted.count(item.id())) items.push_back(&item);
   for (const std::string& id : present)
     if (!dataset.find(id)) spdlog::warn("merge: item '{}' is not in the dataset; not scored", id);
 
@@ -176,6 +279,11 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
   fs::create_directories(out_dir);
   write_file_atomic(out_dir / "results.jsonl", text);
   write_tables(out_dir, merged, config_order, items, dataset);
+  if (!missing_shards.empty()) {  // the run's status says which shards are absent
+    json summary = json::parse(read_file(out_dir / "summary.json"));
+    summary["missing_shards"] = missing_shards;
+    write_file_atomic(out_dir / "summary.json", summary.dump(2) + "\n");
+  }
   return lines;
 }
 

@@ -263,6 +263,54 @@ TEST(ConfigFingerprints, HoldTheTemplatesEachConfigRenders) {
   EXPECT_EQ(text2.at("rag-images/k=1/within"), text1.at("rag-images/k=1/within"));
 }
 
+// merge knows the whole split: a missing shard, a shard given twice and shards of another
+// split are usage errors naming them; --allow-partial writes the tables with the missing
+// shard's items counted as missing and names the absent shards in summary.json.
+TEST_F(ResultsRecordTest, MergeKnowsTheWholeSplit) {
+  auto shard = [&](const std::string& spec, const fs::path& out) {
+    auto r = test::rar_eval(global() + "run --method chain --items " + kItems + " --shard " + spec +
+                            " --out '" + out.string() + "'");
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+  };
+  const fs::path s0 = tmp.path() / "s0", s1 = tmp.path() / "s1", s2 = tmp.path() / "s2";
+  shard("0/3", s0);
+  shard("1/3", s1);
+  shard("2/3", s2);
+  auto merge = [&](const std::vector<fs::path>& in, const fs::path& out,
+                   const std::string& extra = "") {
+    std::string args = global() + "merge";
+    for (const fs::path& p : in) args += " '" + p.string() + "'";
+    return test::rar_eval(args + " --out '" + out.string() + "' " + extra);
+  };
+  auto lost = merge({s0, s2}, tmp.path() / "m1");
+  EXPECT_EQ(lost.exit_code, 2) << lost.out;
+  EXPECT_NE(lost.out.find("shard 1/3 is missing"), std::string::npos) << lost.out;
+  EXPECT_FALSE(fs::exists(tmp.path() / "m1" / "tables.md"));
+
+  fs::copy(s0, tmp.path() / "s0b", fs::copy_options::recursive);
+  auto twice = merge({s0, tmp.path() / "s0b", s1, s2}, tmp.path() / "m2");
+  EXPECT_EQ(twice.exit_code, 2) << twice.out;
+  EXPECT_NE(twice.out.find("shard 0/3 is given twice"), std::string::npos) << twice.out;
+
+  shard("0/2", tmp.path() / "half");
+  auto other = merge({s0, s1, tmp.path() / "half"}, tmp.path() / "m3");
+  EXPECT_EQ(other.exit_code, 2) << other.out;
+  EXPECT_NE(other.out.find("shards of different splits"), std::string::npos) << other.out;
+
+  auto partial = merge({s0, s2}, tmp.path() / "m4", "--allow-partial");
+  ASSERT_EQ(partial.exit_code, 0) << partial.out;
+  const json summary = json::parse(read_file(tmp.path() / "m4" / "summary.json"));
+  EXPECT_EQ(summary["missing_shards"], json::parse(R"(["1/3"])"));
+  ASSERT_EQ(summary["methods"].size(), 1u);
+  // Dataset order of the 4 items: tiny, small, mini, low; shard 1 of 3 holds small.
+  EXPECT_EQ(summary["methods"][0]["missing_items"], json::parse(R"(["Chair/small"])"));
+
+  auto whole = merge({s0, s1, s2}, tmp.path() / "m5");
+  ASSERT_EQ(whole.exit_code, 0) << whole.out;
+  EXPECT_FALSE(
+      json::parse(read_file(tmp.path() / "m5" / "summary.json")).contains("missing_shards"));
+}
+
 // The status table is the one rule: what each status is scored as and whether it is final.
 TEST(StatusRules, OneRowPerStatusAndTheScoringRule) {
   ASSERT_EQ(status_rules().size(), 6u);
