@@ -284,15 +284,16 @@ fs::path results_path(const fs::path& path) {
   return fs::is_directory(path, ec) ? path / "results.jsonl" : path;
 }
 
-// A run or run_end line of a newer format than this binary reads: refused, so that a resume
-// never appends older lines to it and no command misreads it.
-void check_version(const json& line, const std::string& where) {
-  auto v = line.find("version");
-  if (v != line.end() && v->is_number_integer() && v->get<long>() > kResultsFormatVersion)
+// A line's version; one newer than this binary reads is refused, so that no command
+// misreads it and a resume never appends older lines to it. No version is version 1.
+int read_version(Fields& f) {
+  const int version = f.integer<int>("version", 1).value_or(1);
+  if (version > kResultsFormatVersion)
     throw DataError(fmt::format(
         "{}: field 'version': {} is newer than this rar-eval reads (up to {}); read it with "
         "the rar-eval that wrote it, or a newer one",
-        where, v->get<long>(), kResultsFormatVersion));
+        f.at(), version, kResultsFormatVersion));
+  return version;
 }
 
 }  // namespace
@@ -328,12 +329,7 @@ ResultLine ResultLine::from_json(const json& line, const std::string& where) {
   Fields f(line, fmt::format("{} ({} {})", where, r.config, r.item));
   f.find("item");
   f.find("config");
-  r.version = f.integer<int>("version", 1).value_or(1);
-  if (r.version > kResultsFormatVersion)
-    throw DataError(fmt::format(
-        "{}: field 'version': {} is newer than this rar-eval reads (up to {}); read it with "
-        "the rar-eval that wrote it, or a newer one",
-        f.at(), r.version, kResultsFormatVersion));
+  r.version = read_version(f);
   const std::string status = f.required_str("status");
   const std::optional<Status> s = parse_status(status);
   if (!s) {
@@ -356,13 +352,9 @@ ResultLine ResultLine::from_json(const json& line, const std::string& where) {
     r.entries = read_pairs(*e, f.at() + ": field 'edges'");
   else if (status_rule(r.status).scores_entries)
     throw DataError(f.at() + ": field 'edges': missing on a " + status + " line");
-  f.find("metrics");  // never trusted: every reader rescores the entries
-  if (auto m = line.find("metrics"); m != line.end()) r.extra = json{{"metrics", *m}}.dump();
-  if (std::string rest = f.rest(); !rest.empty()) {
-    json extra = r.extra.empty() ? json::object() : json::parse(r.extra);
-    extra.update(json::parse(rest));
-    r.extra = extra.dump();
-  }
+  // "metrics" is never read (every reader rescores the entries): it stays among the
+  // fields kept as they are, with any this binary does not know.
+  r.extra = f.rest();
   return r;
 }
 
@@ -466,7 +458,7 @@ void ResultsFile::add(ResultLine line) {
 RunRecord RunRecord::from_json(const json& line, const std::string& where) {
   RunRecord r;
   Fields f(line, where);
-  r.version = f.integer<int>("version", 1).value_or(1);
+  r.version = read_version(f);
   r.started_at = f.str("started_at");
   r.fingerprint = f.str("fingerprint");
   if (const json* fps = f.find("fingerprints")) {
@@ -510,7 +502,7 @@ json RunRecord::to_json() const {
 RunEndRecord RunEndRecord::from_json(const json& line, const std::string& where) {
   RunEndRecord r;
   Fields f(line, where);
-  r.version = f.integer<int>("version", 1).value_or(1);
+  r.version = read_version(f);
   r.started_at = f.str("started_at");
   r.finished_at = f.str("finished_at");
   r.wall_s = f.number("wall_s");
@@ -573,7 +565,6 @@ ResultsFile read_results(const fs::path& path, const std::string& label) {
                           return;
                         }
                         const std::string type = line.value("type", "");
-                        if (type == "run" || type == "run_end") check_version(line, where);
                         if (type == "run")
                           out.runs.push_back(RunRecord::from_json(line, where));
                         else if (type == "run_end")
