@@ -68,6 +68,11 @@ std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
 // Items of shard `index` of `count` (0-based): every count-th item of the list from
 // `index`, so the shards partition the list and do not depend on timing.
 std::vector<const Item*> shard_items(const std::vector<const Item*>& items, int index, int count);
+// The items a run works on: `ids` (Category/name ids and categories, or "all") in dataset
+// order, the first `limit` of them (0: all), then shard `index` of `count` when count > 0.
+// `run` chooses its items so, and `merge --allow-partial` the items of a missing shard.
+std::vector<const Item*> run_items(const Dataset& dataset, const std::vector<std::string>& ids,
+                                   long limit, int shard_index = 0, int shard_count = 0);
 // Parses "i/n" (0 <= i < n); throws std::invalid_argument.
 std::pair<int, int> parse_shard(const std::string& spec);
 
@@ -88,6 +93,11 @@ struct MaterialOptions {
   // retrieval stage's default file.
   std::string clip_query_template;
 };
+
+struct RunSettings;  // rar/run_settings.hpp
+// The material options of a run's settings (--dpi, --rag-retriever, --rag-query, the CLIP
+// files) with its work dir.
+MaterialOptions run_materials(const RunSettings& settings, const std::filesystem::path& work_dir);
 
 // The legacy fingerprint of a run of `configs` with these settings (the example
 // retriever only counts when a config retrieves examples).
@@ -250,10 +260,11 @@ std::string results_tables_markdown(const ResultsFile& results,
                                     const std::vector<std::string>& config_ids,
                                     const std::vector<const Item*>& items);
 
-// Writes <out>/tables.md and <out>/summary.json for `configs` over `items`.
+// Writes <out>/tables.md, tables.csv and summary.json for `configs` over `items`;
+// summary.json names `missing_shards` when a partial merge has some.
 void write_tables(const std::filesystem::path& out_dir, const ResultsFile& results,
                   const std::vector<std::string>& config_ids, const std::vector<const Item*>& items,
-                  const Dataset& dataset);
+                  const std::vector<std::string>& missing_shards = {});
 
 // What the inputs of a merge say of their shards: the split (0 when no input was run with
 // --shard), the indices absent, and a run line to rebuild a shard's item selection from.

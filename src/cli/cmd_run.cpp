@@ -86,16 +86,10 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   const RunSettings& s = f.s;
   EndpointOptions endpoint = run_endpoint(s);
 
-  std::string item_ids;
-  for (const std::string& id : s.items) item_ids += (item_ids.empty() ? "" : ",") + id;
   Dataset ds = Dataset::load(data_dir(g));
-  std::vector<const Item*> items = ds.select(item_ids);
-  if (s.limit > 0 && items.size() > static_cast<std::size_t>(s.limit))
-    items.resize(static_cast<std::size_t>(s.limit));
-  if (s.shard) {
-    items = shard_items(items, s.shard->index, s.shard->count);
-    spdlog::info("shard {}/{}: {} items", s.shard->index, s.shard->count, items.size());
-  }
+  const std::vector<const Item*> items =
+      run_items(ds, s.items, s.limit, s.shard ? s.shard->index : 0, s.shard ? s.shard->count : 0);
+  if (s.shard) spdlog::info("shard {}/{}: {} items", s.shard->index, s.shard->count, items.size());
 
   const bool have_endpoint = !endpoint.base_url.empty();
   std::vector<std::string> names = s.methods;
@@ -116,13 +110,7 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
         "variable named by --api-key-env, default OPENAI_API_KEY)");
 
   std::optional<PromptSet> prompts;
-  MaterialOptions mo;
-  mo.work_dir = g.work;
-  mo.dpi = s.dpi;
-  mo.rag_retriever = s.rag_retriever;
-  mo.rag_query = s.rag_query;
-  mo.clip_model = s.clip_model;
-  mo.clip_vocab = s.clip_vocab;
+  MaterialOptions mo = run_materials(s, g.work);
   if (needs_vlm) {
     prompts = PromptSet::load(s.prompts.empty() ? PromptSet::default_dir() : s.prompts);
     mo.clip_query_template = prompts->text("clip_query");  // follows --prompts
@@ -141,7 +129,11 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   if (s.methods.empty()) {
     // The main job with no model: the assets a VLM run would send are prepared too, so the
     // work dir is ready for one (a failed item is reported there and does not stop the run).
-    if (!have_endpoint && !s.no_prepare) prepare_assets(g, item_ids);
+    if (!have_endpoint && !s.no_prepare) {
+      std::string ids;
+      for (const std::string& id : s.items) ids += (ids.empty() ? "" : ",") + id;
+      prepare_assets(g, ids);
+    }
     if (!have_endpoint)
       std::cout << "No VLM endpoint configured: running the offline predictors only. The "
                    "methods "
@@ -230,7 +222,7 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   ResultsFile results = read_results(s.out / "results.jsonl");
   std::vector<std::string> ids;
   for (const RunConfig& c : configs) ids.push_back(c.id());
-  write_tables(s.out, results, ids, items, ds);
+  write_tables(s.out, results, ids, items);
   std::cout << read_file(s.out / "tables.md");
   print_run_summary(t, s.out);
   if (!t.breaker.empty())

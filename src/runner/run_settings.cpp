@@ -543,6 +543,17 @@ void apply_run_config_file(const RunConfigFile& file, const std::string& source,
   }
 }
 
+MaterialOptions run_materials(const RunSettings& s, const fs::path& work_dir) {
+  MaterialOptions mo;
+  mo.work_dir = work_dir;
+  mo.dpi = s.dpi;
+  mo.rag_retriever = s.rag_retriever;
+  mo.rag_query = s.rag_query;
+  mo.clip_model = s.clip_model;
+  mo.clip_vocab = s.clip_vocab;
+  return mo;
+}
+
 EndpointOptions run_endpoint(const RunSettings& s) {
   EndpointOptions e = s.endpoint;
   if (s.seed >= 0) e.seed = s.seed;

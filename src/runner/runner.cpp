@@ -135,6 +135,16 @@ std::pair<int, int> parse_shard(const std::string& spec) {
   throw std::invalid_argument("--shard must be i/n with 0 <= i < n, not '" + spec + "'");
 }
 
+std::vector<const Item*> run_items(const Dataset& dataset, const std::vector<std::string>& ids,
+                                   long limit, int shard_index, int shard_count) {
+  std::string joined;
+  for (const std::string& id : ids) joined += (joined.empty() ? "" : ",") + id;
+  std::vector<const Item*> items = dataset.select(joined.empty() ? "all" : joined);
+  if (limit > 0 && items.size() > static_cast<std::size_t>(limit))
+    items.resize(static_cast<std::size_t>(limit));
+  return shard_count > 0 ? shard_items(items, shard_index, shard_count) : items;
+}
+
 std::vector<const Item*> shard_items(const std::vector<const Item*>& items, int index, int count) {
   std::vector<const Item*> out;
   for (std::size_t i = static_cast<std::size_t>(index); i < items.size();

@@ -114,7 +114,7 @@ std::string results_tables_markdown(const ResultsFile& results,
 
 void write_tables(const fs::path& out_dir, const ResultsFile& results,
                   const std::vector<std::string>& config_ids, const std::vector<const Item*>& items,
-                  const Dataset&) {
+                  const std::vector<std::string>& missing_shards) {
   Boards b = score_all(results, config_ids, items);
   std::vector<Table> tables = results_tables(b.methods, b.floors);
   tables.insert(tables.end(), b.extra.begin(), b.extra.end());
@@ -124,6 +124,7 @@ void write_tables(const fs::path& out_dir, const ResultsFile& results,
   all.insert(all.end(), b.floors.begin(), b.floors.end());
   json summary = scoreboards_json(all);
   summary["results_version"] = kResultsFormatVersion;
+  if (!missing_shards.empty()) summary["missing_shards"] = missing_shards;  // merge --allow-partial
   write_file_atomic(out_dir / "summary.json", summary.dump(2) + "\n");
 }
 
@@ -143,25 +144,20 @@ std::optional<std::pair<int, int>> shard_of(const RunRecord& run) {
 
 std::string shard_name(std::pair<int, int> s) { return fmt::format("{}/{}", s.first, s.second); }
 
-// The items a shard of `run`'s selection holds: its --items, --limit and the shard split, as
-// `run` chose them.
+// The items a shard of `run`'s selection holds: run_items over its recorded --items (a
+// list, or the comma text of older files) and --limit.
 std::vector<const Item*> shard_selection(const RunRecord& run, const Dataset& dataset,
                                          std::pair<int, int> shard) {
-  std::string ids = "all";
+  std::vector<std::string> ids;
   if (auto it = run.config.find("items"); it != run.config.end()) {
-    if (it->is_string()) ids = it->get<std::string>();
-    if (it->is_array()) {
-      ids.clear();
+    if (it->is_string()) ids = {it->get<std::string>()};
+    if (it->is_array())
       for (const json& v : *it)
-        if (v.is_string()) ids += (ids.empty() ? "" : ",") + v.get<std::string>();
-    }
+        if (v.is_string()) ids.push_back(v.get<std::string>());
   }
-  std::vector<const Item*> items = dataset.select(ids);
-  if (auto it = run.config.find("limit"); it != run.config.end() && it->is_number_integer() &&
-                                          it->get<long>() > 0 &&
-                                          items.size() > static_cast<std::size_t>(it->get<long>()))
-    items.resize(static_cast<std::size_t>(it->get<long>()));
-  return shard_items(items, shard.first, shard.second);
+  const json limit = run.config.value("limit", json(0));
+  return run_items(dataset, ids, limit.is_number_integer() ? limit.get<long>() : 0, shard.first,
+                   shard.second);
 }
 
 }  // namespace
@@ -278,12 +274,7 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
       }
   fs::create_directories(out_dir);
   write_file_atomic(out_dir / "results.jsonl", text);
-  write_tables(out_dir, merged, config_order, items, dataset);
-  if (!missing_shards.empty()) {  // the run's status says which shards are absent
-    json summary = json::parse(read_file(out_dir / "summary.json"));
-    summary["missing_shards"] = missing_shards;
-    write_file_atomic(out_dir / "summary.json", summary.dump(2) + "\n");
-  }
+  write_tables(out_dir, merged, config_order, items, missing_shards);
   return lines;
 }
 
