@@ -17,6 +17,7 @@
 
 #include <filesystem>
 #include <functional>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -150,5 +151,48 @@ struct OverviewResult {
 std::vector<OverviewResult> render_overviews(const std::vector<const Item*>& items,
                                              const std::filesystem::path& work_dir,
                                              const OverviewBatchOptions& options = {});
+
+// The work dir's index (<work>/index.json, docs/FORMATS.md "Work-dir index"): for each item
+// the files made for it, as paths relative to the work dir, so that readers such as
+// `rar-eval view` find an item's overview and pages without rendering anything. Written
+// by the run's MaterialSource and by prepare_assets; updated in place, merged under a
+// lock so that processes sharing a work dir keep each other's entries.
+struct WorkIndexEntry {
+  std::filesystem::path overview;            // empty when none was made
+  std::vector<std::filesystem::path> pages;  // page images in order (page 0 the cover)
+};
+using WorkIndex = std::map<std::string, WorkIndexEntry>;  // item id -> its files
+inline constexpr int kWorkIndexVersion = 1;
+// Merges `entries` into <work_dir>/index.json: an entry's non-empty overview and pages
+// replace the recorded ones. Paths under work_dir are stored relative to it.
+void update_work_index(const std::filesystem::path& work_dir, const WorkIndex& entries);
+// The index, with paths made absolute under work_dir; empty when there is none. Throws
+// rar::DataError naming the file and field of a malformed one.
+WorkIndex read_work_index(const std::filesystem::path& work_dir);
+
+// ---------------------------------------------------------------------------------------
+// Preparing the work dir: `rar-eval prepare`, and `run`'s main job with no model
+
+struct PrepareOptions {
+  bool pages = true, overviews = true;
+  int dpi = 100;
+  ImageFormat format = ImageFormat::png;
+  int tile_px = 256;
+  unsigned workers = 0;           // 0 = hardware concurrency
+  std::string progress = "auto";  // auto, bar or plain (rar::progress_style)
+  bool quiet = false;
+};
+
+struct PrepareSummary {
+  int failed_items = 0;            // items with an unreadable manual or overview (logged)
+  std::vector<std::string> lines;  // the step times, one line per step, for stderr
+};
+
+// Pages and overviews of `items` into work_dir (content-addressed: what is there is not
+// rendered again), with one progress display per step, and <work>/index.json updated. An
+// item that fails is logged and counted, and every other item is still written.
+PrepareSummary prepare_assets(const std::vector<const Item*>& items,
+                              const std::filesystem::path& work_dir,
+                              const PrepareOptions& options = {});
 
 }  // namespace rar

@@ -66,6 +66,14 @@ struct PredictorRun {
 PredictorRun predict_items(const std::string& name, const std::vector<const Item*>& items,
                            const Dataset& dataset, const PredictorOptions& options = {});
 
+// The scoreboards of the predictors `names` (in that order) on `items`, each through
+// predict_items, with the time each took logged. Throws std::invalid_argument naming an
+// unknown predictor and the valid ones, before any work.
+std::vector<Scoreboard> score_predictors(const std::vector<std::string>& names,
+                                         const std::vector<const Item*>& items,
+                                         const Dataset& dataset,
+                                         const PredictorOptions& options = {});
+
 // The trivial floors, usable directly.
 EdgeSet complete_graph(int parts_ct);
 EdgeSet chain_graph(int parts_ct);
@@ -106,6 +114,17 @@ struct ContactOptions {
 // Loads the item's meshes and measures every pair. Throws std::runtime_error naming the
 // item and the file when a mesh that exists cannot be read.
 PairDistances compute_pair_distances(const Item& item, const ContactOptions& options = {});
+
+// Every item's pair distances by the predictors' one error policy: an item whose meshes
+// cannot be read is skipped with the reason (warned about, listed in `skipped`) and is in
+// no contact (every pair kFar: scored as an empty prediction), so the other items still
+// count. plugin::LoadError (no mesh reader) propagates. Logs the time and the cache used.
+struct DistanceRun {
+  std::vector<PairDistances> distances;        // one per item, in the order given
+  std::map<std::string, std::string> skipped;  // item id -> reason
+};
+DistanceRun measure_items(const std::vector<const Item*>& items,
+                          const ContactOptions& options = {});
 
 // The pairs in contact at `fraction` of the item diagonal: distance <= fraction * diagonal.
 // The sets are nested: a larger fraction never drops a pair.

@@ -25,14 +25,33 @@
 
 namespace rar {
 
-// Version of every JSON/CSV document this module writes (docs/FORMATS.md).
-inline constexpr int kReportFormatVersion = 1;
+// Version of every JSON/CSV document this module writes (docs/FORMATS.md). 2: table cells
+// in JSON are numbers, {estimate, low, high} objects or null, no longer strings; documents
+// of version 1 (the regression baseline) are still read.
+inline constexpr int kReportFormatVersion = 2;
+
+// One cell of a table: the text Markdown and CSV show (rounded), and the value JSON carries
+// for it (unrounded), so that a reader of report.json never parses "0.645 [0.601, 0.690]".
+struct TableCell {
+  enum class Kind { kText, kNumber, kInterval, kNone };
+  TableCell(std::string text) : text(std::move(text)) {}  // NOLINT: a label is the common cell
+  TableCell(const char* text) : text(text) {}             // NOLINT
+  static TableCell number(double value, std::string text);
+  static TableCell count(long value);  // text: the decimal integer
+  static TableCell interval(double estimate, double low, double high, std::string text);
+  static TableCell none(std::string text = "-");  // no value: null in JSON
+
+  std::string text;
+  Kind kind = Kind::kText;
+  double value = 0, low = 0, high = 0;  // kNumber: value; kInterval: all three
+};
+using TableRow = std::vector<TableCell>;
 
 struct Table {
   std::string id;     // stable key, e.g. "main_results"; CSV rows carry it
   std::string title;  // heading shown to people
   std::vector<std::string> columns;
-  std::vector<std::vector<std::string>> rows;
+  std::vector<TableRow> rows;
   std::string note;  // optional line under the table
 };
 
@@ -52,6 +71,16 @@ nlohmann::json dataset_stats_json(const Dataset& ds);
 // then `floors` (trivial predictors), in the order given.
 std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
                                   const std::vector<Scoreboard>& floors);
+
+// `rar-eval predictors sweep`: the geometric predictor's macro metrics at every fraction of
+// geometric_sweep_fractions(), the best F1 and the default marked; skipped items noted.
+Table geometric_sweep_table(const std::vector<const Item*>& items, const DistanceRun& run);
+
+// `rar-eval predictors contacts`: the pairs where geometry and annotation disagree at
+// `threshold` (of the diagonal), and the label swaps that reconcile them; with worst > 0,
+// only the `worst` items of lowest geometric F1.
+std::vector<Table> contact_tables(const std::vector<const Item*>& items, const DistanceRun& run,
+                                  double threshold, int worst = 0);
 
 // Every number of the scoreboards, per item too, with kReportFormatVersion.
 nlohmann::json scoreboards_json(const std::vector<Scoreboard>& boards);
@@ -211,6 +240,30 @@ struct Report {
 Report build_report(const std::vector<Run>& runs, std::size_t floors,
                     const std::vector<const Item*>& items, const ReportOptions& options);
 
+// What `rar-eval report` scores, gathered from its flags: every path of `results` read
+// (read_all_runs); with `items_flag`, a run that has no line for any of them is left out
+// with a warning. The report's items: `items_flag`, else those any run covers, in dataset
+// order (all without runs); for ItemSet::kIntersection only those every run has. A warning
+// per run with items that did not end ok or that covers fewer items. Then the `floors`
+// (offline predictors; "none" is skipped, one already a run is not repeated), predicted
+// on those items with the work dir's cache. Throws std::invalid_argument naming an unknown
+// floor, DataError when nothing is left to report.
+struct ReportInputs {
+  std::vector<Run> runs;  // the runs, then the floors
+  std::size_t floors = 0;
+  std::vector<const Item*> items;
+};
+ReportInputs gather_report_inputs(const Dataset& dataset,
+                                  const std::vector<std::filesystem::path>& results,
+                                  const std::string& items_flag, ItemSet item_set,
+                                  const std::vector<std::string>& floors,
+                                  const std::filesystem::path& work_dir);
+
+// The paper's published figures for report and view: the file `flag`, null for "none",
+// or by default data/paper_results.json here or in the source tree this binary was built
+// from (null with a warning when absent). DataError for a missing or malformed file.
+nlohmann::json load_paper_figures(const std::string& flag);
+
 // Every number of the report (per method, per item, intervals, paired tests, the paper's
 // figures) with kReportFormatVersion.
 nlohmann::json report_json(const Report& r);
@@ -262,10 +315,15 @@ struct GateFailure {
 // deterministic predictor (a floor, or a run's offline predictor: predictor_names()) may
 // move by at most max_drop either way. An item-count mismatch is a failure too.
 std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baseline, double max_drop);
+// `report --baseline FILE`: check_baseline against the file, each failure logged as an
+// error naming its cell and a summary line either way. Returns whether the gate passed.
+bool gate_passes(const Report& r, const std::filesystem::path& baseline_file, double max_drop);
 
 // Fixed-precision formatting used by every table.
 std::string fmt3(double x);                                // 0.537
 std::string percent1(double x);                            // 0.088 -> "8.8%"
 std::string format_metric(const MetricSpec& m, double x);  // percent1 when m.percent, else fmt3
+TableCell metric_cell(const MetricSpec& m, double x);      // format_metric's text, x unrounded
+TableCell share_cell(long x, long of);  // x / of as percent1, or none when of is 0
 
 }  // namespace rar

@@ -86,6 +86,14 @@ std::vector<std::optional<ManualPages>> prepared_manual_pages(const std::vector<
                                                               const std::filesystem::path& work_dir,
                                                               int dpi);
 
+// The corpus of `items` as a retriever reads it, preparing only what it needs: without
+// pages (BM25 on names) no PDF is opened and page counts come from the page manifests;
+// with them, page texts and cover images come from the page cache `prepare` filled at
+// `dpi`, and only the items missing there are rendered (render_manual_pages, `workers`
+// threads). An unreadable manual is warned about and its item keeps what could be read.
+Corpus prepared_corpus(const std::vector<const Item*>& items, const std::filesystem::path& work_dir,
+                       bool with_pages, int dpi = 100, unsigned workers = 0);
+
 // ---------------------------------------------------------------------------------------
 // Retrievers
 

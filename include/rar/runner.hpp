@@ -23,6 +23,7 @@
 #include "rar/dataset.hpp"
 #include "rar/methods.hpp"
 #include "rar/predictors.hpp"
+#include "rar/progress.hpp"
 #include "rar/results.hpp"
 #include "rar/vlm.hpp"
 
@@ -142,24 +143,6 @@ void preflight(VlmClient& client, MaterialSource& materials, const std::vector<R
 std::unique_ptr<MaterialSource> make_stage_materials(const Dataset& dataset,
                                                      const MaterialOptions& options);
 
-// The work dir's index (<work>/index.json, docs/FORMATS.md "Work-dir index"): for each item
-// the files made for it, as paths relative to the work dir, so that readers such as
-// `rar-eval view` find an item's overview and pages without rendering anything. Written
-// by the stage MaterialSource (run) and by `prepare`; updated in place, merged under a
-// lock so that processes sharing a work dir keep each other's entries.
-struct WorkIndexEntry {
-  std::filesystem::path overview;            // empty when none was made
-  std::vector<std::filesystem::path> pages;  // page images in order (page 0 the cover)
-};
-using WorkIndex = std::map<std::string, WorkIndexEntry>;  // item id -> its files
-inline constexpr int kWorkIndexVersion = 1;
-// Merges `entries` into <work_dir>/index.json: an entry's non-empty overview and pages
-// replace the recorded ones. Paths under work_dir are stored relative to it.
-void update_work_index(const std::filesystem::path& work_dir, const WorkIndex& entries);
-// The index, with paths made absolute under work_dir; empty when there is none. Throws
-// rar::DataError naming the file and field of a malformed one.
-WorkIndex read_work_index(const std::filesystem::path& work_dir);
-
 struct RunnerOptions {
   std::filesystem::path out_dir;    // results.jsonl and the tables go here
   std::filesystem::path work_dir;   // offline predictors cache their mesh work here
@@ -169,7 +152,7 @@ struct RunnerOptions {
   // config with other settings would mix answers.
   std::map<std::string, ConfigSettings> config_settings;  // config id -> its settings
   std::string fingerprint;                                // the legacy run fingerprint
-  bool progress_bar = false;  // redraw one status line (a terminal) instead of log lines
+  ProgressStyle progress = ProgressStyle::kLines;         // rar::progress_style(--progress, quiet)
   bool quiet = false;
   // The circuit breaker: this many pairs in a row ending in api_error stop the run (what
   // is done is kept; a re-run resumes). 0 = never stop.
@@ -268,6 +251,26 @@ void write_tables(const std::filesystem::path& out_dir, const ResultsFile& resul
 
 // What the inputs of a merge say of their shards: the split (0 when no input was run with
 // --shard), the indices absent, and a run line to rebuild a shard's item selection from.
+// `rar-eval run` as one call, from `settings` merged with any --config file and checked
+// (check_run_settings): the items and configs it asks for, every prompt template filled
+// once for the first item, the lock of the results dir, the main job's assets when there
+// is no model (prepare_assets), the pre-flight, every pair under SIGINT/SIGTERM (a clean
+// stop: nothing new is taken, requests in flight are cancelled, what is done is kept),
+// and the tables (write_tables). Throws SettingError for what a flag must change (a usage
+// error) before anything is written.
+struct BenchmarkContext {
+  std::filesystem::path data_dir;  // recorded in the run line
+  std::filesystem::path work_dir;
+  bool quiet = false;
+};
+RunTotals run_benchmark(const RunSettings& settings, const Dataset& dataset,
+                        const BenchmarkContext& context);
+
+// The run's exit policy: throws std::runtime_error (exit 1) when the circuit breaker
+// stopped it, a signal interrupted it, or pairs remain that asking again can change
+// (api_error, setup_error); each message says how to resume.
+void check_run_complete(const RunTotals& totals);
+
 struct MergeShards {
   int count = 0;
   std::vector<int> missing;

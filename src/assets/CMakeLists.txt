@@ -6,9 +6,9 @@
 #                     OffscreenContext) and the simulator's frames (src/sim/scene_draw.cpp,
 #                     built here because the plugin is one library for both stages)
 # The meshes an overview draws are read by rar_mesh, whose assimp is in librar_mesh_io.so.
-rar_stage(assets SOURCES pages.cpp overview.cpp
+rar_stage(assets SOURCES pages.cpp overview.cpp work_index.cpp prepare.cpp
           PUBLIC rar_dataset
-          PRIVATE rar_common rar_mesh rar_image nlohmann_json::nlohmann_json spdlog::spdlog)
+          PRIVATE rar_common rar_mesh rar_image nlohmann_json::nlohmann_json fmt::fmt spdlog::spdlog)
 
 pkg_check_modules(POPPLER_CPP REQUIRED IMPORTED_TARGET poppler-cpp)
 rar_plugin(pdf SOURCES pdf_poppler.cpp

@@ -5,7 +5,6 @@
 
 #include <iostream>
 #include <nlohmann/json.hpp>
-#include <optional>
 
 #include "cli/commands.hpp"
 #include "rar/assets.hpp"
@@ -48,43 +47,6 @@ RetrievalOptions retrieval_options(const RetrieveFlags& f, const GlobalOptions& 
   o.work_dir = g.work;
   o.thumbnail_side = f.thumbnail_side;
   return o;
-}
-
-// Only what the method reads is prepared: BM25 on names opens no PDF (the page counts it
-// prints come from the page manifests of the work dir, and are unknown for manuals never
-// prepared); page text and cover images are read from the page cache `prepare` filled,
-// and only the items missing there go through the assets stage's page rendering; overviews
-// are rendered for the targets only.
-Corpus build_corpus(const std::vector<const Item*>& items, const RetrieveFlags& f,
-                    const GlobalOptions& g) {
-  const bool need_pages = f.method != "bm25" || f.field != "meta";
-  Corpus corpus;
-  if (!need_pages) {
-    const std::vector<int> counts = manifest_page_counts(items, g.work);
-    for (std::size_t i = 0; i < items.size(); ++i) {
-      corpus.push_back(item_document(*items[i]));
-      corpus.back().page_count = counts[i];
-    }
-    return corpus;
-  }
-  std::vector<std::optional<ManualPages>> pages = prepared_manual_pages(items, g.work, f.dpi);
-  std::vector<const Item*> missing;
-  for (std::size_t i = 0; i < items.size(); ++i)
-    if (!pages[i]) missing.push_back(items[i]);
-  if (!missing.empty()) {
-    PageRenderOptions po;
-    po.dpi = f.dpi;
-    po.workers = f.jobs;
-    spdlog::info("preparing manual pages of {} items in {}", missing.size(), g.work.string());
-    std::vector<ManualPages> rendered = render_manual_pages(missing, g.work, po);
-    for (std::size_t i = 0, r = 0; i < items.size(); ++i)
-      if (!pages[i]) pages[i] = std::move(rendered[r++]);
-  }
-  for (std::size_t i = 0; i < items.size(); ++i) {
-    for (const std::string& e : pages[i]->errors) spdlog::warn("{}", e);
-    corpus.push_back(item_document(*items[i], &*pages[i]));
-  }
-  return corpus;
 }
 
 bool pages_known(const Corpus& corpus, const RetrievedItem& hit) {
@@ -135,7 +97,8 @@ int run_retrieve(const RetrieveFlags& f, const GlobalOptions& g) {
   const Dataset ds = Dataset::load(data_dir(g));
   const std::vector<const Item*> targets = ds.select(f.items);
   const std::vector<const Item*> corpus_items = ds.select(f.corpus_items);
-  const Corpus corpus = build_corpus(corpus_items, f, g);
+  const Corpus corpus =
+      prepared_corpus(corpus_items, g.work, f.method != "bm25" || f.field != "meta", f.dpi, f.jobs);
   std::unique_ptr<Retriever> retriever;
   try {
     retriever = make_retriever(corpus, options);

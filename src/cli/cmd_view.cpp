@@ -6,6 +6,7 @@
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "rar/dataset.hpp"
+#include "rar/report.hpp"
 #include "rar/view.hpp"
 
 namespace rar::cli {
@@ -28,7 +29,7 @@ void run_view(const GlobalOptions& g, ViewCliOptions& o) {
   o.site.floors.clear();
   for (const auto& f : split_list(o.floors))
     if (f != "none") o.site.floors.push_back(f);
-  o.site.paper = load_paper(o.paper);
+  o.site.paper = load_paper_figures(o.paper);
   const view::SiteStats s = view::write_site(o.results, ds, o.out, o.site);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   spdlog::info(

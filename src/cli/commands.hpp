@@ -4,7 +4,6 @@
 
 #include <CLI/CLI.hpp>
 #include <filesystem>
-#include <nlohmann/json.hpp>
 #include <string>
 
 namespace rar::cli {
@@ -23,21 +22,15 @@ struct GlobalOptions {
 // Resolves --data: the flag, else rar::default_data_dir().
 std::filesystem::path data_dir(const GlobalOptions& g);
 
-void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|validate
-void add_score_command(CLI::App& app, GlobalOptions& g);     // score
-void add_retrieve_command(CLI::App& app, GlobalOptions& g);  // retrieve
-void add_tokenize_command(CLI::App& app, GlobalOptions& g);  // tokenize
-void add_run_command(CLI::App& app, GlobalOptions& g);       // run, merge
-void add_prepare_command(CLI::App& app, GlobalOptions& g);   // prepare (assets)
-// What `rar-eval prepare --items ITEMS` does with its defaults (pages at 100 DPI, overviews);
-// `run` calls it for the main job. Returns an exit code: kData when an item failed.
-int prepare_assets(const GlobalOptions& g, const std::string& items);
+void add_dataset_commands(CLI::App& app, GlobalOptions& g);    // dataset stats|validate
+void add_score_command(CLI::App& app, GlobalOptions& g);       // score
+void add_retrieve_command(CLI::App& app, GlobalOptions& g);    // retrieve
+void add_tokenize_command(CLI::App& app, GlobalOptions& g);    // tokenize
+void add_run_command(CLI::App& app, GlobalOptions& g);         // run, merge
+void add_prepare_command(CLI::App& app, GlobalOptions& g);     // prepare (assets)
 void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors sweep|contacts|score
 void add_sim_command(CLI::App& app, GlobalOptions& g);         // sim
 void add_report_command(CLI::App& app, GlobalOptions& g);      // report
 void add_view_command(CLI::App& app, GlobalOptions& g);        // view
-// The paper's published figures for report and view: --paper FILE, "none" (null), or by
-// default data/paper_results.json here or in the source tree (null with a warning if absent).
-nlohmann::json load_paper(const std::string& flag);
 
 }  // namespace rar::cli

@@ -1,7 +1,7 @@
 find_package(OpenSSL REQUIRED)
-rar_stage(common SOURCES util.cpp template.cpp plugin.cpp file_hashes.cpp dir_lock.cpp
+rar_stage(common SOURCES util.cpp template.cpp plugin.cpp file_hashes.cpp dir_lock.cpp progress.cpp
           PUBLIC nlohmann_json::nlohmann_json
-          PRIVATE Threads::Threads spdlog::spdlog ${CMAKE_DL_LIBS})
+          PRIVATE Threads::Threads fmt::fmt spdlog::spdlog ${CMAKE_DL_LIBS})
 # OpenSSL's libcrypto, loaded by the first hash (src/common/crypto_plugin.hpp).
 rar_plugin(crypto SOURCES crypto_openssl.cpp PRIVATE OpenSSL::Crypto)
 # The last place default_prompts_dir() looks: the source tree this binary was built from.

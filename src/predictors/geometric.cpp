@@ -178,6 +178,36 @@ PairDistances compute_pair_distances(const Item& item, const ContactOptions& opt
   return d;
 }
 
+DistanceRun measure_items(const std::vector<const Item*>& items, const ContactOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  DistanceRun out;
+  for (std::size_t k = 0; k < items.size(); ++k) {
+    const Item& item = *items[k];
+    try {
+      out.distances.push_back(compute_pair_distances(item, options));
+    } catch (const plugin::LoadError&) {
+      throw;  // no mesh reader: every item would fail alike
+    } catch (const std::exception& e) {
+      spdlog::warn("{} skipped (in no contact: scored as an empty prediction): {}", item.id(),
+                   e.what());
+      out.skipped[item.id()] = e.what();
+      PairDistances none;
+      none.item = item.id();
+      none.parts_ct = item.parts_ct;
+      none.distance.assign(static_cast<std::size_t>(item.parts_ct) * item.parts_ct,
+                           PairDistances::kFar);
+      out.distances.push_back(std::move(none));
+    }
+    spdlog::debug("[{}/{}] {}", k + 1, items.size(), item.id());
+  }
+  const double secs =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  spdlog::info("pair distances of {} items in {:.1f} s ({}){}", items.size(), secs,
+               options.cache_dir.empty() ? "no cache" : "cache " + options.cache_dir.string(),
+               out.skipped.empty() ? "" : ", " + std::to_string(out.skipped.size()) + " skipped");
+  return out;
+}
+
 EdgeSet contacts_within(const PairDistances& d, double fraction) {
   EdgeSet edges;
   const double limit = fraction * d.diagonal;

@@ -1,11 +1,13 @@
 #include "rar/predictors.hpp"
 
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
+#include <chrono>
 #include <functional>
 #include <map>
 #include <stdexcept>
-
-#include <spdlog/spdlog.h>
 
 #include "rar/plugin.hpp"
 
@@ -131,6 +133,23 @@ PredictorRun predict_items(const std::string& name, const std::vector<const Item
     out.predictions[item->id()] = Prediction{item->id(), std::move(p.edges)};
   }
   return out;
+}
+
+std::vector<Scoreboard> score_predictors(const std::vector<std::string>& names,
+                                         const std::vector<const Item*>& items,
+                                         const Dataset& dataset, const PredictorOptions& options) {
+  for (const auto& name : names)
+    if (!is_predictor(name)) make_predictor(name, options);  // throws, naming the valid ones
+  std::vector<Scoreboard> boards;
+  for (const auto& name : names) {
+    const auto start = std::chrono::steady_clock::now();
+    const PredictorRun run = predict_items(name, items, dataset, options);
+    spdlog::info("{}: {} items in {:.1f} s{}", name, items.size(),
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(),
+                 run.skipped.empty() ? "" : fmt::format(", {} skipped", run.skipped.size()));
+    boards.push_back(score_method(name, items, run.predictions));
+  }
+  return boards;
 }
 
 }  // namespace rar

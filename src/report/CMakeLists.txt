@@ -10,3 +10,4 @@ rar_stage(report SOURCES ${RAR_REPORT_SOURCES}
           PRIVATE rar_common fmt::fmt spdlog::spdlog)
 rar_plugin(plot SOURCES plots_cairo.cpp
            PRIVATE PkgConfig::CAIRO fmt::fmt nlohmann_json::nlohmann_json)
+target_compile_definitions(rar_report PRIVATE RAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

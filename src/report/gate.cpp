@@ -2,6 +2,7 @@
 // report fell more than an allowed drop below it, nor, for a deterministic predictor, rose
 // more than as much above it.
 #include <fmt/format.h>
+#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>
@@ -68,10 +69,11 @@ Baseline read_baseline(const std::filesystem::path& path) {
     throw DataError(fmt::format("{}: malformed JSON: {}", path.string(), e.what()));
   }
   const std::string f = path.string();
-  if (!j.is_object() || !j.contains("format_version") ||
-      j["format_version"] != kReportFormatVersion)
+  // A baseline's layout is the same in versions 1 and 2 (2 changed only the tables' JSON).
+  if (!j.is_object() || !j.contains("format_version") || !j["format_version"].is_number_integer() ||
+      j["format_version"].get<int>() < 1 || j["format_version"].get<int>() > kReportFormatVersion)
     throw DataError(
-        fmt::format("{}: field 'format_version': expected {}", f, kReportFormatVersion));
+        fmt::format("{}: field 'format_version': expected 1 to {}", f, kReportFormatVersion));
   if (!j.contains("items") || !j["items"].is_number_integer())
     throw DataError(f + ": field 'items': expected an integer");
   if (!j.contains("cells") || !j["cells"].is_array())
@@ -150,6 +152,20 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
     if (worse || too_good) failures.push_back({c, false, v, max_drop, higher});
   }
   return failures;
+}
+
+bool gate_passes(const Report& r, const std::filesystem::path& baseline_file, double max_drop) {
+  const Baseline base = read_baseline(baseline_file);
+  const auto failures = check_baseline(r, base, max_drop);
+  for (const auto& f : failures) spdlog::error("gate: {}", f.message());
+  if (!failures.empty()) {
+    spdlog::error("gate: FAILED, {} of {} baseline cells ({})", failures.size(), base.cells.size(),
+                  baseline_file.string());
+    return false;
+  }
+  spdlog::info("gate: passed, {} baseline cells within {} of {}", base.cells.size(), max_drop,
+               baseline_file.string());
+  return true;
 }
 
 }  // namespace rar

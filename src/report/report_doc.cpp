@@ -16,13 +16,14 @@ using nlohmann::json;
 
 namespace {
 
-std::string with_interval(const Interval& i, Metric m) {
+TableCell with_interval(const Interval& i, Metric m) {
   const MetricSpec& s = m.spec();
-  return fmt::format("{} [{}, {}]", format_metric(s, i.estimate), format_metric(s, i.low),
-                     format_metric(s, i.high));
+  return TableCell::interval(i.estimate, i.low, i.high,
+                             fmt::format("{} [{}, {}]", format_metric(s, i.estimate),
+                                         format_metric(s, i.low), format_metric(s, i.high)));
 }
 
-std::string plain(double x, Metric m) { return format_metric(m.spec(), x); }
+TableCell plain(double x, Metric m) { return metric_cell(m.spec(), x); }
 
 // The paper's figure at j[path...], or "-" when it has none.
 const json* paper_at(const json& paper, std::initializer_list<std::string> path) {
@@ -34,9 +35,9 @@ const json* paper_at(const json& paper, std::initializer_list<std::string> path)
   return j;
 }
 
-std::string paper_cell(const json& paper, std::initializer_list<std::string> path, Metric m) {
+TableCell paper_cell(const json& paper, std::initializer_list<std::string> path, Metric m) {
   const json* j = paper_at(paper, path);
-  return j && j->is_number() ? plain(j->get<double>(), m) : std::string("-");
+  return j && j->is_number() ? plain(j->get<double>(), m) : TableCell::none();
 }
 
 // The paper's main-results key a run corresponds to: its method, when the paper reports
@@ -112,16 +113,16 @@ Table main_table(const Report& r) {
   const bool union_set = r.item_set == ItemSet::kUnion;
   if (union_set) t.columns.push_back("Missing");
   for (const auto& mr : r.methods) {
-    std::vector<std::string> row{mr.board.method, std::to_string(mr.board.overall.items)};
+    TableRow row{mr.board.method, TableCell::count(mr.board.overall.items)};
     for (Metric m : all_metrics()) {
       row.push_back(with_interval(mr.overall.at(m), m));
       if (paper && m.spec().in_paper)
         row.push_back(mr.paper_key.empty()
-                          ? "-"
+                          ? TableCell::none()
                           : paper_cell(r.paper, {"main_results", mr.paper_key, metric_key(m)}, m));
     }
-    row.push_back(std::to_string(mr.failed_items.size()));
-    if (union_set) row.push_back(std::to_string(mr.missing_items.size()));
+    row.push_back(TableCell::count(long(mr.failed_items.size())));
+    if (union_set) row.push_back(TableCell::count(long(mr.missing_items.size())));
     t.rows.push_back(row);
   }
   t.note =
@@ -154,19 +155,19 @@ Table group_table(const Report& r, const std::string& id, const std::string& tit
   if (paper_method) t.columns.push_back("Paper F1 (" + paper_method->get<std::string>() + ")");
   bool partial = false;
   for (const auto& g : groups) {
-    std::vector<std::string> row{g};
+    TableRow row{g};
     const auto& counts = buckets ? r.items_by_bucket : r.items_by_category;
     const auto c = counts.find(g);
     const int count = c == counts.end() ? 0 : c->second;
-    row.push_back(std::to_string(count));
+    row.push_back(TableCell::count(count));
     for (const auto& mr : r.methods) {
       const auto& ci = buckets ? mr.f1_by_bucket : mr.f1_by_category;
       const auto& agg = buckets ? mr.board.by_bucket : mr.board.by_category;
       auto it = ci.find(g);
       auto n = agg.find(g);
-      std::string v = it == ci.end() ? "-" : with_interval(it->second, Metric::kF1);
+      TableCell v = it == ci.end() ? TableCell::none() : with_interval(it->second, Metric::kF1);
       if (it != ci.end() && n != agg.end() && n->second.items != count) {
-        v += fmt::format(" (n={})", n->second.items);  // a method scored on fewer items
+        v.text += fmt::format(" (n={})", n->second.items);  // a method scored on fewer items
         partial = true;
       }
       row.push_back(v);
@@ -191,10 +192,10 @@ Table error_table(const Report& r, const Table& base) {
   if (e && e->contains("tp")) {
     long gt = (*e)["ground_truth"], pred = (*e)["predicted"], tp = (*e)["tp"], fn = (*e)["fn"],
          fp = (*e)["fp"];
-    t.rows.push_back({"Paper (" + (*e)["method"].get<std::string>() + ")", std::to_string(gt),
-                      std::to_string(pred), std::to_string(tp), percent1(double(tp) / gt),
-                      std::to_string(fn), percent1(double(fn) / gt), std::to_string(fp),
-                      percent1(double(fp) / pred)});
+    t.rows.push_back({"Paper (" + (*e)["method"].get<std::string>() + ")", TableCell::count(gt),
+                      TableCell::count(pred), TableCell::count(tp), share_cell(tp, gt),
+                      TableCell::count(fn), share_cell(fn, gt), TableCell::count(fp),
+                      share_cell(fp, pred)});
   }
   return t;
 }
@@ -219,13 +220,13 @@ std::optional<Table> k_table(const Report& r) {
   for (const auto* mr : rows) {
     const bool comparable = pk && mr->method == (*pk)["method"].get<std::string>() &&
                             (mr->retrieval.empty() || mr->retrieval == (*pk)["retrieval"]);
-    std::vector<std::string> row{mr->board.method, std::to_string(mr->k),
-                                 std::to_string(mr->board.overall.items)};
+    TableRow row{mr->board.method, TableCell::count(mr->k),
+                 TableCell::count(mr->board.overall.items)};
     for (Metric m : all_metrics()) {
       row.push_back(with_interval(mr->overall.at(m), m));
       if (pk && m.spec().in_paper)
         row.push_back(comparable ? paper_cell(*pk, {"k", std::to_string(mr->k), metric_key(m)}, m)
-                                 : "-");
+                                 : TableCell::none());
     }
     t.rows.push_back(row);
   }
@@ -255,32 +256,36 @@ std::optional<Table> retrieval_table(const Report& r) {
           ps && w.method == (*ps)["method"].get<std::string>() && w.k == (*ps)["k"].get<int>();
       for (const auto* mr : {&w, &c})
         t.rows.push_back(
-            {mr->board.method, mr->retrieval, std::to_string(mr->board.overall.items),
+            {mr->board.method, mr->retrieval, TableCell::count(mr->board.overall.items),
              with_interval(mr->overall.at(Metric::kF1), Metric::kF1),
              comparable ? paper_cell(*ps, {mr->retrieval, metric_key(Metric::kF1)}, Metric::kF1)
-                        : "-",
+                        : TableCell::none(),
              with_interval(mr->overall.at(Metric::kExact), Metric::kExact),
              comparable
                  ? paper_cell(*ps, {mr->retrieval, metric_key(Metric::kExact)}, Metric::kExact)
-                 : "-"});
+                 : TableCell::none()});
       const PairedTest* f1 = find_paired(r, c.board.method, w.board.method, Metric::kF1);
       const PairedTest* ex = find_paired(r, c.board.method, w.board.method, Metric::kExact);
-      auto paper_diff = [&](Metric m) -> std::string {
-        if (!comparable) return "-";
+      auto paper_diff = [&](Metric m) -> TableCell {
+        if (!comparable) return TableCell::none();
         const std::string key = metric_key(m);
         double d = (*ps)["cross"][key].get<double>() - (*ps)["within"][key].get<double>();
-        return m.spec().percent ? fmt::format("{:+.1f}%", 100 * d) : fmt::format("{:+.3f}", d);
+        return TableCell::number(
+            d, m.spec().percent ? fmt::format("{:+.1f}%", 100 * d) : fmt::format("{:+.3f}", d));
       };
-      auto diff = [](const PairedTest* p, Metric m) -> std::string {
-        if (!p || !p->tested()) return "-";
+      auto diff = [](const PairedTest* p, Metric m) -> TableCell {
+        if (!p || !p->tested()) return TableCell::none();
         const bool percent = m.spec().percent;
         const double s = percent ? 100 : 1;
         const char* f = percent ? "{:+.1f}% [{:+.1f}%, {:+.1f}%] p={:.3f}"
                                 : "{:+.3f} [{:+.3f}, {:+.3f}] p={:.3f}";
-        return fmt::format(fmt::runtime(f), s * p->difference.estimate, s * p->difference.low,
-                           s * p->difference.high, p->p_value);
+        // JSON: the difference and its interval; p is in the paired_tests table.
+        return TableCell::interval(
+            p->difference.estimate, p->difference.low, p->difference.high,
+            fmt::format(fmt::runtime(f), s * p->difference.estimate, s * p->difference.low,
+                        s * p->difference.high, p->p_value));
       };
-      t.rows.push_back({"", "cross - within", std::to_string(f1 ? f1->items : 0),
+      t.rows.push_back({"", "cross - within", TableCell::count(f1 ? f1->items : 0),
                         diff(f1, Metric::kF1), paper_diff(Metric::kF1), diff(ex, Metric::kExact),
                         paper_diff(Metric::kExact)});
     }
@@ -300,14 +305,17 @@ Table paired_table(const Report& r) {
   for (const auto& p : r.paired) {
     if (!p.tested()) {
       untested = true;
-      t.rows.push_back({p.a, p.b, metric_label(p.metric), "0", "-", "-", "-", "-"});
+      t.rows.push_back({p.a, p.b, metric_label(p.metric), TableCell::count(0), TableCell::none(),
+                        TableCell::none(), TableCell::none(), TableCell::none()});
       continue;
     }
-    t.rows.push_back({p.a, p.b, metric_label(p.metric), std::to_string(p.items), fmt3(p.mean_a),
-                      fmt3(p.mean_b),
-                      fmt::format("{:+.3f} [{:+.3f}, {:+.3f}]", p.difference.estimate,
-                                  p.difference.low, p.difference.high),
-                      fmt::format("{:.4f}", p.p_value)});
+    t.rows.push_back(
+        {p.a, p.b, metric_label(p.metric), TableCell::count(p.items),
+         TableCell::number(p.mean_a, fmt3(p.mean_a)), TableCell::number(p.mean_b, fmt3(p.mean_b)),
+         TableCell::interval(p.difference.estimate, p.difference.low, p.difference.high,
+                             fmt::format("{:+.3f} [{:+.3f}, {:+.3f}]", p.difference.estimate,
+                                         p.difference.low, p.difference.high)),
+         TableCell::number(p.p_value, fmt::format("{:.4f}", p.p_value))});
   }
   t.note = fmt::format(
       "Each pair is compared on the items both methods were scored on and have a line for "
@@ -331,7 +339,7 @@ std::optional<Table> item_list_table(const Report& r, const std::string& id,
     std::string list;
     for (std::size_t i = 0; i < items.size() && i < 10; ++i) list += (i ? ", " : "") + items[i];
     if (items.size() > 10) list += fmt::format(", ... ({} more)", items.size() - 10);
-    t.rows.push_back({mr.board.method, std::to_string(items.size()), list});
+    t.rows.push_back({mr.board.method, TableCell::count(long(items.size())), list});
   }
   if (t.rows.empty()) return std::nullopt;
   return t;

@@ -15,6 +15,35 @@ std::string percent1(double x) { return fmt::format("{:.1f}%", 100.0 * x); }
 std::string format_metric(const MetricSpec& m, double x) {
   return m.percent ? percent1(x) : fmt3(x);
 }
+TableCell metric_cell(const MetricSpec& m, double x) {
+  return TableCell::number(x, format_metric(m, x));
+}
+
+TableCell share_cell(long x, long of) {
+  if (of <= 0) return TableCell::none();
+  const double share = double(x) / of;
+  return TableCell::number(share, percent1(share));
+}
+
+TableCell TableCell::number(double value, std::string text) {
+  TableCell c(std::move(text));
+  c.kind = Kind::kNumber;
+  c.value = value;
+  return c;
+}
+TableCell TableCell::count(long value) { return number(double(value), std::to_string(value)); }
+TableCell TableCell::interval(double estimate, double low, double high, std::string text) {
+  TableCell c = number(estimate, std::move(text));
+  c.kind = Kind::kInterval;
+  c.low = low;
+  c.high = high;
+  return c;
+}
+TableCell TableCell::none(std::string text) {
+  TableCell c(std::move(text));
+  c.kind = Kind::kNone;
+  return c;
+}
 
 TableFormat parse_table_format(const std::string& s) {
   if (s == "md" || s == "markdown") return TableFormat::kMarkdown;
@@ -42,7 +71,7 @@ std::string markdown(const std::vector<Table>& tables) {
     out += "\n";
     for (const auto& r : t.rows) {
       out += "|";
-      for (const auto& c : r) out += " " + c + " |";
+      for (const auto& c : r) out += " " + c.text + " |";
       out += "\n";
     }
     if (!t.note.empty()) out += "\n" + t.note + "\n";
@@ -61,20 +90,43 @@ std::string csv(const std::vector<Table>& tables) {
     out += "\n";
     for (const auto& r : t.rows) {
       out += csv_field(t.id);
-      for (const auto& c : r) out += "," + csv_field(c);
+      for (const auto& c : r) out += "," + csv_field(c.text);
       out += "\n";
     }
   }
   return out;
 }
 
+json cell_json(const TableCell& c) {
+  // An integral count stays an integer in JSON (3, not 3.0).
+  auto number = [](double v) -> json {
+    if (std::isfinite(v) && v == std::floor(v) && std::fabs(v) < 9e15)
+      return static_cast<long long>(v);
+    if (!std::isfinite(v)) return nullptr;
+    return v;
+  };
+  switch (c.kind) {
+    case TableCell::Kind::kText:
+      return c.text;
+    case TableCell::Kind::kNumber:
+      return number(c.value);
+    case TableCell::Kind::kInterval:
+      return {{"estimate", number(c.value)}, {"low", number(c.low)}, {"high", number(c.high)}};
+    case TableCell::Kind::kNone:
+      return nullptr;
+  }
+  return nullptr;
+}
+
+// Rows as objects keyed by column, each cell as cell_json gives it.
 json tables_json(const std::vector<Table>& tables) {
   json j = {{"format_version", kReportFormatVersion}, {"tables", json::array()}};
   for (const auto& t : tables) {
     json rows = json::array();
     for (const auto& r : t.rows) {
       json row = json::object();
-      for (std::size_t i = 0; i < t.columns.size() && i < r.size(); ++i) row[t.columns[i]] = r[i];
+      for (std::size_t i = 0; i < t.columns.size() && i < r.size(); ++i)
+        row[t.columns[i]] = cell_json(r[i]);
       rows.push_back(row);
     }
     j["tables"].push_back(
@@ -128,25 +180,14 @@ std::string render_tables(const std::vector<Table>& tables, TableFormat format) 
 
 namespace {
 
-// A dataset table cell: its value for JSON (a number unrounded, a string, or null for an
-// empty cell) and its text for Markdown and CSV (reals rounded there only).
-struct Cell {
-  json value;
-  std::string text;
-};
-Cell integer(long v) { return {v, std::to_string(v)}; }
-Cell real(double v, int decimals) { return {v, fmt::format("{:.{}f}", v, decimals)}; }
-Cell label(const std::string& s) { return {s, s}; }
-Cell empty() { return {nullptr, ""}; }
+TableCell integer(long v) { return TableCell::count(v); }
+TableCell real(double v, int decimals) {
+  return TableCell::number(v, fmt::format("{:.{}f}", v, decimals));
+}
+TableCell label(const std::string& s) { return s; }
+TableCell empty() { return TableCell::none(""); }
 
-struct TypedTable {
-  std::string id, title;
-  std::vector<std::string> columns;
-  std::vector<std::vector<Cell>> rows;
-  std::string note;
-};
-
-std::vector<TypedTable> typed_dataset_tables(const Dataset& ds) {
+std::vector<Table> dataset_table_list(const Dataset& ds) {
   std::vector<int> parts, conns;
   std::map<std::string, std::vector<const Item*>> by_cat;
   std::map<std::string, int> cat_count, bucket_count;
@@ -168,7 +209,7 @@ std::vector<TypedTable> typed_dataset_tables(const Dataset& ds) {
   }
   Stats p = stats(parts), c = stats(conns);
 
-  TypedTable totals{
+  Table totals{
       "dataset_totals", "Dataset totals", {"Quantity", "Total", "Mean", "Std", "Min", "Max"}};
   totals.rows.push_back({label("Items"), integer(static_cast<long>(ds.items().size())), empty(),
                          empty(), empty(), empty()});
@@ -178,9 +219,9 @@ std::vector<TypedTable> typed_dataset_tables(const Dataset& ds) {
                          integer(c.min), integer(c.max)});
   totals.note = "Per-item mean and sample standard deviation (n - 1).";
 
-  TypedTable cats{"dataset_by_category",
-                  "Dataset statistics by category",
-                  {"Category", "Count", "Avg Parts", "Avg Connections"}};
+  Table cats{"dataset_by_category",
+             "Dataset statistics by category",
+             {"Category", "Count", "Avg Parts", "Avg Connections"}};
   for (const auto& cat : categories_by_count(cat_count)) {
     std::vector<int> cp, cc;
     for (const Item* it : by_cat[cat]) {
@@ -191,11 +232,11 @@ std::vector<TypedTable> typed_dataset_tables(const Dataset& ds) {
         {label(cat), integer(cat_count[cat]), real(stats(cp).mean, 1), real(stats(cc).mean, 1)});
   }
 
-  TypedTable buckets{"dataset_by_parts", "Items by number of parts", {"Parts", "Count"}};
+  Table buckets{"dataset_by_parts", "Items by number of parts", {"Parts", "Count"}};
   for (const auto& b : part_bucket_names())
     buckets.rows.push_back({label(b), integer(bucket_count[b])});
 
-  TypedTable assets{"dataset_assets", "Asset coverage", {"Quantity", "Value"}};
+  Table assets{"dataset_assets", "Asset coverage", {"Quantity", "Value"}};
   assets.rows.push_back({label("Manual PDFs"), integer(manuals)});
   assets.rows.push_back({label("Items without a manual"), integer(no_manual)});
   assets.rows.push_back({label("Part meshes present"), integer(p.sum - missing_meshes)});
@@ -207,35 +248,12 @@ std::vector<TypedTable> typed_dataset_tables(const Dataset& ds) {
 
 }  // namespace
 
-std::vector<Table> dataset_tables(const Dataset& ds) {
-  std::vector<Table> out;
-  for (const auto& t : typed_dataset_tables(ds)) {
-    Table table{t.id, t.title, t.columns, {}, t.note};
-    for (const auto& r : t.rows) {
-      std::vector<std::string> row;
-      for (const auto& cell : r) row.push_back(cell.text);
-      table.rows.push_back(std::move(row));
-    }
-    out.push_back(std::move(table));
-  }
-  return out;
-}
+std::vector<Table> dataset_tables(const Dataset& ds) { return dataset_table_list(ds); }
 
-// The tables as tables_json lays them out, with numbers as JSON numbers (unrounded) and
-// empty cells as null.
+// The tables as tables_json lays them out (numbers unrounded, empty cells null), and the
+// items.
 json dataset_stats_json(const Dataset& ds) {
-  json j = {{"format_version", kReportFormatVersion}, {"tables", json::array()}};
-  for (const auto& t : typed_dataset_tables(ds)) {
-    json rows = json::array();
-    for (const auto& r : t.rows) {
-      json row = json::object();
-      for (std::size_t i = 0; i < t.columns.size() && i < r.size(); ++i)
-        row[t.columns[i]] = r[i].value;
-      rows.push_back(row);
-    }
-    j["tables"].push_back(
-        {{"id", t.id}, {"title", t.title}, {"columns", t.columns}, {"rows", rows}});
-  }
+  json j = tables_json(dataset_tables(ds));
   json items = json::array();
   for (const auto& it : ds.items()) {
     items.push_back({{"item", it.id()},
@@ -259,10 +277,10 @@ std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
   for (const MetricSpec& m : metric_table()) main.columns.push_back(m.label);
   main.columns.push_back("Items");
   for (const auto* b : all) {
-    std::vector<std::string> row{b->method};
+    TableRow row{b->method};
     for (const MetricSpec& m : metric_table())
-      row.push_back(format_metric(m, b->overall.macro.at(m.key)));
-    row.push_back(std::to_string(b->overall.items));
+      row.push_back(metric_cell(m, b->overall.macro.at(m.key)));
+    row.push_back(TableCell::count(b->overall.items));
     main.rows.push_back(std::move(row));
   }
   main.note =
@@ -280,16 +298,18 @@ std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
     Table t{id, title, {key, "Count"}};
     for (const auto* b : all) t.columns.push_back(b->method + " F1");
     for (const auto& g : groups) {
-      std::vector<std::string> row{g};
+      TableRow row{g};
       int count = 0;
       for (const auto* b : all) {
         auto it = (b->*member).find(g);
         if (it != (b->*member).end()) count = std::max(count, it->second.items);
       }
-      row.push_back(std::to_string(count));
+      row.push_back(TableCell::count(count));
       for (const auto* b : all) {
         auto it = (b->*member).find(g);
-        row.push_back(it == (b->*member).end() ? "-" : fmt3(it->second.f1));
+        row.push_back(it == (b->*member).end()
+                          ? TableCell::none()
+                          : TableCell::number(it->second.f1, fmt3(it->second.f1)));
       }
       t.rows.push_back(row);
     }
@@ -309,12 +329,10 @@ std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
              "% of GT", "Extra (FP)", "% of pred."}};
   for (const auto* b : all) {
     const auto& a = b->overall;
-    auto share = [](long x, long of) {
-      return of > 0 ? percent1(double(x) / of) : std::string("-");
-    };
-    err.rows.push_back({b->method, std::to_string(a.truth()), std::to_string(a.predicted()),
-                        std::to_string(a.tp), share(a.tp, a.truth()), std::to_string(a.fn),
-                        share(a.fn, a.truth()), std::to_string(a.fp), share(a.fp, a.predicted())});
+    err.rows.push_back({b->method, TableCell::count(a.truth()), TableCell::count(a.predicted()),
+                        TableCell::count(a.tp), share_cell(a.tp, a.truth()), TableCell::count(a.fn),
+                        share_cell(a.fn, a.truth()), TableCell::count(a.fp),
+                        share_cell(a.fp, a.predicted())});
   }
   out.push_back(err);
 
@@ -328,9 +346,9 @@ std::vector<Table> results_tables(const std::vector<Scoreboard>& methods,
             "Prediction validation",
             {"Method", "Missing items", "Out-of-range pairs", "Self-loops", "Duplicates"}};
     for (const auto* b : all)
-      v.rows.push_back({b->method, std::to_string(b->missing_items.size()),
-                        std::to_string(b->out_of_range), std::to_string(b->self_loops),
-                        std::to_string(b->duplicates)});
+      v.rows.push_back({b->method, TableCell::count(long(b->missing_items.size())),
+                        TableCell::count(b->out_of_range), TableCell::count(b->self_loops),
+                        TableCell::count(b->duplicates)});
     v.note = "Missing items are scored as empty predictions; invalid pairs are dropped.";
     out.push_back(v);
   }

@@ -175,4 +175,35 @@ std::vector<std::optional<ManualPages>> prepared_manual_pages(const std::vector<
   return out;
 }
 
+Corpus prepared_corpus(const std::vector<const Item*>& items, const fs::path& work_dir,
+                       bool with_pages, int dpi, unsigned workers) {
+  Corpus corpus;
+  if (!with_pages) {
+    const std::vector<int> counts = manifest_page_counts(items, work_dir);
+    for (std::size_t i = 0; i < items.size(); ++i) {
+      corpus.push_back(item_document(*items[i]));
+      corpus.back().page_count = counts[i];
+    }
+    return corpus;
+  }
+  std::vector<std::optional<ManualPages>> pages = prepared_manual_pages(items, work_dir, dpi);
+  std::vector<const Item*> missing;
+  for (std::size_t i = 0; i < items.size(); ++i)
+    if (!pages[i]) missing.push_back(items[i]);
+  if (!missing.empty()) {
+    PageRenderOptions po;
+    po.dpi = dpi;
+    po.workers = workers;
+    spdlog::info("preparing manual pages of {} items in {}", missing.size(), work_dir.string());
+    std::vector<ManualPages> rendered = render_manual_pages(missing, work_dir, po);
+    for (std::size_t i = 0, r = 0; i < items.size(); ++i)
+      if (!pages[i]) pages[i] = std::move(rendered[r++]);
+  }
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    for (const std::string& e : pages[i]->errors) spdlog::warn("{}", e);
+    corpus.push_back(item_document(*items[i], &*pages[i]));
+  }
+  return corpus;
+}
+
 }  // namespace rar

@@ -1,4 +1,4 @@
-rar_stage(runner SOURCES runner.cpp materials.cpp preflight.cpp solvers.cpp tables.cpp progress.cpp
+rar_stage(runner SOURCES runner.cpp materials.cpp preflight.cpp solvers.cpp tables.cpp progress.cpp benchmark.cpp
           run_settings.cpp
           PUBLIC rar_dataset rar_methods rar_metrics rar_predictors rar_vlm rar_config
                  nlohmann_json::nlohmann_json

@@ -204,7 +204,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
                  totals.planned, results.string());
 
   std::mutex mu;
-  Progress progress(static_cast<int>(tasks.size()), options_.progress_bar, options_.quiet);
+  Progress progress(static_cast<int>(tasks.size()), options_.progress);
   std::atomic<bool> tripped{false};  // the circuit breaker
   int consecutive_api_errors = 0;
   bool warned_model = false;

@@ -4,7 +4,7 @@
 rar_stage(view SOURCES site.cpp site_parts.cpp item_page.cpp run_page.cpp compare_page.cpp
                        templates.cpp thumbnails.cpp
           PUBLIC rar_dataset rar_metrics nlohmann_json::nlohmann_json
-          PRIVATE rar_report rar_runner rar_sim rar_image rar_common fmt::fmt spdlog::spdlog)
+          PRIVATE rar_report rar_runner rar_assets rar_sim rar_image rar_common fmt::fmt spdlog::spdlog)
 # The last place default_templates_dir() looks: the source tree this binary was built from.
 target_compile_definitions(rar_view PRIVATE
   RAR_SOURCE_VIEW_TEMPLATES_DIR="${PROJECT_SOURCE_DIR}/templates/view")

@@ -33,7 +33,11 @@ std::string run_page(const SiteContext& c, const RunInput& run, const fs::path& 
   json tables = json::array();
   for (const Table& t : run.report.tables) {
     json rows = json::array();
-    for (const auto& r : t.rows) rows.push_back({{"cells", r}});
+    for (const auto& r : t.rows) {
+      json cells = json::array();
+      for (const TableCell& cell : r) cells.push_back(cell.text);
+      rows.push_back({{"cells", cells}});
+    }
     json tm{{"id", slug(t.id)}, {"title", t.title}, {"columns", t.columns},
             {"rows", rows},     {"note", t.note},   {"has_note", !t.note.empty()}};
     tables.push_back({{"html", c.templates.render("table", tm)}});

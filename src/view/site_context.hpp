@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "rar/assets.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
 #include "rar/runner.hpp"

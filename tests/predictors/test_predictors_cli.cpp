@@ -1,6 +1,8 @@
 // `rar-eval predictors ...` on a hand-made dataset: what a user sees.
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
+
 #include "mesh_fixture.hpp"
 #include "support.hpp"
 
@@ -48,6 +50,38 @@ TEST_F(PredictorsCli, SweepAndScoreRun) {
       test::rar_eval(args_ + "predictors score --methods geometric,complete --format md");
   ASSERT_EQ(score.exit_code, 0) << score.out;
   EXPECT_NE(score.out.find("| geometric |"), std::string::npos) << score.out;
+}
+
+// --format json carries numbers as numbers: a reader never parses "0.001" or "5.0".
+TEST_F(PredictorsCli, JsonTablesCarryNumbers) {
+  const auto sweep = test::rar_eval(args_ + "-q predictors sweep --format json");
+  ASSERT_EQ(sweep.exit_code, 0) << sweep.out;
+  const auto j = nlohmann::json::parse(sweep.out);
+  const auto& rows = j.at("tables").at(0).at("rows");
+  ASSERT_FALSE(rows.empty());
+  bool saw_default = false;
+  for (const auto& r : rows) {
+    ASSERT_TRUE(r.at("Threshold").is_number()) << r.dump();
+    ASSERT_TRUE(r.at("F1").is_number()) << r.dump();
+    EXPECT_GE(r.at("F1").get<double>(), 0.0);
+    EXPECT_LE(r.at("F1").get<double>(), 1.0);
+    ASSERT_TRUE(r.at("TP").is_number_integer()) << r.dump();
+    saw_default |= r.at("Threshold").get<double>() == 0.001;
+  }
+  EXPECT_TRUE(saw_default) << sweep.out;
+
+  const auto contacts =
+      test::rar_eval(args_ + "-q predictors contacts --threshold 0.02 --format json");
+  ASSERT_EQ(contacts.exit_code, 0) << contacts.out;
+  bool saw_gap = false;
+  const auto doc = nlohmann::json::parse(contacts.out);
+  for (const auto& r : doc.at("tables").at(0).at("rows")) {
+    if (r.at("Pair") != "1-2") continue;
+    saw_gap = true;
+    ASSERT_TRUE(r.at("Distance (mm*)").is_number()) << r.dump();
+    EXPECT_NEAR(r.at("Distance (mm*)").get<double>(), 5.0, 0.05) << r.dump();
+  }
+  EXPECT_TRUE(saw_gap) << contacts.out;
 }
 
 TEST_F(PredictorsCli, BadInputGetsTheDocumentedExitCodes) {

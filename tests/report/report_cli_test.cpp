@@ -152,7 +152,7 @@ TEST(ReportCli, ReportFilesAreCompleteAndDeterministic) {
   for (const char* f : {"report.md", "report.csv", "numbers.csv", "report.json"})
     EXPECT_EQ(slurp(dir.path() / "a" / f), slurp(dir.path() / "b" / f)) << f;
   auto j = nlohmann::json::parse(slurp(dir.path() / "a/report.json"));
-  EXPECT_EQ(j["format_version"], 1);
+  EXPECT_EQ(j["format_version"], 2);   // 2: table cells are numbers
   ASSERT_EQ(j["methods"].size(), 4u);  // few + three floors
   EXPECT_EQ(j["methods"][0]["config"], "few");
   EXPECT_DOUBLE_EQ(j["methods"][0]["overall"]["f1"].get<double>(),
@@ -220,14 +220,15 @@ const nlohmann::json* method_of(const nlohmann::json& report, const std::string&
 }
 
 // The cell of the report.json table `id` in the row whose first column is `row`.
-std::string table_cell(const nlohmann::json& report, const std::string& id,
-                       const std::string& first_column, const std::string& row,
-                       const std::string& column) {
+// A table cell of report.json as it is there: a count is a JSON number, not its text.
+nlohmann::json table_cell(const nlohmann::json& report, const std::string& id,
+                          const std::string& first_column, const std::string& row,
+                          const std::string& column) {
   for (const auto& t : report["tables"]) {
     if (t["id"] != id) continue;
     for (const auto& r : t["rows"])
       if (r.value(first_column, "") == row)
-        return r.contains(column) ? r[column].get<std::string>() : "<no column " + column + ">";
+        return r.contains(column) ? r[column] : nlohmann::json("<no column " + column + ">");
   }
   return "<no row " + row + " in " + id + ">";
 }
@@ -323,11 +324,17 @@ TEST(ReportCli, TwoRunsOverDifferentItemsEachScoredOnItsOwn) {
     EXPECT_EQ((*b)["overall"]["items"], 5);
     EXPECT_NEAR((*b)["overall"]["f1"].get<double>(), mean(b_own), 1e-12);
     EXPECT_EQ((*b)["failed_items"], nlohmann::json::array({b_failed}));
-    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Items"), "3");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Failed"), "0");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Items"), "5");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), "1");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", "complete", "Items"), "6");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Items"), 3);
+    // A figure's cell is its estimate and interval as numbers, the method's own figure.
+    const auto f1 = table_cell(j, "main_results", "Method", "zero-shot", "F1 [95% CI]");
+    ASSERT_TRUE(f1.is_object()) << f1.dump();
+    EXPECT_NEAR(f1["estimate"].get<double>(), mean(a_own), 1e-12);
+    EXPECT_LE(f1["low"].get<double>(), f1["estimate"].get<double>());
+    EXPECT_GE(f1["high"].get<double>(), f1["estimate"].get<double>());
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Failed"), 0);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Items"), 5);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), 1);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "complete", "Items"), 6);
     EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Missing"),
               "<no column Missing>");
     // The paired test is on the 2 shared items, and says so.
@@ -344,7 +351,7 @@ TEST(ReportCli, TwoRunsOverDifferentItemsEachScoredOnItsOwn) {
         for (const auto& r : t["rows"])
           if (r["A"] == "zero-shot" && r["B"] == label_b && r["Metric"] == "F1") {
             row = true;
-            EXPECT_EQ(r["Items"], "2");
+            EXPECT_EQ(r["Items"], 2);  // a number, not its text
           }
     EXPECT_TRUE(row);
     EXPECT_EQ((*paired_of(j, "zero-shot", "complete", "f1"))["items"], 3);
@@ -361,7 +368,7 @@ TEST(ReportCli, TwoRunsOverDifferentItemsEachScoredOnItsOwn) {
       EXPECT_EQ((*method_of(j, m))["overall"]["items"], 2) << m;
     EXPECT_NEAR((*method_of(j, "zero-shot"))["overall"]["f1"].get<double>(), mean(a_shared), 1e-12);
     EXPECT_NEAR((*method_of(j, label_b))["overall"]["f1"].get<double>(), mean(b_shared), 1e-12);
-    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), "0");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), 0);
     EXPECT_EQ((*paired_of(j, "zero-shot", label_b, "f1"))["items"], 2);
     EXPECT_NE(slurp(dir.path() / "intersection/report.md").find("Item set: intersection"),
               std::string::npos);
@@ -377,12 +384,12 @@ TEST(ReportCli, TwoRunsOverDifferentItemsEachScoredOnItsOwn) {
     EXPECT_NEAR((*a)["overall"]["f1"].get<double>(), (a_own[0] + a_own[1] + a_own[2]) / 6, 1e-12);
     EXPECT_EQ((*b)["overall"]["items"], 6);
     EXPECT_NEAR((*b)["overall"]["f1"].get<double>(), mean(b_own) * 5 / 6, 1e-12);
-    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Missing"), "3");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Failed"), "0");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Missing"), "1");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), "1");
-    EXPECT_EQ(table_cell(j, "main_results", "Method", "complete", "Missing"), "0");
-    EXPECT_EQ(table_cell(j, "missing_items", "Method", "zero-shot", "Missing"), "3");
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Missing"), 3);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "zero-shot", "Failed"), 0);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Missing"), 1);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", label_b, "Failed"), 1);
+    EXPECT_EQ(table_cell(j, "main_results", "Method", "complete", "Missing"), 0);
+    EXPECT_EQ(table_cell(j, "missing_items", "Method", "zero-shot", "Missing"), 3);
     // Missing items are never paired: still the 2 shared items.
     EXPECT_EQ((*paired_of(j, "zero-shot", label_b, "f1"))["items"], 2);
     EXPECT_NEAR((*paired_of(j, "zero-shot", label_b, "f1"))["mean_a"].get<double>(), mean(a_shared),

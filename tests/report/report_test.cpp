@@ -56,7 +56,7 @@ std::string cell(const Table& t, const std::string& row, const std::string& colu
   auto col = std::find(t.columns.begin(), t.columns.end(), column);
   if (col == t.columns.end()) return "<no column " + column + ">";
   for (const auto& r : t.rows)
-    if (!r.empty() && r[0] == row) return r[col - t.columns.begin()];
+    if (!r.empty() && r[0].text == row) return r[col - t.columns.begin()].text;
   return "<no row " + row + ">";
 }
 

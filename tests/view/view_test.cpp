@@ -13,6 +13,7 @@
 
 #include "captured_log.hpp"
 #include "fixture_dataset.hpp"
+#include "rar/assets.hpp"
 #include "rar/image.hpp"
 #include "rar/runner.hpp"
 #include "rar/template.hpp"
