@@ -27,6 +27,6 @@ add_subdirectory(fake_vlm_server)
 # Each stage keeps its suites in tests/<stage>/CMakeLists.txt (mesh is tested through
 # dataset and predictors); cli and llama run the binary.
 foreach(dir common image dataset config metrics assets retrieval vlm parse methods predictors report
-            runner sim view cli llama browser)
+            runner sim view cli llama browser slurm)
   add_subdirectory(${dir})
 endforeach()

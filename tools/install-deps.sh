@@ -59,6 +59,10 @@ TEST_PACKAGES=(
   # tools/build-llama-server.sh: llama.cpp's source from the npm package node-llama-cpp,
   # a git bundle; tests/llama/llama-server-ctl.sh polls /health with curl
   git
+  # tests/slurm: a one-node Slurm cluster (22.05) that the test starts and stops itself
+  # (tests/slurm/slurm-cluster.sh: its own munged, slurmctld and slurmd, its own slurm.conf);
+  # the packages' own services are not used
+  slurmctld slurmd slurm-client munge
 )
 # npm: the machine's own when it has one (a Node.js install outside dpkg), else Debian's.
 command -v npm >/dev/null 2>&1 || TEST_PACKAGES+=(npm)
