@@ -6,6 +6,8 @@
 add_executable(slurm-fixture-data write_fixture.cpp)
 target_include_directories(slurm-fixture-data PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_link_libraries(slurm-fixture-data PRIVATE rar_dataset GTest::gtest)
+target_compile_definitions(slurm-fixture-data PRIVATE RAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                                      RAR_EVAL_BIN="$<TARGET_FILE:rar-eval>")
 add_dependencies(slurm-fixture-data rar-main fake-vlm-server)
 
 add_test(NAME slurm.arrays
