@@ -13,7 +13,7 @@
 #   2. incomplete: an array of tasks 0, 1 and 3 of 4 (--tasks 0,1,3): its merge job fails
 #      with exit 2 and its log names "shard 2/4 is missing"; a --merge-only --allow-partial
 #      job then writes the tables with summary.json's missing_shards ["2/4"];
-#   3. VLM: a 3-task array against the fake server (tools/fake_vlm_server, 1.5 s an answer,
+#   3. VLM: a 3-task array against the fake server (tests/fake_vlm_server, 2 s an answer,
 #      one request at a time, a response cache per shard): task 1 is cancelled (scancel)
 #      after its first answers and before its last, then requeued (scontrol requeue); it
 #      starts again (a second run line in its results.jsonl), asks none of the pairs it had
@@ -105,7 +105,9 @@ ids_of() {  # the array and merge job ids submit printed
   array=$(sed -n 's/^array job \([0-9]*\):.*/\1/p' "$1")
   merge=$(sed -n 's/^merge job \([0-9]*\):.*/\1/p' "$1")
 }
-item_lines() { python3 -c 'import json,sys; print(sum(1 for l in open(sys.argv[1]) if l.strip() and json.loads(l).get("type") == "item"))' "$1" 2>/dev/null || echo 0; }
+# item lines of a results.jsonl (its writer's compact JSON), 0 before the file exists; cheap,
+# since the cancel of test 3 polls it
+item_lines() { if [ -f "$1" ]; then grep -c '"type":"item"' "$1" || true; else echo 0; fi; }
 between() { [ "$1" -ge "$2" ] && [ "$1" -le "$3" ]; }
 same() { cmp -s "$1" "$2" || { echo "slurm test: $1 and $2 differ:"; diff "$1" "$2" | head -20; return 1; }; }
 
@@ -156,7 +158,7 @@ import json, sys
 sys.exit(json.load(open(sys.argv[1])).get("missing_shards") != ["2/4"])' "$tmp/partial/merged/summary.json"
 
 # --- 3. VLM: a 3-task array, one task cancelled mid-run and requeued -------------------------
-"$fake_server" --delay-ms 1500 --model fake-vlm --port-file "$tmp/fake.port" >"$tmp/fake.log" 2>&1 &
+"$fake_server" --delay-ms 2000 --model fake-vlm --port-file "$tmp/fake.port" >"$tmp/fake.log" 2>&1 &
 server_pid=$!
 echo "$server_pid" >"$tmp/fake.pid"
 wait_for "fake server's port file" test -s "$tmp/fake.port" || fatal "the fake server did not start"
