@@ -12,7 +12,8 @@
 #      tables.csv and summary.json are byte-identical to one unsharded run's;
 #   2. incomplete: an array of tasks 0, 1 and 3 of 4 (--tasks 0,1,3): its merge job fails
 #      with exit 2 and its log names "shard 2/4 is missing"; a --merge-only --allow-partial
-#      job then writes the tables with summary.json's missing_shards ["2/4"];
+#      job then writes the tables with summary.json's missing_shards ["2/4"]; shard 2 run
+#      alone (--tasks 2) and its merge then give the unsharded run's tables;
 #   3. VLM: a 3-task array against the fake server (tests/fake_vlm_server, 2 s an answer,
 #      one request at a time, a response cache per shard): task 1 is cancelled (scancel)
 #      after its first answers and before its last, then requeued (scontrol requeue); it
@@ -120,6 +121,7 @@ SLURM_CONF=$("$cluster_ctl" start "$tmp/cluster") || fatal "the cluster did not 
 echo "slurm test: cluster up in $(since "$t") s: $(sinfo -h -o '%P %D %c %m %t')"
 
 # --- 1. offline predictors: a 4-task array and its merge = one unsharded run ----------------
+# shellcheck disable=SC2054  # the commas are rar-eval's lists
 PRED=(run --method complete,chain,star,geometric,shape-prior --items "$items" --progress plain)
 "$rar_eval" "${G[@]}" "${PRED[@]}" --out "$tmp/offline-whole" >"$tmp/offline-whole.log" 2>&1 ||
   fatal "the unsharded offline run failed: $(tail -5 "$tmp/offline-whole.log")"
@@ -156,6 +158,15 @@ check "incomplete: --allow-partial merge COMPLETED" [ "$(field JobState "$merge"
 check "incomplete: summary.json's missing_shards is [\"2/4\"]" python3 -c '
 import json, sys
 sys.exit(json.load(open(sys.argv[1])).get("missing_shards") != ["2/4"])' "$tmp/partial/merged/summary.json"
+# the missing shard run on its own (--tasks 2), and its merge: the whole run's tables
+"$slurm_dir/submit" --shards 4 --tasks 2 --results "$tmp/partial" -- "${G[@]}" "${PRED[@]}" >"$tmp/rerun.submit"
+cat "$tmp/rerun.submit"
+ids_of "$tmp/rerun.submit"
+wait_for "rerun merge job $merge ended" job_done "$merge" || fatal "the merge after the rerun of shard 2 did not end"
+check "incomplete: after shard 2 is run alone, its merge COMPLETED" [ "$(field JobState "$merge"):$(field ExitCode "$merge")" = "COMPLETED:0:0" ]
+for f in tables.md summary.json; do
+  check "incomplete: after the rerun, merged $f byte-identical to the unsharded run's" same "$tmp/partial/merged/$f" "$tmp/offline-whole/$f"
+done
 
 # --- 3. VLM: a 3-task array, one task cancelled mid-run and requeued -------------------------
 "$fake_server" --delay-ms 2000 --model fake-vlm --port-file "$tmp/fake.port" >"$tmp/fake.log" 2>&1 &
@@ -163,6 +174,7 @@ server_pid=$!
 echo "$server_pid" >"$tmp/fake.pid"
 wait_for "fake server's port file" test -s "$tmp/fake.port" || fatal "the fake server did not start"
 url=http://127.0.0.1:$(cat "$tmp/fake.port")/v1
+# shellcheck disable=SC2054
 VLM=(run --method zero-shot,cover-page,oracle --items "$items" --base-url "$url" --model fake-vlm
      --api-key-env "" --progress plain)
 # the uninterrupted run: its own cache, 6 requests at a time
