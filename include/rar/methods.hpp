@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "rar/dataset.hpp"
+#include "rar/results.hpp"
 #include "rar/vlm.hpp"
 
 namespace rar {
@@ -191,5 +192,30 @@ class RequestBuilder {
   const PromptSet& prompts_;
   MaterialSource& materials_;
 };
+
+// ---- asking the model: the one path of every request (a method's, the closed loop's) --
+
+// What came back, and what a results line (and a sim episode's question) records of it.
+struct Asked {
+  ChatResult result;  // as the client returned it
+  // The model asked for, the one that answered, the request hash (the cache's key), the
+  // sampling settings sent, usage, list price, latency, elapsed time, cache hit, attempts,
+  // finish reason; the raw text of an answer, the HTTP status of a failure. Its strings
+  // have been through the client's redact().
+  AnswerRecord answer;
+};
+
+// Sends `request` through `client`: its response cache, retries and backoff, rate limits,
+// price table and key redaction. Never throws for API or network failures (result.ok is
+// false, answer.http_status says what the server said); throws std::runtime_error for a
+// local problem (an image that cannot be read or encoded), as VlmClient::complete does.
+Asked ask_model(VlmClient& client, const ChatRequest& request);
+
+// The messages of `request` as a results line records them ("prompt"): text as sent and
+// each image as the absolute path of the file the client encoded, in order.
+std::vector<PromptMessage> prompt_record(const ChatRequest& request);
+
+// The sampling settings a request is sent with ("params"), from the client's options.
+RequestParams params_record(const EndpointOptions& options);
 
 }  // namespace rar

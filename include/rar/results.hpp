@@ -93,6 +93,14 @@ struct RequestRecord {
   std::vector<RecordedHit> retrieval_hits;
   bool has_retrieval_hits = false;
   std::vector<PromptMessage> prompt;  // empty for lines written before it was recorded
+
+  // Its fields, as a results line holds them (at the line's top level: "images",
+  // "retrieved", "retrieval_hits", "prompt") and a sim episode log's question holds them
+  // (under "request"): the one writer and reader of them. from_json gives none when
+  // `fields` holds none of them, and throws rar::DataError naming `where` and the field.
+  nlohmann::json to_json() const;
+  static std::optional<RequestRecord> from_json(const nlohmann::json& fields,
+                                                const std::string& where);
 };
 
 struct TokenUsage {
@@ -122,6 +130,14 @@ struct AnswerRecord {
   std::string parse_strategy;           // "strict", ... ; empty when not parsed
   std::optional<DroppedEntries> dropped;
   std::optional<bool> partial;  // truncated lines: whether complete entries were salvaged
+
+  // Its fields, as a results line holds them (at the line's top level: "model", "usage",
+  // "cost_usd", "raw_text", "parse_strategy", ...) and a sim episode log's question holds
+  // them (under "answer"): the one writer and reader of them. from_json gives none when
+  // `fields` holds none of them, and throws rar::DataError naming `where` and the field.
+  nlohmann::json to_json() const;
+  static std::optional<AnswerRecord> from_json(const nlohmann::json& fields,
+                                               const std::string& where);
 };
 
 // One {"type": "item"} line (or one line of a plain predictions file, read as an offline

@@ -1,1 +1,1 @@
-rar_stage(methods SOURCES methods.cpp PUBLIC rar_dataset rar_vlm PRIVATE rar_common)
+rar_stage(methods SOURCES methods.cpp ask.cpp PUBLIC rar_dataset rar_metrics rar_vlm PRIVATE rar_common)

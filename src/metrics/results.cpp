@@ -320,6 +320,54 @@ std::optional<Status> parse_status(std::string_view name) {
   return std::nullopt;
 }
 
+json RequestRecord::to_json() const {
+  json j{{"images", images}, {"retrieved", retrieved}};
+  if (has_retrieval_hits) j["retrieval_hits"] = hits_json(retrieval_hits);
+  if (!prompt.empty()) j["prompt"] = prompt_json(prompt);
+  return j;
+}
+
+std::optional<RequestRecord> RequestRecord::from_json(const json& fields,
+                                                      const std::string& where) {
+  if (!fields.is_object()) throw DataError(where + ": expected an object");
+  Fields f(fields, where);
+  return read_request(f);
+}
+
+json AnswerRecord::to_json() const {
+  json j;
+  j["model"] = model;
+  j["served_model"] = served_model;
+  if (!system_fingerprint.empty()) j["system_fingerprint"] = system_fingerprint;
+  j["request_hash"] = request_hash;
+  if (params) j["params"] = params_json(*params);
+  j["usage"] = {{"prompt_tokens", usage.prompt_tokens},
+                {"cached_prompt_tokens", usage.cached_prompt_tokens},
+                {"completion_tokens", usage.completion_tokens}};
+  j["cost_usd"] = cost_usd ? json(*cost_usd) : json();
+  j["latency_s"] = latency_s;
+  j["elapsed_s"] = elapsed_s;
+  j["cached"] = cached;
+  j["attempts"] = attempts;
+  j["finish_reason"] = finish_reason;
+  if (raw_text) j["raw_text"] = *raw_text;
+  if (http_status) j["http_status"] = *http_status;
+  if (!parse_strategy.empty()) j["parse_strategy"] = parse_strategy;
+  if (dropped)
+    j["dropped"] = {{"out_of_range", dropped->out_of_range},
+                    {"self_loops", dropped->self_loops},
+                    {"duplicates", dropped->duplicates},
+                    {"malformed", dropped->malformed}};
+  if (partial) j["partial"] = *partial;
+  return j;
+}
+
+std::optional<AnswerRecord> AnswerRecord::from_json(const json& fields, const std::string& where) {
+  if (!fields.is_object()) throw DataError(where + ": expected an object");
+  Fields f(fields, where);
+  return read_answer(f);
+}
+
 ResultLine ResultLine::from_json(const json& line, const std::string& where) {
   ResultLine r;
   r.where = where;
@@ -367,38 +415,8 @@ json ResultLine::to_json() const {
   if (k > 0) j["k"] = k;
   if (!retrieval.empty()) j["retrieval"] = retrieval;
   if (offline) j["offline"] = true;
-  if (request) {
-    j["images"] = request->images;
-    j["retrieved"] = request->retrieved;
-    if (request->has_retrieval_hits) j["retrieval_hits"] = hits_json(request->retrieval_hits);
-    if (!request->prompt.empty()) j["prompt"] = prompt_json(request->prompt);
-  }
-  if (answer) {
-    const AnswerRecord& a = *answer;
-    j["model"] = a.model;
-    j["served_model"] = a.served_model;
-    if (!a.system_fingerprint.empty()) j["system_fingerprint"] = a.system_fingerprint;
-    j["request_hash"] = a.request_hash;
-    if (a.params) j["params"] = params_json(*a.params);
-    j["usage"] = {{"prompt_tokens", a.usage.prompt_tokens},
-                  {"cached_prompt_tokens", a.usage.cached_prompt_tokens},
-                  {"completion_tokens", a.usage.completion_tokens}};
-    j["cost_usd"] = a.cost_usd ? json(*a.cost_usd) : json();
-    j["latency_s"] = a.latency_s;
-    j["elapsed_s"] = a.elapsed_s;
-    j["cached"] = a.cached;
-    j["attempts"] = a.attempts;
-    j["finish_reason"] = a.finish_reason;
-    if (a.raw_text) j["raw_text"] = *a.raw_text;
-    if (a.http_status) j["http_status"] = *a.http_status;
-    if (!a.parse_strategy.empty()) j["parse_strategy"] = a.parse_strategy;
-    if (a.dropped)
-      j["dropped"] = {{"out_of_range", a.dropped->out_of_range},
-                      {"self_loops", a.dropped->self_loops},
-                      {"duplicates", a.dropped->duplicates},
-                      {"malformed", a.dropped->malformed}};
-    if (a.partial) j["partial"] = *a.partial;
-  }
+  if (request) j.update(request->to_json());
+  if (answer) j.update(answer->to_json());
   j["status"] = to_string(status);
   j["reason"] = reason;
   j["edges"] = edges_json(entries);

@@ -41,21 +41,6 @@ ResultLine finish(ResultLine line, const Item& item, Status status, const std::s
   return line;
 }
 
-// The messages as sent, for `rar-eval view`: text as it is and each image as its absolute
-// path (the file the client encoded), in order, so the prompt can be shown with the
-// images where they were.
-std::vector<PromptMessage> prompt_record(const ChatRequest& request) {
-  std::vector<PromptMessage> out;
-  for (const Message& m : request.messages) {
-    PromptMessage msg{m.role, {}};
-    for (const ContentPart& p : m.content)
-      msg.parts.push_back(p.is_image() ? PromptPart{"", std::filesystem::absolute(p.image)}
-                                       : PromptPart{p.text, {}});
-    out.push_back(std::move(msg));
-  }
-  return out;
-}
-
 // What the retriever said of each retrieved item: its score (higher is better), its
 // distance (none for a retriever without one, BM25) and which retriever it was. A number
 // that is not finite is recorded as none (JSON has no NaN).
@@ -70,18 +55,6 @@ std::vector<RecordedHit> hits_record(const std::vector<RetrievalHit>& hits) {
     out.push_back(std::move(r));
   }
   return out;
-}
-
-// The request settings a results line records, as the client sent them.
-RequestParams params_record(const EndpointOptions& o) {
-  RequestParams p;
-  p.temperature = o.temperature;
-  p.max_tokens = o.max_tokens;
-  p.top_p = o.top_p;
-  p.seed = o.seed;
-  p.json_schema = o.json_schema;
-  p.stream = o.stream;
-  return p;
 }
 
 class PredictorSolver final : public Solver {
@@ -159,18 +132,16 @@ class MethodSolver final : public Solver {
     }
     line.request = RequestRecord{built.images, built.retrieved, hits_record(built.hits), true,
                                  prompt_record(built.request)};
-    ChatResult r;
+    Asked asked;
     try {
-      r = client_->complete(built.request);
+      asked = ask_model(*client_, built.request);
     } catch (const std::exception& e) {  // an image that cannot be read or encoded
       return finish(std::move(line), item, Status::kSetupError, e.what(), {});
     }
+    const ChatResult& r = asked.result;
     if (!r.ok && client_->cancelled()) return std::nullopt;
-    AnswerRecord& answer = line.answer.emplace(answer_record(r));
-    if (!r.ok) {
-      answer.http_status = r.http_status;
-      return finish(std::move(line), item, Status::kApiError, r.error, {});
-    }
+    AnswerRecord& answer = line.answer.emplace(std::move(asked.answer));
+    if (!r.ok) return finish(std::move(line), item, Status::kApiError, r.error, {});
     ParseResult p = parse_connections(r.text, item.id(), item.parts_ct);
     answer.parse_strategy = to_string(p.strategy);
     answer.dropped = DroppedEntries{p.prediction.out_of_range, p.prediction.self_loops,
@@ -191,26 +162,6 @@ class MethodSolver final : public Solver {
     }
     if (!p.ok()) return finish(std::move(line), item, Status::kParseError, p.error, {});
     return finish(std::move(line), item, Status::kOk, "", p.prediction.edges);
-  }
-
-  // What the client says of the answer (or the failure): model, tokens, cost, time.
-  AnswerRecord answer_record(const ChatResult& r) const {
-    const EndpointOptions& o = client_->options();
-    AnswerRecord a;
-    a.model = o.model;
-    a.served_model = r.served_model;
-    a.system_fingerprint = r.system_fingerprint;
-    a.request_hash = r.request_hash;
-    a.params = params_record(o);
-    a.usage = {r.usage.prompt_tokens, r.usage.cached_prompt_tokens, r.usage.completion_tokens};
-    if (r.cost_known) a.cost_usd = r.cost_usd;
-    a.latency_s = r.latency_s;
-    a.elapsed_s = r.elapsed_s;
-    a.cached = r.cached;
-    a.attempts = r.attempts;
-    a.finish_reason = r.finish_reason;
-    if (r.ok) a.raw_text = r.text;
-    return a;
   }
 
   MethodConfig config_;
