@@ -16,6 +16,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "rar/metrics.hpp"
 
@@ -39,13 +40,26 @@ struct ParseResult {
   bool needed_fallback() const { return ok() && strategy != ParseStrategy::kStrict; }
 };
 
-// The first balanced {...} in `text` that is a valid JSON object, as a view into `text`;
-// nullopt when there is none. Braces and brackets inside JSON strings do not count (the
-// same scan as the `balanced` strategy), so `{"note": "}", "next_part": 3}` is found whole.
-// A candidate that balances but does not parse is skipped and the search goes on from the
-// next '{' after its start. Never throws. For replies other than connection lists (the
-// closed loop's {"next_part": K}).
-std::optional<std::string_view> first_json_object(std::string_view text);
+// A reply that should be one JSON object holding at least one of `keys` (the closed loop's
+// {"next_part": K, "done": false}), read by parse_connections' strategies in the same order
+// (prose excepted: a part named in words is not read as a choice):
+//   strict     the whole reply is such an object
+//   fenced     a ``` fenced block holds one
+//   balanced   the first balanced {...} in the text that is a JSON object holding a key;
+//              braces inside JSON strings do not count, and a candidate that balances but
+//              does not parse is skipped ({"note": "}", "next_part": 3} is found whole)
+//   partial    an object cut before it closes (a reply cut at the token limit): the members
+//              complete before the cut, when one of them is a key ({"done": true, or
+//              {"next_part": 12, "do); a bare value that reaches the end of the text may
+//              itself be cut ("1" of "12", "tr" of "true") and is not taken
+struct ObjectAnswer {
+  ParseStrategy strategy = ParseStrategy::kNone;
+  std::string object;  // the object's JSON text; of a cut one, its complete members, closed
+  std::string error;   // why none was found (strategy kNone)
+  bool ok() const { return strategy != ParseStrategy::kNone; }
+};
+// Never throws.
+ObjectAnswer parse_object_answer(std::string_view text, const std::vector<std::string>& keys);
 
 // Parses `text` for item `item_id` with `parts_ct` parts. Never throws.
 // An answer that is a valid document with an empty list parses (to no edges).

@@ -24,8 +24,10 @@
 #include "rar/dataset.hpp"
 
 namespace rar {
-class VlmClient;  // rar/vlm.hpp
-}
+class VlmClient;      // rar/vlm.hpp
+struct AnswerRecord;  // rar/results.hpp: what a results line records of an answer
+struct RequestRecord;
+}  // namespace rar
 
 namespace rar::sim {
 
@@ -225,6 +227,13 @@ struct Choice {
   bool done = false;
   std::string raw;    // model text or plan description, logged
   std::string error;  // set by the chooser when it could not produce an answer
+  // How parse_next_part read the reply ("strict", "fenced", "balanced", "partial", "none",
+  // as results lines write it); "" when no reply was parsed.
+  std::string parse_strategy;
+  // The closed loop's question as a results line records it (rar/results.hpp: the same
+  // typed records, written by their one to_json); null for a plan.
+  std::shared_ptr<const RequestRecord> request;
+  std::shared_ptr<const AnswerRecord> answer;
 };
 
 // Picks the next part: the open loop reads a plan, the closed loop asks a VLM.
@@ -272,6 +281,18 @@ struct ChooserError {
   std::string error;
 };
 
+// One question a model chooser (the closed loop) was asked, in the order asked, and what
+// became of its answer: the episode log's "questions".
+struct Question {
+  int step = 0;         // the 0-based step it was asked for
+  std::string outcome;  // "part" (the part became step `step`), "done" or "error"
+  int part = -1;        // the part the answer named; -1 when none
+  bool valid = false;   // outcome "part": it connects to a part placed before (ground truth)
+  std::string error;    // outcome "error": why the answer was not taken
+  std::shared_ptr<const RequestRecord> request;  // what was sent
+  std::shared_ptr<const AnswerRecord> answer;    // what came back (never null in a log)
+};
+
 struct Episode {
   std::string item;
   int parts = 0;
@@ -284,6 +305,8 @@ struct Episode {
   std::vector<StepRecord> steps;
   std::vector<ActionRecord> actions;
   std::vector<ChooserError> chooser_errors;
+  // Every question a model chooser was asked, with its typed answer; empty for a plan.
+  std::vector<Question> questions;
   double path_length = 0;
   double sim_time = 0;
   long sim_steps = 0;
@@ -322,8 +345,9 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
 Episode run_plan(const Item& item, const Plan& plan, const EpisodeConfig& config,
                  FrameSink* frames = nullptr);
 
-// The episode log as JSON text (version field, every action with poses and times); holds
-// nothing that depends on the wall clock, so equal episodes give equal bytes.
+// The episode log as JSON text (version field, every action with poses and times). A plan's
+// holds nothing that depends on the wall clock, so equal episodes give equal bytes; the
+// closed loop's questions carry their answers' latency and elapsed time.
 std::string episode_log_json(const Episode& episode);
 
 // An episode log read back (the reader of episode_log_json's format): what `rar-eval view`
@@ -338,6 +362,10 @@ struct EpisodeLogSummary {
   std::string item, outcome, stop_reason;
   int parts = 0, valid_placed = 0;
   std::vector<Step> steps;
+  // The closed loop's questions, their request and answer read by RequestRecord and
+  // AnswerRecord::from_json; empty for a plan and for a log written before they were
+  // recorded.
+  std::vector<Question> questions;
 };
 EpisodeLogSummary read_episode_log(const std::filesystem::path& file);
 
@@ -390,8 +418,9 @@ class FrameRecorder : public FrameSink {
 // ---- closed loop (the paper's Reason-Act loop through rar::VlmClient) -----------------
 
 // Reads a model reply: {"next_part": K} (K an integer, "K" or "part_K") or {"done": true},
-// alone or inside surrounding text / a code fence. A reply that cannot be read comes back
-// with `error` set, never as an exception.
+// found by rar::parse_object_answer (parse.hpp: strict, fenced, balanced, or the members a
+// cut reply completed), whose strategy it records in parse_strategy. A reply that cannot be
+// read comes back with `error` set, never as an exception.
 Choice parse_next_part(const std::string& text);
 
 struct ClosedLoopMaterial {
@@ -418,10 +447,15 @@ ClosedLoopMaterial closed_loop_material(
     const std::filesystem::path& screenshot_dir,
     const std::function<void(const std::string&)>& on_warning = {});
 
-// Before each step renders a screenshot, sends the prompt (prompts/sim_next_part.txt with
+// Before each question renders a screenshot (captioned with the step and the question's
+// number, so that a question asked again after a chooser error is a new request and not
+// the cached answer to the last one), sends the prompt (prompts/sim_next_part.txt with
 // {{category}}, {{name}}, {{parts_ct}}, {{last_part}}, {{manual_pages}}, {{placed}},
 // {{remaining}}, {{step}}), the manual pages, the overview and the screenshot, in that
-// order, and reads the reply with parse_next_part. A failed request is a chooser error.
+// order, through rar::ask_model (methods.hpp: the methods' one path, with the response
+// cache, retries, usage and cost) and reads the reply with parse_next_part. The Choice
+// carries the question's RequestRecord and AnswerRecord. A failed request is a chooser
+// error.
 class VlmChooser : public PartChooser {
  public:
   VlmChooser(VlmClient& client, const Item& item, ClosedLoopMaterial material, int width = 1024,
@@ -430,7 +464,7 @@ class VlmChooser : public PartChooser {
   Choice next(const SceneState& scene) override;
 
   struct Stats {
-    int requests = 0, failed = 0;
+    int requests = 0, failed = 0, cached = 0;
     long prompt_tokens = 0, completion_tokens = 0;
     double cost_usd = 0;
   };

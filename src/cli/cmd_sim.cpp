@@ -61,8 +61,11 @@ sim::Episode run_closed_loop(const GlobalOptions& g, const SimOptions& o, const 
   sim::Episode ep = sim::run_episode(item, chooser, item.connections,
                                      "closed_loop:" + o.endpoint.model, cfg, frames);
   const auto& st = chooser.stats();
-  spdlog::info("sim {}: closed loop: {} requests ({} failed), {} + {} tokens, ${:.4f}", item.id(),
-               st.requests, st.failed, st.prompt_tokens, st.completion_tokens, st.cost_usd);
+  spdlog::info(
+      "sim {}: closed loop: {} requests ({} failed, {} from the cache), {} + {} tokens, "
+      "${:.4f}",
+      item.id(), st.requests, st.failed, st.cached, st.prompt_tokens, st.completion_tokens,
+      st.cost_usd);
   return ep;
 }
 

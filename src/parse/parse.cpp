@@ -1,5 +1,6 @@
 #include "rar/parse.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <nlohmann/json.hpp>
@@ -253,19 +254,82 @@ std::optional<Extracted> prose_pairs(std::string_view text) {
   return out;
 }
 
-}  // namespace
-
-std::optional<std::string_view> first_json_object(std::string_view text) {
-  for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
-       pos = text.find('{', pos + 1)) {
-    const std::size_t len = balanced_length(text, pos);
-    if (len == 0) continue;
-    const std::string_view candidate = text.substr(pos, len);
-    const json j = json::parse(candidate, nullptr, /*allow_exceptions=*/false);
-    if (!j.is_discarded() && j.is_object()) return candidate;
+// Length of the JSON string starting at text[start] (a '"'), escapes honoured; 0 when it
+// never closes.
+std::size_t string_length(std::string_view text, std::size_t start) {
+  bool escaped = false;
+  for (std::size_t i = start + 1; i < text.size(); ++i) {
+    const char c = text[i];
+    if (escaped)
+      escaped = false;
+    else if (c == '\\')
+      escaped = true;
+    else if (c == '"')
+      return i - start + 1;
   }
-  return std::nullopt;
+  return 0;
 }
+
+bool holds_key(const json& j, const std::vector<std::string>& keys) {
+  if (!j.is_object()) return false;
+  return std::any_of(keys.begin(), keys.end(), [&](const std::string& k) { return j.contains(k); });
+}
+
+// `text` as a JSON object holding one of `keys`, or none.
+std::optional<json> keyed_object(std::string_view text, const std::vector<std::string>& keys) {
+  json j = json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded() || !holds_key(j, keys)) return std::nullopt;
+  return j;
+}
+
+// The members of the object opened at text[open] that are complete before the text ends
+// (an object cut at the token limit), as the connections' cut_document keeps the complete
+// entries of a cut list. A bare value (number, true, false, null) that runs to the end of
+// the text may be cut itself and is not kept.
+json cut_object_members(std::string_view text, std::size_t open) {
+  json out = json::object();
+  std::size_t pos = open + 1;
+  auto skip_space = [&] {
+    while (pos < text.size() && std::isspace(static_cast<unsigned char>(text[pos]))) ++pos;
+  };
+  while (true) {
+    skip_space();
+    if (pos >= text.size() || text[pos] != '"') break;
+    const std::size_t key_len = string_length(text, pos);
+    if (key_len == 0) break;
+    const json key = json::parse(text.substr(pos, key_len), nullptr, /*allow_exceptions=*/false);
+    if (key.is_discarded()) break;
+    pos += key_len;
+    skip_space();
+    if (pos >= text.size() || text[pos] != ':') break;
+    ++pos;
+    skip_space();
+    if (pos >= text.size()) break;
+    std::size_t len = 0;
+    if (text[pos] == '{' || text[pos] == '[') {
+      len = balanced_length(text, pos);
+    } else if (text[pos] == '"') {
+      len = string_length(text, pos);
+    } else {
+      std::size_t end = pos;
+      while (end < text.size() && text[end] != ',' && text[end] != '}' &&
+             !std::isspace(static_cast<unsigned char>(text[end])))
+        ++end;
+      if (end < text.size()) len = end - pos;
+    }
+    if (len == 0) break;
+    json value = json::parse(text.substr(pos, len), nullptr, /*allow_exceptions=*/false);
+    if (value.is_discarded()) break;
+    out[key.get<std::string>()] = std::move(value);
+    pos += len;
+    skip_space();
+    if (pos >= text.size() || text[pos] != ',') break;
+    ++pos;
+  }
+  return out;
+}
+
+}  // namespace
 
 std::string to_string(ParseStrategy s) {
   switch (s) {
@@ -308,6 +372,37 @@ ParseResult parse_connections(std::string_view text, const std::string& item_id,
   result.malformed_entries = found->malformed;
   result.prediction =
       validate_prediction(RawPrediction{item_id, std::move(found->pairs)}, parts_ct);
+  return result;
+}
+
+ObjectAnswer parse_object_answer(std::string_view text, const std::vector<std::string>& keys) {
+  ObjectAnswer result;
+  auto take = [&](const json& j, ParseStrategy strategy) {
+    result.strategy = strategy;
+    result.object = j.dump();
+    return result;
+  };
+  if (auto j = keyed_object(trim(text), keys)) return take(*j, ParseStrategy::kStrict);
+  for (std::string_view block : fenced_blocks(text))
+    if (auto j = keyed_object(trim(block), keys)) return take(*j, ParseStrategy::kFenced);
+  for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
+       pos = text.find('{', pos + 1)) {
+    const std::size_t len = balanced_length(text, pos);
+    if (len == 0) continue;
+    if (auto j = keyed_object(text.substr(pos, len), keys))
+      return take(*j, ParseStrategy::kBalanced);
+  }
+  for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
+       pos = text.find('{', pos + 1)) {
+    if (balanced_length(text, pos) != 0) continue;  // it closes: not cut
+    const json members = cut_object_members(text, pos);
+    if (holds_key(members, keys)) return take(members, ParseStrategy::kPartial);
+  }
+  std::string names;
+  for (std::size_t i = 0; i < keys.size(); ++i)
+    names += (i == 0 ? "\"" : i + 1 == keys.size() ? " or \"" : ", \"") + keys[i] + "\"";
+  result.error =
+      trim(text).empty() ? "empty answer" : "the reply holds no JSON object with " + names;
   return result;
 }
 

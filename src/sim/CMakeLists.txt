@@ -5,5 +5,5 @@
 rar_stage(sim SOURCES world.cpp controller.cpp episode.cpp log.cpp render.cpp part_colour.cpp
                       closed_loop.cpp
           PUBLIC rar_dataset rar_vlm
-          PRIVATE rar_common rar_metrics rar_parse rar_assets PkgConfig::BULLET
+          PRIVATE rar_common rar_metrics rar_methods rar_parse rar_assets PkgConfig::BULLET
                   nlohmann_json::nlohmann_json fmt::fmt)

@@ -2,12 +2,12 @@
 // parts overview go to the VLM, which names the next part.
 #include <fmt/format.h>
 
-#include <cctype>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
 #include "rar/assets.hpp"
+#include "rar/methods.hpp"
 #include "rar/parse.hpp"
 #include "rar/sim.hpp"
 #include "rar/template.hpp"
@@ -56,53 +56,24 @@ ClosedLoopMaterial closed_loop_material(const Item& item, const std::filesystem:
   return m;
 }
 
-namespace {
-
-// The value after `"key"` and a colon in a cut reply (`{"next_part": 3, "do` or
-// `{"done" : true,`), as the connections parser salvages the complete entries of a cut
-// document; "" when there is none.
-std::string salvaged_value(const std::string& text, const std::string& key) {
-  const std::size_t k = text.find("\"" + key + "\"");
-  if (k == std::string::npos) return "";
-  std::size_t i = text.find_first_not_of(" \t\r\n", k + key.size() + 2);
-  if (i == std::string::npos || text[i] != ':') return "";
-  i = text.find_first_not_of(" \t\r\n", i + 1);
-  if (i == std::string::npos) return "";
-  std::size_t end = i;
-  while (end < text.size() && (std::isalnum(static_cast<unsigned char>(text[end])) ||
-                               text[end] == '_' || text[end] == '-'))
-    ++end;
-  // A value that reaches the end of the text may itself be cut ("tr", "1" of "12").
-  return end < text.size() ? text.substr(i, end - i) : "";
-}
-
-}  // namespace
-
 Choice parse_next_part(const std::string& text) {
   Choice c;
   c.raw = text;
-  const auto found = first_json_object(text);
-  if (!found) {
-    // A document cut before its end: what it completed still counts.
-    if (salvaged_value(text, "done") == "true") {
-      c.done = true;
-      return c;
-    }
-    const std::string part = salvaged_value(text, "next_part");
-    if (!part.empty() && part.find_first_not_of("0123456789") == std::string::npos) {
-      c.part = std::stoi(part);
-      return c;
-    }
-    c.error = "reply holds no JSON object";
+  const ObjectAnswer found = parse_object_answer(text, {"next_part", "done"});
+  c.parse_strategy = to_string(found.strategy);
+  if (!found.ok()) {
+    c.error = found.error;
     return c;
   }
-  const auto j = nlohmann::json::parse(*found);  // first_json_object checked that it parses
+  const auto j = nlohmann::json::parse(found.object);  // parse_object_answer wrote it
   if (j.contains("done") && j["done"] == true) {
     c.done = true;
     return c;
   }
   if (!j.contains("next_part")) {
-    c.error = "reply has no \"next_part\"";
+    c.error = found.strategy == ParseStrategy::kPartial
+                  ? "the reply was cut before its \"next_part\""
+                  : "reply has no \"next_part\"";
     return c;
   }
   const auto& v = j["next_part"];
@@ -168,11 +139,14 @@ Choice VlmChooser::next(const SceneState& scene) {
                        {"placed", id_list(scene.placed)},
                        {"remaining", id_list(remaining)},
                        {"step", std::to_string(scene.step + 1)}});
-  // A fresh screenshot per question; named by request number so retries never collide.
-  const auto shot =
-      m.material.screenshot_dir / fmt::format("screenshot-{:03d}.png", m.stats.requests);
-  write_file_atomic(shot, m.renderer.render_png(*scene.world, fmt::format("{} step {}", m.item.id(),
-                                                                          scene.step + 1)));
+  // A fresh screenshot per question, named and captioned by the question's number (first,
+  // so that a narrow screenshot still shows it): a question asked again after a chooser
+  // error is then a new request, not the cached answer to the one before.
+  const int question = m.stats.requests;
+  const auto shot = m.material.screenshot_dir / fmt::format("screenshot-{:03d}.png", question);
+  write_file_atomic(shot, m.renderer.render_png(
+                              *scene.world, fmt::format("question {}, step {}: {}", question + 1,
+                                                        scene.step + 1, m.item.id())));
 
   ChatRequest req;
   Message user;
@@ -186,24 +160,39 @@ Choice VlmChooser::next(const SceneState& scene) {
   // without it a small model answers prose where its schema-bound answer is valid JSON.
   if (!m.response_format.is_null()) req.response_format = m.response_format;
 
+  RequestRecord sent;
+  sent.images = req.image_count();
+  sent.retrieved = {m.item.id()};  // the item's own manual and overview
+  sent.prompt = prompt_record(req);
+  for (PromptMessage& msg : sent.prompt)
+    for (PromptPart& part : msg.parts) part.text = m.client.redact(part.text);
+
   ++m.stats.requests;
-  const ChatResult r = m.client.complete(req);
-  m.stats.prompt_tokens += r.usage.prompt_tokens;
-  m.stats.completion_tokens += r.usage.completion_tokens;
-  m.stats.cost_usd += r.cost_usd;
+  // The methods' one path: cache, retries, limits, usage, cost, redaction.
+  Asked asked = ask_model(m.client, req);
+  const ChatResult& r = asked.result;
+  AnswerRecord& answer = asked.answer;
+  m.stats.prompt_tokens += answer.usage.prompt_tokens;
+  m.stats.completion_tokens += answer.usage.completion_tokens;
+  m.stats.cost_usd += answer.cost_usd.value_or(0);
+  m.stats.cached += answer.cached ? 1 : 0;
+  Choice c;
   if (!r.ok) {
     ++m.stats.failed;
-    Choice c;
     c.raw = r.text;
     c.error = "vlm request failed: " + r.error;
-    return c;
+  } else {
+    c = parse_next_part(answer.raw_text.value_or(""));
+    answer.parse_strategy = c.parse_strategy;
+    if (r.truncated()) answer.partial = c.parse_strategy == to_string(ParseStrategy::kPartial);
+    if (!c.error.empty() && r.truncated())
+      c.error = fmt::format(
+          "the answer was cut at --max-tokens {} (finish_reason length) before it "
+          "held a choice: {}",
+          m.client.options().max_tokens, c.error);
   }
-  Choice c = parse_next_part(r.text);
-  if (!c.error.empty() && r.truncated())
-    c.error = fmt::format(
-        "the answer was cut at --max-tokens {} (finish_reason length) before it "
-        "held a choice: {}",
-        m.client.options().max_tokens, c.error);
+  c.request = std::make_shared<const RequestRecord>(std::move(sent));
+  c.answer = std::make_shared<const AnswerRecord>(std::move(answer));
   return c;
 }
 

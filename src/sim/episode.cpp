@@ -360,7 +360,14 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
     ++asked;
     scene.step = static_cast<int>(ep.steps.size());
     const Choice choice = chooser.next(scene);
+    // A model's answer is kept, typed, with what became of it.
+    auto question = [&](const char* outcome, const std::string& error, bool valid) {
+      if (choice.answer)
+        ep.questions.push_back(
+            {scene.step, outcome, choice.part, valid, error, choice.request, choice.answer});
+    };
     if (choice.done) {
+      question("done", "", false);
       ep.stop_reason = "chooser said done: " + choice.raw;
       break;
     }
@@ -370,6 +377,7 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
     else if (error.empty() && world.is_placed(choice.part))
       error = fmt::format("part {} is already placed", choice.part);
     if (!error.empty()) {
+      question("error", error, false);
       ep.chooser_errors.push_back({scene.step, choice.raw, error});
       continue;
     }
@@ -380,6 +388,7 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
         scene.placed.empty() || std::any_of(scene.placed.begin(), scene.placed.end(), [&](int q) {
           return std::binary_search(truth[rec.part].begin(), truth[rec.part].end(), q);
         });
+    question("part", "", rec.valid);
     std::vector<int> attach_to;
     for (int q : attach[rec.part])
       if (world.is_placed(q)) attach_to.push_back(q);

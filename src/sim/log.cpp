@@ -5,6 +5,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
+#include "rar/results.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 
@@ -74,6 +75,35 @@ EpisodeLogSummary read_episode_log(const std::filesystem::path& file) {
     }
     out.steps.push_back(std::move(step));
   }
+  // The closed loop's questions (absent from plan logs and from logs written before them).
+  if (auto qs = j.find("questions"); qs != j.end()) {
+    if (!qs->is_array()) throw fail("questions", "a list");
+    for (std::size_t i = 0; i < qs->size(); ++i) {
+      const nlohmann::json& q = (*qs)[i];
+      const std::string at = fmt::format("questions[{}].", i);
+      if (!q.is_object()) throw fail(at.substr(0, at.size() - 1), "an object");
+      Question question;
+      question.step = integer(q, "step", at);
+      question.outcome = str(q, "outcome", at);
+      if (question.outcome != "part" && question.outcome != "done" && question.outcome != "error")
+        throw fail(at + "outcome",
+                   "\"part\", \"done\" or \"error\", not \"" + question.outcome + "\"");
+      question.part = integer(q, "part", at);
+      if (question.outcome == "part") question.valid = boolean(q, "valid", at);
+      if (question.outcome == "error") question.error = str(q, "error", at);
+      const std::string where = fmt::format("{}: questions[{}]", file.string(), i);
+      auto request = q.find("request");
+      if (request != q.end())
+        if (auto r = RequestRecord::from_json(*request, where + ".request"))
+          question.request = std::make_shared<const RequestRecord>(std::move(*r));
+      auto answer = q.find("answer");
+      if (answer == q.end()) throw fail(at + "answer", "an object");
+      auto a = AnswerRecord::from_json(*answer, where + ".answer");
+      if (!a) throw fail(at + "answer", "an answer's fields (model, usage, ...)");
+      question.answer = std::make_shared<const AnswerRecord>(std::move(*a));
+      out.questions.push_back(std::move(question));
+    }
+  }
   return out;
 }
 
@@ -109,6 +139,19 @@ std::string episode_log_json(const Episode& ep) {
   for (const auto& e : ep.chooser_errors)
     errors.push_back({{"step", e.step}, {"error", e.error}, {"raw", e.raw}});
   j["chooser_errors"] = errors;
+  if (!ep.questions.empty()) {
+    // The same typed records as a results line, by their one writer.
+    ordered_json questions = ordered_json::array();
+    for (const Question& q : ep.questions) {
+      ordered_json x{{"step", q.step}, {"outcome", q.outcome}, {"part", q.part}};
+      if (q.outcome == "part") x["valid"] = q.valid;
+      if (q.outcome == "error") x["error"] = q.error;
+      if (q.request) x["request"] = ordered_json(q.request->to_json());
+      if (q.answer) x["answer"] = ordered_json(q.answer->to_json());
+      questions.push_back(std::move(x));
+    }
+    j["questions"] = questions;
+  }
   ordered_json actions = ordered_json::array();
   for (const ActionRecord& a : ep.actions) {
     ordered_json x{{"kind", a.kind},

@@ -39,6 +39,54 @@ json sim_model(const SiteContext& c, const fs::path& page_dir, const fs::path& e
                      {"fixed_to", fixed.dump()},
                      {"chooser", s.chooser}});
   }
+  // The closed loop's questions, each with its typed answer (rar::AnswerRecord), in order.
+  json questions = json::array();
+  long prompt_tokens = 0, completion_tokens = 0;
+  double cost = 0;
+  int cached = 0, priced = 0;
+  for (std::size_t i = 0; i < ep.questions.size(); ++i) {
+    const sim::Question& q = ep.questions[i];
+    const AnswerRecord& a = *q.answer;
+    prompt_tokens += a.usage.prompt_tokens;
+    completion_tokens += a.usage.completion_tokens;
+    cost += a.cost_usd.value_or(0);
+    priced += a.cost_usd ? 1 : 0;
+    cached += a.cached ? 1 : 0;
+    const std::string choice = q.outcome == "done"   ? std::string("done")
+                               : q.part >= 0         ? fmt::format("part {}", q.part)
+                               : q.outcome == "part" ? std::string("?")
+                                                     : std::string("none");
+    questions.push_back(
+        {{"n", std::to_string(i + 1)},
+         {"step", std::to_string(q.step)},
+         {"outcome", q.outcome},
+         {"choice", choice},
+         {"valid", q.outcome == "part" ? (q.valid ? "yes" : "no") : "-"},
+         {"has_error", !q.error.empty()},
+         {"error", q.error},
+         {"parse", a.parse_strategy.empty() ? std::string("-") : a.parse_strategy},
+         {"tokens", fmt::format("{} / {}", a.usage.prompt_tokens, a.usage.completion_tokens)},
+         {"latency", fmt::format("{:.2f} s", a.latency_s)},
+         {"cost", a.cost_usd ? fmt::format("${:.4f}", *a.cost_usd) : std::string("unknown")},
+         {"cached", a.cached ? "yes" : "no"},
+         {"raw", a.raw_text ? *a.raw_text
+                            : fmt::format("(no answer: HTTP {})", a.http_status.value_or(0))}});
+  }
+  const std::string questions_note =
+      ep.questions.empty()
+          ? ""
+          : fmt::format(
+                "{} questions to {}: {} prompt + {} completion tokens, cost {}, {} answered "
+                "from the response cache. Step is the 0-based step asked for; latency is "
+                "the model's (0 for a cache hit).",
+                ep.questions.size(), ep.questions.front().answer->model, prompt_tokens,
+                completion_tokens,
+                priced == 0 ? std::string("unknown (no price for the model)")
+                            : fmt::format("${:.4f}{}", cost,
+                                          priced < static_cast<int>(ep.questions.size())
+                                              ? " (of the answers with a price)"
+                                              : ""),
+                cached);
   const fs::path contact = episode.parent_path() / (sim::episode_stem(item) + ".contact.png");
   json contact_model = image_model(c, page_dir, fs::absolute(contact).lexically_normal());
   return {{"file", link(page_dir, fs::absolute(episode).lexically_normal())},
@@ -47,7 +95,10 @@ json sim_model(const SiteContext& c, const fs::path& page_dir, const fs::path& e
           {"parts", std::to_string(ep.parts)},
           {"stop_reason", ep.stop_reason},
           {"contact", contact_model.is_null() ? json(false) : contact_model},
-          {"steps", steps}};
+          {"steps", steps},
+          {"questions", questions},
+          {"questions_any", !questions.empty()},
+          {"questions_note", questions_note}};
 }
 
 }  // namespace

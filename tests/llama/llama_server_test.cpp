@@ -32,6 +32,8 @@
 #include <thread>
 
 #include "rar/methods.hpp"
+#include "rar/results.hpp"
+#include "rar/sim.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
 
@@ -357,6 +359,31 @@ TEST_F(LlamaRun, ClosedLoopAnswersInItsSchema) {
     const std::string error = e["error"];
     EXPECT_EQ(error.find("holds no JSON object"), std::string::npos) << e.dump();
     EXPECT_EQ(error.find("has no \"next_part\""), std::string::npos) << e.dump();
+  }
+  // Every question is in the log with the typed answer a results line records, read back
+  // by the sim stage's reader: one per step, per chooser error and for a final done.
+  const sim::EpisodeLogSummary back = sim::read_episode_log(out / "Bench_applaro.episode.json");
+  const bool done = ep["stop_reason"].get<std::string>().rfind("chooser said done", 0) == 0;
+  ASSERT_EQ(back.questions.size(),
+            ep["steps"].size() + ep["chooser_errors"].size() + (done ? 1 : 0));
+  for (std::size_t i = 0; i < back.questions.size(); ++i) {
+    SCOPED_TRACE(i);
+    const sim::Question& q = back.questions[i];
+    ASSERT_TRUE(q.answer && q.request);
+    const AnswerRecord& a = *q.answer;
+    EXPECT_EQ(a.model, "tiny-vlm");
+    EXPECT_FALSE(a.served_model.empty());
+    EXPECT_EQ(a.request_hash.size(), 64u);
+    EXPECT_FALSE(a.cached) << "a fresh cache";
+    ASSERT_TRUE(a.params);
+    EXPECT_EQ(a.params->max_tokens, 200);
+    EXPECT_TRUE(a.params->json_schema);
+    ASSERT_TRUE(a.raw_text) << "llama-server answered every question";
+    EXPECT_GT(a.usage.prompt_tokens, 0);
+    EXPECT_GT(a.usage.completion_tokens, 0);
+    EXPECT_NE(a.parse_strategy, "");
+    EXPECT_NE(a.parse_strategy, "none") << *a.raw_text;
+    EXPECT_EQ(q.request->images, 3);  // one manual page, the overview, the screenshot
   }
 }
 

@@ -1,5 +1,6 @@
 // parse_connections: each strategy on answers shaped like real model output, and the
-// validation of what was found against the part count.
+// validation of what was found against the part count; parse_object_answer (the closed
+// loop's {"next_part": K}) by the same strategies.
 #include "rar/parse.hpp"
 
 #include <gtest/gtest.h>
@@ -126,6 +127,66 @@ TEST(Parse, TruncatedDocumentKeepsWhatClosedBeforeTheCut) {
       parse_connections(R"({"connections": [{"part1": 0, "part2": 1}, {"part1)", "Chair/a", 4);
   EXPECT_EQ(r.strategy, ParseStrategy::kPartial);
   EXPECT_EQ(r.prediction.edges, (EdgeSet{{0, 1}}));
+}
+
+// An object answer (the closed loop's): the strategies of parse_connections, in its order,
+// each giving the object found as JSON text.
+TEST(ParseObjectAnswer, EachStrategyInOrder) {
+  const std::vector<std::string> keys{"next_part", "done"};
+  auto read = [&](std::string_view t) { return parse_object_answer(t, keys); };
+  ObjectAnswer a = read(" {\"next_part\": 3, \"done\": false}\n");
+  EXPECT_EQ(a.strategy, ParseStrategy::kStrict);
+  EXPECT_EQ(a.object, R"({"done":false,"next_part":3})");
+  a = read("Sure.\n```json\n{\"next_part\": \"part_12\"}\n```\nthen {\"done\": true}");
+  EXPECT_EQ(a.strategy, ParseStrategy::kFenced);
+  EXPECT_EQ(a.object, R"({"next_part":"part_12"})");
+  // The first balanced object that parses and holds a key; braces in strings do not count,
+  // and an object without a key is passed over.
+  a = read(
+      R"(see {braces} and {"k": "}"} then {"why": "its } peg", "next_part": 4} and {"done": true})");
+  EXPECT_EQ(a.strategy, ParseStrategy::kBalanced);
+  EXPECT_EQ(a.object, R"({"next_part":4,"why":"its } peg"})");
+  a = read(R"(outer {not json {"done": true}})");
+  EXPECT_EQ(a.strategy, ParseStrategy::kBalanced);
+  EXPECT_EQ(a.object, R"({"done":true})");
+  a = read(R"({"s": "a \" { b", "n": [1, {"x": 2}], "next_part": 1})");
+  EXPECT_EQ(a.strategy, ParseStrategy::kStrict);
+  EXPECT_EQ(a.object, R"({"n":[1,{"x":2}],"next_part":1,"s":"a \" { b"})");
+}
+
+// A reply cut at the token limit: the members it completed, when one is a key; a bare value
+// that reaches the end of the text may be cut itself and is not taken.
+TEST(ParseObjectAnswer, CutReplyKeepsTheMembersItCompleted) {
+  const std::vector<std::string> keys{"next_part", "done"};
+  auto read = [&](std::string_view t) { return parse_object_answer(t, keys); };
+  ObjectAnswer a = read("{\"done\"\n\n  \t\t\t:\n  true,");
+  EXPECT_EQ(a.strategy, ParseStrategy::kPartial);
+  EXPECT_EQ(a.object, R"({"done":true})");
+  a = read("{\"why\": {\"a\": [1, 2]}, \"next_part\" : 12,\n \"do");
+  EXPECT_EQ(a.strategy, ParseStrategy::kPartial);
+  EXPECT_EQ(a.object, R"({"next_part":12,"why":{"a":[1,2]}})");
+  a = read("```json\n{\"next_part\": \"leg\",");
+  EXPECT_EQ(a.strategy, ParseStrategy::kPartial);
+  EXPECT_EQ(a.object, R"({"next_part":"leg"})");
+  for (std::string_view cut :
+       {"{\"next_part\": 1", "{\"done\": tr", "{\"next_part\": \"le", "{\"next_part\"",
+        "{\"why\": \"a { hole\", \"next_part\": 5", "{\"note\": 1,"}) {
+    a = read(cut);
+    EXPECT_EQ(a.strategy, ParseStrategy::kNone) << cut << " -> " << a.object;
+    EXPECT_EQ(a.error, R"(the reply holds no JSON object with "next_part" or "done")") << cut;
+  }
+}
+
+TEST(ParseObjectAnswer, NothingUsable) {
+  const std::vector<std::string> keys{"next_part", "done"};
+  EXPECT_EQ(parse_object_answer("  ", keys).error, "empty answer");
+  for (std::string_view t : {"part 3 please", "no object [1, 2]", R"({"part": 2})",
+                             R"({"never": "closes")", "{{{{", "\"next_part\": 3"}) {
+    const ObjectAnswer a = parse_object_answer(t, keys);
+    EXPECT_FALSE(a.ok()) << t;
+    EXPECT_TRUE(a.object.empty()) << t;
+    EXPECT_NE(a.error.find("holds no JSON object"), std::string::npos) << t;
+  }
 }
 
 TEST(Parse, StrategyNames) {

@@ -15,7 +15,9 @@
 #include "fixture_dataset.hpp"
 #include "rar/image.hpp"
 #include "rar/runner.hpp"
+#include "rar/sim.hpp"
 #include "rar/template.hpp"
+#include "rar/util.hpp"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -73,6 +75,40 @@ std::vector<std::string> hostile_answers() {
           "{{x}} {{{y}}} {{> z}} {{#a}}b{{/a}} [[1, 2]]",
           "quotes \"'&<> and unicode: Stuhl ✓ 椅子 😀 [[0, 1]]",
           std::string(1 << 20, 'a') + "&<tail> [[0, 1]]"};
+}
+
+// A closed-loop episode of `item` with the given answers (one question each, as the sim
+// stage records them), written by the sim stage's own writer to `file`.
+void write_closed_loop_episode(const fs::path& file, const std::string& item,
+                               const std::vector<rar::AnswerRecord>& answers) {
+  rar::sim::Episode ep;
+  ep.item = item;
+  ep.parts = 3;
+  ep.outcome = "partial";
+  ep.valid_placed = 2;
+  ep.stop_reason = "chooser said done";
+  for (std::size_t i = 0; i < answers.size(); ++i) {
+    rar::RequestRecord request;
+    request.images = 1;
+    request.retrieved = {item};
+    request.prompt = {rar::PromptMessage{"user", {rar::PromptPart{"Which part next?", {}}}}};
+    const bool placed = i < 2;
+    if (placed) {
+      rar::sim::StepRecord step;
+      step.part = static_cast<int>(i);
+      step.valid = true;
+      step.executed = true;
+      step.chooser_raw = answers[i].raw_text.value_or("");
+      ep.steps.push_back(step);
+    }
+    ep.questions.push_back({static_cast<int>(ep.steps.size()) - (placed ? 1 : 0),
+                            placed ? "part" : "error", placed ? static_cast<int>(i) : -1, placed,
+                            placed ? "" : "not taken: " + answers[i].raw_text.value_or("no answer"),
+                            std::make_shared<const rar::RequestRecord>(request),
+                            std::make_shared<const rar::AnswerRecord>(answers[i])});
+  }
+  fs::create_directories(file.parent_path());
+  rar::write_file_atomic(file, rar::sim::episode_log_json(ep));
 }
 
 }  // namespace
@@ -243,6 +279,20 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
                  .dump() +
              "\n";
   rar::test::write_text(dir.path() / "results/run<1>/results.jsonl", lines);
+  // A closed-loop episode of the plain item whose questions hold the hostile answers (as
+  // raw text, chooser error, served model and parse strategy).
+  std::vector<rar::AnswerRecord> hostile_questions;
+  for (const std::string& answer : answers) {
+    rar::AnswerRecord a;
+    a.model = "m";
+    a.served_model = "<b>model</b>";
+    a.raw_text = answer;
+    a.parse_strategy = kScript;
+    hostile_questions.push_back(a);
+  }
+  write_closed_loop_episode(dir.path() / "results/run<1>/sim/Table_plain.episode.json",
+                            "Table/plain", hostile_questions);
+  rar::write_png(dir.path() / "results/run<1>/sim/Table_plain.contact.png", img);
 
   rar::view::SiteOptions o;
   o.work_dir = work;
@@ -254,11 +304,12 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
   const auto stats = rar::view::write_site({dir.path() / "results/run<1>"}, ds, out, o);
   EXPECT_EQ(stats.runs, 1);
   EXPECT_EQ(stats.item_pages, 4 + static_cast<int>(answers.size()));
-  EXPECT_EQ(stats.thumbnails, 4);
+  EXPECT_EQ(stats.thumbnails, 4 + 1);  // the overviews and pages, the episode's contact sheet
   EXPECT_EQ(stats.missing_images, 0);
 
-  std::set<std::string> seen;  // answers found, unescaped, in some page's raw-answer
-  std::size_t pages = 0, scored = 0;
+  std::set<std::string> seen;         // answers found, unescaped, in some page's raw-answer
+  std::set<std::string> seen_in_sim;  // and in a closed-loop question's raw answer
+  std::size_t pages = 0, scored = 0, sim_pages = 0;
   for (const auto& e : fs::recursive_directory_iterator(out)) {
     if (e.path().extension() != ".html") continue;
     ++pages;
@@ -281,6 +332,19 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
       EXPECT_EQ(raw.find('<'), std::string::npos);
       seen.insert(unescape(raw));
     }
+    // The closed loop's answers, one <pre class="sim-raw"> each, escaped exactly once.
+    const std::string open = "<pre class=\"sim-raw\">";
+    for (std::size_t at = html.find(open); at != std::string::npos; at = html.find(open, at + 1)) {
+      const std::size_t end = html.find("</pre>", at);
+      const std::string text = html.substr(at + open.size(), end - at - open.size());
+      EXPECT_EQ(text.find('<'), std::string::npos);
+      seen_in_sim.insert(unescape(text));
+    }
+    if (html.find("<table id=\"sim-questions\">") != std::string::npos) {
+      ++sim_pages;
+      EXPECT_NE(html.find("<td class=\"parse\">&lt;script&gt;alert(1)&lt;/script&gt;</td>"),
+                std::string::npos);
+    }
     // Every recorded image but the overview came from the item of the line's CLIP hit.
     if (html.find("<section id=\"retrieved\">") != std::string::npos &&
         html.find("class=\"thumb\"") != std::string::npos)
@@ -292,6 +356,9 @@ TEST(ViewSite, HostileResultsAreEscapedExactlyOnce) {
   EXPECT_EQ(pages, 1 + 1 + 4 + answers.size() + stats.compare_pages);
   EXPECT_EQ(scored, 4u) << "the four lines with a prompt show their hit's CLIP distance";
   for (const std::string& a : answers) EXPECT_TRUE(seen.count(a)) << a.substr(0, 60);
+  for (const std::string& a : answers) EXPECT_TRUE(seen_in_sim.count(a)) << a.substr(0, 60);
+  // The plain item's pages (its line of each config) show its episode's questions.
+  EXPECT_EQ(sim_pages, 2u + answers.size() - 1);
 
   // The run page carries the hostile config and item in data attributes, escaped once.
   const fs::path run_dir = out / "runs" / rar::view::slug("run<1>");
@@ -443,6 +510,79 @@ TEST(ViewSite, ShowsTheSimEpisodeOfAnItem) {
   EXPECT_TRUE(fs::exists(page.parent_path() / m[1].str())) << m[1];
   // An item with no episode says so.
   EXPECT_EQ(html.find("No sim episode"), std::string::npos);
+}
+
+// A closed-loop episode's questions show per step on the item's page: the answer, its
+// validity, the raw answer, parse strategy, tokens, latency, cost and cache hit, from the
+// typed answers the sim stage recorded; an episode log from before questions were recorded
+// (the test above) shows its steps without them.
+TEST(ViewSite, ShowsTheClosedLoopQuestionsPerStep) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  TempDir dir;
+  const fs::path results = dir.path() / "res";
+  rar::test::write_text(results / "results.jsonl",
+                        json{{"type", "item"},
+                             {"version", 1},
+                             {"config", "chain"},
+                             {"method", "chain"},
+                             {"item", "Chair/tiny"},
+                             {"status", "ok"},
+                             {"reason", ""},
+                             {"offline", true},
+                             {"edges", json::array({json::array({0, 1})})}}
+                                .dump() +
+                            "\n");
+  std::vector<rar::AnswerRecord> answers(3);
+  for (std::size_t i = 0; i < answers.size(); ++i) {
+    rar::AnswerRecord& a = answers[i];
+    a.model = "tiny-vlm";
+    a.usage = {1200 + static_cast<long>(i), 0, 9};
+    a.latency_s = i == 1 ? 0 : 0.25;
+    a.cached = i == 1;
+    if (i != 2) a.cost_usd = 0.0123;
+    a.finish_reason = "stop";
+  }
+  answers[0].raw_text = R"({"next_part": 0, "done": false})";
+  answers[0].parse_strategy = "strict";
+  answers[1].raw_text = "```json\n{\"next_part\": 1}\n```";
+  answers[1].parse_strategy = "fenced";
+  answers[2].http_status = 503;  // a failed request: no answer
+  write_closed_loop_episode(results / "sim/Chair_tiny.episode.json", "Chair/tiny", answers);
+  rar::view::SiteOptions o;
+  o.work_dir = dir.path() / "work";
+  o.resamples = 20;
+  o.plots = false;
+  o.floors = {};
+  o.templates_dir = fs::path(RAR_SOURCE_DIR) / "templates/view";
+  rar::view::write_site({results}, ds, dir.path() / "site", o);
+  const std::string html = slurp(dir.path() / "site/runs/res/items" /
+                                 ("chain--" + rar::view::slug("Chair/tiny") + ".html"));
+  ASSERT_NE(html.find("<table id=\"sim-questions\">"), std::string::npos);
+  std::vector<std::string> rows;
+  const std::regex row("<tr class=\"sim-question outcome-[a-z]+\">([\\s\\S]*?)</tr>");
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), row); it != std::sregex_iterator();
+       ++it)
+    rows.push_back((*it)[1].str());
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[0],
+            "<td>1</td><td>0</td><td class=\"choice\">part 0</td><td>yes</td><td "
+            "class=\"parse\">strict</td><td>1200 / 9</td><td>0.25 s</td><td>$0.0123</td><td "
+            "class=\"cached\">no</td><td><pre class=\"sim-raw\">{&quot;next_part&quot;: 0, "
+            "&quot;done&quot;: false}</pre></td>");
+  EXPECT_NE(rows[1].find("<td class=\"parse\">fenced</td><td>1201 / 9</td><td>0.00 s</td>"),
+            std::string::npos)
+      << rows[1];
+  EXPECT_NE(rows[1].find("<td class=\"cached\">yes</td>"), std::string::npos) << rows[1];
+  EXPECT_NE(rows[2].find("<td class=\"choice\">none<br><span class=\"chooser-error\">"),
+            std::string::npos)
+      << rows[2];
+  EXPECT_NE(rows[2].find("<td>-</td><td class=\"parse\">-</td>"), std::string::npos) << rows[2];
+  EXPECT_NE(rows[2].find("<td>unknown</td>"), std::string::npos) << rows[2];
+  EXPECT_NE(rows[2].find("(no answer: HTTP 503)"), std::string::npos) << rows[2];
+  EXPECT_NE(html.find("3 questions to tiny-vlm: 3603 prompt + 27 completion tokens, cost $0.0246 "
+                      "(of the answers with a price), 1 answered from the response cache."),
+            std::string::npos);
 }
 
 namespace {
