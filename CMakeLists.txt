@@ -94,7 +94,7 @@ function(rar_plugin name)
 endfunction()
 
 # Stages, in data-flow order (a stage's directory comes after those it links).
-set(RAR_STAGES common image dataset config mesh metrics assets retrieval vlm parse methods predictors report
+set(RAR_STAGES common image dataset config mesh metrics assets retrieval vlm parse methods predictors report tree
                runner sim view)
 foreach(stage IN LISTS RAR_STAGES)
   add_subdirectory(src/${stage})

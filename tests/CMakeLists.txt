@@ -26,7 +26,7 @@ add_subdirectory(fake_vlm_server)
 
 # Each stage keeps its suites in tests/<stage>/CMakeLists.txt (mesh is tested through
 # dataset and predictors); cli and llama run the binary.
-foreach(dir common image dataset config metrics assets retrieval vlm parse methods predictors report
+foreach(dir common image dataset config metrics assets retrieval vlm parse methods predictors report tree
             runner sim view cli llama browser)
   add_subdirectory(${dir})
 endforeach()

@@ -16,6 +16,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "rar/metrics.hpp"
 
@@ -46,6 +47,13 @@ struct ParseResult {
 // next '{' after its start. Never throws. For replies other than connection lists (the
 // closed loop's {"next_part": K}).
 std::optional<std::string_view> first_json_object(std::string_view text);
+
+// The contents of each ``` fenced block of `text`, in order (the info string, e.g. "json",
+// skipped), and the length of the balanced {...} object or [...] list starting at
+// text[start] (JSON strings and escapes honoured; 0 when it never closes): the scans of the
+// fenced and balanced strategies, shared with the tree answer parser (rar/tree.hpp).
+std::vector<std::string_view> fenced_code_blocks(std::string_view text);
+std::size_t balanced_json_length(std::string_view text, std::size_t start);
 
 // Parses `text` for item `item_id` with `parts_ct` parts. Never throws.
 // An answer that is a valid document with an empty list parses (to no edges).

@@ -1,4 +1,4 @@
-// rar-eval dataset stats | validate
+// rar-eval dataset stats | validate | equivalence
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
@@ -13,6 +13,7 @@
 #include "rar/mesh.hpp"
 #include "rar/plugin.hpp"
 #include "rar/report.hpp"
+#include "rar/tree.hpp"
 #include "rar/util.hpp"
 
 namespace rar::cli {
@@ -91,6 +92,31 @@ int run_validate(const GlobalOptions& g, const ValidateOptions& o) {
   return kOk;
 }
 
+struct EquivalenceCliOptions {
+  std::string items = "all";
+  std::string format = "md";
+  double tolerance = 1e-3;
+  unsigned jobs = 0;
+};
+
+void run_equivalence(const GlobalOptions& g, const EquivalenceCliOptions& o) {
+  const TableFormat format = parse_table_format(o.format);
+  const Dataset ds = Dataset::load(data_dir(g));
+  const auto items = ds.select(o.items);
+  EquivalenceOptions eo;
+  eo.tolerance = o.tolerance;
+  eo.cache_dir = g.work;
+  eo.workers = o.jobs;
+  const auto derived = derive_equivalences(items, eo);
+  if (format == TableFormat::kJson) {
+    nlohmann::json j = nlohmann::json::array();
+    for (const auto& e : derived) j.push_back(equivalence_json(e));
+    std::cout << j.dump(1) << "\n";
+  } else {
+    std::cout << render_tables(equivalence_tables(items, derived), format);
+  }
+}
+
 }  // namespace
 
 void add_dataset_commands(CLI::App& app, GlobalOptions& g) {
@@ -119,6 +145,25 @@ void add_dataset_commands(CLI::App& app, GlobalOptions& g) {
     int rc = run_validate(g, *val_opts);
     if (rc != kOk) throw CLI::RuntimeError(rc);
   });
+
+  auto eq_opts = std::make_shared<EquivalenceCliOptions>();
+  auto* eq = ds->add_subcommand(
+      "equivalence",
+      "Derive classes of interchangeable (identical) parts from the meshes, cached in the work "
+      "dir (docs/METRICS.md, \"Interchangeable parts\"); mirror twins are listed, not merged");
+  eq->add_option("--items", eq_opts->items, "Comma-separated item ids, or all")
+      ->capture_default_str();
+  eq->add_option("--format", eq_opts->format, "md, csv or json")
+      ->check(CLI::IsMember({"md", "csv", "json"}))
+      ->capture_default_str();
+  eq->add_option(
+        "--tolerance", eq_opts->tolerance,
+        "Symmetric Hausdorff distance / bounding-box diagonal below which two parts are equal")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  eq->add_option("-j,--jobs", eq_opts->jobs, "Worker threads over items (0 = all cores)")
+      ->capture_default_str();
+  eq->callback([&g, eq_opts] { run_equivalence(g, *eq_opts); });
 }
 
 }  // namespace rar::cli

@@ -23,7 +23,7 @@ struct GlobalOptions {
 // Resolves --data: the flag, else rar::default_data_dir().
 std::filesystem::path data_dir(const GlobalOptions& g);
 
-void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|validate
+void add_dataset_commands(CLI::App& app, GlobalOptions& g);  // dataset stats|validate|equivalence
 void add_score_command(CLI::App& app, GlobalOptions& g);     // score
 void add_retrieve_command(CLI::App& app, GlobalOptions& g);  // retrieve
 void add_tokenize_command(CLI::App& app, GlobalOptions& g);  // tokenize
@@ -36,6 +36,7 @@ void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors swe
 void add_sim_command(CLI::App& app, GlobalOptions& g);         // sim
 void add_report_command(CLI::App& app, GlobalOptions& g);      // report
 void add_view_command(CLI::App& app, GlobalOptions& g);        // view
+void add_trees_command(CLI::App& app, GlobalOptions& g);       // trees
 // The paper's published figures for report and view: --paper FILE, "none" (null), or by
 // default data/paper_results.json here or in the source tree (null with a warning if absent).
 nlohmann::json load_paper(const std::string& flag);

@@ -60,6 +60,7 @@ int main(int argc, char** argv) {
   add_sim_command(app, g);
   add_report_command(app, g);
   add_view_command(app, g);
+  add_trees_command(app, g);
 
   app.parse_complete_callback([&g, &app] {
     // The whole command path ("dataset validate"), for the plugin loader's errors.

@@ -7,6 +7,47 @@
 #include <vector>
 
 namespace rar {
+
+// Contents of each ``` fenced block, in order (the info string, e.g. "json", is skipped).
+std::vector<std::string_view> fenced_code_blocks(std::string_view text) {
+  std::vector<std::string_view> blocks;
+  std::size_t pos = 0;
+  while (true) {
+    std::size_t open = text.find("```", pos);
+    if (open == std::string_view::npos) break;
+    std::size_t line_end = text.find('\n', open + 3);
+    if (line_end == std::string_view::npos) break;
+    std::size_t close = text.find("```", line_end + 1);
+    if (close == std::string_view::npos) break;
+    blocks.push_back(text.substr(line_end + 1, close - line_end - 1));
+    pos = close + 3;
+  }
+  return blocks;
+}
+
+// Length of the balanced {...} object (or [...] list) starting at text[start], honouring
+// JSON strings and escapes; 0 when it never closes.
+std::size_t balanced_json_length(std::string_view text, std::size_t start) {
+  int depth = 0;
+  bool in_string = false, escaped = false;
+  for (std::size_t i = start; i < text.size(); ++i) {
+    char c = text[i];
+    if (in_string) {
+      if (escaped)
+        escaped = false;
+      else if (c == '\\')
+        escaped = true;
+      else if (c == '"')
+        in_string = false;
+      continue;
+    }
+    if (c == '"') in_string = true;
+    if (c == '{' || c == '[') ++depth;
+    if ((c == '}' || c == ']') && --depth == 0) return i - start + 1;
+  }
+  return 0;
+}
+
 namespace {
 
 using json = nlohmann::json;
@@ -86,50 +127,10 @@ std::optional<Extracted> extract_text(std::string_view text) {
   return extract(doc);
 }
 
-// Contents of each ``` fenced block, in order (the info string, e.g. "json", is skipped).
-std::vector<std::string_view> fenced_blocks(std::string_view text) {
-  std::vector<std::string_view> blocks;
-  std::size_t pos = 0;
-  while (true) {
-    std::size_t open = text.find("```", pos);
-    if (open == std::string_view::npos) break;
-    std::size_t line_end = text.find('\n', open + 3);
-    if (line_end == std::string_view::npos) break;
-    std::size_t close = text.find("```", line_end + 1);
-    if (close == std::string_view::npos) break;
-    blocks.push_back(text.substr(line_end + 1, close - line_end - 1));
-    pos = close + 3;
-  }
-  return blocks;
-}
-
-// Length of the balanced {...} object (or [...] list) starting at text[start], honouring
-// JSON strings and escapes; 0 when it never closes.
-std::size_t balanced_length(std::string_view text, std::size_t start) {
-  int depth = 0;
-  bool in_string = false, escaped = false;
-  for (std::size_t i = start; i < text.size(); ++i) {
-    char c = text[i];
-    if (in_string) {
-      if (escaped)
-        escaped = false;
-      else if (c == '\\')
-        escaped = true;
-      else if (c == '"')
-        in_string = false;
-      continue;
-    }
-    if (c == '"') in_string = true;
-    if (c == '{' || c == '[') ++depth;
-    if ((c == '}' || c == ']') && --depth == 0) return i - start + 1;
-  }
-  return 0;
-}
-
 std::optional<Extracted> first_balanced(std::string_view text) {
   for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
        pos = text.find('{', pos + 1)) {
-    std::size_t len = balanced_length(text, pos);
+    std::size_t len = balanced_json_length(text, pos);
     if (len == 0) continue;
     if (auto found = extract_text(text.substr(pos, len))) return found;
   }
@@ -161,7 +162,7 @@ std::optional<Extracted> cut_document(std::string_view text) {
       continue;
     }
     if (pos >= text.size() || (text[pos] != '{' && text[pos] != '[')) break;
-    std::size_t len = balanced_length(text, pos);
+    std::size_t len = balanced_json_length(text, pos);
     if (len == 0) break;  // the cut falls inside this entry
     json entry = json::parse(text.substr(pos, len), nullptr, /*allow_exceptions=*/false);
     if (entry.is_discarded()) break;
@@ -258,7 +259,7 @@ std::optional<Extracted> prose_pairs(std::string_view text) {
 std::optional<std::string_view> first_json_object(std::string_view text) {
   for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
        pos = text.find('{', pos + 1)) {
-    const std::size_t len = balanced_length(text, pos);
+    const std::size_t len = balanced_json_length(text, pos);
     if (len == 0) continue;
     const std::string_view candidate = text.substr(pos, len);
     const json j = json::parse(candidate, nullptr, /*allow_exceptions=*/false);
@@ -291,7 +292,7 @@ ParseResult parse_connections(std::string_view text, const std::string& item_id,
   if (found) {
     result.strategy = ParseStrategy::kStrict;
   } else {
-    for (std::string_view block : fenced_blocks(text))
+    for (std::string_view block : fenced_code_blocks(text))
       if ((found = extract_text(trim(block)))) break;
     if (found) result.strategy = ParseStrategy::kFenced;
   }
