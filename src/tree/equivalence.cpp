@@ -183,26 +183,26 @@ class KdTree {
   std::vector<std::size_t> idx_;
 };
 
-// Distance from p to triangle abc (Ericson, Real-Time Collision Detection, 5.1.5).
-double point_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c) {
+// The point of triangle abc closest to p (Ericson, Real-Time Collision Detection, 5.1.5).
+Vec3 closest_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c) {
   const Vec3 ab = sub(b, a), ac = sub(c, a), ap = sub(p, a);
   const double d1 = dot(ab, ap), d2 = dot(ac, ap);
-  if (d1 <= 0 && d2 <= 0) return norm(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
   const Vec3 bp = sub(p, b);
   const double d3 = dot(ab, bp), d4 = dot(ac, bp);
-  if (d3 >= 0 && d4 <= d3) return norm(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
   const double vc = d1 * d4 - d3 * d2;
-  if (vc <= 0 && d1 >= 0 && d3 <= 0) return norm(sub(p, add(a, mul(ab, d1 / (d1 - d3)))));
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return add(a, mul(ab, d1 / (d1 - d3)));
   const Vec3 cp = sub(p, c);
   const double d5 = dot(ab, cp), d6 = dot(ac, cp);
-  if (d6 >= 0 && d5 <= d6) return norm(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
   const double vb = d5 * d2 - d1 * d6;
-  if (vb <= 0 && d2 >= 0 && d6 <= 0) return norm(sub(p, add(a, mul(ac, d2 / (d2 - d6)))));
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return add(a, mul(ac, d2 / (d2 - d6)));
   const double va = d3 * d6 - d5 * d4;
   if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0)
-    return norm(sub(p, add(b, mul(sub(c, b), (d4 - d3) / ((d4 - d3) + (d5 - d6))))));
+    return add(b, mul(sub(c, b), (d4 - d3) / ((d4 - d3) + (d5 - d6))));
   const double denom = 1 / (va + vb + vc);
-  return norm(sub(p, add(a, add(mul(ab, vb * denom), mul(ac, vc * denom)))));
+  return add(a, add(mul(ab, vb * denom), mul(ac, vc * denom)));
 }
 
 // A uniform grid of a mesh's triangles, for distances from points to the surface.
@@ -230,8 +230,9 @@ class SurfaceGrid {
     }
     stamp_.assign(m.triangles.size(), 0);
   }
-  // The distance from p to the surface, or `cap` when it is at least cap.
-  double distance(const Vec3& p, double cap) {
+  // The distance from p to the surface, or `cap` when it is at least cap; *at is the
+  // closest point when one nearer than cap was found.
+  double distance(const Vec3& p, double cap, Vec3* at = nullptr) {
     ++now_;
     std::array<int, 3> c{cell(p[0], 0), cell(p[1], 1), cell(p[2], 2)};
     double best = cap;
@@ -249,8 +250,13 @@ class SurfaceGrid {
               if (stamp_[t] == now_) continue;
               stamp_[t] = now_;
               const auto& tr = m_.triangles[t];
-              best = std::min(best, point_triangle(p, m_.vertices[tr[0]], m_.vertices[tr[1]],
-                                                   m_.vertices[tr[2]]));
+              const Vec3 q = closest_on_triangle(p, m_.vertices[tr[0]], m_.vertices[tr[1]],
+                                                 m_.vertices[tr[2]]);
+              const double d = norm(sub(p, q));
+              if (d < best) {
+                best = d;
+                if (at) *at = q;
+              }
             }
           }
     }
@@ -424,11 +430,41 @@ Rigid icp(const Part& a, const Part& b, Rigid t, const KdTree& tree, int iterati
   return t;
 }
 
+// ICP refinement against b's surface: each sample of a is paired with the closest point of
+// b's surface (not of b's samples), so that the fit is not limited by the sample spacing.
+Rigid surface_icp(const Part& a, Rigid t, SurfaceGrid& gb, double cap, int iterations) {
+  double last = std::numeric_limits<double>::infinity();
+  for (int it = 0; it < iterations; ++it) {
+    std::vector<Vec3> p, q;
+    Vec3 cp{}, cq{};
+    double err = 0;
+    for (const auto& x : a.samples) {
+      Vec3 y;
+      const double d = gb.distance(t(x), cap, &y);
+      if (d >= cap) continue;
+      err += d * d;
+      p.push_back(x);
+      q.push_back(y);
+      cp = add(cp, x);
+      cq = add(cq, y);
+    }
+    if (p.size() < 3) break;
+    err /= double(p.size());
+    cp = mul(cp, 1.0 / p.size());
+    cq = mul(cq, 1.0 / q.size());
+    for (auto& x : p) x = sub(x, cp);
+    for (auto& y : q) y = sub(y, cq);
+    t = Rigid{best_rotation(p, q), cp, cq};
+    if (last - err <= 1e-14 * a.diagonal * a.diagonal) break;
+    last = err;
+  }
+  return t;
+}
+
 // Symmetric Hausdorff distance of the samples of each to the other's surface, under t.
-double hausdorff(const Part& a, const Part& b, const Rigid& t, double cap) {
+double hausdorff(const Part& a, const Part& b, const Rigid& t, double cap, SurfaceGrid& ga,
+                 SurfaceGrid& gb) {
   // b's surface, and a's surface moved by t (its inverse moves b's samples instead).
-  SurfaceGrid gb(b.mesh);
-  SurfaceGrid ga(a.mesh);
   const M3 rt = transpose(t.r);
   double h = 0;
   for (const auto& x : a.samples) {
@@ -483,6 +519,7 @@ double align(const Part& a, const Part& b, double cap_fraction) {
   if (diag <= 0 || a.samples.empty() || b.samples.empty()) return cap_fraction;
   const double cap = cap_fraction * diag;
   double best = cap;
+  SurfaceGrid ga(a.mesh), gb(b.mesh);
   // Identical face lists: the vertex indices correspond; Kabsch on them.
   if (a.mesh.triangles == b.mesh.triangles && a.mesh.vertices.size() == b.mesh.vertices.size()) {
     Vec3 ca{}, cb{};
@@ -497,7 +534,7 @@ double align(const Part& a, const Part& b, double cap_fraction) {
       p.push_back(sub(a.mesh.vertices[i], ca));
       q.push_back(sub(b.mesh.vertices[i], cb));
     }
-    best = std::min(best, hausdorff(a, b, Rigid{best_rotation(p, q), ca, cb}, cap));
+    best = std::min(best, hausdorff(a, b, Rigid{best_rotation(p, q), ca, cb}, cap, ga, gb));
     if (best <= 1e-9 * diag) return best / diag;
   }
   KdTree tree(b.samples);
@@ -510,8 +547,8 @@ double align(const Part& a, const Part& b, double cap_fraction) {
   std::sort(coarse.begin(), coarse.end(),
             [](const auto& x, const auto& y) { return x.first < y.first; });
   for (std::size_t k = 0; k < std::min<std::size_t>(3, coarse.size()); ++k) {
-    const Rigid t = icp(a, b, coarse[k].second, tree, 30);
-    best = std::min(best, hausdorff(a, b, t, cap));
+    const Rigid t = surface_icp(a, icp(a, b, coarse[k].second, tree, 30), gb, cap, 20);
+    best = std::min(best, hausdorff(a, b, t, cap, ga, gb));
   }
   return best / diag;
 }

@@ -32,6 +32,52 @@ const json& row(const json& doc, const std::string& label) {
   throw std::runtime_error("no row " + label);
 }
 
+// Scores Manual2Skill's trees and two floors with `rar-eval trees` (extra flags `flags`) and
+// checks every item's every metric against tree_reference.py, given the classes rar-eval
+// used. Returns the number of figures compared and, through *invalid, the invalid trees.
+int check_against_script(const std::filesystem::path& data, const std::filesystem::path& m2s,
+                         const std::string& flags, int* invalid) {
+  test::TempDir tmp;
+  const auto out = tmp.path() / "trees.json";
+  const auto r =
+      test::rar_eval("--data '" + data.string() + "' --work '" + (tmp.path() / "work").string() +
+                     "' trees --floors flat,chain,connections --resamples 50 "
+                     "--published 'manual2skill=" +
+                     (m2s / "default_gpt4o").string() + "' --json '" + out.string() + "' " + flags);
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_NE(r.out.find("manual2skill (published)"), std::string::npos) << r.out;
+  if (r.exit_code != 0) return 0;
+  const json doc = read_json(out);
+  const auto ref_file = tmp.path() / "reference.json";
+  const auto py = test::run_command(
+      "python3 '" + std::string(RAR_SOURCE_DIR) + "/tests/tree/tree_reference.py' '" +
+      (data / "main_data.json").string() + "' '" + (m2s / "default_gpt4o").string() + "' '" +
+      out.string() + "' > '" + ref_file.string() + "'");
+  EXPECT_EQ(py.exit_code, 0) << py.out;
+  if (py.exit_code != 0) return 0;
+  const json ref = read_json(ref_file);
+  int compared = 0;
+  *invalid = 0;
+  for (const auto& [label, key] :
+       std::vector<std::pair<std::string, std::string>>{{"manual2skill (published)", "published"},
+                                                        {"flat (one step)", "flat"},
+                                                        {"left-deep chain", "chain"}}) {
+    for (const auto& it : row(doc, label).at("items")) {
+      const std::string id = it.at("item");
+      const json& want = ref.at(key).at(id);
+      for (const auto& [metric, value] : it.at("metrics").items()) {
+        const json& w = want.at(metric);
+        if (w.is_null()) continue;  // the script does not enumerate this many relabellings
+        const double got = value.is_boolean() ? double(value.get<bool>()) : value.get<double>();
+        EXPECT_NEAR(got, w.get<double>(), 1e-12) << label << " " << id << " " << metric;
+        ++compared;
+      }
+      if (key == "published" && !it.at("metrics").at("valid").get<bool>()) ++*invalid;
+    }
+  }
+  return compared;
+}
+
 TEST(TreesCli, ScorerAgreesWithThePlainScriptOnManual2SkillItemByItem) {
   RAR_REQUIRE_REAL_DATA(data);
   const auto m2s = manual2skill_dir();
@@ -43,46 +89,17 @@ TEST(TreesCli, ScorerAgreesWithThePlainScriptOnManual2SkillItemByItem) {
     if (test::in_ci()) FAIL() << "python3 is needed for tree_reference.py";
     GTEST_SKIP() << "no python3";
   }
-  test::TempDir tmp;
-  const auto out = tmp.path() / "trees.json";
-  const auto r =
-      test::rar_eval("--data '" + data.string() + "' --work '" + (tmp.path() / "work").string() +
-                     "' trees --floors flat,chain,connections --resamples 50 "
-                     "--published 'manual2skill=" +
-                     (m2s / "default_gpt4o").string() + "' --json '" + out.string() + "'");
-  ASSERT_EQ(r.exit_code, 0) << r.out;
-  EXPECT_NE(r.out.find("manual2skill (published)"), std::string::npos) << r.out;
-  const json doc = read_json(out);
-  const auto ref_file = tmp.path() / "reference.json";
-  const auto py = test::run_command(
-      "python3 '" + std::string(RAR_SOURCE_DIR) + "/tests/tree/tree_reference.py' '" +
-      (data / "main_data.json").string() + "' '" + (m2s / "default_gpt4o").string() + "' '" +
-      out.string() + "' > '" + ref_file.string() + "'");
-  ASSERT_EQ(py.exit_code, 0) << py.out;
-  const json ref = read_json(ref_file);
-  int compared = 0, invalid = 0;
-  for (const auto& [label, key] :
-       std::vector<std::pair<std::string, std::string>>{{"manual2skill (published)", "published"},
-                                                        {"flat (one step)", "flat"},
-                                                        {"left-deep chain", "chain"}}) {
-    const json& items = row(doc, label).at("items");
-    ASSERT_EQ(items.size(), ref.at(key).size()) << label;
-    for (const auto& it : items) {
-      const std::string id = it.at("item");
-      const json& want = ref.at(key).at(id);
-      for (const auto& [metric, value] : it.at("metrics").items()) {
-        const json& w = want.at(metric);
-        if (w.is_null()) continue;  // the script does not enumerate this many relabellings
-        const double got = value.is_boolean() ? double(value.get<bool>()) : value.get<double>();
-        EXPECT_NEAR(got, w.get<double>(), 1e-12) << label << " " << id << " " << metric;
-        ++compared;
-      }
-      if (key == "published" && !it.at("metrics").at("valid").get<bool>()) ++invalid;
-    }
-  }
-  EXPECT_GT(compared, 3 * 102 * 8);
+  // All 102 items, every part its own class (deriving all classes takes minutes).
+  int invalid = 0;
+  EXPECT_EQ(check_against_script(data, m2s, "--no-derived-classes", &invalid), 3 * 102 * 9);
   // Manual2Skill's README: 19 of the 102 published trees are not valid trees of their item.
   EXPECT_EQ(invalid, 19);
+  // Items with interchangeable parts derived from their meshes, for the class metrics.
+  EXPECT_EQ(check_against_script(data, m2s,
+                                 "--items Table/lack,Chair/kaustby,Chair/sigurd,Chair/preben,"
+                                 "Misc/vittsjo_2,Table/sjalland",
+                                 &invalid),
+            3 * 6 * 9);
 }
 
 TEST(TreesCli, GroundTruthAsAPublishedDirectoryScoresOneEverywhere) {

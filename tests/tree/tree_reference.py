@@ -196,6 +196,8 @@ def main():
     out = {"published": {}, "flat": {}, "chain": {}}
     for item in data:
         key = item["category"] + "/" + item["name"]
+        if key not in classes:  # not among the items rar-eval scored
+            continue
         n = item["parts_ct"]
         truth = item["assembly_tree"]
         class_of = classes[key]["class_of"]
