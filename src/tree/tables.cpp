@@ -141,7 +141,7 @@ json tree_report_json(const std::vector<TreeRow>& rows, const BootstrapOptions& 
       json it = {{"item", s.item},
                  {"parts_ct", s.parts_ct},
                  {"missing", s.missing},
-                 {"problems", s.check.describe()},
+                 {"problems", s.missing ? std::string("no tree") : s.check.describe()},
                  {"metrics", tree_metrics_json(s)},
                  {"subassembly_precision", s.subassembly_precision},
                  {"subassembly_recall", s.subassembly_recall},
