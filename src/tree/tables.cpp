@@ -94,6 +94,33 @@ std::vector<Table> tree_tables(const std::vector<TreeRow>& rows, const Bootstrap
     main.rows.push_back(std::move(r));
   }
   tables.push_back(std::move(main));
+  // Paired tests: the first row against each other one, on the items both were scored on
+  // (every row is scored on the same items), for the paired metrics of the table.
+  if (rows.size() > 1) {
+    Table t{"tree_paired",
+            fmt::format("Paired tests: {} against each other row", rows[0].label),
+            {"Row"},
+            {},
+            "Mean difference (first row minus this one) [paired-bootstrap 95% interval] and the "
+            "sign-flip permutation p-value, as for connections."};
+    for (const auto& m : tree_metric_table())
+      if (m.paired) t.columns.push_back(m.label);
+    for (std::size_t k = 1; k < rows.size(); ++k) {
+      std::vector<std::string> r{rows[k].label};
+      for (const auto& m : tree_metric_table()) {
+        if (!m.paired) continue;
+        const PairedTest pt =
+            paired_test(values(all_of(rows[0]), m), values(all_of(rows[k]), m), o);
+        const Interval& d = pt.difference;
+        r.push_back(m.percent ? fmt::format("{:+.1f}% [{:+.1f}%, {:+.1f}%] p={:.3f}",
+                                            100 * d.estimate, 100 * d.low, 100 * d.high, pt.p_value)
+                              : fmt::format("{:+.3f} [{:+.3f}, {:+.3f}] p={:.3f}", d.estimate,
+                                            d.low, d.high, pt.p_value));
+      }
+      t.rows.push_back(std::move(r));
+    }
+    tables.push_back(std::move(t));
+  }
   for (const char* key : {"subassembly_f1", "exact_classes"}) {
     const TreeMetricSpec& m = *find_tree_metric(key);
     for (const Scheme& sc : schemes()) {

@@ -119,6 +119,9 @@ TEST(TreesCli, GroundTruthAsAPublishedDirectoryScoresOneEverywhere) {
                      "--published 'gt=" +
                      (tmp.path() / "gt").string() + "' --json '" + out.string() + "'");
   ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_NE(r.out.find("### Paired tests: gt (published) against each other row"),
+            std::string::npos)
+      << r.out;
   const json doc = read_json(out);
   for (const auto& [metric, v] : row(doc, "gt (published)").at("overall").items())
     EXPECT_EQ(v.at("value").get<double>(), 1.0) << metric;
