@@ -22,7 +22,7 @@ struct GlobalOptions {
 // Resolves --data: the flag, else rar::default_data_dir().
 std::filesystem::path data_dir(const GlobalOptions& g);
 
-void add_dataset_commands(CLI::App& app, GlobalOptions& g);    // dataset stats|validate
+void add_dataset_commands(CLI::App& app, GlobalOptions& g);    // dataset stats|validate|equivalence
 void add_score_command(CLI::App& app, GlobalOptions& g);       // score
 void add_retrieve_command(CLI::App& app, GlobalOptions& g);    // retrieve
 void add_tokenize_command(CLI::App& app, GlobalOptions& g);    // tokenize
@@ -32,5 +32,6 @@ void add_predictors_command(CLI::App& app, GlobalOptions& g);  // predictors swe
 void add_sim_command(CLI::App& app, GlobalOptions& g);         // sim
 void add_report_command(CLI::App& app, GlobalOptions& g);      // report
 void add_view_command(CLI::App& app, GlobalOptions& g);        // view
+void add_trees_command(CLI::App& app, GlobalOptions& g);       // trees
 
 }  // namespace rar::cli

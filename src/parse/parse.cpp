@@ -87,8 +87,10 @@ std::optional<Extracted> extract_text(std::string_view text) {
   return extract(doc);
 }
 
+}  // namespace
+
 // Contents of each ``` fenced block, in order (the info string, e.g. "json", is skipped).
-std::vector<std::string_view> fenced_blocks(std::string_view text) {
+std::vector<std::string_view> fenced_code_blocks(std::string_view text) {
   std::vector<std::string_view> blocks;
   std::size_t pos = 0;
   while (true) {
@@ -106,7 +108,7 @@ std::vector<std::string_view> fenced_blocks(std::string_view text) {
 
 // Length of the balanced {...} object (or [...] list) starting at text[start], honouring
 // JSON strings and escapes; 0 when it never closes.
-std::size_t balanced_length(std::string_view text, std::size_t start) {
+std::size_t balanced_json_length(std::string_view text, std::size_t start) {
   int depth = 0;
   bool in_string = false, escaped = false;
   for (std::size_t i = start; i < text.size(); ++i) {
@@ -127,10 +129,12 @@ std::size_t balanced_length(std::string_view text, std::size_t start) {
   return 0;
 }
 
+namespace {
+
 std::optional<Extracted> first_balanced(std::string_view text) {
   for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
        pos = text.find('{', pos + 1)) {
-    std::size_t len = balanced_length(text, pos);
+    std::size_t len = balanced_json_length(text, pos);
     if (len == 0) continue;
     if (auto found = extract_text(text.substr(pos, len))) return found;
   }
@@ -162,7 +166,7 @@ std::optional<Extracted> cut_document(std::string_view text) {
       continue;
     }
     if (pos >= text.size() || (text[pos] != '{' && text[pos] != '[')) break;
-    std::size_t len = balanced_length(text, pos);
+    std::size_t len = balanced_json_length(text, pos);
     if (len == 0) break;  // the cut falls inside this entry
     json entry = json::parse(text.substr(pos, len), nullptr, /*allow_exceptions=*/false);
     if (entry.is_discarded()) break;
@@ -307,7 +311,7 @@ json cut_object_members(std::string_view text, std::size_t open) {
     if (pos >= text.size()) break;
     std::size_t len = 0;
     if (text[pos] == '{' || text[pos] == '[') {
-      len = balanced_length(text, pos);
+      len = balanced_json_length(text, pos);
     } else if (text[pos] == '"') {
       len = string_length(text, pos);
     } else {
@@ -355,7 +359,7 @@ ParseResult parse_connections(std::string_view text, const std::string& item_id,
   if (found) {
     result.strategy = ParseStrategy::kStrict;
   } else {
-    for (std::string_view block : fenced_blocks(text))
+    for (std::string_view block : fenced_code_blocks(text))
       if ((found = extract_text(trim(block)))) break;
     if (found) result.strategy = ParseStrategy::kFenced;
   }
@@ -383,18 +387,18 @@ ObjectAnswer parse_object_answer(std::string_view text, const std::vector<std::s
     return result;
   };
   if (auto j = keyed_object(trim(text), keys)) return take(*j, ParseStrategy::kStrict);
-  for (std::string_view block : fenced_blocks(text))
+  for (std::string_view block : fenced_code_blocks(text))
     if (auto j = keyed_object(trim(block), keys)) return take(*j, ParseStrategy::kFenced);
   for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
        pos = text.find('{', pos + 1)) {
-    const std::size_t len = balanced_length(text, pos);
+    const std::size_t len = balanced_json_length(text, pos);
     if (len == 0) continue;
     if (auto j = keyed_object(text.substr(pos, len), keys))
       return take(*j, ParseStrategy::kBalanced);
   }
   for (std::size_t pos = text.find('{'); pos != std::string_view::npos;
        pos = text.find('{', pos + 1)) {
-    if (balanced_length(text, pos) != 0) continue;  // it closes: not cut
+    if (balanced_json_length(text, pos) != 0) continue;  // it closes: not cut
     const json members = cut_object_members(text, pos);
     if (holds_key(members, keys)) return take(members, ParseStrategy::kPartial);
   }
