@@ -49,8 +49,9 @@ TEST_PACKAGES=(
   # reference tools: pdftoppm/pdfinfo (manual pages), openssl (test certificates),
   # /usr/bin/time (benchmarks' peak RSS), cjpeg/djpeg (tests/image/fixtures/make_fixtures.py)
   poppler-utils openssl time libjpeg-turbo-progs
-  # the fake OpenAI-compatible server
-  libcpp-httplib-dev
+  # the fake OpenAI-compatible server; tools/openapi-validate.py, which checks the request
+  # bodies the suites capture against OpenAI's OpenAPI document (JSON Schema 2020-12)
+  libcpp-httplib-dev python3-jsonschema python3-yaml
   # tiny random-weight TorchScript CLIP models and the tiny llama.cpp model (numpy);
   # PIL for tools/bench-clip's reference pipeline (OpenAI's preprocessing)
   python3-torch python3-numpy python3-pil

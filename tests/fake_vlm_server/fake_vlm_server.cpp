@@ -405,8 +405,10 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
       problem = "temperature is not " + std::to_string(expect.temperature);
     if (!near(body.value("top_p", json()), expect.top_p))
       problem = "top_p is not " + std::to_string(expect.top_p);
-    if (!near(body.value("max_tokens", json()), expect.max_tokens) &&
-        !near(body.value("max_tokens", json()), 1))  // a one-token probe
+    // The limit under either name (--max-tokens-field).
+    const json limit = body.contains("max_completion_tokens") ? body["max_completion_tokens"]
+                                                              : body.value("max_tokens", json());
+    if (!near(limit, expect.max_tokens) && !near(limit, 1))  // a one-token probe
       problem = "max_tokens is not " + std::to_string(expect.max_tokens);
     json& messages = body["messages"];
     if (!messages.is_array() || messages.empty()) {
