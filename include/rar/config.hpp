@@ -31,6 +31,9 @@ struct ModelPrice {
   // USD per million prompt tokens the server served from its prompt cache
   // (usage.prompt_tokens_details.cached_tokens); < 0: not given, they cost input_per_mtok.
   double cached_input_per_mtok = -1;
+  // USD per million tokens of a Batch API answer; < 0: not given (priced at list).
+  double batch_input_per_mtok = -1;
+  double batch_output_per_mtok = -1;
 };
 
 struct RunConfigFile {

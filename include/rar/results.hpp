@@ -115,6 +115,10 @@ struct AnswerRecord {
   std::optional<double> cost_usd;  // list price; none when the model has no price
   double latency_s = 0, elapsed_s = 0;
   bool cached = false;  // answered from the response cache, not billed now
+  // Answered (or failed) by a Batch API batch (run --batch, --batch-import): its id, or
+  // "import:<file>" for an output file read by --batch-import.
+  bool batch = false;
+  std::string batch_id;
   int attempts = 0;
   std::string finish_reason;
   std::optional<std::string> raw_text;  // the answer as received (ok answers)

@@ -57,6 +57,16 @@ struct RunSettings {
   long seed = -1;            // -1: none
   bool no_json_schema = false;
   int max_consecutive_errors = 5;
+  // Batch API runs (docs/VLM.md "Batch runs"): --batch submits the requests as batches;
+  // --batch-cancel, --batch-export and --batch-import imply it.
+  bool batch = false, batch_cancel = false;
+  std::filesystem::path batch_export, batch_import;
+  int batch_max_lines = 50000;        // lines per input file (the API's limit)
+  int batch_max_bytes = 200'000'000;  // bytes per input file (the API's limit: 200 MB)
+  double batch_poll_s = 10, batch_poll_max_s = 300;
+  bool batch_mode() const {
+    return batch || batch_cancel || !batch_export.empty() || !batch_import.empty();
+  }
 };
 
 enum class SettingType { kBool, kInt, kReal, kText, kPath, kIntList, kTextList, kShard };

@@ -134,8 +134,10 @@ void check_resumable(
 // built, CLIP weights loaded). Fails in seconds: std::runtime_error for an endpoint that
 // does not answer, SetupError (naming the config and the flag) for a config that cannot
 // run.
+// With check_endpoint false (--batch-export, --batch-import: no endpoint is asked) only the
+// configs are made ready.
 void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
-               bool quiet);
+               bool quiet, bool check_endpoint = true);
 
 // The MaterialSource of the assets and retrieval stages. Renders lazily, once per item,
 // thread-safe.
@@ -253,6 +255,45 @@ class Runner {
   MaterialSource* materials_;
   const PromptSet* prompts_;
 };
+
+// A run through the Batch API (`run --batch`, docs/VLM.md "Batch runs"). The pairs are
+// solved twice by the same solvers: first with the client in batch mode, which answers
+// cache hits (written at once) and defers every other request; the deferred requests are
+// written as Batch API JSONL (custom_id = request hash), split by max_lines / max_bytes,
+// uploaded, submitted and polled, their output and error files joined on custom_id; then
+// every pair is solved again with those answers, so that a batch answer takes the same
+// parse, cache, results line and scoring as a direct one. Every step is recorded in the
+// journal <out>/batch-journal.jsonl, fsynced before the step's request is sent, so a run
+// killed at any point and started again re-attaches to its batches and never submits a
+// request a live or completed batch holds.
+struct BatchOptions {
+  std::size_t max_lines = 50000;          // lines per input file
+  std::uint64_t max_bytes = 200'000'000;  // bytes per input file
+  double poll_initial_s = 10, poll_max_s = 300;
+  int max_rounds = 3;   // submissions, counting those of what expired or went unanswered
+  bool cancel = false;  // cancel the journal's live batches, then stop
+  std::filesystem::path export_file;  // write the deferred requests here, send nothing
+  std::filesystem::path import_file;  // answers from this output file, send nothing
+};
+// The batch options of a run's settings.
+BatchOptions run_batch_options(const RunSettings& settings);
+
+// The batch run of `configs` x `items` (see BatchOptions). Returns the totals of both
+// passes; `interrupted` when `stop` turned true (batches keep running at the server and
+// the message says how to resume or cancel). Throws std::runtime_error when the API
+// refuses an upload or a batch outright.
+RunTotals run_batch(const Dataset& dataset, const RunnerOptions& options, VlmClient& client,
+                    MaterialSource* materials, const PromptSet* prompts,
+                    const std::vector<RunConfig>& configs, const std::vector<const Item*>& items,
+                    const std::atomic<bool>& stop, const BatchOptions& batch);
+
+// The answers of a Batch API (or vLLM run-batch) output or error file, by custom_id:
+// lines {"custom_id", "response": {"status_code", "body"}, "error"}. An error of code
+// batch_expired or batch_cancelled is no answer (left out, to be asked again). Throws
+// rar::DataError naming the file, line and field of a malformed line.
+std::map<std::string, BatchAnswer> read_batch_answers(const std::string& text,
+                                                      const std::string& source,
+                                                      const std::string& batch_id);
 
 // Tables (Markdown) for `configs` over `items` from the results: the foundation's results
 // tables plus parse strategies, statuses, tokens and cost. Pure function of its inputs.

@@ -46,6 +46,10 @@ struct Price {
   // (usage.prompt_tokens_details.cached_tokens); < 0: no cached rate, they cost
   // input_per_mtok like the others.
   double cached_input_per_mtok = -1;
+  // Batch API prices (about half the list price); < 0: none, and a batch answer is priced
+  // at list (warned about once).
+  double batch_input_per_mtok = -1;
+  double batch_output_per_mtok = -1;
 };
 
 struct EndpointOptions {
@@ -142,6 +146,12 @@ struct ChatResult {
   double cost_usd = 0;
   bool cost_known = false;  // a price applied (see cost_usd)
   bool cached = false;      // served from the response cache
+  // Batch mode (VlmClient::set_batch_answers): answered from a batch's output or error
+  // file (batch_id names the batch), or deferred: not in the cache nor in the answers, so
+  // recorded for the next batch and not sent (ok == false, nothing to write).
+  bool batch = false;
+  std::string batch_id;
+  bool deferred = false;
   // Seconds. latency_s: the model latency of the attempt that answered (request sent to
   // last byte), 0 for cache hits and failures. elapsed_s: wall time inside complete(),
   // rate-limit waits, retries and backoff included; set on every path (answer, error,
@@ -158,6 +168,23 @@ struct ChatResult {
 };
 
 // What check_endpoint found.
+// One answer of a Batch API output or error file (or of a vLLM run-batch output file),
+// joined to its request on custom_id (the request hash).
+struct BatchAnswer {
+  std::string batch_id;  // the batch, or "import:<file>"
+  int status_code = 0;   // response.status_code; 0: the line has no response, only an error
+  std::string body;      // response.body as JSON text
+  std::string error;     // the line's error object as "code: message" (status_code 0)
+};
+
+// What another endpoint of the API (Files, Batches) answered.
+struct ApiResponse {
+  bool ok = false;      // an HTTP 200 with a body
+  int http_status = 0;  // 0: no HTTP response
+  std::string body;     // as received
+  std::string error;    // why not ok; never contains the key
+};
+
 struct EndpointCheck {
   bool ok = false;
   int http_status = 0;  // of the last request
@@ -193,6 +220,25 @@ class VlmClient {
 
   // The SHA-256 of the canonical request, without sending it.
   std::string request_hash(const ChatRequest& request);
+
+  // Batch mode (docs/VLM.md "Batch runs"). complete() still answers from the cache; a
+  // request not in it is answered from `answers` (by request hash) when they hold it, read
+  // exactly as a direct HTTP answer with that status and body would be (an error line is
+  // an API error with its code and message), and otherwise deferred: its body is kept for
+  // take_deferred() and nothing is sent. Null: back to direct requests.
+  void set_batch_answers(std::shared_ptr<const std::map<std::string, BatchAnswer>> answers);
+  // The requests deferred since the last call, by request hash: the chat body a direct
+  // request sends (for Azure with "model" = the deployment, which a batch line needs).
+  std::map<std::string, std::string> take_deferred();
+  // The url of a batch line and the endpoint of a batch: "/v1/chat/completions" (Azure:
+  // "/chat/completions").
+  std::string batch_endpoint() const;
+  // One request to another endpoint of the API with the client's credentials, TLS and
+  // timeouts, retried as completions are (429, 5xx, network errors; --max-retries).
+  // `path` is under the base URL ("/files", "/batches/ID"); Azure puts it under /openai
+  // with the api-version. `content_type` empty: a GET.
+  ApiResponse api_request(const std::string& path, const std::string& body = "",
+                          const std::string& content_type = "");
 
   // Makes every waiting and in-flight complete() return soon with ok == false and
   // error "cancelled". Safe to call from any thread (not from a signal handler).

@@ -158,7 +158,8 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
     }
     materials = make_stage_materials(ds, mo);
     try {
-      preflight(*client, *materials, configs, g.quiet);
+      preflight(*client, *materials, configs, g.quiet,
+                /*check_endpoint=*/s.batch_export.empty() && s.batch_import.empty());
     } catch (const SetupError& e) {  // a flag to change: a usage error
       throw CLI::ValidationError(e.what());
     }
@@ -211,8 +212,13 @@ void run_command(CLI::App& cmd, RunFlags& f, const GlobalOptions& g) {
   };
   RunTotals t;
   try {
-    Runner runner(ds, ro, client.get(), materials.get(), prompts ? &*prompts : nullptr);
-    t = runner.run(configs, items, stop);
+    if (s.batch_mode() && client) {
+      t = run_batch(ds, ro, *client, materials.get(), &*prompts, configs, items, stop,
+                    run_batch_options(s));
+    } else {
+      Runner runner(ds, ro, client.get(), materials.get(), prompts ? &*prompts : nullptr);
+      t = runner.run(configs, items, stop);
+    }
   } catch (...) {
     end_watcher();
     throw;

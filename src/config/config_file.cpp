@@ -75,10 +75,14 @@ void read_prices(const std::string& source, const toml::node& node, RunConfigFil
         p.output_per_mtok = price_field(source, model, value, field);
       else if (field == "cached_input_per_mtok")
         p.cached_input_per_mtok = price_field(source, model, value, field);
+      else if (field == "batch_input_per_mtok")
+        p.batch_input_per_mtok = price_field(source, model, value, field);
+      else if (field == "batch_output_per_mtok")
+        p.batch_output_per_mtok = price_field(source, model, value, field);
       else
         shape_error(source, value, "prices." + model + "." + field,
                     "unknown (a price has input_per_mtok, output_per_mtok and optionally "
-                    "cached_input_per_mtok)");
+                    "cached_input_per_mtok, batch_input_per_mtok, batch_output_per_mtok)");
     }
     out.prices[model] = p;
   }

@@ -245,6 +245,8 @@ std::optional<AnswerRecord> read_answer(Fields& f) {
   if (auto v = note(f.number("latency_s"))) a.latency_s = *v;
   if (auto v = note(f.number("elapsed_s"))) a.elapsed_s = *v;
   a.cached = f.boolean("cached", false);
+  a.batch = f.boolean("batch", false);
+  a.batch_id = f.str("batch_id");
   if (auto v = note(f.integer<int>("attempts", 0))) a.attempts = *v;
   a.finish_reason = f.str("finish_reason");
   if (const json* t = note(f.find("raw_text"))) {
@@ -387,6 +389,10 @@ json ResultLine::to_json() const {
     j["latency_s"] = a.latency_s;
     j["elapsed_s"] = a.elapsed_s;
     j["cached"] = a.cached;
+    if (a.batch) {
+      j["batch"] = true;
+      j["batch_id"] = a.batch_id;
+    }
     j["attempts"] = a.attempts;
     j["finish_reason"] = a.finish_reason;
     if (a.raw_text) j["raw_text"] = *a.raw_text;

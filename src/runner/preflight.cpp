@@ -134,14 +134,17 @@ void check_resumable(const RunRecord& earlier, const std::string& file,
 }
 
 void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
-               bool quiet) {
-  const EndpointCheck check = client.check_endpoint();
-  if (!check.ok)
-    throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
-                             "): " + check.error + "; nothing was run");
-  if (!quiet)
-    spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url, check.seconds,
-                 check.models.empty() ? "" : " (serves " + check.models.front() + ")");
+               bool quiet, bool check_endpoint) {
+  if (check_endpoint) {
+    const EndpointCheck check = client.check_endpoint();
+    if (!check.ok)
+      throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
+                               "): " + check.error + "; nothing was run");
+    if (!quiet)
+      spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url,
+                   check.seconds,
+                   check.models.empty() ? "" : " (serves " + check.models.front() + ")");
+  }
   for (const RunConfig& c : configs) {
     if (!c.needs_endpoint()) continue;
     try {

@@ -243,6 +243,38 @@ std::vector<RunSetting> make_table() {
                         "in an API error; 0: never");
     s.min = 0;
   }
+  add("batch", T::kBool, REF(batch),
+      "Send the requests as OpenAI Batch API batches (half price, answered within 24 h); "
+      "a journal in --out re-attaches a killed run to its batches");
+  add("batch-cancel", T::kBool, REF(batch_cancel),
+      "Cancel the live batches of --out's batch journal, then stop");
+  add("batch-export", T::kPath, REF(batch_export),
+      "Write the requests not yet answered as Batch API JSONL to FILE (for vLLM run-batch or "
+      "an upload by hand) and send nothing")
+      .value_name = "FILE";
+  add("batch-import", T::kPath, REF(batch_import),
+      "Read the answers from a Batch API / vLLM run-batch output FILE instead of asking")
+      .value_name = "FILE";
+  {
+    RunSetting& s = add("batch-max-lines", T::kInt, REF(batch_max_lines),
+                        "Requests per batch input file at most");
+    s.min = 1, s.max = 50000;
+  }
+  {
+    RunSetting& s = add("batch-max-bytes", T::kInt, REF(batch_max_bytes),
+                        "Bytes per batch input file at most (base64 pages make this bind first)");
+    s.min = 1024, s.max = 200'000'000;
+  }
+  {
+    RunSetting& s = add("batch-poll", T::kReal, REF(batch_poll_s),
+                        "Seconds before the first poll of a batch (then x1.5 each poll)");
+    s.min = 0, s.min_open = true, s.max = 3600;
+  }
+  {
+    RunSetting& s = add("batch-poll-max", T::kReal, REF(batch_poll_max_s),
+                        "Longest wait between two polls of a batch, seconds");
+    s.min = 0, s.min_open = true, s.max = 3600;
+  }
   add("cache", T::kPath, REF(cache), "Response cache file (default: <work>/vlm-cache.sqlite)");
   add("no-cache", T::kBool, REF(no_cache), "Neither read nor write the response cache");
   add("refresh", T::kBool, REF(refresh), "Ask the model again and overwrite cached answers");
@@ -464,6 +496,16 @@ void set_run_setting(const RunSetting& e, const std::string& text, RunSettings& 
 void check_run_settings(RunSettings& s) {
   for (const RunSetting& e : run_settings_table()) check_run_setting(e, s);
   if (s.no_cache && s.refresh) throw SettingError("--no-cache and --refresh exclude each other");
+  if (s.batch_mode() && s.endpoint.stream)
+    throw SettingError(
+        "--stream and the --batch flags exclude each other (a batch answer is "
+        "never streamed)");
+  if (!s.batch_export.empty() && !s.batch_import.empty())
+    throw SettingError("--batch-export and --batch-import exclude each other");
+  if (s.batch_cancel && (!s.batch_export.empty() || !s.batch_import.empty()))
+    throw SettingError(
+        "--batch-cancel cancels the journal's batches; it takes no "
+        "--batch-export or --batch-import");
 }
 
 std::string run_setting_text(const RunSetting& e, RunSettings& s) {
@@ -513,7 +555,11 @@ json run_settings_json(RunSettings& s) {
     prices[model] = {{"input_per_mtok", p.input_per_mtok},
                      {"output_per_mtok", p.output_per_mtok},
                      {"cached_input_per_mtok",
-                      p.cached_input_per_mtok < 0 ? json() : json(p.cached_input_per_mtok)}};
+                      p.cached_input_per_mtok < 0 ? json() : json(p.cached_input_per_mtok)},
+                     {"batch_input_per_mtok",
+                      p.batch_input_per_mtok < 0 ? json() : json(p.batch_input_per_mtok)},
+                     {"batch_output_per_mtok",
+                      p.batch_output_per_mtok < 0 ? json() : json(p.batch_output_per_mtok)}};
   cfg["prices"] = prices;
   return cfg;
 }
@@ -521,7 +567,8 @@ json run_settings_json(RunSettings& s) {
 void apply_run_config_file(const RunConfigFile& file, const std::string& source,
                            const std::function<bool(const RunSetting&)>& given, RunSettings& s) {
   for (const auto& [model, p] : file.prices)
-    s.endpoint.prices[model] = Price{p.input_per_mtok, p.output_per_mtok, p.cached_input_per_mtok};
+    s.endpoint.prices[model] = Price{p.input_per_mtok, p.output_per_mtok, p.cached_input_per_mtok,
+                                     p.batch_input_per_mtok, p.batch_output_per_mtok};
   for (const ConfigSetting& c : file.settings) {
     const std::string where = fmt::format("{}:{}: {}", source, c.line, c.key);
     const RunSetting* e = find_run_setting(c.key);
@@ -556,6 +603,10 @@ MaterialOptions run_materials(const RunSettings& s, const fs::path& work_dir) {
 
 EndpointOptions run_endpoint(const RunSettings& s) {
   EndpointOptions e = s.endpoint;
+  // --batch-export and --batch-import ask no endpoint (a GPU cluster with none): the
+  // client is made without one and never sends.
+  if (e.base_url.empty() && (!s.batch_export.empty() || !s.batch_import.empty()))
+    e.base_url = "offline:no-endpoint";
   if (s.seed >= 0) e.seed = s.seed;
   e.json_schema = !s.no_json_schema;
   return e;

@@ -165,6 +165,7 @@ class MethodSolver final : public Solver {
     } catch (const std::exception& e) {  // an image that cannot be read or encoded
       return finish(std::move(line), item, Status::kSetupError, e.what(), {});
     }
+    if (r.deferred) return std::nullopt;  // batch mode: asked by the next batch, no line yet
     if (!r.ok && client_->cancelled()) return std::nullopt;
     AnswerRecord& answer = line.answer.emplace(answer_record(r));
     if (!r.ok) {
@@ -207,6 +208,8 @@ class MethodSolver final : public Solver {
     a.latency_s = r.latency_s;
     a.elapsed_s = r.elapsed_s;
     a.cached = r.cached;
+    a.batch = r.batch;
+    a.batch_id = r.batch_id;
     a.attempts = r.attempts;
     a.finish_reason = r.finish_reason;
     if (r.ok) a.raw_text = r.text;

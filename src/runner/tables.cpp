@@ -38,11 +38,12 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
                {"Config", "Served model", "Items", "OK", "Parse error", "Truncated", "API error",
                 "Setup error", "Skipped", "Missing", "Strict", "Fenced", "Balanced", "Partial",
                 "Prose", "Fallback share", "Prompt tok. (all answers)",
-                "Completion tok. (all answers)", "List cost (USD, all answers)"},
+                "Completion tok. (all answers)", "Cost (USD, all answers)"},
                {},
                "Tokens and cost cover every answer in the table, from the server or the cache, "
-               "whenever it was asked; cost is the list price from the price table (cached "
-               "prompt tokens at its cached rate), empty when the served model has no price. "
+               "whenever it was asked; cost is the price table's list price (cached prompt "
+               "tokens at its cached rate; a batch answer at the batch price), empty when the "
+               "served model has no price. "
                "What an invocation was billed is in its last output line. Served model: the "
                "`model` the server answered with. Fallback share = answers that were not the "
                "strict JSON document, over parsed answers. Truncated answers (cut at "

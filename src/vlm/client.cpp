@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <thread>
 #include <unordered_map>
+#include <utility>
 
 #include "cache.hpp"
 #include "http.hpp"
@@ -319,20 +320,40 @@ struct Dialect {
   const char* key_header;  // prefix of the header that carries the API key
   bool model_in_body;      // the deployment in the URL names the model instead
   bool lists_models;       // GET {base}/models answers (the pre-flight's first try)
+  // The URL of another endpoint (Files, Batches: "/files", "/batches/ID") for `base`.
+  std::string (*api_url)(const EndpointOptions& o, const std::string& base,
+                         const std::string& path);
+  const char* batch_endpoint;  // a batch line's url and a batch's endpoint
 };
+
+std::string deployment_of(const EndpointOptions& o) {
+  return o.azure_deployment.empty() ? o.model : o.azure_deployment;
+}
 
 const Dialect kOpenAi{
     "openai",
     [](const EndpointOptions&, const std::string& base) { return base + "/chat/completions"; },
-    "Authorization: Bearer ", true, true};
-const Dialect kAzure{"azure",
-                     [](const EndpointOptions& o, const std::string& base) {
-                       const std::string& deployment =
-                           o.azure_deployment.empty() ? o.model : o.azure_deployment;
-                       return base + "/openai/deployments/" + deployment +
-                              "/chat/completions?api-version=" + o.azure_api_version;
-                     },
-                     "api-key: ", false, false};
+    "Authorization: Bearer ",
+    true,
+    true,
+    [](const EndpointOptions&, const std::string& base, const std::string& path) {
+      return base + path;
+    },
+    "/v1/chat/completions"};
+const Dialect kAzure{
+    "azure",
+    [](const EndpointOptions& o, const std::string& base) {
+      return base + "/openai/deployments/" + deployment_of(o) +
+             "/chat/completions?api-version=" + o.azure_api_version;
+    },
+    "api-key: ",
+    false,
+    false,
+    [](const EndpointOptions& o, const std::string& base, const std::string& path) {
+      return base + "/openai" + path + (path.find('?') == std::string::npos ? "?" : "&") +
+             "api-version=" + o.azure_api_version;
+    },
+    "/chat/completions"};
 
 const Dialect& dialect_of(const EndpointOptions& o) { return o.azure ? kAzure : kOpenAi; }
 
@@ -399,6 +420,11 @@ struct VlmClient::Impl {
 
   std::mutex images_mu;
   std::unordered_map<std::string, ImagePtr> images;  // by content key (Impl::image)
+
+  std::mutex batch_mu;  // guards the two below
+  std::shared_ptr<const std::map<std::string, BatchAnswer>> batch_answers;
+  std::map<std::string, std::string> deferred;  // request hash -> wire body
+  std::atomic<bool> batch_price_warned{false};
 
   // Replaces every occurrence of the key, so that no error can carry it.
   std::string redact(std::string s) const { return redact_key(std::move(s), api_key); }
@@ -680,6 +706,63 @@ std::string VlmClient::request_hash(const ChatRequest& request) {
   return sha256_hex(impl_->canonical(request, imgs, false).dump());
 }
 
+void VlmClient::set_batch_answers(
+    std::shared_ptr<const std::map<std::string, BatchAnswer>> answers) {
+  std::lock_guard lock(impl_->batch_mu);
+  impl_->batch_answers = std::move(answers);
+}
+
+std::map<std::string, std::string> VlmClient::take_deferred() {
+  std::lock_guard lock(impl_->batch_mu);
+  return std::exchange(impl_->deferred, {});
+}
+
+std::string VlmClient::batch_endpoint() const { return dialect_of(impl_->opt).batch_endpoint; }
+
+ApiResponse VlmClient::api_request(const std::string& path, const std::string& body,
+                                   const std::string& content_type) {
+  Impl& im = *impl_;
+  ApiResponse out;
+  const std::string url = dialect_of(im.opt).api_url(im.opt, im.base(), path);
+  const std::string what = (content_type.empty() ? "GET " : "POST ") + path;
+  for (int retry = 0; retry <= im.opt.max_retries; ++retry) {
+    vlm_detail::HttpRequest req = im.http_request_to(url);
+    HttpResponse r;
+    if (content_type.empty()) {
+      r = vlm_detail::http_get(req, im.cancel);
+    } else {
+      req.headers.push_back("Content-Type: " + content_type);
+      req.headers.push_back("Expect:");
+      req.body = body;
+      r = vlm_detail::http_post(req, im.cancel);
+    }
+    out.http_status = static_cast<int>(r.status);
+    bool retryable = false;
+    if (r.cancelled) {
+      out.error = "cancelled";
+      break;
+    } else if (!r.transport_ok) {
+      out.error = what + ": network error: " + r.error;
+      retryable = !r.tls_rejected;
+    } else if (r.status == 200) {
+      out.ok = true;
+      out.body = std::move(r.body);
+      return out;
+    } else {
+      out.error = what + ": HTTP " + std::to_string(r.status) + ": " + body_message(r.body);
+      out.body = r.body;
+      retryable = retryable_status(r.status);
+    }
+    out.error = im.redact(out.error);
+    if (!retryable || retry == im.opt.max_retries) break;
+    if (!im.sleep_for(im.backoff(retry, r.retry_after_s))) {
+      out.error = "cancelled";
+      break;
+    }
+  }
+  return out;
+}
+
 EndpointCheck VlmClient::check_endpoint() {
   Impl& im = *impl_;
   const auto start = Clock::now();
@@ -774,7 +857,50 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
   auto price = [&] {
     if (auto p = price_for(im.opt, result.served_model)) {
       result.cost_known = true;
+      if (result.batch && p->batch_input_per_mtok >= 0 && p->batch_output_per_mtok >= 0) {
+        result.cost_usd =
+            cost_of(Price{p->batch_input_per_mtok, p->batch_output_per_mtok}, result.usage);
+        return;
+      }
+      if (result.batch && !im.batch_price_warned.exchange(true))
+        spdlog::warn(
+            "the price table has no batch prices for {} (batch_input_per_mtok, "
+            "batch_output_per_mtok): batch answers are priced at list",
+            im.opt.model);
       result.cost_usd = cost_of(*p, result.usage);
+    }
+  };
+  // An answer received (and paid for): kept, priced, cached unless cut.
+  auto accept = [&](Attempt& a, double latency_s) {
+    result.ok = true;
+    // A server may repeat the key in its answer: never kept, in the results or the cache.
+    result.text = im.redact(std::move(a.text));
+    result.finish_reason = std::move(a.finish_reason);
+    result.usage = a.usage;
+    result.served_model = std::move(a.served_model);
+    result.system_fingerprint = std::move(a.system_fingerprint);
+    result.latency_s = latency_s;
+    price();
+    // A cut answer is an answer, but not one to keep: asking again may do better.
+    if (im.cache && im.cache_opt.mode != CacheMode::kOff && !result.truncated()) {
+      json entry{{"text", result.text},
+                 {"finish_reason", result.finish_reason},
+                 {"prompt_tokens", result.usage.prompt_tokens},
+                 {"completion_tokens", result.usage.completion_tokens},
+                 {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
+                 {"served_model", result.served_model},
+                 {"system_fingerprint", result.system_fingerprint}};
+      try {
+        im.cache->put(result.request_hash, im.opt.model, entry.dump());
+      } catch (const std::exception& e) {
+        if (!im.cache_write_warned.exchange(true))
+          spdlog::warn(
+              "{}; the answers are kept in the results, but not in the cache (this warning "
+              "is shown once)",
+              e.what());
+        else
+          spdlog::debug("{}", e.what());
+      }
     }
   };
 
@@ -822,6 +948,50 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     }
   }
 
+  std::shared_ptr<const std::map<std::string, BatchAnswer>> answers;
+  {
+    std::lock_guard lock(im.batch_mu);
+    answers = im.batch_answers;
+  }
+  if (answers) {
+    auto it = answers->find(result.request_hash);
+    if (it == answers->end()) {  // for the next batch: nothing is sent now
+      json wire = im.canonical(request, imgs, true);
+      if (!dialect_of(im.opt).model_in_body) wire["model"] = deployment_of(im.opt);
+      wire.erase("stream");  // a batch answer is never streamed
+      wire.erase("stream_options");
+      {
+        std::lock_guard lock(im.batch_mu);
+        im.deferred[result.request_hash] = wire.dump();
+      }
+      result.deferred = true;
+      result.error = "deferred to a batch";
+      return done();
+    }
+    // The batch's answer, read as the same HTTP answer sent directly would be.
+    const BatchAnswer& b = it->second;
+    result.batch = true;
+    result.batch_id = b.batch_id;
+    result.attempts = 1;
+    result.http_status = b.status_code;
+    if (b.status_code == 0) {
+      result.error =
+          im.redact(b.batch_id.empty() ? b.error : "batch " + b.batch_id + ": " + b.error);
+      return done();
+    }
+    HttpResponse r;
+    r.transport_ok = true;
+    r.status = b.status_code;
+    r.body = b.body;
+    Attempt a = classify(r, false, im.opt);
+    if (a.kind == Attempt::kOk) {
+      accept(a, 0);
+      return done();
+    }
+    result.error = im.redact("batch " + b.batch_id + ": " + a.error);
+    return done();
+  }
+
   const std::string body = im.canonical(request, imgs, true).dump();
   const long estimate = im.estimate_tokens(request);
   std::string last_error;
@@ -837,36 +1007,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     ++result.attempts;
     result.http_status = static_cast<int>(r.status);
     if (a.kind == Attempt::kOk) {
-      result.ok = true;
-      // A server may repeat the key in its answer: never kept, in the results or the cache.
-      result.text = im.redact(std::move(a.text));
-      result.finish_reason = std::move(a.finish_reason);
-      result.usage = a.usage;
-      result.served_model = std::move(a.served_model);
-      result.system_fingerprint = std::move(a.system_fingerprint);
-      result.latency_s = r.seconds;
-      price();
-      // A cut answer is an answer, but not one to keep: asking again may do better.
-      if (im.cache && im.cache_opt.mode != CacheMode::kOff && !result.truncated()) {
-        json entry{{"text", result.text},
-                   {"finish_reason", result.finish_reason},
-                   {"prompt_tokens", result.usage.prompt_tokens},
-                   {"completion_tokens", result.usage.completion_tokens},
-                   {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
-                   {"served_model", result.served_model},
-                   {"system_fingerprint", result.system_fingerprint}};
-        try {
-          im.cache->put(result.request_hash, im.opt.model, entry.dump());
-        } catch (const std::exception& e) {
-          if (!im.cache_write_warned.exchange(true))
-            spdlog::warn(
-                "{}; the answers are kept in the results, but not in the cache (this warning "
-                "is shown once)",
-                e.what());
-          else
-            spdlog::debug("{}", e.what());
-        }
-      }
+      accept(a, r.seconds);
       return done();
     }
     last_error = im.redact(a.error);

@@ -6,6 +6,8 @@
 
 #include <chrono>
 #include <cmath>
+#include <set>
+#include <sstream>
 #include <stdexcept>
 
 #include "rar/image.hpp"
@@ -259,6 +261,7 @@ FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive, const Fak
         "application/json");
   });
   server_->Post(R"(/openai/deployments/([^/]+)/chat/completions)", handler);
+  register_batch_api();
   port_ = server_->bind_to_any_port("127.0.0.1");
   if (port_ <= 0) throw std::runtime_error("fake VLM server: cannot bind 127.0.0.1");
   thread_ = std::thread([this] { server_->listen_after_bind(); });
@@ -271,6 +274,7 @@ FakeVlmServer::~FakeVlmServer() {
     stopping_ = true;
   }
   stop_cv_.notify_all();
+  hold_cv_.notify_all();
   server_->stop();
   if (thread_.joinable()) thread_.join();
 }
@@ -604,6 +608,341 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
                       "application/json");
       return;
   }
+}
+
+}  // namespace rar::test
+
+// ---------------------------------------------------------------------------------------
+// The Batch API.
+
+namespace rar::test {
+namespace {
+
+long now_s() {
+  return static_cast<long>(std::chrono::duration_cast<std::chrono::seconds>(
+                               std::chrono::system_clock::now().time_since_epoch())
+                               .count());
+}
+
+void json_error(httplib::Response& res, int status, const std::string& message,
+                const std::string& code = "invalid_request_error") {
+  res.status = status;
+  res.set_content(
+      json{{"error", {{"message", message}, {"type", "invalid_request_error"}, {"code", code}}}}
+          .dump(),
+      "application/json");
+}
+
+}  // namespace
+
+void FakeVlmServer::set_batch_faults(FakeBatchFaults faults) {
+  std::lock_guard lock(mu_);
+  batch_faults_ = std::move(faults);
+}
+
+void FakeVlmServer::hold_next_post(const std::string& path, HoldMode mode) {
+  std::lock_guard lock(mu_);
+  hold_path_ = path;
+  hold_mode_ = mode;
+  hold_released_ = false;
+}
+
+int FakeVlmServer::held_count() const {
+  std::lock_guard lock(mu_);
+  return held_;
+}
+
+void FakeVlmServer::release_hold() {
+  {
+    std::lock_guard lock(mu_);
+    hold_released_ = true;
+  }
+  hold_cv_.notify_all();
+}
+
+bool FakeVlmServer::hold(const std::string& path, HoldMode mode) {
+  std::unique_lock lock(mu_);
+  if (hold_path_.empty() || path != hold_path_ || mode != hold_mode_) return false;
+  hold_path_.clear();
+  ++held_;
+  hold_cv_.wait(lock, [this] { return hold_released_ || stopping_; });
+  return true;
+}
+
+std::map<std::string, int> FakeVlmServer::batch_submissions() const {
+  std::lock_guard lock(mu_);
+  return submissions_;
+}
+int FakeVlmServer::batches_created() const {
+  std::lock_guard lock(mu_);
+  return static_cast<int>(batches_.size());
+}
+int FakeVlmServer::batch_polls() const {
+  std::lock_guard lock(mu_);
+  return batch_polls_;
+}
+int FakeVlmServer::uploads() const {
+  std::lock_guard lock(mu_);
+  return uploads_;
+}
+std::vector<json> FakeVlmServer::batch_create_bodies() const {
+  std::lock_guard lock(mu_);
+  return create_bodies_;
+}
+std::vector<json> FakeVlmServer::upload_fields() const {
+  std::lock_guard lock(mu_);
+  return upload_fields_;
+}
+std::vector<json> FakeVlmServer::batches() const {
+  std::lock_guard lock(mu_);
+  std::vector<json> out;
+  for (const Batch& b : batches_) out.push_back(b.object);
+  return out;
+}
+std::vector<std::string> FakeVlmServer::batch_lines(const std::string& batch_id) const {
+  std::lock_guard lock(mu_);
+  std::vector<std::string> out;
+  for (const Batch& b : batches_)
+    if (b.object["id"] == batch_id)
+      for (const json& l : b.lines) out.push_back(l.value("custom_id", ""));
+  return out;
+}
+
+std::string FakeVlmServer::add_file(const std::string& filename, const std::string& purpose,
+                                    std::string content) {
+  std::string id = "file-" + std::to_string(files_.size() + 1);
+  files_[id] = {filename, std::move(content)};
+  (void)purpose;
+  return id;
+}
+
+void FakeVlmServer::advance(std::size_t index) {
+  std::vector<json> lines;
+  std::string auth;
+  FakeBatchFaults faults;
+  {
+    std::lock_guard lock(mu_);
+    Batch& b = batches_[index];
+    const std::string status = b.object["status"];
+    if (status != "validating" && status != "in_progress" && status != "finalizing") return;
+    // Slow states follow the current setting, so that a test can speed a batch up.
+    if (b.polls_in_state++ < batch_faults_.polls_per_state) return;
+    b.polls_in_state = 0;
+    if (status == "validating") {
+      if (!b.faults.fail_code.empty()) {
+        b.object["status"] = "failed";
+        b.object["failed_at"] = now_s();
+        b.object["errors"] = {
+            {"object", "list"},
+            {"data",
+             {{{"code", b.faults.fail_code},
+               {"message", "the fake server fails this batch (" + b.faults.fail_code + ")"},
+               {"param", nullptr},
+               {"line", nullptr}}}}};
+      } else {
+        b.object["status"] = "in_progress";
+        b.object["in_progress_at"] = now_s();
+      }
+      return;
+    }
+    if (status == "finalizing") {
+      b.object["status"] = "completed";
+      b.object["completed_at"] = now_s();
+      return;
+    }
+    lines = b.lines;  // in_progress -> answer the lines
+    auth = b.auth;
+    faults = b.faults;
+  }
+  const std::size_t answered = faults.expire_half ? lines.size() / 2 : lines.size();
+  std::string output, errors;
+  int completed = 0, failed = 0;
+  for (std::size_t i = 0; i < lines.size(); ++i) {
+    const json& line = lines[i];
+    const std::string custom_id = line.value("custom_id", "");
+    json out{{"id", "batch_req_" + std::to_string(i + 1)}, {"custom_id", custom_id}};
+    if (i >= answered) {
+      out["response"] = nullptr;
+      out["error"] = {{"code", "batch_expired"},
+                      {"message",
+                       "This request could not be executed before the completion window "
+                       "expired."}};
+      errors += out.dump() + "\n";
+      ++failed;
+      continue;
+    }
+    httplib::Response res;
+    std::string path =
+        line.value("url", "") == "/chat/completions"
+            ? "/openai/deployments/" + line["body"].value("model", "") + "/chat/completions"
+            : "/v1/chat/completions";
+    handle(path, auth, line["body"].dump(), &res);
+    json body = json::parse(res.body, nullptr, false);
+    out["response"] = {{"status_code", res.status == -1 ? 200 : res.status},
+                       {"request_id", "req_" + std::to_string(i + 1)},
+                       {"body", body.is_discarded() ? json(res.body) : body}};
+    out["error"] = nullptr;
+    if (res.status == 200 || res.status == -1) {
+      output += out.dump() + "\n";
+      ++completed;
+    } else {
+      errors += out.dump() + "\n";
+      ++failed;
+    }
+  }
+  std::lock_guard lock(mu_);
+  Batch& b = batches_[index];
+  b.object["request_counts"] = {
+      {"total", lines.size()}, {"completed", completed}, {"failed", failed}};
+  if (!faults.no_output_file) {
+    if (!output.empty())
+      b.object["output_file_id"] = add_file("output.jsonl", "batch_output", output);
+    if (!errors.empty())
+      b.object["error_file_id"] = add_file("errors.jsonl", "batch_output", errors);
+  }
+  if (faults.expire_half) {
+    b.object["status"] = "expired";
+    b.object["expired_at"] = now_s();
+  } else {
+    b.object["status"] = "finalizing";
+    b.object["finalizing_at"] = now_s();
+  }
+}
+
+void FakeVlmServer::register_batch_api() {
+  auto auth_of = [](const httplib::Request& req) {
+    return req.has_header("Authorization") ? req.get_header_value("Authorization")
+                                           : req.get_header_value("api-key");
+  };
+  server_->Post(R"((/v1|/openai)/files)",
+                [this, auth_of](const httplib::Request& req, httplib::Response& res) {
+                  (void)auth_of;
+                  if (hold(req.path, HoldMode::kBefore))
+                    return json_error(res, 503, "held and dropped");
+                  json fields = json::object();
+                  for (const auto& [name, part] : req.files)
+                    fields[name] = part.filename.empty() ? json(part.content) : json(part.filename);
+                  std::lock_guard lock(mu_);
+                  upload_fields_.push_back(fields);
+                  if (!req.has_file("file") || !req.has_file("purpose"))
+                    return json_error(res, 400, "a file upload needs the fields file and purpose");
+                  const auto file = req.get_file_value("file");
+                  const std::string purpose = req.get_file_value("purpose").content;
+                  if (purpose != "batch") return json_error(res, 400, "purpose must be batch here");
+                  ++uploads_;
+                  const std::size_t bytes = file.content.size();
+                  std::string id = add_file(file.filename, purpose, file.content);
+                  res.set_content(json{{"id", id},
+                                       {"object", "file"},
+                                       {"bytes", bytes},
+                                       {"created_at", now_s()},
+                                       {"filename", file.filename},
+                                       {"purpose", purpose},
+                                       {"status", "processed"}}
+                                      .dump(),
+                                  "application/json");
+                });
+  server_->Get(R"((/v1|/openai)/files/([^/]+)/content)",
+               [this](const httplib::Request& req, httplib::Response& res) {
+                 std::lock_guard lock(mu_);
+                 auto it = files_.find(req.matches[2].str());
+                 if (it == files_.end()) return json_error(res, 404, "no such file");
+                 res.set_content(it->second.second, "application/octet-stream");
+               });
+  server_->Post(R"((/v1|/openai)/batches)", [this, auth_of](const httplib::Request& req,
+                                                            httplib::Response& res) {
+    if (hold(req.path, HoldMode::kBefore)) return json_error(res, 503, "held and dropped");
+    json body = json::parse(req.body, nullptr, false);
+    json answer;
+    {
+      std::lock_guard lock(mu_);
+      create_bodies_.push_back(body);
+      if (!body.is_object() || !body.contains("input_file_id") ||
+          !body["input_file_id"].is_string())
+        return json_error(res, 400, "input_file_id missing");
+      auto file = files_.find(body["input_file_id"].get<std::string>());
+      if (file == files_.end()) return json_error(res, 400, "no such input file");
+      const std::string endpoint = body.value("endpoint", "");
+      if (endpoint != "/v1/chat/completions" && endpoint != "/chat/completions")
+        return json_error(res, 400, "unsupported endpoint " + endpoint);
+      if (body.value("completion_window", "") != "24h")
+        return json_error(res, 400, "completion_window must be 24h");
+      Batch b;
+      b.auth = auth_of(req);
+      b.faults = batch_faults_;
+      batch_faults_ = {.polls_per_state = batch_faults_.polls_per_state};  // one-shot faults
+      std::set<std::string> ids;
+      std::string duplicate;
+      std::istringstream in(file->second.second);
+      for (std::string text; std::getline(in, text);) {
+        if (text.empty()) continue;
+        json line = json::parse(text, nullptr, false);
+        if (line.is_discarded() || !line.is_object() || line.value("url", "") != endpoint)
+          return json_error(res, 400, "input line is not a request to " + endpoint);
+        const std::string id = line.value("custom_id", "");
+        if (!ids.insert(id).second) duplicate = id;
+        b.lines.push_back(std::move(line));
+      }
+      if (!duplicate.empty()) b.faults.fail_code = "duplicate_custom_id";
+      for (const std::string& id : ids) ++submissions_[id];
+      const std::string id = "batch_" + std::to_string(batches_.size() + 1);
+      b.object = {{"id", id},
+                  {"object", "batch"},
+                  {"endpoint", endpoint},
+                  {"errors", nullptr},
+                  {"input_file_id", body["input_file_id"]},
+                  {"completion_window", "24h"},
+                  {"status", "validating"},
+                  {"created_at", now_s()},
+                  {"expires_at", now_s() + 86400},
+                  {"request_counts", {{"total", b.lines.size()}, {"completed", 0}, {"failed", 0}}},
+                  {"metadata", body.value("metadata", json::object())}};
+      answer = b.object;
+      batches_.push_back(std::move(b));
+    }
+    hold(req.path, HoldMode::kAfter);
+    res.set_content(answer.dump(), "application/json");
+  });
+  server_->Get(R"((/v1|/openai)/batches)", [this](const httplib::Request&, httplib::Response& res) {
+    std::lock_guard lock(mu_);
+    json data = json::array();
+    for (auto it = batches_.rbegin(); it != batches_.rend(); ++it) data.push_back(it->object);
+    json list{{"object", "list"}, {"data", data}, {"has_more", false}};
+    if (!data.empty()) {
+      list["first_id"] = data.front()["id"];
+      list["last_id"] = data.back()["id"];
+    }
+    res.set_content(list.dump(), "application/json");
+  });
+  server_->Get(R"((/v1|/openai)/batches/([^/]+))", [this](const httplib::Request& req,
+                                                          httplib::Response& res) {
+    std::size_t index = 0;
+    {
+      std::lock_guard lock(mu_);
+      ++batch_polls_;
+      while (index < batches_.size() && batches_[index].object["id"] != req.matches[2].str())
+        ++index;
+      if (index == batches_.size()) return json_error(res, 404, "no such batch");
+    }
+    advance(index);
+    std::lock_guard lock(mu_);
+    res.set_content(batches_[index].object.dump(), "application/json");
+  });
+  server_->Post(R"((/v1|/openai)/batches/([^/]+)/cancel)",
+                [this](const httplib::Request& req, httplib::Response& res) {
+                  std::lock_guard lock(mu_);
+                  for (Batch& b : batches_)
+                    if (b.object["id"] == req.matches[2].str()) {
+                      const std::string status = b.object["status"];
+                      if (status == "completed" || status == "failed" || status == "expired")
+                        return json_error(res, 409, "batch is " + status);
+                      b.object["status"] = "cancelled";
+                      b.object["cancelled_at"] = now_s();
+                      res.set_content(b.object.dump(), "application/json");
+                      return;
+                    }
+                  json_error(res, 404, "no such batch");
+                });
 }
 
 }  // namespace rar::test

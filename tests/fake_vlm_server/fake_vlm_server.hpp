@@ -96,6 +96,26 @@ struct SeenRequest {
   std::string authorization;  // the credential header as received
 };
 
+// The Batch API: POST /v1/files (multipart, purpose=batch), GET /v1/files/{id}/content,
+// POST /v1/batches, GET /v1/batches/{id}, GET /v1/batches (list), POST
+// /v1/batches/{id}/cancel (Azure: the same under /openai, with ?api-version). A batch moves
+// validating -> in_progress -> finalizing -> completed, one state per retrieve (or per
+// polls_per_state + 1 of them: slow states); its lines are answered, when it leaves
+// in_progress, by the same handler as direct requests (script, faults, checks), 200s into
+// the output file and the others into the error file. A batch whose input has a custom_id
+// twice fails validation (duplicate_custom_id). Faults apply to the next batch created.
+struct FakeBatchFaults {
+  int polls_per_state = 0;
+  bool expire_half = false;     // expires with its first half answered, the rest batch_expired
+  bool no_output_file = false;  // completed with neither output_file_id nor error_file_id
+  std::string fail_code;        // fails validation with this error code
+};
+
+// Holding a request (to kill the client at a known step): the next POST to `path` waits
+// until release_hold(); kBefore then answers 503 without doing anything (the client never
+// got past the step), kAfter does the work first (the client never heard of it).
+enum class HoldMode { kBefore, kAfter };
+
 // Serve HTTPS with this certificate and key (PEM files) instead of plain HTTP.
 struct FakeTls {
   std::string cert_file, key_file;
@@ -133,6 +153,23 @@ class FakeVlmServer {
   int max_in_flight() const;         // most requests handled at the same time
   int models_request_count() const;  // GET /v1/models requests (not in requests())
 
+  // The Batch API (see FakeBatchFaults).
+  void set_batch_faults(FakeBatchFaults faults);
+  void hold_next_post(const std::string& path, HoldMode mode);
+  int held_count() const;  // requests that reached a hold
+  void release_hold();
+  // How often each custom_id was submitted in a created batch (never twice, says the
+  // journal's promise).
+  std::map<std::string, int> batch_submissions() const;
+  int batches_created() const;
+  int batch_polls() const;  // GET /v1/batches/{id}
+  int uploads() const;
+  std::vector<nlohmann::json> batch_create_bodies() const;  // as received
+  // Each upload's form fields: {"purpose": ..., "file": <file name>} (+ any other field).
+  std::vector<nlohmann::json> upload_fields() const;
+  std::vector<nlohmann::json> batches() const;  // every batch object, in creation order
+  std::vector<std::string> batch_lines(const std::string& batch_id) const;  // its custom_ids
+
   // The default answerer's text for a request body.
   static std::string default_answer(const std::string& user_text);
 
@@ -158,6 +195,32 @@ class FakeVlmServer {
   std::map<std::string, int> fault_counts_;
   int in_flight_ = 0, max_in_flight_ = 0;
   int models_requests_ = 0;
+
+  struct Batch {
+    nlohmann::json object;
+    std::vector<nlohmann::json> lines;
+    std::string auth;
+    FakeBatchFaults faults;
+    int polls_in_state = 0;
+  };
+  void register_batch_api();
+  bool hold(const std::string& path, HoldMode mode);  // true: this request is held
+  // One retrieve's worth of progress of batch `index` (takes mu_ itself; answers the
+  // lines through handle() without it).
+  void advance(std::size_t index);
+  std::string add_file(const std::string& filename, const std::string& purpose,
+                       std::string content);                          // mu_ held
+  std::map<std::string, std::pair<std::string, std::string>> files_;  // id -> name, content
+  std::vector<Batch> batches_;
+  FakeBatchFaults batch_faults_;
+  std::map<std::string, int> submissions_;
+  std::vector<nlohmann::json> create_bodies_, upload_fields_;
+  int batch_polls_ = 0, uploads_ = 0;
+  std::string hold_path_;
+  HoldMode hold_mode_ = HoldMode::kBefore;
+  int held_ = 0;
+  bool hold_released_ = false;
+  std::condition_variable hold_cv_;
 };
 
 }  // namespace rar::test
