@@ -186,7 +186,8 @@ struct RunTotals {
   int resumed = 0;  // already final in the results file, not asked again
   int done = 0;     // written now
   int ok = 0, parse_errors = 0, truncated = 0, api_errors = 0, setup_errors = 0, skipped = 0;
-  int billed_answers = 0;  // answers from the server now (not the cache)
+  int billed_answers = 0;        // answers from the server now (not the cache)
+  int billed_batch_answers = 0;  // of them, answers of a batch (priced at batch prices)
   long billed_prompt_tokens = 0, billed_cached_prompt_tokens = 0, billed_completion_tokens = 0;
   double billed_cost_usd = 0;  // at list price; only models in the price table
   int cache_hits = 0;

@@ -189,6 +189,7 @@ void add_totals(RunTotals& into, const RunTotals& t) {
   into.setup_errors += t.setup_errors;
   into.skipped += t.skipped;
   into.billed_answers += t.billed_answers;
+  into.billed_batch_answers += t.billed_batch_answers;
   into.billed_prompt_tokens += t.billed_prompt_tokens;
   into.billed_cached_prompt_tokens += t.billed_cached_prompt_tokens;
   into.billed_completion_tokens += t.billed_completion_tokens;
@@ -540,6 +541,7 @@ RunTotals run_batch(const Dataset& dataset, const RunnerOptions& options, VlmCli
                     MaterialSource* materials, const PromptSet* prompts,
                     const std::vector<RunConfig>& configs, const std::vector<const Item*>& items,
                     const std::atomic<bool>& stop, const BatchOptions& batch) {
+  const auto started = std::chrono::steady_clock::now();
   fs::create_directories(options.out_dir);
   if (batch.cancel) {
     BatchDriver driver(client, options.out_dir, batch, stop, options.quiet);
@@ -615,6 +617,8 @@ RunTotals run_batch(const Dataset& dataset, const RunnerOptions& options, VlmCli
   counts.interrupted = false;
   counts.wall_s = 0;
   add_totals(total, counts);
+  // The whole invocation: the batches' wait included.
+  total.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   return total;
 }
 

@@ -173,10 +173,14 @@ std::string run_summary_text(const RunTotals& t) {
   if (t.billed_answers + t.cache_hits > 0)
     out += fmt::format(
         "billed now: {} answers from the server, {} prompt tokens ({} of them cached by the "
-        "server) + {} completion tokens, ${:.4f} at list price; {} cache hits (list price "
+        "server) + {} completion tokens, ${:.4f} at {}; {} cache hits (list price "
         "${:.4f}, not billed now)\n",
         t.billed_answers, t.billed_prompt_tokens, t.billed_cached_prompt_tokens,
-        t.billed_completion_tokens, t.billed_cost_usd, t.cache_hits, t.cache_hits_cost_usd);
+        t.billed_completion_tokens, t.billed_cost_usd,
+        t.billed_batch_answers > 0
+            ? fmt::format("batch price ({} of them batch answers)", t.billed_batch_answers)
+            : std::string("list price"),
+        t.cache_hits, t.cache_hits_cost_usd);
   out += fmt::format(
       "model latency p50 {:.2f} s, p95 {:.2f} s over {} answers; wall time {:.1f} s\n",
       quantile(t.latencies_s, 0.5), quantile(t.latencies_s, 0.95), t.latencies_s.size(), t.wall_s);

@@ -68,6 +68,7 @@ void count_line(RunTotals& totals, const ResultLine& line) {
   }
   if (line.status == Status::kApiError) return;  // no answer, nothing billed
   ++totals.billed_answers;
+  if (a.batch) ++totals.billed_batch_answers;
   totals.billed_prompt_tokens += a.usage.prompt_tokens;
   totals.billed_cached_prompt_tokens += a.usage.cached_prompt_tokens;
   totals.billed_completion_tokens += a.usage.completion_tokens;

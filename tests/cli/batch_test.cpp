@@ -16,6 +16,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iostream>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
@@ -129,7 +130,9 @@ TEST_F(BatchRun, TablesEqualTheDirectRunsAndEveryBodyIsValid) {
   const fs::path out = tmp.path() / "batch";
   auto r = rar::test::rar_eval(args(out, kBatch, "all"));
   ASSERT_EQ(r.exit_code, 0) << r.out;
-  EXPECT_EQ(slurp(out / "tables.md"), direct_tables("all"));
+  const std::string batch = slurp(out / "tables.md"), direct = direct_tables("all");
+  EXPECT_EQ(batch, direct);
+  std::cout << "--- batch run's tables.md:\n" << batch << "--- direct run's tables.md:\n" << direct;
   std::vector<json> lines = item_lines(out / "results.jsonl");
   std::set<std::string> batch_ids, hashes;
   for (const json& l : lines) {

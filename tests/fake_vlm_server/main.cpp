@@ -1,5 +1,5 @@
 // fake-vlm-server: the test double as a process, for tools/bench-runner and manual runs.
-//   fake-vlm-server [--delay-ms N] [--model NAME] [--port-file PATH]
+//   fake-vlm-server [--delay-ms N] [--model NAME] [--port-file PATH] [--batch-polls-per-state N]
 // Listens on 127.0.0.1 (ephemeral port), prints "listening on <base url>", and answers
 // with the default answerer until SIGINT or SIGTERM.
 #include <unistd.h>
@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
   double fault_rate = 0, slow_s = 3;
   std::string fault_list = "429,500,drop,slow,truncated,html,empty-choices,length";
   unsigned seed = 1;
+  int polls_per_state = 0;  // slow batch states (the Batch API, fake_vlm_server.hpp)
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -44,10 +45,13 @@ int main(int argc, char** argv) {
       seed = static_cast<unsigned>(std::stoul(value()));
     else if (a == "--slow-s")
       slow_s = std::stod(value());
+    else if (a == "--batch-polls-per-state")
+      polls_per_state = std::stoi(value());
     else {
       std::cerr << "usage: fake-vlm-server [--delay-ms N] [--model NAME] [--port-file PATH]\n"
                    "         [--fault-rate R [--faults 429,500,drop,slow,truncated,html,"
-                   "empty-choices,length,stream-error] [--seed N] [--slow-s S]]\n";
+                   "empty-choices,length,stream-error] [--seed N] [--slow-s S]]\n"
+                   "         [--batch-polls-per-state N]\n";
       return 2;
     }
   }
@@ -58,6 +62,7 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);  // before the server threads start
   rar::test::FakeVlmServer server(expect, /*keep_alive=*/true);
   server.set_delay(delay_ms / 1000.0);
+  server.set_batch_faults({.polls_per_state = polls_per_state});
   if (fault_rate > 0) {
     std::vector<rar::test::FakeReply::Kind> kinds;
     std::stringstream list(fault_list);
