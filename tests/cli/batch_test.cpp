@@ -157,6 +157,8 @@ TEST_F(BatchRun, TablesEqualTheDirectRunsAndEveryBodyIsValid) {
     EXPECT_LE(n, 5) << f;
   }
   expect_each_submitted_once(static_cast<std::size_t>(asked));
+  // No batch held a custom_id twice (the fake server fails such a batch).
+  for (const json& b : server.batches()) EXPECT_EQ(b["status"], "completed") << b.dump();
   // Every line's body, the batch create requests and the uploads against the document.
   auto v = rar::test::validate_batch_lines(inputs);
   EXPECT_EQ(v.exit_code, 0) << v.out;
@@ -172,6 +174,45 @@ TEST_F(BatchRun, TablesEqualTheDirectRunsAndEveryBodyIsValid) {
     EXPECT_EQ(body["completion_window"], "24h");
     EXPECT_EQ(body["metadata"]["rar_eval_run"], "batch");
   }
+}
+
+// The fake server's own check, through curl: a batch whose input holds a custom_id twice
+// fails validation (what OpenAI does), so the tests above would see one rar-eval sent.
+TEST_F(BatchRun, TheFakeServerFailsABatchWithADuplicateCustomId) {
+  const fs::path input = tmp.path() / "dup.jsonl";
+  const json body{{"model", "fake-vlm"},
+                  {"temperature", 0},
+                  {"max_tokens", 4096},
+                  {"top_p", 1},
+                  {"messages", {{{"role", "user"}, {"content", "part_0 part_1"}}}}};
+  std::ofstream(input) << json{{"custom_id", "a"},
+                               {"method", "POST"},
+                               {"url", "/v1/chat/completions"},
+                               {"body", body}}
+                              .dump()
+                       << "\n"
+                       << json{{"custom_id", "a"},
+                               {"method", "POST"},
+                               {"url", "/v1/chat/completions"},
+                               {"body", body}}
+                              .dump()
+                       << "\n";
+  auto up = rar::test::run_command("curl -s -F purpose=batch -F 'file=@" + input.string() + "' " +
+                                   server.base_url() + "/files");
+  ASSERT_EQ(up.exit_code, 0) << up.out;
+  const std::string file_id = json::parse(up.out).value("id", "");
+  auto create = rar::test::run_command("curl -s -H 'Content-Type: application/json' -d '" +
+                                       json{{"input_file_id", file_id},
+                                            {"endpoint", "/v1/chat/completions"},
+                                            {"completion_window", "24h"}}
+                                           .dump() +
+                                       "' " + server.base_url() + "/batches");
+  ASSERT_EQ(create.exit_code, 0) << create.out;
+  const std::string id = json::parse(create.out).value("id", "");
+  auto poll = rar::test::run_command("curl -s " + server.base_url() + "/batches/" + id);
+  const json batch = json::parse(poll.out);
+  EXPECT_EQ(batch["status"], "failed") << poll.out;
+  EXPECT_EQ(batch["errors"]["data"][0]["code"], "duplicate_custom_id") << poll.out;
 }
 
 TEST_F(BatchRun, TheByteLimitSplitsFilesToo) {
