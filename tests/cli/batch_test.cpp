@@ -238,6 +238,8 @@ struct Kill {
   std::function<bool(rar::test::FakeVlmServer&)> reached;
 };
 
+void PrintTo(const Kill& k, std::ostream* os) { *os << k.name; }
+
 class KilledBatchRun : public BatchRun, public ::testing::WithParamInterface<Kill> {};
 
 TEST_P(KilledBatchRun, RestartSubmitsNothingTwiceAndEndsWithTheSameTables) {

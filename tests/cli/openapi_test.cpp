@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <ostream>
 #include <set>
 #include <string>
 
@@ -25,6 +26,9 @@ using rar::test::shell_quoted;
 struct Variant {
   std::string name, flags;
 };
+
+// Its name in test names and failure messages (not its bytes).
+void PrintTo(const Variant& v, std::ostream* os) { *os << v.name; }
 
 class OpenApiBodies : public ::testing::TestWithParam<Variant> {};
 
