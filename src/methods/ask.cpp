@@ -45,6 +45,8 @@ Asked ask_model(VlmClient& client, const ChatRequest& request) {
   a.latency_s = r.latency_s;
   a.elapsed_s = r.elapsed_s;
   a.cached = r.cached;
+  a.batch = r.batch;
+  a.batch_id = r.batch_id;
   a.attempts = r.attempts;
   a.finish_reason = client.redact(r.finish_reason);
   if (r.ok)

@@ -171,7 +171,9 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
     }
     materials = make_stage_materials(ds, plan.materials);
     try {
-      preflight(*client, *materials, plan.configs, ctx.quiet);
+      // An exported or imported batch sends nothing to an endpoint.
+      preflight(*client, *materials, plan.configs, ctx.quiet,
+                /*check_endpoint=*/s.batch_export.empty() && s.batch_import.empty());
     } catch (const SetupError& e) {  // a flag to change: a usage error
       throw SettingError(e.what());
     }
@@ -196,8 +198,14 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
   RunTotals totals;
   {
     const StopOnSignal watcher(stop, client.get());
-    Runner runner(ds, ro, client.get(), materials.get(), plan.prompts ? &*plan.prompts : nullptr);
-    totals = runner.run(plan.configs, plan.items, stop);
+    if (s.batch_mode() && client) {
+      totals = run_batch(ds, ro, *client, materials.get(), &*plan.prompts, plan.configs,
+                         plan.items, stop, run_batch_options(s));
+    } else {
+      Runner runner(ds, ro, client.get(), materials.get(),
+                    plan.prompts ? &*plan.prompts : nullptr);
+      totals = runner.run(plan.configs, plan.items, stop);
+    }
   }
   std::vector<std::string> ids;
   for (const RunConfig& c : plan.configs) ids.push_back(c.id());

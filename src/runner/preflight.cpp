@@ -134,14 +134,17 @@ void check_resumable(const RunRecord& earlier, const std::string& file,
 }
 
 void preflight(VlmClient& client, MaterialSource& materials, const std::vector<RunConfig>& configs,
-               bool quiet) {
-  const EndpointCheck check = client.check_endpoint();
-  if (!check.ok)
-    throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
-                             "): " + check.error + "; nothing was run");
-  if (!quiet)
-    spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url, check.seconds,
-                 check.models.empty() ? "" : " (serves " + check.models.front() + ")");
+               bool quiet, bool check_endpoint) {
+  if (check_endpoint) {
+    const EndpointCheck check = client.check_endpoint();
+    if (!check.ok)
+      throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
+                               "): " + check.error + "; nothing was run");
+    if (!quiet)
+      spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url,
+                   check.seconds,
+                   check.models.empty() ? "" : " (serves " + check.models.front() + ")");
+  }
   for (const RunConfig& c : configs) {
     if (!c.needs_endpoint()) continue;
     try {
@@ -170,10 +173,14 @@ std::string run_summary_text(const RunTotals& t) {
   if (t.billed_answers + t.cache_hits > 0)
     out += fmt::format(
         "billed now: {} answers from the server, {} prompt tokens ({} of them cached by the "
-        "server) + {} completion tokens, ${:.4f} at list price; {} cache hits (list price "
+        "server) + {} completion tokens, ${:.4f} at {}; {} cache hits (list price "
         "${:.4f}, not billed now)\n",
         t.billed_answers, t.billed_prompt_tokens, t.billed_cached_prompt_tokens,
-        t.billed_completion_tokens, t.billed_cost_usd, t.cache_hits, t.cache_hits_cost_usd);
+        t.billed_completion_tokens, t.billed_cost_usd,
+        t.billed_batch_answers > 0
+            ? fmt::format("batch price ({} of them batch answers)", t.billed_batch_answers)
+            : std::string("list price"),
+        t.cache_hits, t.cache_hits_cost_usd);
   out += fmt::format(
       "model latency p50 {:.2f} s, p95 {:.2f} s over {} answers; wall time {:.1f} s\n",
       quantile(t.latencies_s, 0.5), quantile(t.latencies_s, 0.95), t.latencies_s.size(), t.wall_s);

@@ -139,6 +139,7 @@ class MethodSolver final : public Solver {
       return finish(std::move(line), item, Status::kSetupError, e.what(), {});
     }
     const ChatResult& r = asked.result;
+    if (r.deferred) return std::nullopt;  // batch mode: asked by the next batch, no line yet
     if (!r.ok && client_->cancelled()) return std::nullopt;
     AnswerRecord& answer = line.answer.emplace(std::move(asked.answer));
     if (!r.ok) return finish(std::move(line), item, Status::kApiError, r.error, {});
