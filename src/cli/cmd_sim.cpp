@@ -96,7 +96,8 @@ nlohmann::ordered_json summary_json(const std::vector<sim::Episode>& eps) {
   return j;
 }
 
-void run_sim(const GlobalOptions& g, const SimOptions& o) {
+// The flag combinations sim refuses, as usage errors naming the flags.
+void check_sim_flags(const SimOptions& o) {
   if (o.item.empty() == o.items.empty())
     throw CLI::ValidationError("--item/--items", "give exactly one of --item or --items");
   if (!o.plan.empty() && !o.results.empty())
@@ -109,18 +110,25 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
     throw CLI::ValidationError("--closed-loop", "needs --base-url and --model");
   if (o.max_speed <= 0 || o.max_turn <= 0 || o.time_limit <= 0)
     throw CLI::ValidationError("--max-speed/--max-turn/--time-limit", "must be positive");
+}
 
-  Dataset ds = Dataset::load(data_dir(g));
-  const std::string ids = o.items == "paper" ? kPaperItems : (o.item.empty() ? o.items : o.item);
-  const auto items = ds.select(ids);
-  const std::filesystem::path out = o.out.empty() ? g.work / "sim" : o.out;
-
+sim::EpisodeConfig episode_config(const SimOptions& o) {
   sim::EpisodeConfig cfg;
   cfg.world.seed = o.seed;
   cfg.world.max_speed = o.max_speed;
   cfg.world.max_turn_rate = o.max_turn;
   cfg.control.time_limit = o.time_limit;
   cfg.stop_at_invalid = !o.continue_after_invalid;
+  return cfg;
+}
+
+void run_sim(const GlobalOptions& g, const SimOptions& o) {
+  check_sim_flags(o);
+  Dataset ds = Dataset::load(data_dir(g));
+  const std::string ids = o.items == "paper" ? kPaperItems : (o.item.empty() ? o.items : o.item);
+  const auto items = ds.select(ids);
+  const std::filesystem::path out = o.out.empty() ? g.work / "sim" : o.out;
+  const sim::EpisodeConfig cfg = episode_config(o);
 
   std::vector<sim::Episode> episodes;
   for (const Item* item : items) {

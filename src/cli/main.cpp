@@ -19,6 +19,20 @@ std::filesystem::path data_dir(const GlobalOptions& g) {
   return g.data.empty() ? rar::default_data_dir() : g.data;
 }
 
+// After parsing, before the command runs: the whole command path ("dataset validate") for
+// the plugin loader's errors, and the log level of -q / -v.
+void on_parsed(const CLI::App& app, const GlobalOptions& g) {
+  std::string command;
+  for (const CLI::App* sub = &app; !sub->get_subcommands().empty();) {
+    sub = sub->get_subcommands().front();
+    command += (command.empty() ? "" : " ") + sub->get_name();
+  }
+  rar::plugin::set_command(command);
+  spdlog::set_level(g.verbose ? spdlog::level::debug
+                    : g.quiet ? spdlog::level::warn
+                              : spdlog::level::info);
+}
+
 }  // namespace rar::cli
 
 int main(int argc, char** argv) {
@@ -62,18 +76,7 @@ int main(int argc, char** argv) {
   add_view_command(app, g);
   add_trees_command(app, g);
 
-  app.parse_complete_callback([&g, &app] {
-    // The whole command path ("dataset validate"), for the plugin loader's errors.
-    std::string command;
-    for (const CLI::App* sub = &app; !sub->get_subcommands().empty();) {
-      sub = sub->get_subcommands().front();
-      command += (command.empty() ? "" : " ") + sub->get_name();
-    }
-    rar::plugin::set_command(command);
-    spdlog::set_level(g.verbose ? spdlog::level::debug
-                      : g.quiet ? spdlog::level::warn
-                                : spdlog::level::info);
-  });
+  app.parse_complete_callback([&g, &app] { on_parsed(app, g); });
   auto logger = spdlog::stderr_color_mt("rar");
   spdlog::set_default_logger(logger);
   spdlog::set_pattern("%^%l%$: %v");

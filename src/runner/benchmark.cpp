@@ -199,11 +199,10 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
   {
     const StopOnSignal watcher(stop, client.get());
     if (s.batch_mode() && client) {
-      totals = run_batch(ds, ro, *client, materials.get(), &*plan.prompts, plan.configs,
-                         plan.items, stop, run_batch_options(s));
+      totals = run_batch(ds, ro, *client, materials.get(), &*plan.prompts, plan.configs, plan.items,
+                         stop, run_batch_options(s));
     } else {
-      Runner runner(ds, ro, client.get(), materials.get(),
-                    plan.prompts ? &*plan.prompts : nullptr);
+      Runner runner(ds, ro, client.get(), materials.get(), plan.prompts ? &*plan.prompts : nullptr);
       totals = runner.run(plan.configs, plan.items, stop);
     }
   }
