@@ -18,7 +18,8 @@ export RAR_LLAMA_SERVER
 
 # Sanitizer build: only the suites of the untrusted-input stages (dataset loader,
 # predictions/results reader, model-output parser, HTTP client, config reader, durable
-# results log, PNG/JPEG decoders, the viewer's escaping, tree files and tree answers), so that it fits CI's time on two cores. See docs/RELIABILITY.md.
+# results log, PNG/JPEG decoders, the viewer's escaping, tree files and tree answers), so
+# that it fits CI's time on two cores. See docs/RELIABILITY.md.
 SANITIZED_SUITES=(dataset_test metrics_test parse_test vlm_client_test config_test common_test
                   image_test view_test tree_test)
 if [ ! -f build-asan/build.ninja ]; then
