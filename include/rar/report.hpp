@@ -33,7 +33,7 @@ inline constexpr int kReportFormatVersion = 2;
 // One cell of a table: the text Markdown and CSV show (rounded), and the value JSON carries
 // for it (unrounded), so that a reader of report.json never parses "0.645 [0.601, 0.690]".
 struct TableCell {
-  enum class Kind { kText, kNumber, kInterval, kNone };
+  enum class Kind { kText, kCount, kNumber, kInterval, kNone };
   TableCell(std::string text) : text(std::move(text)) {}  // NOLINT: a label is the common cell
   TableCell(const char* text) : text(text) {}             // NOLINT
   static TableCell number(double value, std::string text);
@@ -43,7 +43,7 @@ struct TableCell {
 
   std::string text;
   Kind kind = Kind::kText;
-  double value = 0, low = 0, high = 0;  // kNumber: value; kInterval: all three
+  double value = 0, low = 0, high = 0;  // kCount, kNumber: value; kInterval: all three
 };
 using TableRow = std::vector<TableCell>;
 

@@ -31,7 +31,11 @@ TableCell TableCell::number(double value, std::string text) {
   c.value = value;
   return c;
 }
-TableCell TableCell::count(long value) { return number(double(value), std::to_string(value)); }
+TableCell TableCell::count(long value) {
+  TableCell c = number(double(value), std::to_string(value));
+  c.kind = Kind::kCount;
+  return c;
+}
 TableCell TableCell::interval(double estimate, double low, double high, std::string text) {
   TableCell c = number(estimate, std::move(text));
   c.kind = Kind::kInterval;
@@ -98,16 +102,13 @@ std::string csv(const std::vector<Table>& tables) {
 }
 
 json cell_json(const TableCell& c) {
-  // An integral count stays an integer in JSON (3, not 3.0).
-  auto number = [](double v) -> json {
-    if (std::isfinite(v) && v == std::floor(v) && std::fabs(v) < 9e15)
-      return static_cast<long long>(v);
-    if (!std::isfinite(v)) return nullptr;
-    return v;
-  };
+  // A count is an integer in JSON; a figure stays a real even when it is whole (F1 1.0).
+  auto number = [](double v) -> json { return std::isfinite(v) ? json(v) : json(nullptr); };
   switch (c.kind) {
     case TableCell::Kind::kText:
       return c.text;
+    case TableCell::Kind::kCount:
+      return static_cast<long long>(c.value);
     case TableCell::Kind::kNumber:
       return number(c.value);
     case TableCell::Kind::kInterval:
