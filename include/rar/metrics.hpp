@@ -134,3 +134,46 @@ std::vector<RawPrediction> read_predictions(const std::filesystem::path& path);
 std::vector<RawPrediction> parse_predictions(const std::string& text, const std::string& source);
 
 }  // namespace rar
+
+namespace rar {
+
+// ---------------------------------------------------------------------------------------
+// Repeated samples (run --samples N; docs/METRICS.md, "Repeated samples"): the reducers of
+// an item's N answers, the one place that defines them.
+
+// The majority vote of one item's samples: the edges predicted in more than half of them
+// (strictly: in more than N/2 of the N samples given).
+Prediction majority_vote(const std::vector<const Prediction*>& samples);
+
+// A config's N samples scored on the same items, and what they reduce to.
+struct SampledScores {
+  std::string method;  // the config id
+  int samples = 0;
+  // per_sample[s]: sample s scored on every item (score_method: an item without a line for
+  // sample s counts as an empty prediction, as for one sample).
+  std::vector<Scoreboard> per_sample;
+  // The headline, labelled `method`: every aggregate (overall, by category, by bucket) is
+  // the mean over samples of per_sample's, so each macro figure is the mean over items of
+  // the item's mean over samples; micro totals are summed over samples. Its `items` are
+  // sample 0's (the per-item figures of every sample are in per_sample).
+  Scoreboard mean;
+  // "<method>+maj": each item's majority_vote, scored as one prediction.
+  Scoreboard majority;
+  // "<method>+best": each item's sample of highest F1 (the first on ties), an upper bound:
+  // it picks with the ground truth.
+  Scoreboard best;
+  // The within-item standard deviation of F1: the square root of the mean over items of
+  // each item's sample variance of F1 (divisor N - 1); 0 when N < 2.
+  double within_item_sd_f1 = 0;
+};
+
+// per_sample[s]: sample s's predictions by item id (config_sample_predictions).
+SampledScores score_samples(const std::string& method, const std::vector<const Item*>& items,
+                            const std::vector<std::map<std::string, Prediction>>& per_sample);
+
+// values[i][s]: `m`'s value on item i (per_sample's item order) for sample s.
+std::vector<std::vector<double>> sample_values(const SampledScores& scores, const MetricSpec& m);
+// The per-item means over samples of sample_values: what paired tests compare.
+std::vector<double> item_means(const std::vector<std::vector<double>>& values);
+
+}  // namespace rar

@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -102,6 +103,10 @@ struct Run {
   std::map<std::string, Prediction> predictions;  // by item id; failed items are empty
   std::vector<std::string> failed_items;          // status not ok (scored by scored_prediction)
   std::vector<std::string> unknown_items;         // not in the dataset: ignored
+  // run --samples N > 1: samples[s] is sample s's predictions (samples[0] is
+  // `predictions`); empty for a config with one sample. build_report scores such a run as
+  // its mean over samples, and adds its "+maj" and "+best" rows (docs/METRICS.md).
+  std::vector<std::map<std::string, Prediction>> samples;
 };
 
 // Reads the runs in `path`: a directory holding results.jsonl, or a .jsonl file (a run's
@@ -145,6 +150,15 @@ struct BootstrapOptions {
 // replacement `resamples` times. The resampling indices depend only on (seed, size), so
 // intervals of different metrics over the same items use the same resamples.
 Interval bootstrap_mean(const std::vector<double>& values, const BootstrapOptions& options);
+
+// The two-level percentile bootstrap of repeated samples (run --samples; docs/METRICS.md,
+// "Repeated samples"): values[i] holds item i's samples. The estimate is the mean over items
+// of each item's mean over its samples; each resample draws n items with replacement, then
+// for each drawn item as many of its samples with replacement, and takes the same mean.
+// Drawn from the same generator as bootstrap_mean, item index first, then that item's
+// sample indices; with one sample per item it is bootstrap_mean's interval.
+Interval bootstrap_two_level(const std::vector<std::vector<double>>& values,
+                             const BootstrapOptions& options);
 
 // A metric of metric_table() (rar/metrics.hpp), named by its key: the report iterates
 // all_metrics(), so a new metric needs nothing here. The constants name the metrics the
@@ -199,6 +213,16 @@ struct MethodReport {
   std::map<Metric, Interval> overall;      // macro figures with intervals
   std::map<std::string, Interval> f1_by_bucket, f1_by_category;
   std::string paper_key;  // key of data/paper_results.json main_results, or empty
+  // Repeated samples (Run::samples): how many (1 without), the within-item standard
+  // deviation of F1, and each paired metric's per-item mean over samples (by metric key,
+  // then item id), which the paired tests compare. `overall` and the per-group intervals
+  // are then two-level (bootstrap_two_level), `board` the mean over samples.
+  int samples = 1;
+  double within_item_sd_f1 = 0;
+  std::map<std::string, std::map<std::string, double>> item_means;
+  // "majority" or "best" for the rows a sampled run adds ("<config>+maj", "<config>+best"),
+  // "" otherwise.
+  std::string sample_reducer;
 };
 
 // Which items each method is scored on (`report --item-set`).
@@ -318,6 +342,21 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
 // `report --baseline FILE`: check_baseline against the file, each failure logged as an
 // error naming its cell and a summary line either way. Returns whether the gate passed.
 bool gate_passes(const Report& r, const std::filesystem::path& baseline_file, double max_drop);
+
+// The "samples" table of a run's tables and of a report (docs/METRICS.md, "Repeated
+// samples"): per config of more than one sample, N, the mean F1 over samples with its
+// two-level interval, the within-item standard deviation of F1, the majority vote's F1 and
+// best-of-N's F1 (an upper bound). None when no config has more than one sample.
+struct SampleRow {
+  std::string config;
+  int samples = 1;
+  Interval mean_f1;
+  double within_item_sd_f1 = 0;
+  double majority_f1 = 0, best_f1 = 0;
+};
+std::optional<Table> samples_table(const std::vector<SampleRow>& rows);
+// The row of `scores` (its F1 interval by bootstrap_two_level with `options`).
+SampleRow sample_row(const SampledScores& scores, const BootstrapOptions& options);
 
 // Fixed-precision formatting used by every table.
 std::string fmt3(double x);                                // 0.537

@@ -15,6 +15,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -153,7 +154,10 @@ struct ResultLine {
   std::string method;  // the method or offline predictor
   int k = 0;           // rag-images only (0 otherwise)
   std::string retrieval;
-  std::string item;      // Category/name
+  std::string item;  // Category/name
+  // Which repeated sample of (config, item) this is (run --samples N: 0..N-1). Sample 0
+  // is written without the field, as before samples existed.
+  int sample = 0;
   std::string category;  // as the runner wrote it; "" when absent
   int parts_ct = 0;      // as the runner wrote it; 0 when absent
   Status status = Status::kOk;
@@ -238,10 +242,19 @@ struct ResultsFile {
   double wall_s() const;
   std::size_t timed_runs() const;
   std::vector<std::string> configs;  // config ids, in the order they first appear
-  std::map<std::pair<std::string, std::string>, ResultLine> lines;  // (config, item) -> line
+  // (config, item) -> line: sample 0, the only sample of a run without --samples.
+  std::map<std::pair<std::string, std::string>, ResultLine> lines;
+  // (config, item, sample) -> line, for the samples 1..N-1 of a run with --samples N;
+  // every reader that knows nothing of samples sees `lines` only.
+  std::map<std::tuple<std::string, std::string, int>, ResultLine> sample_lines;
 
   // The line that counts for (config, item), or null.
   const ResultLine* find(const std::string& config, const std::string& item) const;
+  // The line that counts for (config, item, sample), or null; sample 0 is find(config, item).
+  const ResultLine* find(const std::string& config, const std::string& item, int sample) const;
+  // How many samples `config` has: 1 + its highest sample index (1 without --samples,
+  // 0 for a config with no line).
+  int samples(const std::string& config) const;
   // Adds a line by the one rule: a later line of a (config, item) replaces the earlier
   // one, except that a final line is never replaced by a non-final one.
   void add(ResultLine line);
@@ -264,6 +277,10 @@ ResultsFile read_results(const std::filesystem::path& path, const std::string& l
 std::map<std::string, Prediction> config_predictions(const ResultsFile& results,
                                                      const std::string& config,
                                                      const std::vector<const Item*>& items);
+// The same for each sample of `config` (ResultsFile::samples): element s holds sample s's
+// predictions; one element for a run without --samples.
+std::vector<std::map<std::string, Prediction>> config_sample_predictions(
+    const ResultsFile& results, const std::string& config, const std::vector<const Item*>& items);
 
 // The name of the run at `path`: its directory's name for a directory or DIR/results.jsonl
 // (also when given as ".", "x/.." or with a trailing slash), else the file's stem.

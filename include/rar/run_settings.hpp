@@ -57,6 +57,8 @@ struct RunSettings {
   long seed = -1;            // -1: none
   bool no_json_schema = false;
   int max_consecutive_errors = 5;
+  // --samples N: each (config, item) asked N times (docs/METRICS.md, "Repeated samples").
+  int samples = 1;
   // Batch API runs (docs/VLM.md "Batch runs"): --batch submits the requests as batches;
   // --batch-cancel, --batch-export and --batch-import imply it.
   bool batch = false, batch_cancel = false;

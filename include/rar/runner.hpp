@@ -159,6 +159,9 @@ struct RunnerOptions {
   // The circuit breaker: this many pairs in a row ending in api_error stop the run (what
   // is done is kept; a re-run resumes). 0 = never stop.
   int max_consecutive_api_errors = 5;
+  // --samples: each VLM (config, item) is asked this many times, samples 0..samples-1
+  // (an offline predictor is deterministic: sample 0 only).
+  int samples = 1;
 };
 
 // What one invocation did. Token and cost figures have one basis each (docs/VLM.md):
@@ -204,6 +207,14 @@ class Solver {
   // when the run is being stopped and the answer was cancelled (a line not to write).
   // Thread-safe.
   virtual std::optional<ResultLine> solve(const Item& item) const = 0;
+  // Whether repeated samples (run --samples) ask it again: a VLM method does, an offline
+  // predictor (deterministic) answers sample 0 only.
+  virtual bool sampled() const { return false; }
+  // Sample `sample` of one item: as solve(item), the request marked with the sample index
+  // (ChatRequest::sample: its cache key, seed + sample), on a line with that index.
+  virtual std::optional<ResultLine> solve_sample(const Item& item, int sample) const {
+    return sample == 0 ? solve(item) : std::nullopt;
+  }
 };
 
 // What solvers are made from. `client`, `materials` and `prompts` may be null when no

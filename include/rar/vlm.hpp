@@ -122,6 +122,9 @@ struct Message {
 struct ChatRequest {
   std::vector<Message> messages;
   std::optional<nlohmann::json> response_format;  // e.g. {"type": "json_schema", ...}
+  // Which repeated sample this is (run --samples): sample i > 0 is sent seed + i when a
+  // seed is set, and its cache key holds i; sample 0 is the request as without samples.
+  int sample = 0;
   int image_count() const;
 };
 

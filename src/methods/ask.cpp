@@ -40,6 +40,7 @@ Asked ask_model(VlmClient& client, const ChatRequest& request) {
   a.system_fingerprint = client.redact(r.system_fingerprint);
   a.request_hash = r.request_hash;
   a.params = params_record(o);
+  if (a.params->seed) *a.params->seed += request.sample;  // as sent
   a.usage = {r.usage.prompt_tokens, r.usage.cached_prompt_tokens, r.usage.completion_tokens};
   if (r.cost_known) a.cost_usd = r.cost_usd;
   a.latency_s = r.latency_s;

@@ -384,6 +384,7 @@ ResultLine ResultLine::from_json(const json& line, const std::string& where) {
   f.find("item");
   f.find("config");
   r.version = read_version(f);
+  r.sample = f.integer<int>("sample", 0).value_or(0);
   const std::string status = f.required_str("status");
   const std::optional<Status> s = parse_status(status);
   if (!s) {
@@ -415,6 +416,7 @@ ResultLine ResultLine::from_json(const json& line, const std::string& where) {
 json ResultLine::to_json() const {
   json j = extra.empty() ? json::object() : json::parse(extra);
   j.update({{"type", "item"}, {"version", version}, {"config", config}, {"item", item}});
+  if (sample > 0) j["sample"] = sample;
   if (!category.empty()) j["category"] = category;
   if (parts_ct > 0) j["parts_ct"] = parts_ct;
   j["method"] = method;
@@ -468,15 +470,51 @@ const ResultLine* ResultsFile::find(const std::string& config, const std::string
   return it == lines.end() ? nullptr : &it->second;
 }
 
+const ResultLine* ResultsFile::find(const std::string& config, const std::string& item,
+                                    int sample) const {
+  if (sample == 0) return find(config, item);
+  auto it = sample_lines.find({config, item, sample});
+  return it == sample_lines.end() ? nullptr : &it->second;
+}
+
+int ResultsFile::samples(const std::string& config) const {
+  int n = 0;
+  for (const auto& [key, line] : lines)
+    if (key.first == config) {
+      n = 1;
+      break;
+    }
+  for (const auto& [key, line] : sample_lines)
+    if (std::get<0>(key) == config) n = std::max(n, std::get<2>(key) + 1);
+  return n;
+}
+
+std::vector<std::map<std::string, Prediction>> config_sample_predictions(
+    const ResultsFile& results, const std::string& config, const std::vector<const Item*>& items) {
+  std::vector<std::map<std::string, Prediction>> out(
+      static_cast<std::size_t>(std::max(1, results.samples(config))));
+  for (std::size_t s = 0; s < out.size(); ++s)
+    for (const Item* item : items)
+      if (const ResultLine* l = results.find(config, item->id(), static_cast<int>(s)))
+        out[s][item->id()] = scored_prediction(*l, *item);
+  return out;
+}
+
 void ResultsFile::add(ResultLine line) {
   if (std::find(configs.begin(), configs.end(), line.config) == configs.end())
     configs.push_back(line.config);
-  auto key = std::make_pair(line.config, line.item);
-  auto it = lines.find(key);
-  if (it == lines.end())
-    lines.emplace(std::move(key), std::move(line));
-  else if (!it->second.is_final() || line.is_final())
-    it->second = std::move(line);
+  // The same rule for every sample, each in its own slot.
+  auto put = [&](auto& map, auto key) {
+    auto it = map.find(key);
+    if (it == map.end())
+      map.emplace(std::move(key), std::move(line));
+    else if (!it->second.is_final() || line.is_final())
+      it->second = std::move(line);
+  };
+  if (line.sample > 0)
+    put(sample_lines, std::make_tuple(line.config, line.item, line.sample));
+  else
+    put(lines, std::make_pair(line.config, line.item));
 }
 
 RunRecord RunRecord::from_json(const json& line, const std::string& where) {
@@ -560,6 +598,7 @@ void ResultsFile::add(const ResultsFile& other) {
   for (const std::string& c : other.configs)
     if (std::find(configs.begin(), configs.end(), c) == configs.end()) configs.push_back(c);
   for (const auto& [key, line] : other.lines) add(line);
+  for (const auto& [key, line] : other.sample_lines) add(line);
 }
 
 ResultsFile read_results(const fs::path& path, const std::string& label) {

@@ -66,6 +66,38 @@ Interval bootstrap_mean(const std::vector<double>& values, const BootstrapOption
   return r;
 }
 
+Interval bootstrap_two_level(const std::vector<std::vector<double>>& values,
+                             const BootstrapOptions& options) {
+  auto item_mean = [](const std::vector<double>& v) { return mean(v); };
+  Interval r;
+  double total = 0;
+  for (const auto& v : values) total += item_mean(v);
+  r.estimate = r.low = r.high = values.empty() ? 0.0 : total / values.size();
+  if (values.size() < 2 || options.resamples < 1) return r;
+  SplitMix64 rng(options.seed);
+  const std::size_t n = values.size();
+  std::vector<double> means(options.resamples);
+  for (double& m : means) {
+    double sum = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::vector<double>& v = values[rng.below(n)];
+      if (v.size() == 1) {  // one sample: no second draw, as bootstrap_mean
+        sum += v[0];
+        continue;
+      }
+      double s = 0;
+      for (std::size_t k = 0; k < v.size(); ++k) s += v[rng.below(v.size())];
+      sum += v.empty() ? 0.0 : s / v.size();
+    }
+    m = sum / n;
+  }
+  std::sort(means.begin(), means.end());
+  const double alpha = 1.0 - options.level;
+  r.low = quantile(means, alpha / 2);
+  r.high = quantile(means, 1 - alpha / 2);
+  return r;
+}
+
 const MetricSpec& Metric::spec() const {
   if (const MetricSpec* m = find_metric(key)) return *m;
   throw std::out_of_range("no metric '" + std::string(key) + "' in the metric table");

@@ -63,6 +63,66 @@ std::map<std::string, Interval> f1_intervals(const std::vector<ItemScore>& items
   return out;
 }
 
+// A sampled run's rows: the mean over samples (`mr`, its board the mean) with two-level
+// intervals and per-item means, then "+maj" and "+best" scored as runs of one sample.
+std::vector<MethodReport> sampled_reports(MethodReport mr, const SampledScores& s,
+                                          const BootstrapOptions& o) {
+  mr.samples = s.samples;
+  mr.within_item_sd_f1 = s.within_item_sd_f1;
+  const std::vector<ItemScore>& items = s.per_sample.front().items;
+  for (Metric m : all_metrics()) {
+    const std::vector<std::vector<double>> values = sample_values(s, m.spec());
+    mr.overall[m] = bootstrap_two_level(values, o);
+    if (!m.spec().paired) continue;
+    const std::vector<double> means = item_means(values);
+    for (std::size_t i = 0; i < items.size(); ++i)
+      mr.item_means[metric_key(m)][items[i].item] = means[i];
+  }
+  // F1 per group, two-level: each group's items with their samples.
+  const std::vector<std::vector<double>> f1 = sample_values(s, Metric::kF1.spec());
+  auto groups = [&](auto key_of) {
+    std::map<std::string, std::vector<std::vector<double>>> g;
+    for (std::size_t i = 0; i < items.size(); ++i) g[key_of(items[i])].push_back(f1[i]);
+    std::map<std::string, Interval> out;
+    for (const auto& [k, v] : g) out[k] = bootstrap_two_level(v, o);
+    return out;
+  };
+  mr.f1_by_bucket = groups([](const ItemScore& x) { return part_bucket(x.parts_ct); });
+  mr.f1_by_category = groups([](const ItemScore& x) { return x.category; });
+  std::vector<MethodReport> out;
+  for (const auto& [board, reducer] :
+       {std::pair{&s.majority, "majority"}, std::pair{&s.best, "best"}}) {
+    MethodReport x;
+    x.board = *board;
+    x.floor = mr.floor;
+    x.method = mr.method;
+    x.k = mr.k;
+    x.retrieval = mr.retrieval;
+    x.source = mr.source;
+    x.missing_items = board->missing_items;
+    x.sample_reducer = reducer;  // no paper figure: the paper has one sample
+    for (Metric m : all_metrics()) x.overall[m] = bootstrap_mean(metric_values(board->items, m), o);
+    x.f1_by_bucket = f1_intervals(
+        board->items, [](const ItemScore& v) { return part_bucket(v.parts_ct); }, o);
+    x.f1_by_category = f1_intervals(
+        board->items, [](const ItemScore& v) { return v.category; }, o);
+    out.push_back(std::move(x));
+  }
+  out.insert(out.begin(), std::move(mr));
+  return out;
+}
+
+// What a paired test compares of a method on `common` items: the per-item values, or for a
+// sampled run the per-item means over samples.
+std::vector<double> paired_values(const MethodReport& mr, const std::vector<ItemScore>& common,
+                                  Metric m) {
+  if (mr.samples <= 1) return metric_values(common, m);
+  const auto& means = mr.item_means.at(metric_key(m));
+  std::vector<double> out;
+  for (const ItemScore& s : common) out.push_back(means.at(s.item));
+  return out;
+}
+
 std::vector<std::string> categories_by_count(const Report& r) {
   const std::map<std::string, int>& count = r.items_by_category;
   std::vector<std::string> cats;
@@ -204,7 +264,7 @@ Table error_table(const Report& r, const Table& base) {
 std::optional<Table> k_table(const Report& r) {
   std::vector<const MethodReport*> rows;
   for (const auto& mr : r.methods)
-    if (!mr.floor && mr.k > 0) rows.push_back(&mr);
+    if (!mr.floor && mr.k > 0 && mr.sample_reducer.empty()) rows.push_back(&mr);
   if (rows.empty()) return std::nullopt;
   std::stable_sort(rows.begin(), rows.end(), [](const auto* a, const auto* b) {
     return std::tie(a->method, a->retrieval, a->k) < std::tie(b->method, b->retrieval, b->k);
@@ -249,9 +309,11 @@ std::optional<Table> retrieval_table(const Report& r) {
       {"Config", "Strategy", "Items", "F1 [95% CI]", "Paper F1", "Exact [95% CI]", "Paper Exact"}};
   const json* ps = paper_at(r.paper, {"retrieval_strategy"});
   for (const auto& w : r.methods) {
-    if (w.floor || w.retrieval != "within") continue;
+    if (w.floor || w.retrieval != "within" || !w.sample_reducer.empty()) continue;
     for (const auto& c : r.methods) {
-      if (c.floor || c.retrieval != "cross" || c.method != w.method || c.k != w.k) continue;
+      if (c.floor || c.retrieval != "cross" || c.method != w.method || c.k != w.k ||
+          !c.sample_reducer.empty())
+        continue;
       const bool comparable =
           ps && w.method == (*ps)["method"].get<std::string>() && w.k == (*ps)["k"].get<int>();
       for (const auto* mr : {&w, &c})
@@ -363,6 +425,16 @@ std::vector<Table> report_tables(const Report& r) {
   if (auto k = k_table(r)) out.push_back(*k);
   if (auto s = retrieval_table(r)) out.push_back(*s);
   if (r.methods.size() > 1) out.push_back(paired_table(r));
+  {
+    std::vector<SampleRow> rows;
+    for (std::size_t i = 0; i < r.methods.size(); ++i) {
+      const MethodReport& mr = r.methods[i];
+      if (mr.samples <= 1 || i + 2 >= r.methods.size()) continue;
+      rows.push_back({mr.board.method, mr.samples, mr.overall.at(Metric::kF1), mr.within_item_sd_f1,
+                      r.methods[i + 1].board.overall.f1, r.methods[i + 2].board.overall.f1});
+    }
+    if (auto t = samples_table(rows)) out.push_back(*t);
+  }
   if (const Table* v = base_table("validation")) out.push_back(*v);
   if (auto f = item_list_table(
           r, "failed_items",
@@ -436,7 +508,9 @@ Report build_report(const std::vector<Run>& runs, std::size_t floors,
       throw DataError(fmt::format("run '{}' has none of the report's {} items", run.config,
                                   report_items.size()));
     MethodReport mr;
-    mr.board = score_method(run.config, scored, run.predictions);
+    std::optional<SampledScores> sampled;
+    if (run.samples.size() > 1) sampled = score_samples(run.config, scored, run.samples);
+    mr.board = sampled ? sampled->mean : score_method(run.config, scored, run.predictions);
     mr.floor = i + floors >= runs.size();
     mr.method = run.method;
     mr.k = run.k;
@@ -455,7 +529,14 @@ Report build_report(const std::vector<Run>& runs, std::size_t floors,
     mr.f1_by_category = f1_intervals(
         mr.board.items, [](const ItemScore& s) { return s.category; }, options.bootstrap);
     if (!mr.floor && !options.paper.is_null()) mr.paper_key = paper_key_of(run, options.paper);
-    r.methods.push_back(std::move(mr));
+    if (!sampled) {
+      r.methods.push_back(std::move(mr));
+      continue;
+    }
+    // The mean over samples, with two-level intervals; then its majority and best rows.
+    std::vector<MethodReport> reduced = sampled_reports(mr, *sampled, options.bootstrap);
+    r.methods.insert(r.methods.end(), std::make_move_iterator(reduced.begin()),
+                     std::make_move_iterator(reduced.end()));
   }
   for (std::size_t a = 0; a < r.methods.size(); ++a)
     for (std::size_t b = a + 1; b < r.methods.size(); ++b) {
@@ -473,8 +554,8 @@ Report build_report(const std::vector<Run>& runs, std::size_t floors,
         if (!m.spec().paired) continue;
         PairedTest t;
         if (!common_a.empty())
-          t = paired_test(metric_values(common_a, m), metric_values(common_b, m),
-                          options.bootstrap);
+          t = paired_test(paired_values(r.methods[a], common_a, m),
+                          paired_values(r.methods[b], common_b, m), options.bootstrap);
         t.a = r.methods[a].board.method;
         t.b = r.methods[b].board.method;
         t.metric = m;
@@ -516,6 +597,11 @@ json report_json(const Report& r) {
     m["floor"] = mr.floor;
     m["failed_items"] = mr.failed_items;
     m["paper_key"] = mr.paper_key;
+    if (mr.samples > 1) {  // run --samples: the mean over samples, two-level intervals
+      m["samples"] = mr.samples;
+      m["within_item_sd_f1"] = mr.within_item_sd_f1;
+    }
+    if (!mr.sample_reducer.empty()) m["sample_reducer"] = mr.sample_reducer;
     for (Metric k : all_metrics()) m["intervals"][metric_key(k)] = interval_json(mr.overall.at(k));
     for (const auto& [g, i] : mr.f1_by_bucket) m["f1_intervals_by_parts"][g] = interval_json(i);
     for (const auto& [g, i] : mr.f1_by_category)

@@ -35,6 +35,16 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
       run.predictions[line.item] = scored_prediction(line, *item);
       if (line.status != Status::kOk) run.failed_items.push_back(line.item);
     }
+    if (const int n = results.samples(config); n > 1) {
+      run.samples.resize(static_cast<std::size_t>(n));
+      run.samples[0] = run.predictions;
+      for (const auto& [key, line] : results.sample_lines) {
+        if (std::get<0>(key) != config) continue;
+        if (const Item* item = ds.find(line.item))
+          run.samples[static_cast<std::size_t>(line.sample)][line.item] =
+              scored_prediction(line, *item);
+      }
+    }
     if (!run.unknown_items.empty())
       spdlog::warn("{}: {}: {} items not in the dataset ignored (first: {})", file.string(),
                    run.config, run.unknown_items.size(), run.unknown_items.front());

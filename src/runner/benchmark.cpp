@@ -192,6 +192,7 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
   ro.effective_config["work"] = ctx.work_dir.string();
   ro.quiet = ctx.quiet;
   ro.max_consecutive_api_errors = s.max_consecutive_errors;
+  ro.samples = s.samples;
   ro.progress = progress_style(s.progress, ctx.quiet);
 
   std::atomic<bool> stop{false};

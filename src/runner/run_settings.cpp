@@ -233,6 +233,16 @@ std::vector<RunSetting> make_table() {
     s.min = -1, s.shapes = Shapes::kVlm, s.fingerprint = "seed";
   }
   {
+    RunSetting& s = add("samples", T::kInt, REF(samples),
+                        "Ask each (config, item) this many times (samples 0..N-1; with --seed, "
+                        "sample i is sent seed + i); the tables add mean F1 over samples, "
+                        "majority vote and best-of-N");
+    s.min = 1, s.max = 1000, s.shapes = Shapes::kVlm;
+    s.not_fingerprinted =
+        "each sample is its own request: the sample index is in its cache key and its results "
+        "line, so a run resumed with more samples asks only the new ones";
+  }
+  {
     RunSetting& s = add("no-json-schema", T::kBool, REF(no_json_schema),
                         "Do not send the JSON-schema response_format (for servers that reject it)");
     s.shapes = Shapes::kVlm, s.fingerprint = "json_schema";

@@ -190,19 +190,27 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   log.append(run_line.to_json().dump(-1, ' ', false, json::error_handler_t::replace));
 
   RunTotals totals;
-  std::vector<std::pair<const Solver*, const Item*>> tasks;
+  // One task per (config, item, sample): the done-set of a resume is keyed by all three.
+  struct Task {
+    const Solver* solver;
+    const Item* item;
+    int sample;
+  };
+  std::vector<Task> tasks;
   for (const auto& solver : solvers)
-    for (const Item* item : items) {
-      ++totals.planned;
-      const ResultLine* done = existing.find(solver->id(), item->id());
-      if (done && done->is_final())
-        ++totals.resumed;
-      else
-        tasks.emplace_back(solver.get(), item);
-    }
+    for (const Item* item : items)
+      for (int sample = 0; sample < (solver->sampled() ? std::max(1, options_.samples) : 1);
+           ++sample) {
+        ++totals.planned;
+        const ResultLine* done = existing.find(solver->id(), item->id(), sample);
+        if (done && done->is_final())
+          ++totals.resumed;
+        else
+          tasks.push_back({solver.get(), item, sample});
+      }
   if (totals.resumed > 0 && !options_.quiet)
-    spdlog::info("resuming: {} of {} (config, item) pairs already finished in {}", totals.resumed,
-                 totals.planned, results.string());
+    spdlog::info("resuming: {} of {} (config, item{}) pairs already finished in {}", totals.resumed,
+                 totals.planned, options_.samples > 1 ? ", sample" : "", results.string());
 
   std::mutex mu;
   Progress progress(static_cast<int>(tasks.size()), options_.progress);
@@ -213,8 +221,8 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   const auto started = Clock::now();
   parallel_for(tasks.size(), std::max(1u, options_.workers), [&](std::size_t i) {
     if (stop || tripped) return;
-    const auto& [solver, item] = tasks[i];
-    std::optional<ResultLine> line = solver->solve(*item);
+    const auto& [solver, item, sample] = tasks[i];
+    std::optional<ResultLine> line = solver->solve_sample(*item, sample);
     if (!line) return;  // cancelled: the run is stopping
     // Durable before it counts as done; outside `mu` (group commit). Text that is not UTF-8
     // (a server's error body, say) is written with U+FFFD rather than failing the line.

@@ -92,8 +92,10 @@ class MethodSolver final : public Solver {
         prompts_(context.prompts) {}
   std::string id() const override { return config_.id(); }
 
-  std::optional<ResultLine> solve(const Item& item) const override {
-    std::optional<ResultLine> line = ask(item);
+  std::optional<ResultLine> solve(const Item& item) const override { return solve_sample(item, 0); }
+  bool sampled() const override { return true; }
+  std::optional<ResultLine> solve_sample(const Item& item, int sample) const override {
+    std::optional<ResultLine> line = ask(item, sample);
     // The key never reaches a results line: a server may repeat it in an answer or an
     // error, and a local error may quote a request. Every string the line holds is checked.
     if (line && client_) redact_strings(*line, *client_);
@@ -114,8 +116,9 @@ class MethodSolver final : public Solver {
     }
   }
 
-  std::optional<ResultLine> ask(const Item& item) const {
+  std::optional<ResultLine> ask(const Item& item, int sample) const {
     ResultLine line = new_line(config_.id(), config_.method, item);
+    line.sample = sample;
     if (spec_.takes_k) line.k = config_.k;
     if (spec_.takes_scope) line.retrieval = to_string(config_.scope);
     if (!client_ || !materials_ || !prompts_)
@@ -130,6 +133,7 @@ class MethodSolver final : public Solver {
     } catch (const std::exception& e) {
       return finish(std::move(line), item, Status::kSetupError, e.what(), {});
     }
+    built.request.sample = sample;
     line.request = RequestRecord{built.images, built.retrieved, hits_record(built.hits), true,
                                  prompt_record(built.request)};
     Asked asked;

@@ -48,7 +48,9 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
                "`model` the server answered with. Fallback share = answers that were not the "
                "strict JSON document, over parsed answers. Truncated answers (cut at "
                "--max-tokens) are scored on their complete entries."};
+  std::vector<SampleRow> sample_rows;
   for (const std::string& id : config_ids) {
+    const int samples = std::max(1, results.samples(id));
     std::map<Status, int> count;
     std::map<std::string, int> strategy;
     int missing = 0;
@@ -56,26 +58,35 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
     double cost = 0;
     bool priced = false;
     std::set<std::string> served;
-    for (const Item* item : items) {
-      const ResultLine* result = results.find(id, item->id());
-      if (!result) {
-        ++missing;
-        continue;
+    // Every sample's line (run --samples): the counts, tokens and cost of all answers.
+    for (int sample = 0; sample < samples; ++sample)
+      for (const Item* item : items) {
+        const ResultLine* result = results.find(id, item->id(), sample);
+        if (!result) {
+          ++missing;
+          continue;
+        }
+        ++count[result->status];
+        if (!result->answer) continue;
+        const AnswerRecord& a = *result->answer;
+        if (!a.parse_strategy.empty()) ++strategy[a.parse_strategy];
+        if (!a.served_model.empty()) served.insert(a.served_model);
+        prompt += a.usage.prompt_tokens;
+        completion += a.usage.completion_tokens;
+        if (a.cost_usd) {
+          cost += *a.cost_usd;
+          priced = true;
+        }
       }
-      ++count[result->status];
-      if (!result->answer) continue;
-      const AnswerRecord& a = *result->answer;
-      if (!a.parse_strategy.empty()) ++strategy[a.parse_strategy];
-      if (!a.served_model.empty()) served.insert(a.served_model);
-      prompt += a.usage.prompt_tokens;
-      completion += a.usage.completion_tokens;
-      if (a.cost_usd) {
-        cost += *a.cost_usd;
-        priced = true;
-      }
+    if (samples > 1) {  // the mean over samples, then its majority vote and best-of-N
+      const SampledScores s =
+          score_samples(id, items, config_sample_predictions(results, id, items));
+      sample_rows.push_back(sample_row(s, BootstrapOptions{}));
+      for (const Scoreboard* board : {&s.mean, &s.majority, &s.best}) b.methods.push_back(*board);
+    } else {
+      Scoreboard board = score_method(id, items, config_predictions(results, id, items));
+      (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
     }
-    Scoreboard board = score_method(id, items, config_predictions(results, id, items));
-    (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
     int parsed = strategy["strict"] + strategy["fenced"] + strategy["balanced"] +
                  strategy["partial"] + strategy["prose"];
     int fallback = parsed - strategy["strict"];
@@ -89,16 +100,17 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
          offline                 ? "-"
          : served_models.empty() ? "?"
                                  : served_models,
-         std::to_string(items.size()), num(Status::kOk), num(Status::kParseError),
-         num(Status::kTruncated), num(Status::kApiError), num(Status::kSetupError),
-         num(Status::kSkipped), std::to_string(missing), offline ? "-" : by("strict"),
-         offline ? "-" : by("fenced"), offline ? "-" : by("balanced"),
+         std::to_string(items.size() * static_cast<std::size_t>(samples)), num(Status::kOk),
+         num(Status::kParseError), num(Status::kTruncated), num(Status::kApiError),
+         num(Status::kSetupError), num(Status::kSkipped), std::to_string(missing),
+         offline ? "-" : by("strict"), offline ? "-" : by("fenced"), offline ? "-" : by("balanced"),
          offline ? "-" : by("partial"), offline ? "-" : by("prose"),
          offline || parsed == 0 ? "-" : percent1(static_cast<double>(fallback) / parsed),
          offline ? "-" : std::to_string(prompt), offline ? "-" : std::to_string(completion),
          offline || !priced ? "-" : fmt_cost(cost)});
   }
   b.extra.push_back(std::move(status));
+  if (auto t = samples_table(sample_rows)) b.extra.push_back(std::move(*t));
   return b;
 }
 
@@ -269,10 +281,11 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
   int lines = 0;
   for (const std::string& c : config_order)
     for (const Item* item : items)
-      if (const ResultLine* line = merged.find(c, item->id())) {
-        text += line->to_json().dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
-        ++lines;
-      }
+      for (int sample = 0; sample < std::max(1, merged.samples(c)); ++sample)
+        if (const ResultLine* line = merged.find(c, item->id(), sample)) {
+          text += line->to_json().dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
+          ++lines;
+        }
   fs::create_directories(out_dir);
   write_file_atomic(out_dir / "results.jsonl", text);
   write_tables(out_dir, merged, config_order, items, missing_shards);

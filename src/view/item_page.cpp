@@ -291,6 +291,35 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   }
   m["facts"] = facts;
 
+  // run --samples N: the item's N answers side by side, each scored by the one rule.
+  json samples = json::array();
+  if (const int n = run.results.samples(line.config); n > 1)
+    for (int s = 0; s < n; ++s) {
+      const ResultLine* l = run.results.find(line.config, line.item, s);
+      if (!l) {
+        samples.push_back({{"n", std::to_string(s)},
+                           {"status", "missing"},
+                           {"f1", "-"},
+                           {"edges", "-"},
+                           {"seed", "-"},
+                           {"raw", "(no line for this sample)"}});
+        continue;
+      }
+      const Prediction p = scored_prediction(*l, item);
+      const ItemScore sc = score_item(item, p.edges);
+      const std::optional<AnswerRecord>& a = l->answer;
+      samples.push_back(
+          {{"n", std::to_string(s)},
+           {"status", to_string(l->status)},
+           {"f1", fmt3(sc.f1)},
+           {"edges", std::to_string(p.edges.size())},
+           {"seed", a && a->params && a->params->seed ? std::to_string(*a->params->seed) : "-"},
+           {"raw", a && a->raw_text ? *a->raw_text : std::string("(no answer recorded)")}});
+    }
+  m["samples"] = samples;
+  m["samples_any"] = !samples.empty();
+  m["samples_count"] = std::to_string(samples.size());
+
   const fs::path episode =
       find_episode(fs::is_directory(run.dir) ? run.dir : run.dir.parent_path(), line.item);
   json sim = episode.empty() ? json() : sim_model(c, page_dir, episode, line.item);

@@ -494,7 +494,8 @@ json VlmClient::Impl::canonical(const ChatRequest& req, const std::vector<ImageP
   body["temperature"] = opt.temperature;
   body[wire ? opt.max_tokens_field : std::string("max_tokens")] = opt.max_tokens;
   body["top_p"] = opt.top_p;
-  if (opt.seed) body["seed"] = *opt.seed;
+  if (opt.seed) body["seed"] = *opt.seed + req.sample;
+  if (!wire && req.sample > 0) body["sample"] = req.sample;  // sample 0 keeps its old key
   if (opt.json_schema && req.response_format) body["response_format"] = *req.response_format;
   json messages = json::array();
   std::size_t next_image = 0;

@@ -1,8 +1,9 @@
 // Every request body rar-eval sends is valid against OpenAI's published OpenAPI document
 // (CreateChatCompletionRequest), for every method of the registry and the settings that
 // shape a body: streaming, --no-json-schema, --max-tokens-field max_completion_tokens,
-// --seed and --detail. The bodies are those the fake server received over HTTP from the
-// binary; a deliberately broken body must fail, so the validator is known to reject.
+// --seed and --detail, and --samples with a seed (seed + sample index). The bodies are those the
+// fake server received over HTTP from the binary; a deliberately broken body must fail, so the
+// validator is known to reject.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -52,9 +53,15 @@ TEST_P(OpenApiBodies, EveryMethodsBodyIsValidAgainstTheDocument) {
     bodies.push_back(seen.body);
     user_texts.insert(seen.user_text);
   }
-  // One request per method of the registry (one k, one scope), each a different prompt.
-  EXPECT_EQ(bodies.size(), rar::method_registry().size());
-  EXPECT_EQ(user_texts.size(), bodies.size());
+  // One request per method of the registry (one k, one scope) and sample, each method a
+  // different prompt.
+  const std::size_t samples = GetParam().flags.find("--samples 3") != std::string::npos ? 3 : 1;
+  EXPECT_EQ(bodies.size(), rar::method_registry().size() * samples);
+  EXPECT_EQ(user_texts.size(), rar::method_registry().size());
+  std::set<long> seeds;
+  for (const json& b : bodies)
+    if (b.contains("seed")) seeds.insert(b["seed"].get<long>());
+  if (samples == 3) EXPECT_EQ(seeds, (std::set<long>{7, 8, 9}));  // seed + sample index
   auto v = rar::test::validate_openapi("CreateChatCompletionRequest", bodies, tmp.path() / "bodies",
                                        GetParam().name);
   EXPECT_EQ(v.exit_code, 0) << v.out;
@@ -84,7 +91,8 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(Variant{"default", ""}, Variant{"stream", "--stream"},
                       Variant{"other-fields",
                               "--no-json-schema --max-tokens-field max_completion_tokens "
-                              "--seed 7 --detail high"}),
+                              "--seed 7 --detail high"},
+                      Variant{"samples", "--samples 3 --seed 7"}),
     [](const auto& info) {
       std::string n = info.param.name;
       for (char& c : n)

@@ -162,7 +162,7 @@ std::vector<std::string> stream_events(const std::string& text, const std::strin
 
 }  // namespace
 
-std::string FakeVlmServer::default_answer(const std::string& user_text) {
+std::string FakeVlmServer::default_answer(const std::string& user_text, std::optional<long> seed) {
   // The oracle sends the truth as a document: echo it.
   std::size_t doc = user_text.find("{\"connections\"");
   if (doc != std::string::npos) {
@@ -194,6 +194,9 @@ std::string FakeVlmServer::default_answer(const std::string& user_text) {
   if (n > 2) {
     std::uint64_t h = 1469598103934665603ULL;  // FNV-1a
     for (unsigned char c : user_text) h = (h ^ c) * 1099511628211ULL;
+    // A seeded request samples: another seed, (usually) another extra pair.
+    if (seed)
+      for (unsigned char c : std::to_string(*seed)) h = (h ^ c) * 1099511628211ULL;
     int a = static_cast<int>(h % n), b = static_cast<int>((h / n) % n);
     if (a != b && std::abs(a - b) != 1) conns.push_back({{"part1", a}, {"part2", b}});
   }
@@ -486,7 +489,10 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
   if (delay > 0 && !wait(delay)) return;
 
   long prompt_tokens = static_cast<long>(seen.user_text.size() / 4) + 85L * seen.images;
-  std::string text = reply.text.empty() ? default_answer(seen.user_text) : reply.text;
+  std::optional<long> seed;
+  if (!body.is_discarded() && body.contains("seed") && body["seed"].is_number_integer())
+    seed = body["seed"].get<long>();
+  std::string text = reply.text.empty() ? default_answer(seen.user_text, seed) : reply.text;
   if (reply.echo_key) {
     std::string key = auth.rfind("Bearer ", 0) == 0 ? auth.substr(7) : auth;
     const std::string masked =

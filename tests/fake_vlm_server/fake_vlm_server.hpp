@@ -9,7 +9,8 @@
 // request: it echoes a
 // {"connections": ...} document found in the user message (what the oracle method sends),
 // else answers a chain over the parts the prompt names plus one pair chosen by a hash of
-// the text, so that different items get different, reproducible answers.
+// the text (and the request's seed, when it has one), so that different items, and
+// different seeds of one item, get different, reproducible answers.
 //
 // A request with "stream": true is answered with server-sent events the way OpenAI sends
 // them: a comment line, chunks of choices[0].delta.content, a chunk with the
@@ -170,8 +171,11 @@ class FakeVlmServer {
   std::vector<nlohmann::json> batches() const;  // every batch object, in creation order
   std::vector<std::string> batch_lines(const std::string& batch_id) const;  // its custom_ids
 
-  // The default answerer's text for a request body.
-  static std::string default_answer(const std::string& user_text);
+  // The default answerer's text for a request body; a request with a "seed" gets the
+  // extra pair chosen by a hash of the text and the seed (run --samples: one answer per
+  // seed), one without by the text alone.
+  static std::string default_answer(const std::string& user_text,
+                                    std::optional<long> seed = std::nullopt);
 
  private:
   void handle(const std::string& path, const std::string& auth, const std::string& body,

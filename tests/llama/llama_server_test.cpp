@@ -590,6 +590,67 @@ TEST_F(LlamaRun, ConcurrencyKillsAndRestartsResumeToTheSameTables) {
   EXPECT_EQ(read_file(killed / "tables.md"), read_file(whole / "tables.md"));
 }
 
+// --samples 3 at temperature 0.8 with a seed against a real server: three lines per pair
+// sent seeds 11, 12, 13, answers that vary between samples, every sample cached under its
+// own key (a second run asks nothing), and rar-eval SIGKILLed mid-run resumed to the tables
+// of the uninterrupted run.
+TEST_F(LlamaRun, SamplesVaryBySeedAreCachedAndResumeAfterKillNine) {
+  LlamaServer server(tmp.path() / "srv");
+  RAR_REQUIRE_LLAMA_SERVER(server);
+  const std::string flags =
+      "--method zero-shot --temperature 0.8 --seed 11 --samples 3 --concurrency 1 ";
+  fs::path whole = tmp.path() / "whole";
+  auto w = run(server.url(), whole, flags);
+  ASSERT_EQ(w.exit_code, 0) << w.out;
+  const std::vector<json> lines = item_lines(whole / "results.jsonl");
+  ASSERT_EQ(lines.size(), 12u);
+  std::map<std::string, std::set<std::string>> texts;
+  std::map<std::string, std::set<int>> samples;
+  for (const json& l : lines) {
+    const int s = l.value("sample", 0);
+    samples[l["item"].get<std::string>()].insert(s);
+    EXPECT_EQ(l["params"]["seed"], 11 + s) << l.dump();
+    EXPECT_EQ(l["params"]["temperature"], 0.8) << l.dump();
+    texts[l["item"].get<std::string>()].insert(l.value("raw_text", std::string()));
+  }
+  std::size_t varied = 0;
+  for (const auto& [item, s] : samples) {
+    EXPECT_EQ(s, (std::set<int>{0, 1, 2})) << item;
+    varied += texts[item].size() > 1;
+  }
+  EXPECT_GE(varied, 1u) << "no item's samples differ at temperature 0.8 with three seeds";
+  EXPECT_NE(read_file(whole / "tables.md").find("## Repeated samples"), std::string::npos);
+
+  // Every sample from the cache: all twelve lines cached, the same tables.
+  fs::path again = tmp.path() / "again";
+  ASSERT_EQ(run(server.url(), again, flags).exit_code, 0);
+  for (const json& l : item_lines(again / "results.jsonl"))
+    EXPECT_TRUE(l["cached"].get<bool>()) << l.dump();
+  EXPECT_EQ(read_file(again / "tables.md"), read_file(whole / "tables.md"));
+
+  // Killed mid-run without the cache, then the same command: the seeded answers again.
+  fs::path killed = tmp.path() / "killed";
+  const std::string uncached = flags + "--no-cache";
+  pid_t pid = fork();
+  if (pid == 0) {
+    std::string cmd = std::string("exec '") + RAR_EVAL_BIN + "' " +
+                      args(server.url(), killed, uncached) + " > /dev/null 2>&1";
+    execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  for (int i = 0; i < 1000 && item_lines(killed / "results.jsonl").size() < 2; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  ::kill(pid, SIGKILL);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  const std::size_t kept = item_lines(killed / "results.jsonl").size();
+  EXPECT_LT(kept, 12u) << "the run finished before it was killed; nothing was tested";
+  auto resumed = run(server.url(), killed, uncached);
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.out;
+  EXPECT_NE(resumed.out.find(std::to_string(kept) + " resumed"), std::string::npos) << resumed.out;
+  EXPECT_EQ(read_file(killed / "tables.md"), read_file(whole / "tables.md"));
+}
+
 // The server's --api-key: the right key works, a wrong one fails the pre-flight at once.
 TEST_F(LlamaRun, ApiKeyRightAndWrong) {
   LlamaServer server(tmp.path() / "srv", "--api-key sk-llama-test-4b1d");

@@ -21,7 +21,9 @@ Python floats are IEEE doubles, and every sum is taken in the C++ code's order, 
 results are equal to the last bit, not merely close.
 
 Usage: bootstrap_reference.py '{"case": "bootstrap", "values": [...], "resamples": R,
-"seed": S, "level": L}' or '{"case": "paired", "a": [...], "b": [...], ...}', or a list of
+"seed": S, "level": L}', '{"case": "paired", "a": [...], "b": [...], ...}',
+'{"case": "two_level", "values": [[...], ...], ...}' or '{"case": "samples", "items":
+[{"truth": [[i, j], ...], "samples": [[[i, j], ...] or null, ...]}, ...], ...}', or a list of
 such objects; prints one JSON object (a list for a list; floats as repr, which round-trips).
 --self-test checks the splitmix64 vector.
 """
@@ -116,6 +118,71 @@ def paired_test(a, b, resamples, seed, level):
     }
 
 
+def bootstrap_two_level(values, resamples, seed, level):
+    m = mean([mean(v) for v in values])
+    out = {"estimate": m, "low": m, "high": m}
+    if len(values) < 2 or resamples < 1:
+        return out
+    rng = SplitMix64(seed)
+    n = len(values)
+    means = []
+    for _ in range(resamples):
+        total = 0.0
+        for _ in range(n):
+            v = values[rng.below(n)]
+            if len(v) == 1:
+                total += v[0]
+                continue
+            s = 0.0
+            for _ in range(len(v)):
+                s += v[rng.below(len(v))]
+            total += s / len(v) if v else 0.0
+        means.append(total / n)
+    means.sort()
+    alpha = 1.0 - level
+    out["low"] = quantile(means, alpha / 2)
+    out["high"] = quantile(means, 1 - alpha / 2)
+    return out
+
+
+def f1_of(truth, predicted):
+    truth = {tuple(sorted(e)) for e in truth}
+    predicted = {tuple(sorted(e)) for e in predicted}
+    tp = len(truth & predicted)
+    fp = len(predicted) - tp
+    fn = len(truth) - tp
+    p = 0.0 if not predicted else tp / (tp + fp)
+    r = 0.0 if not truth else tp / (tp + fn)
+    return 2 * p * r / (p + r) if p + r > 0 else 0.0
+
+
+def samples_case(spec, resamples, seed, level):
+    f1 = []  # f1[i][s]
+    majority, best = [], []
+    variance_sum = 0.0
+    for item in spec["items"]:
+        truth, samples = item["truth"], item["samples"]
+        n = len(samples)
+        scores = [f1_of(truth, s if s is not None else []) for s in samples]
+        f1.append(scores)
+        votes = {}
+        for s in samples:
+            for e in {tuple(sorted(e)) for e in (s or [])}:
+                votes[e] = votes.get(e, 0) + 1
+        majority.append(f1_of(truth, [e for e, c in votes.items() if 2 * c > n]))
+        best.append(max(scores))  # the first maximum's value: ties do not change it
+        if n > 1:
+            m = mean(scores)
+            ss = 0.0
+            for x in scores:
+                ss += (x - m) * (x - m)
+            variance_sum += ss / (n - 1)
+    out = {"f1": f1, "majority_f1": mean(majority), "best_f1": mean(best)}
+    out["within_item_sd_f1"] = math.sqrt(variance_sum / len(f1)) if f1 and len(f1[0]) > 1 else 0.0
+    out["mean_f1"] = bootstrap_two_level(f1, resamples, seed, level)
+    return out
+
+
 def main(argv):
     if argv[1:] == ["--self-test"]:
         rng = SplitMix64(1234567)
@@ -140,6 +207,10 @@ def run(spec):
         if not spec.get("with_resamples", False):
             del out["indices"], out["means"]
         return out
+    if spec["case"] == "two_level":
+        return bootstrap_two_level(spec["values"], resamples, seed, level)
+    if spec["case"] == "samples":
+        return samples_case(spec, resamples, seed, level)
     if spec["case"] == "paired":
         return paired_test(spec["a"], spec["b"], resamples, seed, level)
     raise SystemExit("unknown case " + spec["case"])

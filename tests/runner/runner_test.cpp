@@ -18,6 +18,8 @@
 #include <chrono>
 #include <fstream>
 #include <functional>
+#include <map>
+#include <set>
 #include <thread>
 
 #include "fake_vlm_server.hpp"
@@ -404,6 +406,93 @@ TEST_F(RunnerTest, KillNineThenResumeGivesIdenticalTables) {
   auto resumed = test::rar_eval(args(killed, methods));
   ASSERT_EQ(resumed.exit_code, 0) << resumed.out;
   EXPECT_NE(resumed.out.find("resuming"), std::string::npos);
+  EXPECT_EQ(read_file(killed / "tables.md"), read_file(whole / "tables.md"));
+  EXPECT_EQ(read_file(killed / "summary.json"), read_file(whole / "summary.json"));
+}
+
+// --samples 3 with a seed: three lines per pair (sample 0 without the field, as before
+// samples), seeds 7, 8, 9 sent and recorded, one cache key per sample; a second run asks
+// nothing; a run of one sample first leaves its answers under the keys sample 0 reuses.
+TEST_F(RunnerTest, SamplesAskEachPairNTimesWithSeedsAndCacheKeysPerSample) {
+  fs::path one = tmp.path() / "one";
+  ASSERT_EQ(test::rar_eval(args(one, "--method zero-shot --seed 7")).exit_code, 0);
+  const int after_one = server.request_count();
+  EXPECT_EQ(after_one, 4);
+  fs::path out = tmp.path() / "three";
+  auto r = test::rar_eval(args(out, "--method zero-shot --seed 7 --samples 3"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  // Sample 0 of each item was in the cache under its old key: only samples 1 and 2 asked.
+  EXPECT_EQ(server.request_count(), after_one + 8);
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 12u);
+  std::map<std::string, std::set<int>> samples_of;
+  std::set<std::string> hashes;
+  std::set<std::string> answers;
+  for (const json& l : lines) {
+    const int sample = l.value("sample", 0);
+    EXPECT_EQ(l.contains("sample"), sample > 0) << l.dump();
+    samples_of[l["item"].get<std::string>()].insert(sample);
+    EXPECT_EQ(l["params"]["seed"], 7 + sample) << l.dump();
+    hashes.insert(l["request_hash"].get<std::string>());
+    answers.insert(l["item"].get<std::string>() + l["raw_text"].get<std::string>());
+    EXPECT_EQ(l["status"], "ok") << l.dump();
+  }
+  for (const auto& [item, s] : samples_of) EXPECT_EQ(s, (std::set<int>{0, 1, 2})) << item;
+  EXPECT_EQ(samples_of.size(), 4u);
+  EXPECT_EQ(hashes.size(), 12u);
+  EXPECT_GT(answers.size(), 4u) << "every seed gave the same answer: the samples do not vary";
+  // The seeds the server received.
+  std::set<long> seeds;
+  for (const test::SeenRequest& s : server.requests())
+    if (s.body.contains("seed")) seeds.insert(s.body["seed"].get<long>());
+  EXPECT_EQ(seeds, (std::set<long>{7, 8, 9}));
+  const std::string tables = read_file(out / "tables.md");
+  EXPECT_NE(tables.find("## Repeated samples"), std::string::npos) << tables;
+  EXPECT_NE(tables.find("| zero-shot+maj |"), std::string::npos) << tables;
+  EXPECT_NE(tables.find("| zero-shot+best |"), std::string::npos) << tables;
+  EXPECT_EQ(read_file(one / "tables.md").find("Repeated samples"), std::string::npos);
+
+  // Again into a new directory: every sample from the cache.
+  const int before = server.request_count();
+  fs::path again = tmp.path() / "again";
+  ASSERT_EQ(test::rar_eval(args(again, "--method zero-shot --seed 7 --samples 3")).exit_code, 0);
+  EXPECT_EQ(server.request_count(), before);
+  EXPECT_EQ(read_file(again / "tables.md"), read_file(out / "tables.md"));
+  // Resuming with more samples asks only the new ones.
+  ASSERT_EQ(test::rar_eval(args(out, "--method zero-shot --seed 7 --samples 4")).exit_code, 0);
+  EXPECT_EQ(server.request_count(), before + 4);
+  EXPECT_EQ(item_lines(out / "results.jsonl").size(), 16u);
+}
+
+// kill -9 in the middle of a run of three samples, then the same command: the tables of an
+// uninterrupted run (the done-set is keyed by config, item and sample).
+TEST_F(RunnerTest, SamplesKillNineThenResumeGivesIdenticalTables) {
+  const std::string methods =
+      "--method zero-shot,oracle --concurrency 2 --no-cache --seed 3 --samples 3";
+  fs::path whole = tmp.path() / "whole";
+  ASSERT_EQ(test::rar_eval(args(whole, methods)).exit_code, 0);
+  ASSERT_EQ(item_lines(whole / "results.jsonl").size(), 24u);
+
+  server.set_delay(1.0);  // 20 answers are left after the 4th line: at least 10 s
+  fs::path killed = tmp.path() / "killed";
+  pid_t pid = spawn(args(killed, methods), tmp.path() / "killed.log");
+  wait_for_lines(killed / "results.jsonl", 4);
+  ::kill(pid, SIGKILL);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFSIGNALED(status));
+  const std::size_t partial = item_lines(killed / "results.jsonl").size();
+  EXPECT_LT(partial, 24u) << "the run finished before it was killed; nothing was tested";
+
+  server.set_delay(0);
+  const int before = server.request_count();
+  auto resumed = test::rar_eval(args(killed, methods));
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.out;
+  EXPECT_NE(resumed.out.find("(config, item, sample) pairs already finished"), std::string::npos)
+      << resumed.out;
+  // Only what was not written was asked again.
+  EXPECT_EQ(static_cast<std::size_t>(server.request_count() - before), 24u - partial);
+  EXPECT_EQ(item_lines(killed / "results.jsonl").size(), 24u);
   EXPECT_EQ(read_file(killed / "tables.md"), read_file(whole / "tables.md"));
   EXPECT_EQ(read_file(killed / "summary.json"), read_file(whole / "summary.json"));
 }
