@@ -513,6 +513,56 @@ TEST(ViewSite, ShowsTheSimEpisodeOfAnItem) {
   EXPECT_EQ(html.find("No sim episode"), std::string::npos);
 }
 
+// run --samples: the item page of a (config, item) shows its samples' answers side by
+// side, each with its status, seed and F1 as scored_prediction scores it; a config of one
+// sample has no such section.
+TEST(ViewSite, ShowsTheSamplesOfAnItemSideBySide) {
+  rar::test::FixtureDataset fx;
+  const rar::Dataset ds = fx.load();
+  TempDir dir;
+  const fs::path results = dir.path() / "res";
+  std::string text;
+  const std::vector<std::string> answers{R"({"connections": [[0, 1], [0, 2]]})",
+                                         R"({"connections": [[0, 2]]})", "no list <here>"};
+  for (int s = 0; s < 3; ++s) {
+    json line{
+        {"type", "item"},
+        {"version", 1},
+        {"config", "zero-shot"},
+        {"method", "zero-shot"},
+        {"item", "Chair/tiny"},
+        {"status", s == 2 ? "parse_error" : "ok"},
+        {"reason", ""},
+        {"model", "m"},
+        {"params", {{"temperature", 0.7}, {"max_tokens", 100}, {"top_p", 1}, {"seed", 5 + s}}},
+        {"raw_text", answers[s]},
+        {"edges", s == 0   ? json::array({json::array({0, 1}), json::array({0, 2})})
+                  : s == 1 ? json::array({json::array({0, 2})})
+                           : json::array()}};
+    if (s > 0) line["sample"] = s;
+    text += line.dump() + "\n";
+  }
+  rar::test::write_text(results / "results.jsonl", text);
+  rar::view::SiteOptions o;
+  o.work_dir = dir.path() / "work";
+  o.resamples = 20;
+  o.plots = false;
+  o.floors = {};
+  o.templates_dir = fs::path(RAR_SOURCE_DIR) / "templates/view";
+  const auto stats = rar::view::write_site({results}, ds, dir.path() / "site", o);
+  EXPECT_EQ(stats.item_pages, 1);  // one page per (config, item), its samples on it
+  const std::string html = slurp(dir.path() / "site/runs/res/items" /
+                                 ("zero-shot--" + rar::view::slug("Chair/tiny") + ".html"));
+  ASSERT_NE(html.find("<section id=\"samples\">"), std::string::npos) << html;
+  for (int s = 0; s < 3; ++s)
+    EXPECT_NE(html.find("<h3>Sample " + std::to_string(s) + "</h3>"), std::string::npos) << s;
+  EXPECT_NE(html.find("asked the item 3 times"), std::string::npos);
+  EXPECT_NE(html.find("ok · F1 1.000 · 2 edges · seed 5"), std::string::npos) << html;
+  EXPECT_NE(html.find("ok · F1 0.667 · 1 edges · seed 6"), std::string::npos) << html;
+  EXPECT_NE(html.find("parse_error · F1 0.000 · 0 edges · seed 7"), std::string::npos) << html;
+  EXPECT_NE(html.find("no list &lt;here&gt;"), std::string::npos);
+}
+
 // A closed-loop episode's questions show per step on the item's page: the answer, its
 // validity, the raw answer, parse strategy, tokens, latency, cost and cache hit, from the
 // typed answers the sim stage recorded; an episode log from before questions were recorded
