@@ -18,7 +18,9 @@
 #include <functional>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "rar/dataset.hpp"
@@ -36,8 +38,10 @@ struct MethodConfig {
   std::string method;
   int k = 3;
   RetrievalScope scope = RetrievalScope::kWithin;
-  // Stable name used in results and tables: the method's name, then "/k=K" when it takes k
-  // and "/SCOPE" when it takes a scope: "full-manual", "rag-images/k=3/within".
+  std::string task = kConnectionsTask;  // a task of task_registry(): what is asked
+  // Stable name used in results and tables: the task's prefix ("" for connections,
+  // "tree/"), the method's name, then "/k=K" when it takes k and "/SCOPE" when it takes a
+  // scope: "full-manual", "rag-images/k=3/within", "tree/full-manual".
   std::string id() const;
 };
 
@@ -111,6 +115,9 @@ class PromptSet {
   std::string render(const std::string& template_name,
                      const std::map<std::string, std::string>& values) const;
   const nlohmann::json& response_format() const { return response_format_; }
+  // The response format of `task` (its TaskSpec::response_format file); throws
+  // std::invalid_argument for an unknown task.
+  const nlohmann::json& response_format(const std::string& task) const;
   // A template's text as loaded (clip_query for the CLIP text query); throws
   // std::invalid_argument for an unknown template.
   const std::string& text(const std::string& template_name) const;
@@ -118,6 +125,9 @@ class PromptSet {
   // what a config's fingerprint holds of its wording, so that editing a template a config
   // never renders does not change it.
   std::string digest_of(const std::vector<std::string>& template_names) const;
+  // The same over `response_format_file` instead of response_format.json (a task's).
+  std::string digest_of(const std::vector<std::string>& template_names,
+                        const std::string& response_format_file) const;
   // The templates a method renders: the shared system, baseline and answer, then its own.
   static std::vector<std::string> templates_of(const MethodSpec& method);
   // The digest of the templates of the five methods from before the registry, in their
@@ -129,6 +139,7 @@ class PromptSet {
   std::map<std::string, std::string> templates_;
   std::map<std::string, std::string> files_;  // file name -> its text as read
   nlohmann::json response_format_;
+  std::map<std::string, nlohmann::json> task_formats_;  // task name -> its response format
 };
 
 // What a method's retrieval hook adds to the user message, between the baseline (with the
@@ -162,6 +173,65 @@ struct MethodSpec {
   std::vector<std::string> prompt_files;
   RetrievalHook retrieve;
 };
+
+// ---- tasks: the question asked of an item -------------------------------------------
+//
+// A task is one TaskSpec entry of task_registry() (src/methods/tasks.cpp) and its prompt
+// files: the templates that frame every method's request (its system instruction and the
+// answer instruction that ends the user message, around the shared baseline and the
+// method's retrieved material), its response JSON schema (prompts/, sent as
+// response_format unless --no-json-schema), the methods whose retrieval it replaces (the
+// tree task's oracle is the item's own manual plus its ground-truth connections) and its
+// parser, which reads a reply into what a results line records. Config ids carry a task's
+// prefix ("tree/full-manual"); connections has none, so every earlier run and cache keeps
+// its ids.
+
+// A reply as the task's parser read it: the strategy ("strict", "fenced", "balanced",
+// "partial", "prose"; "" when nothing was read, with `error` saying why), whether the
+// reading was a salvage of a cut document, and the prediction: the connection entries
+// (validated, with what was dropped) or the tree as given (compact JSON) with what
+// validation found in it, never repaired.
+struct TaskAnswer {
+  std::string strategy;
+  std::string error;
+  bool partial = false;
+  std::vector<std::pair<long, long>> entries;  // connections
+  DroppedEntries dropped;                      // connections
+  std::optional<std::string> tree;             // tree: as compact JSON
+  std::optional<TreeCheckRecord> tree_check;   // tree
+  std::string problems;                        // tree: "missing 3; repeated 2", "" if valid
+  std::size_t count = 0;                       // entries read, or leaves of the tree
+  bool ok() const { return !strategy.empty(); }
+};
+using TaskParser = TaskAnswer (*)(std::string_view text, const Item& item);
+
+// A method whose retrieval a task replaces, with the prompt files its hook renders.
+struct TaskMethodOverride {
+  std::string method;
+  std::vector<std::string> prompt_files;
+  RetrievalHook retrieve;
+};
+
+struct TaskSpec {
+  std::string name;                              // "connections", "tree": the --task value
+  std::string summary;                           // one line for `run --help`
+  std::string id_prefix;                         // "" or "tree/": what config ids start with
+  std::string system_template, answer_template;  // without ".txt"
+  std::string response_format;                   // its JSON file in prompts/
+  std::vector<TaskMethodOverride> overrides;
+  TaskParser parse = nullptr;
+  // The templates a config of `method` renders under this task: the system, baseline and
+  // answer templates, then the method's own (or its override's).
+  std::vector<std::string> templates_of(const MethodSpec& method) const;
+  const TaskMethodOverride* override_of(const std::string& method) const;
+};
+
+// Every task, "connections" first (the default).
+const std::vector<TaskSpec>& task_registry();
+const TaskSpec* find_task(const std::string& name);  // or nullptr
+const std::vector<std::string>& task_names();
+// The task of a config id (its prefix), and the id without it.
+const TaskSpec& task_of_config_id(const std::string& config_id);
 
 // Every method, in report order (the order of `--method all`).
 const std::vector<MethodSpec>& method_registry();

@@ -229,6 +229,9 @@ struct Report {
   std::vector<Table> tables;          // what report.md shows, in order
   BootstrapOptions bootstrap;
   nlohmann::json paper;
+  // The tree task's figures (rar::add_report_tree_tables of rar/tree.hpp: its tables are in
+  // `tables` too), under "trees" of report.json; null when no run has tree configs.
+  nlohmann::json trees;
 };
 
 // Scores every run on its items among `items` as options.item_set says (kOwn: the items it

@@ -144,6 +144,25 @@ struct AnswerRecord {
                                                const std::string& where);
 };
 
+// What validation found in a predicted assembly tree ("tree_check" of a tree line): the
+// parts of [0, n) that are no leaf, those that are more than one leaf, the leaves outside
+// [0, n) and the inner nodes without children. Reported, never repaired (rar::check_tree
+// of rar/tree.hpp computes it).
+struct TreeCheckRecord {
+  std::vector<int> missing, repeated;
+  std::vector<long> out_of_range;
+  int empty_nodes = 0;
+  bool valid() const {
+    return missing.empty() && repeated.empty() && out_of_range.empty() && empty_nodes == 0;
+  }
+};
+
+// The tasks a results line can answer: "connections" (which parts connect: "edges") and
+// "tree" (the assembly tree: "tree"). The methods' task registry (rar/methods.hpp) says
+// how each is asked and read.
+inline constexpr const char* kConnectionsTask = "connections";
+inline constexpr const char* kTreeTask = "tree";
+
 // One {"type": "item"} line (or one line of a plain predictions file, read as an offline
 // line), typed. The prediction is kept as recorded: what it is scored as is decided by
 // scored_prediction alone.
@@ -164,6 +183,14 @@ struct ResultLine {
   // The predicted pairs as recorded ("edges" of a results line, "connections" of a
   // predictions line): not validated; see scored_prediction.
   std::vector<std::pair<long, long>> entries;
+  // The task the line answers: kConnectionsTask (written without a "task" field, as every
+  // line before the tree task) or kTreeTask.
+  std::string task = kConnectionsTask;
+  // A tree line's predicted tree as recorded ("tree": the nested list, as compact JSON
+  // text; none when nothing could be read), and what validation found in it
+  // ("tree_check"). Not validated on reading: see scored_tree_text.
+  std::optional<std::string> tree;
+  std::optional<TreeCheckRecord> tree_check;
   // The metrics the writer computed ("metrics"), written for readers outside rar-eval;
   // never read back for scoring (every command rescores the entries).
   std::optional<ItemScore> score;
@@ -174,6 +201,7 @@ struct ResultLine {
   std::string extra;
 
   bool is_final() const { return rar::is_final(status); }
+  bool is_tree() const { return task == kTreeTask; }
 
   // Reads an item line; throws rar::DataError naming `where`, the config, the item and the
   // field (a newer version, an unknown status, a mistyped field).
@@ -187,6 +215,12 @@ struct ResultLine {
 // prediction. A line that needed cleaning is warned about once per process, by where it
 // was read.
 Prediction scored_prediction(const ResultLine& line, const Item& item);
+
+// The same rule for a tree line: the tree (as recorded, compact JSON text) it is scored on
+// when its status scores entries (status_rule) and it holds one, else null (scored as a
+// missing tree). rar::scored_tree (rar/tree.hpp) reads it into a tree; a connections line
+// has none.
+const std::string* scored_tree_text(const ResultLine& line);
 
 // What a run line records of one VLM config's settings ("fingerprints": config ->
 // {"sha256", "settings"}): rar::config_fingerprints' settings by name and their SHA-256.

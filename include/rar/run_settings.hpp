@@ -39,6 +39,9 @@ struct Shard {
 // Every value of `rar-eval run` (the defaults are the flags' defaults).
 struct RunSettings {
   std::vector<std::string> methods;  // empty: the offline predictors
+  // The tasks the methods are asked (task_registry(): connections, tree); offline
+  // predictors answer connections.
+  std::vector<std::string> tasks{kConnectionsTask};
   bool no_prepare = false;
   std::vector<std::string> items{"all"};
   int limit = 0;  // the first N selected items; 0 = all

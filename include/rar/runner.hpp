@@ -61,10 +61,14 @@ struct RunConfig {
 // and scope only those that take a scope (MethodSpec::takes_k, takes_scope), in the order
 // given. `names` may hold VLM methods, offline predictors and "all" (every method of
 // rar::method_registry()).
-// Throws std::invalid_argument naming an unknown method.
+// With `tasks` (task_registry() names), every VLM method config once per task, task by
+// task in the order given; offline predictors answer connections and come once.
+// Throws std::invalid_argument naming an unknown method or task (and listing the valid).
 std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
                                           const std::vector<int>& ks,
-                                          const std::vector<RetrievalScope>& scopes);
+                                          const std::vector<RetrievalScope>& scopes,
+                                          const std::vector<std::string>& tasks = {
+                                              kConnectionsTask});
 
 // Items of shard `index` of `count` (0-based): every count-th item of the list from
 // `index`, so the shards partition the list and do not depend on timing.

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <map>
 #include <nlohmann/json_fwd.hpp>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -242,6 +243,43 @@ void score_tree_rows(std::vector<TreeRow>& rows, const std::vector<const Item*>&
 std::vector<Table> tree_tables(const std::vector<TreeRow>& rows, const BootstrapOptions& options);
 // Every figure of the tables, and every item's metrics, as JSON.
 nlohmann::json tree_report_json(const std::vector<TreeRow>& rows, const BootstrapOptions& options);
+
+// ---------------------------------------------------------------------------------------
+// Tree lines of a results file (rar/results.hpp): the run's `tree` task.
+
+struct ResultLine;
+struct ResultsFile;
+struct TreeCheckRecord;
+TreeCheckRecord tree_check_record(const TreeCheck& check);  // as a results line holds it
+// What a tree line is scored on (scored_tree_text: the recorded tree when its status scores
+// entries), read into a tree; none (scored as missing) otherwise. A recorded tree that is
+// no tree (a string leaf, written by hand) is none too, with a warning naming the line.
+std::optional<TreeNode> scored_tree(const ResultLine& line);
+// The trees of `config`'s lines for `items`, by item id (absent: scored as missing).
+std::map<std::string, TreeNode> config_trees(const ResultsFile& results, const std::string& config,
+                                             const std::vector<const Item*>& items);
+// Whether `config`'s lines in `results` are tree lines (the tree task's configs).
+bool is_tree_config(const ResultsFile& results, const std::string& config);
+// A "run" row (unscored) for each tree config of `config_ids`, labelled by its id.
+std::vector<TreeRow> run_tree_rows(const ResultsFile& results,
+                                   const std::vector<std::string>& config_ids,
+                                   const std::vector<const Item*>& items);
+// Appends the floors every run's tree table has beside it (the flat tree and the left-deep
+// chain: no meshes needed) on `items`.
+void add_tree_floor_rows(std::vector<TreeRow>& rows, const std::vector<const Item*>& items);
+// The run's tables and summary.json, `score` and `report`: the tree configs of `config_ids`
+// (none: no rows) and the floors, scored on `items` with their official classes (identity
+// where the dataset has none).
+std::vector<TreeRow> scored_run_tree_rows(const ResultsFile& results,
+                                          const std::vector<std::string>& config_ids,
+                                          const std::vector<const Item*>& items);
+// `report`'s tree tables: the tree configs of every results path (labelled "config", or
+// "config [run]" beside the first path's, as the report labels its runs), with the floors,
+// on those of `items` that any tree line covers; appended to report.tables, and their
+// figures to report.trees. Nothing when no path has a tree config.
+struct Report;
+void add_report_tree_tables(Report& report, const std::vector<std::filesystem::path>& results,
+                            const std::vector<const Item*>& items);
 
 // ---------------------------------------------------------------------------------------
 // What `rar-eval trees` and `rar-eval dataset equivalence` do (the CLI only wires flags).

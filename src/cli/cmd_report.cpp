@@ -9,6 +9,7 @@
 #include "rar/dataset.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
+#include "rar/tree.hpp"
 #include "rar/util.hpp"
 #include "rar/view.hpp"
 
@@ -74,7 +75,8 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
   ro.bootstrap.seed = o.seed;
   ro.paper = load_paper_figures(o.paper);
   ro.title = o.title;
-  const Report report = build_report(in.runs, in.floors, in.items, ro);
+  Report report = build_report(in.runs, in.floors, in.items, ro);
+  add_report_tree_tables(report, o.results, in.items);  // the tree task's configs
   write_report(report, o.out);
   spdlog::info("wrote {}/report.md (+ report.csv, numbers.csv, report.json, plots)",
                o.out.string());

@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <set>
 
 #include "cli/commands.hpp"
@@ -12,6 +13,7 @@
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
+#include "rar/tree.hpp"
 #include "rar/util.hpp"
 
 namespace rar::cli {
@@ -29,7 +31,8 @@ struct ScoreOptions {
 // plain predictions file, read and scored by the one rule (rar/results.hpp), so that a
 // line counts here as in the run's tables and the report.
 std::vector<Scoreboard> score_file(const std::string& spec, const Dataset& ds,
-                                   const std::vector<const Item*>& items) {
+                                   const std::vector<const Item*>& items,
+                                   std::vector<TreeRow>& trees) {
   auto eq = spec.find('=');
   std::filesystem::path file = eq == std::string::npos ? spec : spec.substr(eq + 1);
   if (!std::filesystem::exists(file))
@@ -41,6 +44,13 @@ std::vector<Scoreboard> score_file(const std::string& spec, const Dataset& ds,
   if (name.empty()) name = run_dir_name(file);
   std::vector<Scoreboard> out;
   for (const std::string& config : results.configs) {
+    if (is_tree_config(results, config)) {  // scored by the tree table
+      for (TreeRow& row : run_tree_rows(results, {config}, items)) {
+        row.label = results.configs.size() == 1 ? name : name + ":" + config;
+        trees.push_back(std::move(row));
+      }
+      continue;
+    }
     const std::string label = results.plain_predictions     ? config
                               : results.configs.size() == 1 ? name
                                                             : name + ":" + config;
@@ -54,7 +64,7 @@ std::vector<Scoreboard> score_file(const std::string& spec, const Dataset& ds,
     out.push_back(score_method(name, items, {}));
     spdlog::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(), name,
                  out.back().missing_items.size());
-  } else if (out.empty()) {
+  } else if (out.empty() && trees.empty()) {
     spdlog::warn("{}: a results file with no item lines", file.string());
   }
   std::set<std::string> unknown;
@@ -69,8 +79,9 @@ void run_score(const GlobalOptions& g, const ScoreOptions& o) {
   Dataset ds = Dataset::load(data_dir(g));
   auto items = ds.select(o.items);
   std::vector<Scoreboard> methods, floors;
+  std::vector<TreeRow> trees;
   for (const auto& spec : o.predictions)
-    for (Scoreboard& b : score_file(spec, ds, items)) methods.push_back(std::move(b));
+    for (Scoreboard& b : score_file(spec, ds, items, trees)) methods.push_back(std::move(b));
   for (const auto& name : split_list(o.floors)) {
     if (name == "none") continue;
     if (!is_predictor(name))
@@ -79,17 +90,27 @@ void run_score(const GlobalOptions& g, const ScoreOptions& o) {
     po.cache_dir = g.work;  // the cache `run` and `predictors` fill
     floors.push_back(score_method(name, items, predict_items(name, items, ds, po).predictions));
   }
-  auto tables = results_tables(methods, floors);
+  // A file of tree configs alone has no connection tables.
+  auto tables = methods.empty() && floors.empty() && !trees.empty()
+                    ? std::vector<Table>{}
+                    : results_tables(methods, floors);
   std::vector<Scoreboard> all = methods;
   all.insert(all.end(), floors.begin(), floors.end());
+  nlohmann::json scores = scoreboards_json(all);
+  if (!trees.empty()) {  // the tree task's configs, beside the tree floors
+    add_tree_floor_rows(trees, items);
+    score_tree_rows(trees, items, {});
+    for (Table& t : tree_tables(trees, BootstrapOptions{})) tables.push_back(std::move(t));
+    scores["trees"] = tree_report_json(trees, BootstrapOptions{});
+  }
   if (!o.out.empty()) {
     write_file_atomic(o.out / "tables.md", render_tables(tables, TableFormat::kMarkdown));
     write_file_atomic(o.out / "tables.csv", render_tables(tables, TableFormat::kCsv));
-    write_file_atomic(o.out / "scores.json", scoreboards_json(all).dump(2) + "\n");
+    write_file_atomic(o.out / "scores.json", scores.dump(2) + "\n");
     spdlog::info("wrote {}/tables.md, tables.csv, scores.json", o.out.string());
   }
   if (format == TableFormat::kJson)
-    std::cout << scoreboards_json(all).dump(2) << "\n";
+    std::cout << scores.dump(2) << "\n";
   else
     std::cout << render_tables(tables, format);
 }

@@ -216,7 +216,8 @@ bool is_method(const std::string& name) { return find_method(name) != nullptr; }
 
 std::string MethodConfig::id() const {
   const MethodSpec* spec = find_method(method);
-  std::string id = method;
+  const TaskSpec* t = find_task(task);
+  std::string id = (t ? t->id_prefix : task + "/") + method;
   if (spec && spec->takes_k) id += "/k=" + std::to_string(k);
   if (spec && spec->takes_scope) id += "/" + to_string(scope);
   return id;
@@ -244,17 +245,26 @@ PromptSet PromptSet::load(const fs::path& dir) {
   for (const char* name : kSharedTemplates) want(name);
   for (const MethodSpec& m : method_registry())
     for (const std::string& name : m.prompt_files) want(name);
+  for (const TaskSpec& t : task_registry()) {
+    want(t.system_template);
+    want(t.answer_template);
+    for (const TaskMethodOverride& o : t.overrides)
+      for (const std::string& name : o.prompt_files) want(name);
+  }
   want(kClipQueryTemplate);
   for (const std::string& name : names) {
     std::string text = read(name + ".txt");
     while (!text.empty() && text.back() == '\n') text.pop_back();
     set.templates_[name] = text;
   }
-  std::string rf = read("response_format.json");
-  set.response_format_ = json::parse(rf, nullptr, false);
-  if (set.response_format_.is_discarded())
-    throw DataError("prompt file " + (dir / "response_format.json").string() +
-                    " is not valid JSON");
+  for (const TaskSpec& t : task_registry()) {
+    json format = json::parse(read(t.response_format), nullptr, false);
+    if (format.is_discarded() || !format.is_object())
+      throw DataError("prompt file " + (dir / t.response_format).string() +
+                      " is not a JSON object");
+    set.task_formats_[t.name] = std::move(format);
+  }
+  set.response_format_ = set.task_formats_.at(kConnectionsTask);
   return set;
 }
 
@@ -265,7 +275,18 @@ const std::string& PromptSet::text(const std::string& template_name) const {
   return it->second;
 }
 
+const json& PromptSet::response_format(const std::string& task) const {
+  auto it = task_formats_.find(task);
+  if (it == task_formats_.end()) throw std::invalid_argument("no task '" + task + "'");
+  return it->second;
+}
+
 std::string PromptSet::digest_of(const std::vector<std::string>& template_names) const {
+  return digest_of(template_names, "response_format.json");
+}
+
+std::string PromptSet::digest_of(const std::vector<std::string>& template_names,
+                                 const std::string& response_format_file) const {
   std::string all;
   auto add = [&](const std::string& file) {
     auto it = files_.find(file);
@@ -273,7 +294,7 @@ std::string PromptSet::digest_of(const std::vector<std::string>& template_names)
     all += file + "\n" + it->second + "\n";
   };
   for (const std::string& name : template_names) add(name + ".txt");
-  add("response_format.json");
+  add(response_format_file);
   return sha256_hex(all);
 }
 
@@ -301,6 +322,9 @@ RequestBuilder::RequestBuilder(const PromptSet& prompts, MaterialSource& materia
 BuiltRequest RequestBuilder::build(const MethodConfig& config, const Item& target) const {
   const MethodSpec* spec = find_method(config.method);
   if (!spec) throw std::invalid_argument("unknown method '" + config.method + "'");
+  const TaskSpec* task = find_task(config.task);
+  if (!task) throw std::invalid_argument("unknown task '" + config.task + "'");
+  const TaskMethodOverride* override = task->override_of(config.method);
   const std::map<std::string, std::string> item_vars = {
       {"category", target.category},
       {"name", target.name},
@@ -308,18 +332,19 @@ BuiltRequest RequestBuilder::build(const MethodConfig& config, const Item& targe
       {"last_part", std::to_string(std::max(0, target.parts_ct - 1))}};
 
   // The retrieval hook: the only thing in which the methods differ.
-  Retrieved r = spec->retrieve(prompts_, materials_, config, target);
+  Retrieved r =
+      (override ? override->retrieve : spec->retrieve)(prompts_, materials_, config, target);
 
   fs::path overview = materials_.overview_image(target);
   if (overview.empty()) throw MissingMaterial(target.id() + ": no parts overview image");
 
   BuiltRequest built;
-  Message system{"system", {{prompts_.render("system", item_vars), {}}}};
+  Message system{"system", {{prompts_.render(task->system_template, item_vars), {}}}};
   Message user{"user", {{prompts_.render("baseline", item_vars), {}}, {"", overview}}};
   for (ContentPart& part : r.content) user.content.push_back(std::move(part));
-  user.content.push_back({prompts_.render("answer", item_vars), {}});
+  user.content.push_back({prompts_.render(task->answer_template, item_vars), {}});
   built.request.messages = {std::move(system), std::move(user)};
-  built.request.response_format = prompts_.response_format();
+  built.request.response_format = prompts_.response_format(task->name);
   built.retrieved = std::move(r.items);
   built.hits = std::move(r.hits);
   built.images = built.request.image_count();

@@ -269,6 +269,39 @@ std::optional<AnswerRecord> read_answer(Fields& f) {
   return a;
 }
 
+json tree_check_json(const TreeCheckRecord& c) {
+  return {{"valid", c.valid()},
+          {"missing", c.missing},
+          {"repeated", c.repeated},
+          {"out_of_range", c.out_of_range},
+          {"empty_nodes", c.empty_nodes}};
+}
+
+TreeCheckRecord read_tree_check(const json& c, const std::string& at) {
+  const std::string where = at + ": field 'tree_check'";
+  if (!c.is_object()) throw DataError(where + ": expected an object");
+  TreeCheckRecord r;
+  auto ids = [&](const char* key, auto& out) {
+    auto it = c.find(key);
+    if (it == c.end() || it->is_null()) return;
+    if (!it->is_array()) throw DataError(fmt::format("{}.{}: expected a list of ids", where, key));
+    for (const json& v : *it) {
+      if (!v.is_number_integer())
+        throw DataError(fmt::format("{}.{}: expected a list of ids", where, key));
+      out.push_back(v.get<typename std::decay_t<decltype(out)>::value_type>());
+    }
+  };
+  ids("missing", r.missing);
+  ids("repeated", r.repeated);
+  ids("out_of_range", r.out_of_range);
+  if (auto it = c.find("empty_nodes"); it != c.end() && !it->is_null()) {
+    if (!it->is_number_integer() || it->get<long>() < 0)
+      throw DataError(where + ".empty_nodes: expected an integer >= 0");
+    r.empty_nodes = it->get<int>();
+  }
+  return r;
+}
+
 json edges_json(const std::vector<std::pair<long, long>>& pairs) {
   json out = json::array();
   for (const auto& [a, b] : pairs) out.push_back({a, b});
@@ -402,10 +435,21 @@ ResultLine ResultLine::from_json(const json& line, const std::string& where) {
   r.offline = f.boolean("offline", false);
   r.request = read_request(f);
   r.answer = read_answer(f);
-  if (const json* e = f.find("edges"))
+  r.task = f.str("task", kConnectionsTask);
+  if (r.task != kConnectionsTask && r.task != kTreeTask)
+    f.fail("task", fmt::format("\"{}\" or \"{}\", not '{}'", kConnectionsTask, kTreeTask, r.task));
+  if (r.is_tree()) {
+    if (const json* t = f.find("tree")) {
+      if (!t->is_array()) f.fail("tree", "a nested list of part ids, or null");
+      r.tree = t->dump();
+    }
+    if (const json* c = f.find("tree_check")) r.tree_check = read_tree_check(*c, f.at());
+    f.find("edges");  // a tree line holds none; tolerated
+  } else if (const json* e = f.find("edges")) {
     r.entries = read_pairs(*e, f.at() + ": field 'edges'");
-  else if (status_rule(r.status).scores_entries)
+  } else if (status_rule(r.status).scores_entries) {
     throw DataError(f.at() + ": field 'edges': missing on a " + status + " line");
+  }
   // "metrics" is never read (every reader rescores the entries): it stays among the
   // fields kept as they are, with any this binary does not know.
   r.extra = f.rest();
@@ -425,13 +469,24 @@ json ResultLine::to_json() const {
   if (answer) j.update(answer->to_json());
   j["status"] = to_string(status);
   j["reason"] = reason;
-  j["edges"] = edges_json(entries);
+  if (is_tree()) {
+    j["task"] = task;
+    j["tree"] = tree ? json::parse(*tree) : json();
+    if (tree_check) j["tree_check"] = tree_check_json(*tree_check);
+  } else {
+    j["edges"] = edges_json(entries);
+  }
   if (score) {
     json m = item_metrics_json(*score);
     m.update({{"tp", score->tp}, {"fp", score->fp}, {"fn", score->fn}});
     j["metrics"] = std::move(m);
   }
   return j;
+}
+
+const std::string* scored_tree_text(const ResultLine& line) {
+  if (!line.is_tree() || !status_rule(line.status).scores_entries || !line.tree) return nullptr;
+  return &*line.tree;
 }
 
 Prediction scored_prediction(const ResultLine& line, const Item& item) {

@@ -533,6 +533,7 @@ json report_json(const Report& r) {
                            {"p_value", p.tested() ? json(p.p_value) : json()}});
   j["tables"] = json::parse(render_tables(r.tables, TableFormat::kJson))["tables"];
   j["paper"] = r.paper;
+  if (!r.trees.is_null()) j["trees"] = r.trees;
   return j;
 }
 

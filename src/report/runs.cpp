@@ -18,11 +18,21 @@ namespace {
 // A run's results or a plain predictions file, through the one reader and the one scoring
 // rule (rar/results.hpp): per (config, item) the line that counts and what it is scored as
 // are those of the run's own tables and of `score`.
-std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset& ds) {
+std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset& ds,
+                                bool& any_lines) {
   const std::string source = run_dir_name(file);
   const ResultsFile results = read_results(file, source);
+  any_lines = !results.lines.empty();
   std::vector<Run> runs;
   for (const std::string& config : results.configs) {
+    // A tree config's lines are scored by the tree table (rar::add_report_tree_tables).
+    bool tree = false;
+    for (const auto& [key, line] : results.lines)
+      if (key.first == config) {
+        tree = line.is_tree();
+        break;
+      }
+    if (tree) continue;
     Run run{config, config, 0, "", source};
     for (const auto& [key, line] : results.lines) {
       if (key.first != config) continue;
@@ -53,10 +63,12 @@ std::vector<Run> read_runs(const std::filesystem::path& path, const Dataset& dat
     throw DataError(fmt::format("{}: no results.jsonl in this directory", path.string()));
   if (!fs::exists(path))
     throw DataError(fmt::format("{}: no such file or directory", path.string()));
-  std::vector<Run> runs = read_runs_file(file, dataset);
+  bool any_lines = false;
+  std::vector<Run> runs = read_runs_file(file, dataset, any_lines);
   // A report of nothing but the floors is not what was asked for (and `view` refuses the
-  // same input): an empty run is an error that says so.
-  if (runs.empty()) throw DataError(empty_results_message(path));
+  // same input): an empty run is an error that says so. A run of the tree task alone has
+  // no connection runs: its tree tables are the report.
+  if (runs.empty() && !any_lines) throw DataError(empty_results_message(path));
   return runs;
 }
 

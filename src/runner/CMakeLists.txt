@@ -2,4 +2,4 @@ rar_stage(runner SOURCES runner.cpp materials.cpp preflight.cpp solvers.cpp tabl
           benchmark.cpp run_settings.cpp batch.cpp
           PUBLIC rar_dataset rar_methods rar_metrics rar_predictors rar_vlm rar_config
                  nlohmann_json::nlohmann_json
-          PRIVATE rar_parse rar_report rar_assets rar_retrieval rar_common spdlog::spdlog fmt::fmt)
+          PRIVATE rar_parse rar_report rar_tree rar_assets rar_retrieval rar_common spdlog::spdlog fmt::fmt)

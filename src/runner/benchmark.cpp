@@ -102,7 +102,7 @@ RunPlan plan_run(const RunSettings& s, const Dataset& ds, const BenchmarkContext
   try {
     std::vector<RetrievalScope> scopes;
     for (const std::string& sc : s.retrieval) scopes.push_back(parse_retrieval_scope(sc));
-    p.configs = expand_run_configs(names, s.ks, scopes);
+    p.configs = expand_run_configs(names, s.ks, scopes, s.tasks);
   } catch (const std::invalid_argument& e) {
     throw SettingError(e.what());
   }

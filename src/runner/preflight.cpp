@@ -66,7 +66,11 @@ std::map<std::string, ConfigSettings> config_fingerprints(const EndpointOptions&
   for (const RunConfig& c : configs) {
     const MethodSpec* spec = find_method(c.method.method);
     if (!spec) continue;  // an offline predictor asks nothing
-    std::vector<std::string> templates = PromptSet::templates_of(*spec);
+    const TaskSpec* task = find_task(c.method.task);
+    if (!task) continue;  // expand_run_configs refuses it
+    // Connections' templates are PromptSet::templates_of's, so its configs keep their ids
+    // and fingerprints.
+    std::vector<std::string> templates = task->templates_of(*spec);
     json s{{"model", endpoint.model},
            {"temperature", endpoint.temperature},
            {"top_p", endpoint.top_p},
@@ -89,7 +93,7 @@ std::map<std::string, ConfigSettings> config_fingerprints(const EndpointOptions&
                 .string();
       if (materials.rag_query == "text") templates.push_back("clip_query");
     }
-    s["prompts"] = prompts.digest_of(templates);
+    s["prompts"] = prompts.digest_of(templates, task->response_format);
     out[c.id()] = std::move(s);
   }
   return out;

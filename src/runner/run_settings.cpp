@@ -81,6 +81,19 @@ std::vector<RunSetting> make_table() {
            "predictors. The methods retrieve:" +
            summaries;
   }());
+  {
+    RunSetting& s = add("task", T::kTextList, REF(tasks), [] {
+      std::string text =
+          "Comma list of tasks the methods are asked (offline predictors answer "
+          "connections):";
+      for (const TaskSpec& t : task_registry())
+        text += "\n  " + t.name + ": " + t.summary +
+                (t.id_prefix.empty() ? "" : " (config ids " + t.id_prefix + "METHOD)");
+      return text;
+    }());
+    s.choices = [] { return task_names(); }, s.non_empty = true, s.shapes = Shapes::kVlm;
+    s.not_fingerprinted = "the task is part of the config id (tree/full-manual)";
+  }
   add("items", T::kTextList, REF(items),
       "Comma list of Category/name items and/or whole categories (Chair,Table), or all")
       .non_empty = true;

@@ -80,7 +80,14 @@ void count_line(RunTotals& totals, const ResultLine& line) {
 
 std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
                                           const std::vector<int>& ks,
-                                          const std::vector<RetrievalScope>& scopes) {
+                                          const std::vector<RetrievalScope>& scopes,
+                                          const std::vector<std::string>& tasks) {
+  for (const std::string& t : tasks)
+    if (!find_task(t)) {
+      std::string valid;
+      for (const std::string& n : task_names()) valid += (valid.empty() ? "" : ", ") + n;
+      throw std::invalid_argument("unknown task '" + t + "'; the tasks are: " + valid);
+    }
   std::vector<std::string> expanded;
   for (const std::string& n : names) {
     if (n == "all")
@@ -93,29 +100,30 @@ std::vector<RunConfig> expand_run_configs(const std::vector<std::string>& names,
   auto add = [&](RunConfig c) {
     if (seen.insert(c.id()).second) out.push_back(std::move(c));
   };
-  for (const std::string& n : expanded) {
-    if (is_predictor(n)) {
-      add({{n, 0, RetrievalScope::kWithin}});
-    } else if (const MethodSpec* spec = find_method(n)) {
-      // The parameters a method does not take keep MethodConfig's defaults.
-      std::vector<int> method_ks{MethodConfig{}.k};
-      std::vector<RetrievalScope> method_scopes{MethodConfig{}.scope};
-      if (spec->takes_k) {
-        if (ks.empty()) throw std::invalid_argument(n + " needs at least one --k");
-        for (int k : ks)
-          if (k < 1) throw std::invalid_argument("--k values must be >= 1");
-        method_ks = ks;
+  for (const std::string& task : tasks)
+    for (const std::string& n : expanded) {
+      if (is_predictor(n)) {
+        add({{n, 0, RetrievalScope::kWithin}});
+      } else if (const MethodSpec* spec = find_method(n)) {
+        // The parameters a method does not take keep MethodConfig's defaults.
+        std::vector<int> method_ks{MethodConfig{}.k};
+        std::vector<RetrievalScope> method_scopes{MethodConfig{}.scope};
+        if (spec->takes_k) {
+          if (ks.empty()) throw std::invalid_argument(n + " needs at least one --k");
+          for (int k : ks)
+            if (k < 1) throw std::invalid_argument("--k values must be >= 1");
+          method_ks = ks;
+        }
+        if (spec->takes_scope) method_scopes = scopes;
+        for (int k : method_ks)
+          for (RetrievalScope s : method_scopes) add({{n, k, s, task}});
+      } else {
+        std::string valid;
+        for (const auto& m : method_names()) valid += " " + m;
+        for (const auto& p : predictor_names()) valid += " " + p;
+        throw std::invalid_argument("unknown method '" + n + "'; valid:" + valid + " all");
       }
-      if (spec->takes_scope) method_scopes = scopes;
-      for (int k : method_ks)
-        for (RetrievalScope s : method_scopes) add({{n, k, s}});
-    } else {
-      std::string valid;
-      for (const auto& m : method_names()) valid += " " + m;
-      for (const auto& p : predictor_names()) valid += " " + p;
-      throw std::invalid_argument("unknown method '" + n + "'; valid:" + valid + " all");
     }
-  }
   return out;
 }
 

@@ -37,7 +37,8 @@ ResultLine finish(ResultLine line, const Item& item, Status status, const std::s
   line.status = status;
   line.reason = reason;
   line.entries = entries_of(edges);
-  line.score = score_item(item, scored_prediction(line, item).edges);
+  // A tree line's metrics are the tree table's (rar/tree.hpp), computed by every reader.
+  if (!line.is_tree()) line.score = score_item(item, scored_prediction(line, item).edges);
   return line;
 }
 
@@ -87,6 +88,7 @@ class MethodSolver final : public Solver {
   MethodSolver(MethodConfig config, const SolverContext& context)
       : config_(std::move(config)),
         spec_(*find_method(config_.method)),
+        task_(*find_task(config_.task)),
         client_(context.client),
         materials_(context.materials),
         prompts_(context.prompts) {}
@@ -116,6 +118,7 @@ class MethodSolver final : public Solver {
 
   std::optional<ResultLine> ask(const Item& item) const {
     ResultLine line = new_line(config_.id(), config_.method, item);
+    line.task = task_.name;
     if (spec_.takes_k) line.k = config_.k;
     if (spec_.takes_scope) line.retrieval = to_string(config_.scope);
     if (!client_ || !materials_ || !prompts_)
@@ -143,30 +146,45 @@ class MethodSolver final : public Solver {
     if (!r.ok && client_->cancelled()) return std::nullopt;
     AnswerRecord& answer = line.answer.emplace(std::move(asked.answer));
     if (!r.ok) return finish(std::move(line), item, Status::kApiError, r.error, {});
-    ParseResult p = parse_connections(r.text, item.id(), item.parts_ct);
-    answer.parse_strategy = to_string(p.strategy);
-    answer.dropped = DroppedEntries{p.prediction.out_of_range, p.prediction.self_loops,
-                                    p.prediction.duplicates, p.malformed_entries};
+    // The task's parser: the connection list or the tree, with the same fallbacks.
+    TaskAnswer p = task_.parse(r.text, item);
+    answer.parse_strategy = p.ok() ? p.strategy : "none";
+    if (!line.is_tree()) answer.dropped = p.dropped;
     // A cut answer is not final: asking again (more tokens, another sample) can complete
     // it. What it holds is scored meanwhile. One whose document happens to be complete is
     // ok.
-    if (r.truncated() && (!p.ok() || p.partial())) {
-      answer.partial = p.partial();
-      return finish(std::move(line), item, Status::kTruncated,
-                    fmt::format("the answer was cut at --max-tokens {} (finish_reason length); {}",
-                                client_->options().max_tokens,
-                                p.partial() ? fmt::format("scored on the {} complete entries "
-                                                          "before the cut",
-                                                          p.prediction.edges.size())
-                                            : "nothing before the cut could be read"),
-                    p.prediction.edges);
+    if (r.truncated() && (!p.ok() || p.partial)) {
+      answer.partial = p.partial;
+      const std::string what = line.is_tree() ? "parts of the tree" : "complete entries";
+      return finish_task(
+          std::move(line), item, Status::kTruncated,
+          fmt::format("the answer was cut at --max-tokens {} (finish_reason "
+                      "length); {}",
+                      client_->options().max_tokens,
+                      p.partial ? fmt::format("scored on the {} {} before the cut", p.count, what)
+                                : "nothing before the cut could be read"),
+          p);
     }
     if (!p.ok()) return finish(std::move(line), item, Status::kParseError, p.error, {});
-    return finish(std::move(line), item, Status::kOk, "", p.prediction.edges);
+    return finish_task(std::move(line), item, Status::kOk, "", p);
+  }
+
+  // The line of a parsed answer: its entries, or its tree and what validation found in it
+  // (recorded as given; the reason names the problems).
+  static ResultLine finish_task(ResultLine line, const Item& item, Status status,
+                                std::string reason, const TaskAnswer& p) {
+    if (!line.is_tree())
+      return finish(std::move(line), item, status, reason, {p.entries.begin(), p.entries.end()});
+    line.tree = p.tree;
+    line.tree_check = p.tree_check;
+    if (p.tree_check && !p.tree_check->valid())
+      reason += (reason.empty() ? "" : "; ") + fmt::format("invalid tree: {}", p.problems);
+    return finish(std::move(line), item, status, reason, {});
   }
 
   MethodConfig config_;
   const MethodSpec& spec_;
+  const TaskSpec& task_;
   VlmClient* client_;
   MaterialSource* materials_;
   const PromptSet* prompts_;

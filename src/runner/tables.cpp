@@ -4,12 +4,14 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <nlohmann/json.hpp>
 #include <set>
 
 #include "rar/dir_lock.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 #include "rar/runner.hpp"
+#include "rar/tree.hpp"
 #include "rar/util.hpp"
 
 namespace rar {
@@ -28,6 +30,7 @@ namespace {
 struct Boards {
   std::vector<Scoreboard> methods, floors;
   std::vector<Table> extra;
+  std::vector<TreeRow> trees;  // the tree configs' rows and the tree floors
 };
 
 Boards score_all(const ResultsFile& results, const std::vector<std::string>& config_ids,
@@ -74,8 +77,11 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
         priced = true;
       }
     }
-    Scoreboard board = score_method(id, items, config_predictions(results, id, items));
-    (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
+    // A tree config is scored by the tree table, not by the connection metrics.
+    if (!is_tree_config(results, id)) {
+      Scoreboard board = score_method(id, items, config_predictions(results, id, items));
+      (is_predictor(id) ? b.floors : b.methods).push_back(std::move(board));
+    }
     int parsed = strategy["strict"] + strategy["fenced"] + strategy["balanced"] +
                  strategy["partial"] + strategy["prose"];
     int fallback = parsed - strategy["strict"];
@@ -99,7 +105,18 @@ Boards score_all(const ResultsFile& results, const std::vector<std::string>& con
          offline || !priced ? "-" : fmt_cost(cost)});
   }
   b.extra.push_back(std::move(status));
+  b.trees = scored_run_tree_rows(results, config_ids, items);
+  if (!b.trees.empty()) {
+    std::vector<Table> t = tree_tables(b.trees, BootstrapOptions{});
+    b.extra.insert(b.extra.begin(), t.begin(), t.end());
+  }
   return b;
+}
+
+// The connection tables, unless the run holds nothing but tree configs.
+std::vector<Table> connection_tables(const Boards& b) {
+  if (b.methods.empty() && b.floors.empty() && !b.trees.empty()) return {};
+  return results_tables(b.methods, b.floors);
 }
 
 }  // namespace
@@ -108,7 +125,7 @@ std::string results_tables_markdown(const ResultsFile& results,
                                     const std::vector<std::string>& config_ids,
                                     const std::vector<const Item*>& items) {
   Boards b = score_all(results, config_ids, items);
-  std::vector<Table> tables = results_tables(b.methods, b.floors);
+  std::vector<Table> tables = connection_tables(b);
   tables.insert(tables.end(), b.extra.begin(), b.extra.end());
   return render_tables(tables, TableFormat::kMarkdown);
 }
@@ -117,13 +134,15 @@ void write_tables(const fs::path& out_dir, const ResultsFile& results,
                   const std::vector<std::string>& config_ids, const std::vector<const Item*>& items,
                   const std::vector<std::string>& missing_shards) {
   Boards b = score_all(results, config_ids, items);
-  std::vector<Table> tables = results_tables(b.methods, b.floors);
+  std::vector<Table> tables = connection_tables(b);
   tables.insert(tables.end(), b.extra.begin(), b.extra.end());
   write_file_atomic(out_dir / "tables.md", render_tables(tables, TableFormat::kMarkdown));
   write_file_atomic(out_dir / "tables.csv", render_tables(tables, TableFormat::kCsv));
   std::vector<Scoreboard> all = b.methods;
   all.insert(all.end(), b.floors.begin(), b.floors.end());
   json summary = scoreboards_json(all);
+  // The tree configs' metrics (with the tree floors), as `rar-eval trees` writes them.
+  if (!b.trees.empty()) summary["trees"] = tree_report_json(b.trees, BootstrapOptions{});
   summary["results_version"] = kResultsFormatVersion;
   if (!missing_shards.empty()) summary["missing_shards"] = missing_shards;  // merge --allow-partial
   write_file_atomic(out_dir / "summary.json", summary.dump(2) + "\n");

@@ -31,6 +31,7 @@
 #include <set>
 #include <thread>
 
+#include "openapi_check.hpp"
 #include "rar/methods.hpp"
 #include "rar/results.hpp"
 #include "rar/sim.hpp"
@@ -232,6 +233,69 @@ TEST_F(LlamaRun, EveryMethodWithAndWithoutTheSchema) {
     EXPECT_EQ(l["params"]["json_schema"], false);
     EXPECT_NE(l["reason"].get<std::string>().find("--max-tokens 24"), std::string::npos);
   }
+}
+
+// The tree task against the real server: llama-server takes the recursive schema (its
+// grammar from $defs + $ref) and answers; each reply is parsed into a tree or recorded as
+// unreadable with the reason, and the tables hold the tree rows. The random model's trees
+// are meaningless, so the pipeline is what is checked. The bodies are the client's own:
+// the same run exported with --batch-export (another cache, so nothing is a hit) gives the
+// requests by their hash (custom_id), which is each line's request_hash, and they are
+// valid against OpenAI's OpenAPI document.
+TEST_F(LlamaRun, TreeTaskWithTheRecursiveSchema) {
+  LlamaServer server(tmp.path() / "srv");
+  RAR_REQUIRE_LLAMA_SERVER(server);
+  const fs::path out = tmp.path() / "tree";
+  auto r = run(server.url(), out, "--method zero-shot,oracle --task tree");
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  const auto lines = last_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 8u) << r.out;
+  std::set<std::string> hashes;
+  for (const auto& [k, l] : lines) {
+    SCOPED_TRACE(l.dump().substr(0, 600));
+    EXPECT_EQ(l["task"], "tree");
+    EXPECT_EQ(l["config"].get<std::string>().rfind("tree/", 0), 0u);
+    EXPECT_EQ(l["params"]["json_schema"], true);
+    ASSERT_TRUE(l.contains("raw_text"));  // the server answered every request
+    hashes.insert(l["request_hash"].get<std::string>());
+    const std::string status = l["status"];
+    ASSERT_TRUE(status == "ok" || status == "parse_error" || status == "truncated") << status;
+    if (l["parse_strategy"] != "none") {
+      EXPECT_TRUE(l["tree"].is_array());
+      ASSERT_TRUE(l.contains("tree_check"));
+      if (l["tree_check"]["valid"] == false)
+        EXPECT_NE(l["reason"].get<std::string>().find("invalid tree"), std::string::npos);
+    } else {
+      EXPECT_TRUE(l["tree"].is_null());
+      EXPECT_FALSE(l["reason"].get<std::string>().empty());
+    }
+  }
+  const std::string tables = read_file(out / "tables.md");
+  EXPECT_NE(tables.find("Assembly trees"), std::string::npos);
+  for (const char* row : {"| tree/zero-shot | run |", "| tree/oracle | run |", "| flat | floor |",
+                          "| chain | floor |"})
+    EXPECT_NE(tables.find(row), std::string::npos) << row << "\n" << tables;
+  const json summary = json::parse(read_file(out / "summary.json"));
+  ASSERT_TRUE(summary.contains("trees"));
+  EXPECT_EQ(summary["trees"]["rows"].size(), 4u);
+
+  const fs::path file = tmp.path() / "tree-requests.jsonl";
+  auto e = run(server.url(), tmp.path() / "tree-export",
+               "--method zero-shot,oracle --task tree --cache " +
+                   quote(tmp.path() / "export-cache.sqlite") + " --batch-export " + quote(file));
+  ASSERT_EQ(e.exit_code, 0) << e.out;
+  const json format = PromptSet::load(PromptSet::default_dir()).response_format("tree");
+  std::set<std::string> exported;
+  std::ifstream in(file);
+  for (std::string text; std::getline(in, text);) {
+    const json line = json::parse(text);
+    exported.insert(line["custom_id"].get<std::string>());
+    EXPECT_EQ(line["body"]["response_format"], format);
+  }
+  EXPECT_EQ(exported, hashes);  // what was exported is what the server was sent
+  RAR_REQUIRE_OPENAPI(doc);
+  const auto v = test::validate_batch_lines({file});
+  EXPECT_EQ(v.exit_code, 0) << v.out;
 }
 
 // Defect 1: a cut answer is asked again on resume and in a fresh --out (the cache does not

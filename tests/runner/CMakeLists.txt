@@ -8,3 +8,6 @@ rar_test(runner_plugins_test SOURCES plugins_missing_test.cpp DEPS rar_dataset)
 rar_test(results_record_test SOURCES results_record_test.cpp DEPS rar_runner rar_dataset fake_vlm)
 # The run settings table: its four forms, bad values and broken templates (runs the CLI).
 rar_test(run_settings_test SOURCES run_settings_test.cpp DEPS rar_runner rar_dataset fake_vlm)
+# run --task tree end to end against the fake server, with and without the schema; score
+# and report of its results.
+rar_test(tree_run_test SOURCES tree_run_test.cpp DEPS rar_runner rar_tree rar_dataset fake_vlm)
