@@ -24,6 +24,10 @@
 #include "rar/dataset.hpp"
 
 namespace rar {
+struct TreeNode;  // rar/tree.hpp
+}
+
+namespace rar {
 class VlmClient;      // rar/vlm.hpp
 struct AnswerRecord;  // rar/results.hpp: what a results line records of an answer
 struct RequestRecord;
@@ -188,11 +192,35 @@ class Controller {
 
 // An ordered list of parts to place, plus the connections the plan believes in (the
 // placed cube is fixed to those of its plan neighbours already placed).
+// One join of a plan built from an assembly tree (plan_from_tree): an inner node, children
+// before parents. It places its leaf children and joins them with the sub-assemblies its
+// inner children built; it is valid when every part it joins is already placed in its
+// sub-assembly: its inner children's joins were valid and each leaf child is a part of the
+// item not placed before (a repeated or out-of-range part makes it invalid).
+struct TreeStep {
+  std::vector<long> joins;  // the parts of the sub-assembly it makes, sorted
+  std::vector<int> places;  // its leaf children placed now, in order
+  bool valid = false;
+  std::string why;  // why not; "" when valid
+};
+
 struct Plan {
   std::vector<int> order;
   EdgeSet connections;
   std::string source;  // "ground_truth", "file:...", "results:..."
+  // A tree plan's joins in order (empty for any other plan): each part's step is valid
+  // when its join is (tree_validity), not by the ground-truth connections.
+  std::vector<TreeStep> tree_steps;
 };
+
+// The plan of an assembly tree: its joins children before parents (post-order, a node's
+// inner children in the tree's order before its leaves), the parts in the order the joins
+// place them, each join's members attached to its first member (plan connections).
+Plan plan_from_tree(const Item& item, const TreeNode& tree, std::string source);
+// A tree plan's validity rule for run_episode: a part's step is valid when its join is;
+// the message says which join and why not.
+std::function<std::string(int part, const std::vector<int>& placed)> tree_validity(
+    const Plan& plan);
 
 // The order rule for a connection set: start at the part with the most connections (lowest
 // id on ties), then breadth first, neighbours in increasing id; when the component is
@@ -307,6 +335,7 @@ struct Episode {
   std::vector<ChooserError> chooser_errors;
   // Every question a model chooser was asked, with its typed answer; empty for a plan.
   std::vector<Question> questions;
+  std::vector<TreeStep> tree_steps;  // a tree plan's joins ("tree_steps" of the log)
   double path_length = 0;
   double sim_time = 0;
   long sim_steps = 0;
@@ -338,10 +367,15 @@ struct EpisodeConfig {
 // Runs one episode: before each step asks the chooser, then navigates, picks, carries and
 // places. A placed cube is fixed to its neighbours in attach_edges that are already placed.
 // Never throws on a bad choice; throws DataError only for an item with no parts.
-Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attach_edges,
-                    std::string source, const EpisodeConfig& config, FrameSink* frames = nullptr);
+// `validity` says why a step placing `part` after `placed` is invalid ("" when valid);
+// none: the ground-truth rule (a connection to a placed part).
+Episode run_episode(
+    const Item& item, PartChooser& chooser, const EdgeSet& attach_edges, std::string source,
+    const EpisodeConfig& config, FrameSink* frames = nullptr,
+    const std::function<std::string(int part, const std::vector<int>& placed)>& validity = {});
 
-// The open loop: the plan's order, attached by the plan's connections.
+// The open loop: the plan's order, attached by the plan's connections (a tree plan's
+// steps judged by its joins, which the episode keeps in tree_steps).
 Episode run_plan(const Item& item, const Plan& plan, const EpisodeConfig& config,
                  FrameSink* frames = nullptr);
 

@@ -27,6 +27,20 @@ std::map<std::tuple<std::string, std::string, std::string>, double> cells_of(con
     for (const auto& [g, a] : mr.board.by_bucket) out[{"by_parts", m, g}] = a.f1;
     for (const auto& [g, a] : mr.board.by_category) out[{"by_category", m, g}] = a.f1;
   }
+  // The tree task's rows (rar::add_report_tree_tables): every tree metric of every row.
+  if (r.trees.is_object() && r.trees.contains("rows"))
+    for (const json& row : r.trees["rows"])
+      for (const auto& [key, v] : row["overall"].items())
+        out[{"tree_results", row["label"].get<std::string>(), key}] = v["value"].get<double>();
+  return out;
+}
+
+// The rows of the tree table that are deterministic (its floors).
+std::set<std::string> tree_floors(const Report& r) {
+  std::set<std::string> out;
+  if (r.trees.is_object() && r.trees.contains("rows"))
+    for (const json& row : r.trees["rows"])
+      if (row.value("kind", "") == "floor") out.insert(row["label"].get<std::string>());
   return out;
 }
 
@@ -51,7 +65,9 @@ json baseline_json(const Baseline& b) {
             {"note",
              "Regression baseline for rar-eval report --baseline: main_results cells are macro "
              "figures (" +
-                 keys + "); by_parts and by_category cells are F1 per group."},
+                 keys +
+                 "); by_parts and by_category cells are F1 per group; tree_results cells are the "
+                 "tree table's macro figures (docs/METRICS.md, \"Assembly trees\")."},
             {"cells", json::array()}};
   for (const auto& c : b.cells)
     j["cells"].push_back(
@@ -135,6 +151,7 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
   for (const auto& mr : r.methods)
     if (mr.floor || std::find(predictors.begin(), predictors.end(), mr.method) != predictors.end())
       deterministic.insert(mr.board.method);
+  const std::set<std::string> tree_deterministic = tree_floors(r);
   for (const auto& c : baseline.cells) {
     auto it = cells.find({c.table, c.row, c.column});
     if (it == cells.end()) {
@@ -147,8 +164,11 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
     // A tiny tolerance so that a figure equal to the baseline up to rounding passes.
     const double v = it->second;
     const bool worse = higher ? v < c.value - max_drop - 1e-9 : v > c.value + max_drop + 1e-9;
-    const bool too_good = deterministic.count(c.row) > 0 &&
-                          (higher ? v > c.value + max_drop + 1e-9 : v < c.value - max_drop - 1e-9);
+    // Every tree metric is higher-is-better; the tree floors are deterministic.
+    const bool fixed = c.table == "tree_results" ? tree_deterministic.count(c.row) > 0
+                                                 : deterministic.count(c.row) > 0;
+    const bool too_good =
+        fixed && (higher ? v > c.value + max_drop + 1e-9 : v < c.value - max_drop - 1e-9);
     if (worse || too_good) failures.push_back({c, false, v, max_drop, higher});
   }
   return failures;

@@ -14,6 +14,7 @@
 #include "rar/metrics.hpp"
 #include "rar/results.hpp"
 #include "rar/sim.hpp"
+#include "rar/tree.hpp"
 #include "rar/util.hpp"
 
 namespace rar::sim {
@@ -188,6 +189,13 @@ Plan plan_from_results(const std::filesystem::path& path, const Item& item,
   const std::string source = results.plain_predictions
                                  ? "results:" + path.filename().string()
                                  : "results:" + path.filename().string() + ":" + chosen;
+  if (line->is_tree()) {  // a tree run: the plan of the tree it is scored on
+    const std::optional<TreeNode> tree = scored_tree(*line);
+    if (!tree)
+      throw DataError(
+          fmt::format("{}: {}: item {} has no tree: no plan", path.string(), chosen, item.id()));
+    return plan_from_tree(item, *tree, source);
+  }
   return plan_from_connections(item, scored_prediction(*line, item).edges, source);
 }
 
@@ -329,7 +337,8 @@ double thread_cpu_seconds() {
 }  // namespace
 
 Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attach_edges,
-                    std::string source, const EpisodeConfig& config, FrameSink* frames) {
+                    std::string source, const EpisodeConfig& config, FrameSink* frames,
+                    const std::function<std::string(int, const std::vector<int>&)>& validity) {
   if (item.parts_ct < 1) throw DataError("sim: item " + item.id() + " has no parts");
   const auto wall_start = std::chrono::steady_clock::now();
   const double cpu_start = thread_cpu_seconds();
@@ -384,10 +393,16 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
     StepRecord rec;
     rec.part = choice.part;
     rec.chooser_raw = choice.raw;
-    rec.valid =
-        scene.placed.empty() || std::any_of(scene.placed.begin(), scene.placed.end(), [&](int q) {
-          return std::binary_search(truth[rec.part].begin(), truth[rec.part].end(), q);
-        });
+    std::string invalid_why;
+    if (validity) {
+      invalid_why = validity(rec.part, scene.placed);
+      rec.valid = invalid_why.empty();
+    } else {
+      rec.valid =
+          scene.placed.empty() || std::any_of(scene.placed.begin(), scene.placed.end(), [&](int q) {
+            return std::binary_search(truth[rec.part].begin(), truth[rec.part].end(), q);
+          });
+    }
     question("part", "", rec.valid);
     std::vector<int> attach_to;
     for (int q : attach[rec.part])
@@ -399,10 +414,12 @@ Episode run_episode(const Item& item, PartChooser& chooser, const EdgeSet& attac
     if (!rec.valid && ep.first_invalid_step < 0) {
       ep.first_invalid_step = scene.step;
       if (config.stop_at_invalid) {
-        ep.stop_reason = fmt::format(
-            "step {}: part {} has no ground-truth connection to the "
-            "placed parts",
-            scene.step, rec.part);
+        ep.stop_reason =
+            validity ? fmt::format("step {}: part {}: {}", scene.step, rec.part, invalid_why)
+                     : fmt::format(
+                           "step {}: part {} has no ground-truth connection to the "
+                           "placed parts",
+                           scene.step, rec.part);
         break;
       }
     }
@@ -433,7 +450,12 @@ namespace rar::sim {
 Episode run_plan(const Item& item, const Plan& plan, const EpisodeConfig& config,
                  FrameSink* frames) {
   PlanChooser chooser(plan.order);
-  return run_episode(item, chooser, plan.connections, plan.source, config, frames);
+  if (plan.tree_steps.empty())
+    return run_episode(item, chooser, plan.connections, plan.source, config, frames);
+  Episode ep = run_episode(item, chooser, plan.connections, plan.source, config, frames,
+                           tree_validity(plan));
+  ep.tree_steps = plan.tree_steps;
+  return ep;
 }
 
 }  // namespace rar::sim

@@ -135,6 +135,18 @@ std::string episode_log_json(const Episode& ep) {
          {"chooser", s.chooser_raw}});
   }
   j["steps"] = steps;
+  if (!ep.tree_steps.empty()) {  // a tree plan's joins
+    ordered_json joins = ordered_json::array();
+    for (const TreeStep& t : ep.tree_steps) {
+      ordered_json o;
+      o["joins"] = t.joins;
+      o["places"] = t.places;
+      o["valid"] = t.valid;
+      o["why"] = t.why;
+      joins.push_back(std::move(o));
+    }
+    j["tree_steps"] = joins;
+  }
   ordered_json errors = ordered_json::array();
   for (const auto& e : ep.chooser_errors)
     errors.push_back({{"step", e.step}, {"error", e.error}, {"raw", e.raw}});

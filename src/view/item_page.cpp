@@ -262,18 +262,27 @@ std::string item_page(const SiteContext& c, const RunInput& run, const ResultLin
   else
     m["dropped"] = "";
 
-  // The graph, on one layout of the parts.
-  m["graph"] = c.templates.render("graph", graph_model(item, predicted));
-
   json facts = json::array();
   auto fact = [&](const std::string& label, const std::string& value) {
     facts.push_back({{"label", label}, {"value", value}});
   };
-  for (const Metric& metric : all_metrics())
-    fact(metric_label(metric), format_metric(metric.spec(), metric_value(score, metric)));
-  fact("TP / FP / FN", fmt::format("{} / {} / {}", score.tp, score.fp, score.fn));
-  fact("Predicted / true connections",
-       fmt::format("{} / {}", predicted.size(), item.connections.size()));
+  m["is_tree"] = line.is_tree();
+  if (line.is_tree()) {
+    // The predicted and true trees side by side, and the tree metrics.
+    json tree = tree_section(c, item, line);
+    for (const json& f : tree["facts"]) facts.push_back(f);
+    m["tree"] = std::move(tree);
+    m["graph"] = "";
+  } else {
+    m["tree"] = false;
+    // The graph, on one layout of the parts.
+    m["graph"] = c.templates.render("graph", graph_model(item, predicted));
+    for (const Metric& metric : all_metrics())
+      fact(metric_label(metric), format_metric(metric.spec(), metric_value(score, metric)));
+    fact("TP / FP / FN", fmt::format("{} / {} / {}", score.tp, score.fp, score.fn));
+    fact("Predicted / true connections",
+         fmt::format("{} / {}", predicted.size(), item.connections.size()));
+  }
   if (answer) {
     const AnswerRecord& a = *answer;
     fact("Tokens (prompt / cached / completion)",

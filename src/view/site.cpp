@@ -20,6 +20,7 @@
 #include "rar/report.hpp"
 #include "rar/results.hpp"
 #include "rar/runner.hpp"
+#include "rar/tree.hpp"
 #include "rar/util.hpp"
 #include "rar/view.hpp"
 #include "view/site_context.hpp"
@@ -260,12 +261,14 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     if (!r.results.runs.empty()) r.started = r.results.runs.front().started_at;
     r.runs = read_runs(r.dir, dataset);
     std::vector<const Item*> items;
+    std::set<std::string> tree_items;  // the tree task's lines (not among the report's runs)
+    for (const auto& [_, line] : r.results.lines)
+      if (line.is_tree()) tree_items.insert(line.item);
     for (const Item& it : dataset.items())
-      for (const Run& run : r.runs)
-        if (run.predictions.count(it.id())) {
-          items.push_back(&it);
-          break;
-        }
+      if (tree_items.count(it.id()) ||
+          std::any_of(r.runs.begin(), r.runs.end(),
+                      [&](const Run& run) { return run.predictions.count(it.id()) > 0; }))
+        items.push_back(&it);
     if (items.empty()) throw DataError(r.dir.string() + ": no line names an item of the dataset");
     std::set<std::string> taken;
     for (const Run& run : r.runs) taken.insert(run.config);
@@ -282,6 +285,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     ro.paper = options.paper;
     ro.title = r.id;
     r.report = build_report(r.runs, r.floors, items, ro);
+    add_report_tree_tables(r.report, {r.dir}, items);  // the run page's tree tables
   }
 
   spdlog::debug("view: {} runs read and reported at {:.2f} s", inputs.size(), since());

@@ -66,6 +66,11 @@ struct Side {
   std::string items_href;  // "../items/" or "../../OTHER/items/"
 };
 
+// The tree section of a tree line's item page (tree_view.cpp): {"svg" (the predicted and
+// true trees side by side, matched sub-assemblies marked), "has_svg", "facts" (the tree
+// metrics), "problems", "has_problems"}.
+json tree_section(const SiteContext& c, const Item& item, const ResultLine& line);
+
 // Pages are generated files, rewritten whole on every run: a plain write, no fsync.
 void write_page(const fs::path& p, const std::string& html);
 // A relative link from a page in `from_dir` to `target` (both absolute), '/'-separated.

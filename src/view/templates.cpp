@@ -40,8 +40,8 @@ Templates Templates::load(const fs::path& dir) {
     else if (ext == ".css" || ext == ".js")
       t.files_[p.filename().string()] = read_file(p);
   }
-  for (const char* needed :
-       {"head", "foot", "index", "run", "item", "compare", "graph", "table", "view.css", "view.js"})
+  for (const char* needed : {"head", "foot", "index", "run", "item", "compare", "graph", "tree",
+                             "table", "view.css", "view.js"})
     if (!t.files_.count(needed))
       throw DataError((dir / needed).string() +
                       (std::string(needed).find('.') == std::string::npos ? ".mustache" : "") +

@@ -9,5 +9,5 @@ rar_test(results_record_test SOURCES results_record_test.cpp DEPS rar_runner rar
 # The run settings table: its four forms, bad values and broken templates (runs the CLI).
 rar_test(run_settings_test SOURCES run_settings_test.cpp DEPS rar_runner rar_dataset fake_vlm)
 # run --task tree end to end against the fake server, with and without the schema; score
-# and report of its results.
-rar_test(tree_run_test SOURCES tree_run_test.cpp DEPS rar_runner rar_tree rar_dataset fake_vlm)
+# and report of its results; sim --results, view and the gate of a tree run.
+rar_test(tree_run_test SOURCES tree_run_test.cpp DEPS rar_runner rar_tree rar_sim rar_dataset fake_vlm)

@@ -17,6 +17,7 @@
 #include "openapi_check.hpp"
 #include "rar/methods.hpp"
 #include "rar/results.hpp"
+#include "rar/sim.hpp"
 #include "rar/tree.hpp"
 #include "rar/util.hpp"
 #include "support.hpp"
@@ -245,6 +246,132 @@ TEST_F(TreeRunTest, BothTasksInOneRunAndAnUnknownTaskListsTheTasks) {
   EXPECT_NE(u.out.find("connections"), std::string::npos) << u.out;
   EXPECT_NE(u.out.find("tree"), std::string::npos) << u.out;
   EXPECT_FALSE(fs::exists(bad / "results.jsonl"));
+}
+
+// The tree downstream (issue 24, item 6): a tree plan's joins and their validity; sim
+// --results of a tree run replays it; the viewer draws both trees; the gate covers the
+// tree cells.
+TEST(TreePlan, JoinsChildrenBeforeParentsAndJudgesEachJoin) {
+  Item item;
+  item.category = "Chair";
+  item.name = "t";
+  item.parts_ct = 5;
+  // [[0, 1], [2, [3, 4]]]: joins {0,1}, {3,4}, {2,3,4}, then the root.
+  const sim::Plan p =
+      sim::plan_from_tree(item, tree_from_json(json::parse("[[0, 1], [2, [3, 4]]]"), "t"), "test");
+  ASSERT_EQ(p.tree_steps.size(), 4u);
+  EXPECT_EQ(p.tree_steps[0].joins, (std::vector<long>{0, 1}));
+  EXPECT_EQ(p.tree_steps[1].joins, (std::vector<long>{3, 4}));
+  EXPECT_EQ(p.tree_steps[2].joins, (std::vector<long>{2, 3, 4}));
+  EXPECT_EQ(p.tree_steps[3].joins, (std::vector<long>{0, 1, 2, 3, 4}));
+  EXPECT_EQ(p.order, (std::vector<int>{0, 1, 3, 4, 2}));
+  for (const auto& s : p.tree_steps) EXPECT_TRUE(s.valid) << s.why;
+  // Every member attached to its join's first member: {0,1}, {3,4}, {2,3}, {0,3}.
+  EXPECT_EQ(p.connections, (EdgeSet{{0, 1}, {0, 3}, {2, 3}, {3, 4}}));
+  const auto rule = sim::tree_validity(p);
+  EXPECT_EQ(rule(2, {0, 1, 3, 4}), "");
+
+  // A repeated and an out-of-range part: those joins and every join above them are
+  // invalid; a missing part is never placed.
+  const sim::Plan bad =
+      sim::plan_from_tree(item, tree_from_json(json::parse("[[0, 1], [1, 9], 3]"), "t"), "test");
+  ASSERT_EQ(bad.tree_steps.size(), 3u);
+  EXPECT_TRUE(bad.tree_steps[0].valid);
+  EXPECT_FALSE(bad.tree_steps[1].valid);
+  EXPECT_NE(bad.tree_steps[1].why.find("part 1 is already placed"), std::string::npos);
+  EXPECT_NE(bad.tree_steps[1].why.find("part 9 is not a part of the item"), std::string::npos);
+  EXPECT_FALSE(bad.tree_steps[2].valid);
+  EXPECT_EQ(bad.order, (std::vector<int>{0, 1, 3}));
+  EXPECT_NE(sim::tree_validity(bad)(3, {0, 1}).find("join 3 of the tree"), std::string::npos);
+}
+
+TEST_F(TreeRunTest, SimViewerAndGateReadTheTreeRun) {
+  ::setenv("RAR_TREE_RUN_TEST_KEY", "sk-tree", 1);
+  // Chair/tiny has 3 parts (its truth is flat): a nested valid tree and an invalid one.
+  server.script({{FakeReply::kAnswer, R"({"tree": [[0, 1], 2]})"},
+                 {FakeReply::kAnswer, R"({"tree": [[0, 0], 2]})"}});
+  const fs::path out = tmp.path() / "down";
+  auto r = test::rar_eval(global() + "run --items Chair/tiny --base-url " + server.base_url() +
+                          " --model fake-vlm --api-key-env RAR_TREE_RUN_TEST_KEY --progress plain "
+                          "--no-cache --method zero-shot,oracle --task tree --out '" +
+                          out.string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  std::map<std::string, json> by_config;
+  for (const json& l : item_lines(out / "results.jsonl")) by_config[l["config"]] = l;
+  ASSERT_EQ(by_config.size(), 2u);
+
+  for (const auto& [config, line] : by_config) {
+    SCOPED_TRACE(config);
+    const bool valid = line["tree_check"]["valid"].get<bool>();
+    const fs::path sim_out = tmp.path() / ("sim-" + std::to_string(valid));
+    auto s = test::rar_eval(global() + "sim --item Chair/tiny --results '" + out.string() +
+                            "' --run-config " + config + " --out '" + sim_out.string() + "'");
+    ASSERT_EQ(s.exit_code, 0) << s.out;
+    const json ep = json::parse(read_file(sim_out / "Chair_tiny.episode.json"));
+    ASSERT_TRUE(ep.contains("tree_steps")) << ep.dump().substr(0, 400);
+    EXPECT_EQ(ep["plan_source"], "results:down:" + config);
+    if (valid) {
+      EXPECT_EQ(ep["tree_steps"].size(), 2u);  // {0,1}, then the root
+      EXPECT_EQ(ep["tree_steps"][0]["joins"], json::parse("[0, 1]"));
+      EXPECT_EQ(ep["outcome"], "success") << ep["stop_reason"];
+    } else {
+      EXPECT_EQ(ep["tree_steps"][0]["valid"], false);
+      EXPECT_NE(ep["outcome"], "success");
+      EXPECT_NE(ep["stop_reason"].get<std::string>().find("join 1 of the tree"), std::string::npos)
+          << ep["stop_reason"];
+    }
+  }
+
+  // The viewer: both trees as one SVG, the matched sub-assemblies marked.
+  const fs::path site = tmp.path() / "site";
+  auto v = test::rar_eval(global() + "view '" + out.string() + "' --floors none --out '" +
+                          site.string() + "'");
+  ASSERT_EQ(v.exit_code, 0) << v.out;
+  int pages = 0;
+  for (const auto& e : fs::recursive_directory_iterator(site)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("tree_", 0) != 0 || e.path().parent_path().filename() != "items") continue;
+    ++pages;
+    const std::string html = read_file(e.path());
+    EXPECT_NE(html.find("<svg id=\"tree\""), std::string::npos) << name;
+    EXPECT_NE(html.find("<th>Sub-asm. F1</th>"), std::string::npos) << name;
+    EXPECT_EQ(html.find("id=\"graph\""), std::string::npos) << name;
+    // Flat truth: the predicted {0,1} is not a true sub-assembly (unmatched), the roots grey.
+    EXPECT_NE(html.find("class=\"tree-node unmatched\""), std::string::npos) << name;
+    EXPECT_NE(html.find("class=\"tree-node root\""), std::string::npos) << name;
+  }
+  EXPECT_EQ(pages, 2);
+
+  // The gate: --write-baseline holds the tree cells, and a report of the same run passes it.
+  const fs::path base = tmp.path() / "baseline.json";
+  auto w =
+      test::rar_eval(global() + "report --floors none --results '" + out.string() + "' --out '" +
+                     (tmp.path() / "rep1").string() + "' --write-baseline '" + base.string() + "'");
+  ASSERT_EQ(w.exit_code, 0) << w.out;
+  const json b = json::parse(read_file(base));
+  std::set<std::string> rows;
+  for (const json& c : b["cells"])
+    if (c["table"] == "tree_results")
+      rows.insert(c["row"].get<std::string>() + "/" + c["column"].get<std::string>());
+  EXPECT_TRUE(rows.count("tree/zero-shot/exact") && rows.count("flat/subassembly_f1") &&
+              rows.count("chain/triplets"))
+      << b.dump();
+  auto g =
+      test::rar_eval(global() + "report --floors none --results '" + out.string() + "' --out '" +
+                     (tmp.path() / "rep2").string() + "' --baseline '" + base.string() + "'");
+  EXPECT_EQ(g.exit_code, 0) << g.out;
+  // A tree cell above what the run scores fails the gate, naming it.
+  json raised = b;
+  for (json& c : raised["cells"])
+    if (c["table"] == "tree_results" && c["row"] == "tree/oracle" && c["column"] == "valid")
+      c["value"] = 2.0;
+  std::ofstream(tmp.path() / "raised.json") << raised.dump();
+  auto f = test::rar_eval(global() + "report --floors none --results '" + out.string() +
+                          "' --out '" + (tmp.path() / "rep3").string() + "' --baseline '" +
+                          (tmp.path() / "raised.json").string() + "'");
+  EXPECT_NE(f.exit_code, 0) << f.out;
+  EXPECT_NE(f.out.find("table 'tree_results', method 'tree/oracle', valid"), std::string::npos)
+      << f.out;
 }
 
 }  // namespace
