@@ -67,6 +67,9 @@ TEST_P(OpenApiBodies, EveryMethodsBodyIsValidAgainstTheDocument) {
     const std::string& f = GetParam().flags;
     EXPECT_EQ(b.contains("stream"), f.find("--stream") != std::string::npos) << b.dump();
     EXPECT_EQ(b.contains("response_format"), f.find("--no-json-schema") == std::string::npos);
+    if (b.contains("response_format"))  // the tree task's recursive schema, or connections'
+      EXPECT_EQ(b["response_format"]["json_schema"]["name"],
+                f.find("--task tree") != std::string::npos ? "assembly_tree" : "connections");
     EXPECT_EQ(b.contains("max_completion_tokens"),
               f.find("max_completion_tokens") != std::string::npos);
     EXPECT_EQ(b.contains("seed"), f.find("--seed") != std::string::npos);
@@ -82,6 +85,7 @@ TEST_P(OpenApiBodies, EveryMethodsBodyIsValidAgainstTheDocument) {
 INSTANTIATE_TEST_SUITE_P(
     Variants, OpenApiBodies,
     ::testing::Values(Variant{"default", ""}, Variant{"stream", "--stream"},
+                      Variant{"tree-task", "--task tree --stream"},
                       Variant{"other-fields",
                               "--no-json-schema --max-tokens-field max_completion_tokens "
                               "--seed 7 --detail high"}),
