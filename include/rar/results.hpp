@@ -82,6 +82,7 @@ struct RequestParams {
   std::optional<long> seed;
   bool json_schema = true;
   bool stream = false;
+  std::string reasoning_effort;  // --reasoning-effort; empty (and not written) when not sent
 };
 
 // What a method sent: present once its request was built.
@@ -105,6 +106,9 @@ struct RequestRecord {
 
 struct TokenUsage {
   long prompt_tokens = 0, cached_prompt_tokens = 0, completion_tokens = 0;
+  // Of completion_tokens, those a reasoning model spent thinking
+  // (completion_tokens_details.reasoning_tokens); written only when > 0.
+  long reasoning_tokens = 0;
 };
 
 // What validation dropped from an answer's entries (parse_connections).
@@ -220,6 +224,12 @@ struct RunEndRecord {
   std::optional<double> wall_s;  // from its run line to its end
   long lines = 0;                // item lines it wrote
   bool interrupted = false;
+  // The cost cap that stopped it (--max-cost, USD), when one did ("stopped_at_cost_cap").
+  std::optional<double> stopped_at_cost_cap;
+  // With --concurrency auto: the adaptive limiter's record ("rate": its concurrency
+  // history, 429s, and the limit that bound the run; docs/VLM.md "Adaptive rate"); null when
+  // concurrency was fixed.
+  nlohmann::json rate;
 
   static RunEndRecord from_json(const nlohmann::json& line, const std::string& where);
   nlohmann::json to_json() const;

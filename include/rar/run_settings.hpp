@@ -54,9 +54,16 @@ struct RunSettings {
   std::string rag_retriever = "clip", rag_query = "text";
   std::filesystem::path clip_model, clip_vocab;
   EndpointOptions endpoint;  // seed and json_schema are set from the two below
-  long seed = -1;            // -1: none
+  // --concurrency: N, or auto[:START:MIN:MAX] (adaptive; EndpointOptions::adaptive); the
+  // endpoint's concurrency fields are set from it.
+  std::string concurrency = "8";
+  long seed = -1;  // -1: none
   bool no_json_schema = false;
   int max_consecutive_errors = 5;
+  // The cost cap (docs/VLM.md "Cost estimate and cap"): refuse to start when the estimate
+  // is above it (unless yes), stop sending when the billed sum reaches it. 0: none.
+  double max_cost = 0;
+  bool yes = false;
   // Batch API runs (docs/VLM.md "Batch runs"): --batch submits the requests as batches;
   // --batch-cancel, --batch-export and --batch-import imply it.
   bool batch = false, batch_cancel = false;
@@ -99,6 +106,7 @@ struct RunSetting {
   bool min_open = false;
   // Allowed values of a text (or of each element of a text list); empty = any.
   std::function<std::vector<std::string>()> choices;
+  bool unset_ok = false;   // a text with choices may also be empty (not set)
   bool non_empty = false;  // a list that must hold at least one element
   bool endpoint = false;   // one of the endpoint flags `sim --closed-loop` takes too
   Shapes shapes = Shapes::kNone;
@@ -146,6 +154,8 @@ nlohmann::json run_settings_json(RunSettings& s);
 void apply_run_config_file(const RunConfigFile& file, const std::string& source,
                            const std::function<bool(const RunSetting&)>& given, RunSettings& s);
 
+// --concurrency's text into `e` (concurrency, adaptive, min, max). Throws SettingError.
+void parse_concurrency(const std::string& text, EndpointOptions& e);
 // The endpoint options the run sends with: s.endpoint with the seed and JSON-schema choice.
 EndpointOptions run_endpoint(const RunSettings& s);
 

@@ -159,6 +159,7 @@ struct RunnerOptions {
   // The circuit breaker: this many pairs in a row ending in api_error stop the run (what
   // is done is kept; a re-run resumes). 0 = never stop.
   int max_consecutive_api_errors = 5;
+  double max_cost_usd = 0;  // the client's cost cap, recorded in run_end when it stops the run
 };
 
 // What one invocation did. Token and cost figures have one basis each (docs/VLM.md):
@@ -172,17 +173,38 @@ struct RunTotals {
   int billed_answers = 0;        // answers from the server now (not the cache)
   int billed_batch_answers = 0;  // of them, answers of a batch (priced at batch prices)
   long billed_prompt_tokens = 0, billed_cached_prompt_tokens = 0, billed_completion_tokens = 0;
-  double billed_cost_usd = 0;  // at list price; only models in the price table
+  double billed_cost_usd = 0;        // at list price; only models in the price table
+  long billed_reasoning_tokens = 0;  // of billed_completion_tokens, spent reasoning
   int cache_hits = 0;
   double cache_hits_cost_usd = 0;   // list price of the cache hits, not charged now
   std::vector<double> latencies_s;  // model latency of each billed answer
   double wall_s = 0;                // this invocation's run loop
   bool interrupted = false;         // a signal, or the circuit breaker
   std::string breaker;              // why the circuit breaker stopped the run; empty if not
+  double cost_cap_usd = 0;          // > 0: the cost cap (--max-cost) stopped the run
+  std::optional<RateReport> rate;   // the client's rate limiting, when it asked a model
   // Pairs that asking again can change (api_error, setup_error): a run with any is not a
   // success.
   int unfinished_failures() const { return api_errors + setup_errors; }
 };
+
+// The cost estimate of a run before its first request (docs/VLM.md "Cost estimate and
+// cap"): every VLM pair not final in `existing`, its request built as it will be sent and
+// estimated by VlmClient::estimate; the answer expected as long as the item's true
+// connections written as the prompt asks (expected_answer_tokens). Priced by the client's
+// price table at list and batch price.
+struct RunEstimate {
+  RequestEstimate tokens;
+  int unbuilt = 0;  // requests that could not be built (missing material): not counted
+  std::optional<double> list_usd, batch_usd;  // none: no price for the model
+  std::optional<double> list_max_usd;         // every answer at --max-tokens
+  std::string text() const;                   // the line the run prints
+};
+long expected_answer_tokens(const Item& item);
+RunEstimate estimate_run(VlmClient& client, MaterialSource& materials, const PromptSet& prompts,
+                         const std::vector<RunConfig>& configs,
+                         const std::vector<const Item*>& items, const ResultsFile& existing,
+                         unsigned workers = 1);
 
 // The q-quantile (0..1) of `values` by linear interpolation; 0 when empty.
 double quantile(std::vector<double> values, double q);

@@ -71,6 +71,10 @@ struct EndpointOptions {
   double top_p = 1.0;
   std::optional<long> seed;
   bool json_schema = true;  // send the request's response_format when it has one
+  // Reasoning models (o-series, gpt-5): "low", "medium" or "high", sent as
+  // "reasoning_effort"; empty: not sent (and not part of the cache key, so caches written
+  // without it stay valid).
+  std::string reasoning_effort;
 
   // Without stream, timeout_s bounds the whole request (a generation that takes longer
   // times out on every retry). With stream it is an idle timeout: the request is aborted
@@ -92,13 +96,70 @@ struct EndpointOptions {
   double backoff_max_s = 60.0;
   double retry_after_max_s = 600;  // a longer Retry-After is clamped to this
 
-  int concurrency = 8;  // requests in flight at once
-  double rpm = 0;       // requests per minute; 0 = unlimited
-  double tpm = 0;       // tokens per minute (estimated before, corrected after); 0 = unlimited
+  int concurrency = 8;  // requests in flight at once (adaptive: where it starts)
+  // --concurrency auto:START:MIN:MAX (docs/VLM.md "Adaptive rate"): the limit of requests in
+  // flight moves between concurrency_min and concurrency_max: a 429 or a Retry-After halves
+  // it (at most once per cooldown, one model latency), each answer raises it by 1/limit
+  // (one per round of answers); and the server's x-ratelimit-remaining-requests/-tokens and
+  // x-ratelimit-reset-requests/-tokens headers pace the requests so that its remaining
+  // budget is not exceeded before it resets.
+  bool adaptive = false;
+  int concurrency_min = 1, concurrency_max = 64;
+  double rpm = 0;  // requests per minute; 0 = unlimited
+  double tpm = 0;  // tokens per minute (estimated before, corrected after); 0 = unlimited
 
   std::map<std::string, Price> prices;  // by model name
   ImageOptions images;
+
+  // The cost cap (--max-cost): > 0 stops sending once the answers billed (at list, or batch,
+  // price) reach it. A request is sent only while billed + the estimated cost of the
+  // requests in flight is below the cap, so the sum ends within one request's cost of it;
+  // the refused ones come back with cost_capped. 0: no cap. Needs the model's price.
+  double max_cost_usd = 0;
 };
+
+// What the client's rate limiting did (VlmClient::rate_report): the limit of requests in
+// flight over time, the 429s, and how long requests waited for each limit; `bound` names
+// the limit that held them longest ("concurrency", "429 backoff", "rpm", "tpm",
+// "x-ratelimit-requests", "x-ratelimit-tokens"), or "none" when no request waited.
+struct RateChange {
+  double t_s = 0;  // seconds since the client was made
+  int concurrency = 0;
+  std::string why;  // "start", "429", "retry-after", "answers"
+};
+struct RateReport {
+  bool adaptive = false;
+  int start = 0, min = 0, max = 0, final = 0, lowest = 0, highest = 0;
+  long answers = 0, status_429 = 0, retry_afters = 0, cuts = 0;
+  std::vector<RateChange> history;  // the first 1000 changes
+  bool history_truncated = false;
+  std::map<std::string, double> wait_s;  // by limit
+  std::string bound = "none";
+  nlohmann::json to_json() const;
+  std::string text() const;  // one line for the run's summary
+};
+
+// What a request is expected to cost before it is sent (VlmClient::estimate).
+struct RequestEstimate {
+  long requests = 0;
+  long images = 0;
+  // Text: a stated approximation, 4 characters of UTF-8 per token (OpenAI's rule of thumb
+  // for English), plus 3 tokens per message and 3 to prime the answer (its cookbook's count
+  // for chat messages) and the response_format schema as text. Images: OpenAI's per-tile
+  // rule for the detail level and the size of each image as it is sent (image_tokens).
+  long text_tokens = 0;
+  long image_tokens = 0;
+  long completion_tokens = 0;  // as the caller expects (estimate() leaves it 0)
+  long prompt_tokens() const { return text_tokens + image_tokens; }
+  RequestEstimate& operator+=(const RequestEstimate& o);
+};
+
+// OpenAI's documented image tokens (GPT-4o, GPT-4.1, o-series) for a width x height image:
+// detail "low": 85; "high" (and "auto", counted as high: an upper bound): scaled to fit in
+// 2048 x 2048, then its shorter side to 768 (never up), 170 per 512-pixel tile plus 85.
+long image_tokens(int width, int height, const std::string& detail);
+// The width and height of a PNG or JPEG from its header; {0, 0} when it is neither.
+std::pair<int, int> image_dimensions(const std::string& bytes);
 
 enum class CacheMode { kUse, kOff, kRefresh };  // kRefresh: ignore hits, store new answers
 
@@ -129,6 +190,9 @@ struct Usage {
   long prompt_tokens = 0;  // all of them, cached ones included
   long completion_tokens = 0;
   long cached_prompt_tokens = 0;  // usage.prompt_tokens_details.cached_tokens; 0 if absent
+  // usage.completion_tokens_details.reasoning_tokens; 0 if absent. OpenAI counts them in
+  // completion_tokens already (billed as output), so they are never added to it.
+  long reasoning_tokens = 0;
 };
 
 struct ChatResult {
@@ -152,6 +216,8 @@ struct ChatResult {
   bool batch = false;
   std::string batch_id;
   bool deferred = false;
+  // Not sent: the cost cap (EndpointOptions::max_cost_usd) was reached (ok == false).
+  bool cost_capped = false;
   // Seconds. latency_s: the model latency of the attempt that answered (request sent to
   // last byte), 0 for cache hits and failures. elapsed_s: wall time inside complete(),
   // rate-limit waits, retries and backoff included; set on every path (answer, error,
@@ -246,6 +312,23 @@ class VlmClient {
   bool cancelled() const;
 
   const EndpointOptions& options() const;
+
+  // The cost estimate of `request` as it would be sent: its images are encoded (and kept,
+  // as sending them would), nothing is sent. Throws std::runtime_error as complete() does
+  // for an image that cannot be read.
+  RequestEstimate estimate(const ChatRequest& request);
+  // The price of `usage` for the requested model at list (batch false) or batch price (list
+  // when there is no batch price); none when the price table has no price for the model.
+  std::optional<double> cost(const Usage& usage, bool batch = false) const;
+  // The cost cap: what this client has been billed so far (answers received, priced), and
+  // whether the cap has refused a request.
+  double billed_usd() const;
+  bool cost_capped() const;
+  // The rate limiter's record so far (RateReport).
+  RateReport rate_report() const;
+  // Counts `usd` as billed already (what earlier invocations of a resumed run were billed):
+  // the cap is on the whole run, not on each invocation.
+  void add_billed(double usd);
 
   // `text` with the API key replaced by "[redacted]": the exact key and, when it has 12
   // characters or more, its masked forms (its first 6 characters, then 3 or more of '.',

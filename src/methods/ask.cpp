@@ -27,6 +27,7 @@ RequestParams params_record(const EndpointOptions& o) {
   p.seed = o.seed;
   p.json_schema = o.json_schema;
   p.stream = o.stream;
+  p.reasoning_effort = o.reasoning_effort;
   return p;
 }
 
@@ -40,7 +41,8 @@ Asked ask_model(VlmClient& client, const ChatRequest& request) {
   a.system_fingerprint = client.redact(r.system_fingerprint);
   a.request_hash = r.request_hash;
   a.params = params_record(o);
-  a.usage = {r.usage.prompt_tokens, r.usage.cached_prompt_tokens, r.usage.completion_tokens};
+  a.usage = {r.usage.prompt_tokens, r.usage.cached_prompt_tokens, r.usage.completion_tokens,
+             r.usage.reasoning_tokens};
   if (r.cost_known) a.cost_usd = r.cost_usd;
   a.latency_s = r.latency_s;
   a.elapsed_s = r.elapsed_s;

@@ -180,16 +180,19 @@ std::optional<RequestParams> read_params(const json* p, const std::string& at) {
   r.seed = f.integer<long>("seed", std::numeric_limits<long>::min());
   r.json_schema = f.boolean("json_schema", true);
   r.stream = f.boolean("stream", false);
+  r.reasoning_effort = f.str("reasoning_effort");
   return r;
 }
 
 json params_json(const RequestParams& p) {
-  return {{"temperature", p.temperature},
-          {"max_tokens", p.max_tokens},
-          {"top_p", p.top_p},
-          {"seed", p.seed ? json(*p.seed) : json()},
-          {"json_schema", p.json_schema},
-          {"stream", p.stream}};
+  json j{{"temperature", p.temperature},
+         {"max_tokens", p.max_tokens},
+         {"top_p", p.top_p},
+         {"seed", p.seed ? json(*p.seed) : json()},
+         {"json_schema", p.json_schema},
+         {"stream", p.stream}};
+  if (!p.reasoning_effort.empty()) j["reasoning_effort"] = p.reasoning_effort;
+  return j;
 }
 
 // The request fields, when the line has any of them.
@@ -239,6 +242,7 @@ std::optional<AnswerRecord> read_answer(Fields& f) {
     a.usage.prompt_tokens = uf.integer<long>("prompt_tokens", 0).value_or(0);
     a.usage.cached_prompt_tokens = uf.integer<long>("cached_prompt_tokens", 0).value_or(0);
     a.usage.completion_tokens = uf.integer<long>("completion_tokens", 0).value_or(0);
+    a.usage.reasoning_tokens = uf.integer<long>("reasoning_tokens", 0).value_or(0);
   }
   note(f.find("cost_usd"));
   a.cost_usd = f.number("cost_usd");
@@ -346,6 +350,7 @@ json AnswerRecord::to_json() const {
   j["usage"] = {{"prompt_tokens", usage.prompt_tokens},
                 {"cached_prompt_tokens", usage.cached_prompt_tokens},
                 {"completion_tokens", usage.completion_tokens}};
+  if (usage.reasoning_tokens > 0) j["usage"]["reasoning_tokens"] = usage.reasoning_tokens;
   j["cost_usd"] = cost_usd ? json(*cost_usd) : json();
   j["latency_s"] = latency_s;
   j["elapsed_s"] = elapsed_s;
@@ -532,6 +537,8 @@ RunEndRecord RunEndRecord::from_json(const json& line, const std::string& where)
   r.wall_s = f.number("wall_s");
   r.lines = f.integer<long>("lines", 0).value_or(0);
   r.interrupted = f.boolean("interrupted", false);
+  r.stopped_at_cost_cap = f.number("stopped_at_cost_cap");
+  if (const json* rate = f.find("rate")) r.rate = *rate;
   return r;
 }
 
@@ -539,6 +546,8 @@ json RunEndRecord::to_json() const {
   json j{{"type", "run_end"},          {"version", version}, {"started_at", started_at},
          {"finished_at", finished_at}, {"lines", lines},     {"interrupted", interrupted}};
   if (wall_s) j["wall_s"] = *wall_s;
+  if (stopped_at_cost_cap) j["stopped_at_cost_cap"] = *stopped_at_cost_cap;
+  if (!rate.is_null()) j["rate"] = rate;
   return j;
 }
 

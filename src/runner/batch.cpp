@@ -193,6 +193,7 @@ void add_totals(RunTotals& into, const RunTotals& t) {
   into.billed_prompt_tokens += t.billed_prompt_tokens;
   into.billed_cached_prompt_tokens += t.billed_cached_prompt_tokens;
   into.billed_completion_tokens += t.billed_completion_tokens;
+  into.billed_reasoning_tokens += t.billed_reasoning_tokens;
   into.billed_cost_usd += t.billed_cost_usd;
   into.cache_hits += t.cache_hits;
   into.cache_hits_cost_usd += t.cache_hits_cost_usd;

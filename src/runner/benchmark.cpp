@@ -177,6 +177,37 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
     } catch (const SetupError& e) {  // a flag to change: a usage error
       throw SettingError(e.what());
     }
+    // What the run will ask and cost, before the first request; over the cap, it does not
+    // start (unless --yes).
+    const ResultsFile existing = read_results(s.out / "results.jsonl");
+    const RunEstimate estimate =
+        estimate_run(*client, *materials, *plan.prompts,
+                     s.batch_cancel ? std::vector<RunConfig>{} : plan.configs, plan.items, existing,
+                     std::max(1u, std::thread::hardware_concurrency()));
+    if (!s.batch_cancel && (!ctx.quiet || s.max_cost > 0)) spdlog::info("{}", estimate.text());
+    // The cap is on the whole run: what earlier invocations were billed counts.
+    double billed_before = 0;
+    for (const auto& [key, line] : existing.lines)
+      if (line.answer && !line.answer->cached) billed_before += line.answer->cost_usd.value_or(0);
+    client->add_billed(billed_before);
+    if (billed_before > 0 && s.max_cost > 0)
+      spdlog::info("billed before (the answers in {}): ${:.4f} of --max-cost {}",
+                   (s.out / "results.jsonl").string(), billed_before, s.max_cost);
+    const double expected = billed_before + (s.batch_mode() ? estimate.batch_usd.value_or(0)
+                                                            : estimate.list_usd.value_or(0));
+    if (s.max_cost > 0 && expected > s.max_cost) {
+      if (!s.yes)
+        throw SettingError(fmt::format(
+            "the estimated cost ${:.4f} (billed before and still to ask) is above --max-cost {}: "
+            "nothing was sent; raise "
+            "--max-cost, or pass --yes to start anyway (the run stops at the cap)",
+            expected, s.max_cost));
+      spdlog::warn(
+          "the estimated cost ${:.4f} is above --max-cost {}; starting (--yes): the run "
+          "stops when the answers billed reach the cap",
+          expected, s.max_cost);
+    }
+    ro.max_cost_usd = s.max_cost;
     ro.fingerprint =
         run_fingerprint(plan.endpoint, plan.materials, plan.configs, plan.prompts->legacy_digest())
             .hex();
@@ -185,7 +216,9 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
   }
   ro.work_dir = ctx.work_dir;
   ro.out_dir = s.out;
-  ro.workers = static_cast<unsigned>(std::max(1, plan.endpoint.concurrency));
+  // Adaptive: as many workers as the limit may reach; the client holds the rest waiting.
+  ro.workers = static_cast<unsigned>(std::max(
+      1, plan.endpoint.adaptive ? plan.endpoint.concurrency_max : plan.endpoint.concurrency));
   RunSettings recorded = s;
   ro.effective_config = run_settings_json(recorded);
   ro.effective_config["data"] = ctx.data_dir.string();
@@ -213,6 +246,11 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
 }
 
 void check_run_complete(const RunTotals& t) {
+  if (t.cost_cap_usd > 0)
+    throw std::runtime_error(fmt::format(
+        "stopped at the cost cap: --max-cost {} reached (billed now ${:.4f}). Finished results "
+        "are kept; run the same command with a higher --max-cost to resume",
+        t.cost_cap_usd, t.billed_cost_usd));
   if (!t.breaker.empty())
     throw std::runtime_error("stopped: " + t.breaker +
                              ". Finished results are kept; fix the endpoint, then run the same "

@@ -79,6 +79,8 @@ std::map<std::string, ConfigSettings> config_fingerprints(const EndpointOptions&
              {"quality", endpoint.images.quality},
              {"detail", endpoint.images.detail}}},
            {"dpi", materials.dpi}};
+    // Only when sent: the settings (and fingerprints) of runs without it are unchanged.
+    if (!endpoint.reasoning_effort.empty()) s["reasoning_effort"] = endpoint.reasoning_effort;
     if (spec->uses_example_retrieval) {
       s["rag_retriever"] = materials.rag_retriever;
       s["rag_query"] = materials.rag_query;
@@ -184,6 +186,13 @@ std::string run_summary_text(const RunTotals& t) {
   out += fmt::format(
       "model latency p50 {:.2f} s, p95 {:.2f} s over {} answers; wall time {:.1f} s\n",
       quantile(t.latencies_s, 0.5), quantile(t.latencies_s, 0.95), t.latencies_s.size(), t.wall_s);
+  if (t.rate && (t.rate->adaptive || t.rate->status_429 > 0 || t.rate->bound != "none"))
+    out += t.rate->text() + "\n";
+  if (t.billed_reasoning_tokens > 0)
+    out += fmt::format(
+        "{} of the {} completion tokens billed were reasoning tokens (billed as output, "
+        "counted once)\n",
+        t.billed_reasoning_tokens, t.billed_completion_tokens);
   if (t.truncated > 0)
     out += fmt::format(
         "{} answers were cut at --max-tokens: scored on what they hold, asked again on resume "

@@ -161,6 +161,13 @@ std::vector<RunSetting> make_table() {
     s.min = 0, s.max = 1, s.shapes = Shapes::kVlm, s.fingerprint = "top_p";
   }
   {
+    RunSetting& s = ep("reasoning-effort", T::kText, REF(endpoint.reasoning_effort),
+                       "Reasoning models (o-series, gpt-5): low, medium or high, sent as "
+                       "reasoning_effort; default: not sent");
+    s.choices = choices({"low", "medium", "high"}), s.unset_ok = true;
+    s.shapes = Shapes::kVlm, s.fingerprint = "reasoning_effort";  // only when set
+  }
+  {
     RunSetting& s = ep("timeout", T::kReal, REF(endpoint.timeout_s),
                        "Seconds per HTTP request; with --stream, the longest silence between "
                        "chunks");
@@ -196,9 +203,11 @@ std::vector<RunSetting> make_table() {
     s.min = 0, s.max = 86400;
   }
   {
-    RunSetting& s = ep("concurrency", T::kInt, REF(endpoint.concurrency),
-                       "Requests in flight (and items worked on) at once");
-    s.min = 1, s.max = 1024;
+    RunSetting& s = ep("concurrency", T::kText, REF(concurrency),
+                       "Requests in flight (and items worked on) at once: N (1..1024), or "
+                       "auto[:START:MIN:MAX] (adaptive to 429s and x-ratelimit-* headers; "
+                       "auto = auto:8:1:64)");
+    s.value_name = "N|auto";
   }
   {
     RunSetting& s = ep("rpm", T::kReal, REF(endpoint.rpm), "Requests per minute limit (0: none)");
@@ -237,6 +246,14 @@ std::vector<RunSetting> make_table() {
                         "Do not send the JSON-schema response_format (for servers that reject it)");
     s.shapes = Shapes::kVlm, s.fingerprint = "json_schema";
   }
+  {
+    RunSetting& s = add("max-cost", T::kReal, REF(max_cost),
+                        "Cost cap in USD (0: none): the run does not start when its estimate is "
+                        "above it (unless --yes), and stops, resumable, when the answers billed "
+                        "reach it (exit 1); needs the model's price");
+    s.min = 0, s.value_name = "USD";
+  }
+  add("yes", T::kBool, REF(yes), "Start even when the cost estimate is above --max-cost");
   {
     RunSetting& s = add("max-consecutive-errors", T::kInt, REF(max_consecutive_errors),
                         "Stop the run (keeping what is done) after this many pairs in a row end "
@@ -323,7 +340,7 @@ void check_number(const RunSetting& e, double v, const std::string& given) {
 }
 
 void check_choice(const RunSetting& e, const std::string& v) {
-  if (!e.choices) return;
+  if (!e.choices || (e.unset_ok && v.empty())) return;
   const std::vector<std::string> allowed = e.choices();
   if (std::find(allowed.begin(), allowed.end(), v) == allowed.end())
     throw SettingError(
@@ -389,7 +406,7 @@ std::string to_string(SettingType t) {
 
 std::string RunSetting::valid_text() const {
   std::string out;
-  if (choices) out = "one of " + joined(choices());
+  if (choices) out = "one of " + joined(choices()) + (unset_ok ? " (or empty: not sent)" : "");
   const bool has_min = std::isfinite(min), has_max = std::isfinite(max);
   if (has_min && has_max && !min_open)
     out = number_text(min) + ".." + number_text(max);
@@ -496,6 +513,8 @@ void set_run_setting(const RunSetting& e, const std::string& text, RunSettings& 
 void check_run_settings(RunSettings& s) {
   for (const RunSetting& e : run_settings_table()) check_run_setting(e, s);
   if (s.no_cache && s.refresh) throw SettingError("--no-cache and --refresh exclude each other");
+  EndpointOptions check = s.endpoint;
+  parse_concurrency(s.concurrency, check);
   if (s.batch_mode() && s.endpoint.stream)
     throw SettingError(
         "--stream and the --batch flags exclude each other (a batch answer is "
@@ -601,14 +620,59 @@ MaterialOptions run_materials(const RunSettings& s, const fs::path& work_dir) {
   return mo;
 }
 
+void parse_concurrency(const std::string& text, EndpointOptions& e) {
+  auto bad = [&](const std::string& why) {
+    return SettingError(
+        fmt::format("--concurrency: '{}' {} (valid: N in 1..1024, or auto[:START:MIN:MAX] with "
+                    "1 <= MIN <= START <= MAX <= 1024)",
+                    text, why));
+  };
+  auto number = [&](const std::string& t) {
+    std::size_t used = 0;
+    int v = 0;
+    try {
+      v = std::stoi(t, &used);
+    } catch (const std::exception&) {
+      throw bad("is not a number");
+    }
+    if (used != t.size() || v < 1 || v > 1024) throw bad("is out of range");
+    return v;
+  };
+  if (text.rfind("auto", 0) != 0) {
+    e.adaptive = false;
+    e.concurrency = number(text);
+    return;
+  }
+  e.adaptive = true;
+  e.concurrency = 8, e.concurrency_min = 1, e.concurrency_max = 64;
+  if (text == "auto") return;
+  std::vector<std::string> parts;
+  std::size_t pos = 5;
+  if (text.size() < 6 || text[4] != ':') throw bad("is not auto:START:MIN:MAX");
+  while (true) {
+    std::size_t colon = text.find(':', pos);
+    parts.push_back(text.substr(pos, colon == std::string::npos ? std::string::npos : colon - pos));
+    if (colon == std::string::npos) break;
+    pos = colon + 1;
+  }
+  if (parts.size() != 3) throw bad("is not auto:START:MIN:MAX");
+  e.concurrency = number(parts[0]);
+  e.concurrency_min = number(parts[1]);
+  e.concurrency_max = number(parts[2]);
+  if (!(e.concurrency_min <= e.concurrency && e.concurrency <= e.concurrency_max))
+    throw bad("needs MIN <= START <= MAX");
+}
+
 EndpointOptions run_endpoint(const RunSettings& s) {
   EndpointOptions e = s.endpoint;
+  parse_concurrency(s.concurrency, e);
   // --batch-export and --batch-import ask no endpoint (a GPU cluster with none): the
   // client is made without one and never sends.
   if (e.base_url.empty() && (!s.batch_export.empty() || !s.batch_import.empty()))
     e.base_url = "offline:no-endpoint";
   if (s.seed >= 0) e.seed = s.seed;
   e.json_schema = !s.no_json_schema;
+  e.max_cost_usd = s.max_cost;
   return e;
 }
 

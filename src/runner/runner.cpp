@@ -72,6 +72,7 @@ void count_line(RunTotals& totals, const ResultLine& line) {
   totals.billed_prompt_tokens += a.usage.prompt_tokens;
   totals.billed_cached_prompt_tokens += a.usage.cached_prompt_tokens;
   totals.billed_completion_tokens += a.usage.completion_tokens;
+  totals.billed_reasoning_tokens += a.usage.reasoning_tokens;
   totals.billed_cost_usd += a.cost_usd.value_or(0);
   totals.latencies_s.push_back(a.latency_s);
 }
@@ -212,7 +213,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   std::string log_error;  // why results.jsonl could not be appended to
   const auto started = Clock::now();
   parallel_for(tasks.size(), std::max(1u, options_.workers), [&](std::size_t i) {
-    if (stop || tripped) return;
+    if (stop || tripped || (client_ && client_->cost_capped())) return;
     const auto& [solver, item] = tasks[i];
     std::optional<ResultLine> line = solver->solve(*item);
     if (!line) return;  // cancelled: the run is stopping
@@ -256,7 +257,9 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
                              ". Every line written before is kept; make room, then run the same "
                              "command to resume");
   totals.wall_s = std::chrono::duration<double>(Clock::now() - started).count();
-  totals.interrupted = (stop || tripped) && totals.done + totals.resumed < totals.planned;
+  const bool capped = client_ && client_->cost_capped();
+  if (capped) totals.cost_cap_usd = options_.max_cost_usd;
+  totals.interrupted = (stop || tripped || capped) && totals.done + totals.resumed < totals.planned;
   // The invocation's end, so that its wall time (from its run line, solvers made) is read
   // back; a resumed run adds one per segment. A killed run writes none.
   RunEndRecord end;
@@ -265,6 +268,11 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
   end.wall_s = std::chrono::duration<double>(Clock::now() - wall_started).count();
   end.lines = totals.done;
   end.interrupted = totals.interrupted;
+  if (capped) end.stopped_at_cost_cap = options_.max_cost_usd;
+  if (client_) {
+    totals.rate = client_->rate_report();
+    if (totals.rate->adaptive) end.rate = totals.rate->to_json();
+  }
   log.append(end.to_json().dump());
   return totals;
 }

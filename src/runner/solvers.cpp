@@ -140,7 +140,7 @@ class MethodSolver final : public Solver {
     }
     const ChatResult& r = asked.result;
     if (r.deferred) return std::nullopt;  // batch mode: asked by the next batch, no line yet
-    if (!r.ok && client_->cancelled()) return std::nullopt;
+    if (!r.ok && (client_->cancelled() || r.cost_capped)) return std::nullopt;  // not asked
     AnswerRecord& answer = line.answer.emplace(std::move(asked.answer));
     if (!r.ok) return finish(std::move(line), item, Status::kApiError, r.error, {});
     ParseResult p = parse_connections(r.text, item.id(), item.parts_ct);
@@ -152,6 +152,16 @@ class MethodSolver final : public Solver {
     // ok.
     if (r.truncated() && (!p.ok() || p.partial())) {
       answer.partial = p.partial();
+      // A reasoning model that thought until the budget ran out answers nothing: not a
+      // parse error, and the reason says where the tokens went.
+      if (r.usage.reasoning_tokens > 0 && r.text.find_first_not_of(" \t\r\n") == std::string::npos)
+        return finish(std::move(line), item, Status::kTruncated,
+                      fmt::format("the answer was cut at --max-tokens {} (finish_reason length) "
+                                  "before any text: the budget went to reasoning ({} reasoning "
+                                  "tokens of {}); raise --max-tokens or lower --reasoning-effort",
+                                  client_->options().max_tokens, r.usage.reasoning_tokens,
+                                  r.usage.completion_tokens),
+                      {});
       return finish(std::move(line), item, Status::kTruncated,
                     fmt::format("the answer was cut at --max-tokens {} (finish_reason length); {}",
                                 client_->options().max_tokens,

@@ -1,3 +1,4 @@
+#include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -8,6 +9,7 @@
 #include <cstdlib>
 #include <deque>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <stdexcept>
 #include <thread>
@@ -26,10 +28,16 @@ using json = nlohmann::json;
 using Clock = std::chrono::steady_clock;
 using vlm_detail::HttpResponse;
 
+// An image as it is sent. Its bytes stay in the work dir's file once stored there (read
+// again, and base64-encoded as they are sent, for each request that carries it), so that
+// neither the images of a run nor the requests in flight are held in memory.
 struct EncodedImage {
   std::string mime;
-  std::string bytes;
   std::string sha256;
+  std::filesystem::path file;  // the stored encoding; empty: `bytes` holds it
+  std::string bytes;           // only when not stored
+  int width = 0, height = 0;
+  std::string data() const { return file.empty() ? bytes : read_file(file); }
 };
 using ImagePtr = std::shared_ptr<const EncodedImage>;
 
@@ -92,6 +100,12 @@ void read_usage(const json& u, Usage* usage) {
     const json& d = u["prompt_tokens_details"];
     if (d.contains("cached_tokens") && d["cached_tokens"].is_number())
       usage->cached_prompt_tokens = d["cached_tokens"].get<long>();
+  }
+  usage->reasoning_tokens = 0;
+  if (u.contains("completion_tokens_details") && u["completion_tokens_details"].is_object()) {
+    const json& d = u["completion_tokens_details"];
+    if (d.contains("reasoning_tokens") && d["reasoning_tokens"].is_number())
+      usage->reasoning_tokens = d["reasoning_tokens"].get<long>();
   }
 }
 
@@ -293,12 +307,17 @@ std::optional<Price> price_for(const EndpointOptions& opt, const std::string& se
   return std::nullopt;
 }
 
+// Reasoning tokens are billed as output tokens, and OpenAI's completion_tokens includes
+// them already (CompletionUsage in its OpenAPI document: "counted in the total completion
+// tokens for purposes of billing"): they are not added again. A server that reported more
+// reasoning tokens than completion tokens has left them out, and is billed the larger.
 double cost_of(const Price& p, const Usage& u) {
+  const long output = std::max(u.completion_tokens, u.reasoning_tokens);
   long cached = std::clamp(u.cached_prompt_tokens, 0L, std::max(0L, u.prompt_tokens));
   double cached_rate = p.cached_input_per_mtok >= 0 ? p.cached_input_per_mtok : p.input_per_mtok;
   return (static_cast<double>(u.prompt_tokens - cached) * p.input_per_mtok +
           static_cast<double>(cached) * cached_rate +
-          static_cast<double>(u.completion_tokens) * p.output_per_mtok) /
+          static_cast<double>(output) * p.output_per_mtok) /
          1e6;
 }
 
@@ -416,6 +435,23 @@ struct VlmClient::Impl {
   };
   std::deque<Sent> window;  // requests of the last minute, for the RPM/TPM limits
   long next_id = 0;
+  // The rate limits: the adaptive limit (a real, floored), when it was last cut, the model
+  // latency (the cut's cooldown), a pause a Retry-After asked for, the server's remaining
+  // budget (x-ratelimit-*; -1: unknown) with what was sent since it said so, and the report.
+  Clock::time_point made = Clock::now();
+  double window_limit = 1;
+  Clock::time_point last_cut{}, paused_until{};
+  double latency_ewma_s = 1;
+  long rl_requests = -1, rl_tokens = -1, rl_requests_sent = 0, rl_tokens_sent = 0;
+  Clock::time_point rl_requests_reset{}, rl_tokens_reset{};
+  RateReport report;
+  int limit() const;                 // mu held
+  void note_limit(const char* why);  // mu held
+  void feedback(const HttpResponse& r, bool ok);
+  // The cost cap: billed answers, the estimated cost of the requests in flight, and
+  // whether a request was refused.
+  double billed_usd = 0, reserved_usd = 0;
+  bool capped = false;
   std::mt19937_64 rng{std::random_device{}()};
 
   std::mutex images_mu;
@@ -430,8 +466,27 @@ struct VlmClient::Impl {
   std::string redact(std::string s) const { return redact_key(std::move(s), api_key); }
 
   ImagePtr image(const std::filesystem::path& path);
-  json canonical(const ChatRequest& req, const std::vector<ImagePtr>& imgs, bool wire) const;
+  // The body as hashed for the cache key (images by their SHA-256), as sent whole (images
+  // inline), or as sent in pieces (stored images as markers that wire_request replaces by
+  // their files).
+  enum Wire { kKey = 0, kInline, kStreamed };
+  json canonical(const ChatRequest& req, const std::vector<ImagePtr>& imgs, Wire wire) const;
+  std::string image_marker(std::size_t index) const {
+    return "rar-image-" + marker_nonce + "-" + std::to_string(index);
+  }
+  std::string marker_nonce = std::to_string(std::random_device{}());
+  // The chat-completions POST of `req`, its images read from their files as it is sent.
+  vlm_detail::HttpRequest wire_request(const ChatRequest& req,
+                                       const std::vector<ImagePtr>& imgs) const;
   long estimate_tokens(const ChatRequest& req) const;
+  RequestEstimate estimate(const ChatRequest& req, const std::vector<ImagePtr>& imgs) const;
+  // The cap's check before an attempt is sent: kCapped when the billed sum has reached the
+  // cap; a request waits while billed + the reservations in flight are at the cap (until an
+  // answer's real cost replaces its reservation); kSend: `usd` is reserved until
+  // unreserve().
+  enum { kSend, kCapped, kCancelled };
+  int reserve(double usd);
+  void unreserve(double usd, double billed);
   bool acquire(long tokens, long* id);  // false when cancelled
   void release(long id, long actual_tokens);
   bool sleep_for(double seconds);  // false when cancelled
@@ -475,12 +530,16 @@ ImagePtr VlmClient::Impl::image(const std::filesystem::path& path) {
   } else {
     img->bytes = encode_image(path, io).second;
     img->sha256 = sha256_hex(img->bytes);
+    std::tie(img->width, img->height) = image_dimensions(img->bytes);
     // encode_image reads the file again: when it changed in between, the encoding is of
     // other bytes than the key says, so it is sent (its own hash names it in the request)
     // but neither stored nor kept.
     if (sha256_file(path) != source_hash) return img;
     write_file_atomic(stored, img->bytes);
   }
+  std::tie(img->width, img->height) = image_dimensions(img->bytes);
+  img->file = stored;
+  std::string().swap(img->bytes);
   std::lock_guard lock(images_mu);
   return images.emplace(key, img).first->second;
 }
@@ -488,13 +547,14 @@ ImagePtr VlmClient::Impl::image(const std::filesystem::path& path) {
 // The request body. With wire == false images are named by the SHA-256 of their bytes
 // instead of carrying them: that form is hashed for the cache key.
 json VlmClient::Impl::canonical(const ChatRequest& req, const std::vector<ImagePtr>& imgs,
-                                bool wire) const {
+                                Wire wire) const {
   json body;
   if (!wire || dialect_of(opt).model_in_body) body["model"] = opt.model;
   body["temperature"] = opt.temperature;
   body[wire ? opt.max_tokens_field : std::string("max_tokens")] = opt.max_tokens;
   body["top_p"] = opt.top_p;
   if (opt.seed) body["seed"] = *opt.seed;
+  if (!opt.reasoning_effort.empty()) body["reasoning_effort"] = opt.reasoning_effort;
   if (opt.json_schema && req.response_format) body["response_format"] = *req.response_format;
   json messages = json::array();
   std::size_t next_image = 0;
@@ -510,8 +570,12 @@ json VlmClient::Impl::canonical(const ChatRequest& req, const std::vector<ImageP
           continue;
         }
         const EncodedImage& img = *imgs[next_image++];
-        std::string url = wire ? "data:" + img.mime + ";base64," + base64_encode(img.bytes)
-                               : img.mime + ";sha256," + img.sha256;
+        std::string url =
+            wire == kInline ? "data:" + img.mime + ";base64," + base64_encode(img.data())
+            : wire == kStreamed
+                ? (img.file.empty() ? "data:" + img.mime + ";base64," + base64_encode(img.bytes)
+                                    : image_marker(next_image - 1))
+                : img.mime + ";sha256," + img.sha256;
         parts.push_back(
             {{"type", "image_url"}, {"image_url", {{"url", url}, {"detail", opt.images.detail}}}});
       }
@@ -537,26 +601,150 @@ long VlmClient::Impl::estimate_tokens(const ChatRequest& req) const {
   return chars / 4 + 765L * req.image_count() + opt.max_tokens / 4;
 }
 
-bool VlmClient::Impl::acquire(long tokens, long* id) {
+RequestEstimate VlmClient::Impl::estimate(const ChatRequest& req,
+                                          const std::vector<ImagePtr>& imgs) const {
+  RequestEstimate e;
+  e.requests = 1;
+  long chars = 0;
+  std::size_t next_image = 0;
+  for (const Message& m : req.messages) {
+    e.text_tokens += 3;  // per message (role, separators)
+    for (const ContentPart& p : m.content) {
+      if (!p.is_image()) {
+        chars += static_cast<long>(p.text.size());
+        continue;
+      }
+      const EncodedImage& img = *imgs[next_image++];
+      e.image_tokens += image_tokens(img.width, img.height, opt.images.detail);
+      ++e.images;
+    }
+  }
+  if (opt.json_schema && req.response_format)
+    chars += static_cast<long>(req.response_format->dump().size());
+  e.text_tokens += 3 + (chars + 3) / 4;  // 3 prime the answer
+  return e;
+}
+
+int VlmClient::Impl::reserve(double usd) {
+  if (opt.max_cost_usd <= 0) return kSend;
   std::unique_lock lock(mu);
   while (true) {
-    if (cancel) return false;
+    if (cancel) return kCancelled;
+    if (capped || billed_usd >= opt.max_cost_usd) {
+      capped = true;
+      return kCapped;
+    }
+    // Below the cap with what is in flight, or nothing in flight: send. Else wait for an
+    // answer in flight, whose real cost then replaces its reservation.
+    if (billed_usd + reserved_usd < opt.max_cost_usd || reserved_usd <= 0) {
+      reserved_usd += usd;
+      return kSend;
+    }
+    cv.wait(lock);
+  }
+}
+
+void VlmClient::Impl::unreserve(double usd, double billed) {
+  {
+    std::lock_guard lock(mu);
+    if (opt.max_cost_usd > 0) reserved_usd = std::max(0.0, reserved_usd - usd);
+    billed_usd += billed;
+  }
+  cv.notify_all();
+}
+
+vlm_detail::HttpRequest VlmClient::Impl::wire_request(const ChatRequest& req,
+                                                      const std::vector<ImagePtr>& imgs) const {
+  const std::string text = canonical(req, imgs, kStreamed).dump();
+  vlm_detail::HttpRequest r = http_request("");
+  // The markers of stored images, in order, become their files' base64.
+  std::size_t pos = 0;
+  for (std::size_t i = 0; i < imgs.size(); ++i) {
+    if (imgs[i]->file.empty()) continue;
+    const std::string marker = image_marker(i);
+    const std::size_t at = text.find(marker, pos);
+    if (at == std::string::npos) continue;
+    r.pieces.push_back({text.substr(pos, at - pos) + "data:" + imgs[i]->mime + ";base64,", ""});
+    r.pieces.push_back({"", imgs[i]->file.string()});
+    pos = at + marker.size();
+  }
+  if (r.pieces.empty())
+    r.body = text;
+  else
+    r.pieces.push_back({text.substr(pos), ""});
+  return r;
+}
+
+int VlmClient::Impl::limit() const {
+  if (!opt.adaptive) return std::max(1, opt.concurrency);
+  return std::clamp(static_cast<int>(std::floor(window_limit)), std::max(1, opt.concurrency_min),
+                    std::max(1, opt.concurrency_max));
+}
+
+void VlmClient::Impl::note_limit(const char* why) {  // mu held
+  const int now = limit();
+  report.lowest = std::min(report.lowest, now);
+  report.highest = std::max(report.highest, now);
+  if (!report.history.empty() && report.history.back().concurrency == now) return;
+  if (report.history.size() >= 1000) {
+    report.history_truncated = true;
+    return;
+  }
+  report.history.push_back({seconds_since(made), now, why});
+}
+
+bool VlmClient::Impl::acquire(long tokens, long* id) {
+  std::unique_lock lock(mu);
+  const char* waiting_for = nullptr;  // the limit that held this request last
+  auto waited_from = Clock::now();
+  auto account = [&] {
+    const auto now = Clock::now();
+    if (waiting_for)
+      report.wait_s[waiting_for] += std::chrono::duration<double>(now - waited_from).count();
+    waited_from = now;
+  };
+  while (true) {
+    if (cancel) {
+      account();
+      return false;
+    }
     auto now = Clock::now();
     while (!window.empty() && now - window.front().at >= std::chrono::seconds(60))
       window.pop_front();
     long used = 0;
     for (const Sent& s : window) used += s.tokens;
-    bool slot = in_flight < std::max(1, opt.concurrency);
-    bool rpm_ok = opt.rpm <= 0 || static_cast<double>(window.size()) < opt.rpm;
-    bool tpm_ok = opt.tpm <= 0 || window.empty() || static_cast<double>(used + tokens) <= opt.tpm;
-    if (slot && rpm_ok && tpm_ok) {
+    // The server's own budget (x-ratelimit-*), until it resets; then unknown again.
+    if (rl_requests >= 0 && now >= rl_requests_reset) rl_requests = -1;
+    if (rl_tokens >= 0 && now >= rl_tokens_reset) rl_tokens = -1;
+    const char* blocked = nullptr;
+    Clock::time_point until{};
+    if (opt.adaptive && now < paused_until) {
+      blocked = "retry-after", until = paused_until;
+    } else if (opt.adaptive && rl_requests >= 0 && rl_requests_sent >= rl_requests) {
+      blocked = "x-ratelimit-requests", until = rl_requests_reset;
+    } else if (opt.adaptive && rl_tokens >= 0 && rl_tokens_sent > 0 &&
+               rl_tokens_sent + tokens > rl_tokens) {
+      blocked = "x-ratelimit-tokens", until = rl_tokens_reset;
+    } else if (in_flight >= limit()) {
+      blocked = "concurrency";
+    } else if (opt.rpm > 0 && static_cast<double>(window.size()) >= opt.rpm) {
+      blocked = "rpm", until = window.front().at + std::chrono::seconds(60);
+    } else if (opt.tpm > 0 && !window.empty() && static_cast<double>(used + tokens) > opt.tpm) {
+      blocked = "tpm", until = window.front().at + std::chrono::seconds(60);
+    }
+    if (!blocked) {
+      account();
       ++in_flight;
       *id = next_id++;
+      ++rl_requests_sent;
+      rl_tokens_sent += tokens;
       if (opt.rpm > 0 || opt.tpm > 0) window.push_back({now, tokens, *id});
       return true;
     }
-    if (slot && !window.empty())
-      cv.wait_until(lock, window.front().at + std::chrono::seconds(60));
+    account();
+    waiting_for = blocked;
+    if (until != Clock::time_point{})
+      cv.wait_until(lock, until);
     else
       cv.wait(lock);
   }
@@ -568,6 +756,58 @@ void VlmClient::Impl::release(long id, long actual_tokens) {
     --in_flight;
     for (Sent& s : window)
       if (s.id == id && actual_tokens > 0) s.tokens = actual_tokens;
+  }
+  cv.notify_all();
+}
+
+void VlmClient::Impl::feedback(const HttpResponse& r, bool ok) {
+  {
+    std::lock_guard lock(mu);
+    const auto now = Clock::now();
+    const bool limited = r.status == 429 || (r.retry_after_s >= 0 && r.status != 200);
+    report.status_429 += r.status == 429;
+    report.retry_afters += r.retry_after_s >= 0 && r.status != 200;
+    if (ok) ++report.answers;
+    if (r.ratelimit_remaining_requests >= 0) {
+      rl_requests = r.ratelimit_remaining_requests;
+      rl_requests_sent = 0;
+      rl_requests_reset =
+          now + std::chrono::duration_cast<Clock::duration>(
+                    std::chrono::duration<double>(std::max(0.0, r.ratelimit_reset_requests_s)));
+    }
+    if (r.ratelimit_remaining_tokens >= 0) {
+      rl_tokens = r.ratelimit_remaining_tokens;
+      rl_tokens_sent = 0;
+      rl_tokens_reset =
+          now + std::chrono::duration_cast<Clock::duration>(
+                    std::chrono::duration<double>(std::max(0.0, r.ratelimit_reset_tokens_s)));
+    }
+    if (opt.adaptive) {
+      if (limited) {
+        // Multiplicative decrease, once per cooldown (one model latency: the requests in
+        // flight when the server said stop all hear it, and count once).
+        const double cooldown = std::clamp(latency_ewma_s, 0.2, 30.0);
+        if (report.cuts == 0 || seconds_since(last_cut) >= cooldown) {
+          window_limit = std::max<double>(opt.concurrency_min, window_limit / 2);
+          last_cut = now;
+          ++report.cuts;
+          note_limit(r.retry_after_s >= 0 ? "retry-after" : "429");
+          // The Retry-After of the answer that cut pauses every new request; the 429s of
+          // the requests already in flight then neither cut again nor pause longer.
+          if (r.retry_after_s >= 0)
+            paused_until = std::max(
+                paused_until,
+                now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+                          std::min(r.retry_after_s, opt.retry_after_max_s))));
+        }
+      } else if (ok) {
+        // Additive increase: +1 per round of answers at the current limit.
+        latency_ewma_s = report.answers == 1 ? r.seconds : 0.8 * latency_ewma_s + 0.2 * r.seconds;
+        window_limit =
+            std::min<double>(opt.concurrency_max, window_limit + 1.0 / std::max(1.0, window_limit));
+        note_limit("answers");
+      }
+    }
   }
   cv.notify_all();
 }
@@ -660,6 +900,12 @@ VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesyst
       endpoint.images.detail != "auto")
     throw std::invalid_argument("--detail must be low, high or auto");
   if (endpoint.concurrency < 1) throw std::invalid_argument("--concurrency must be >= 1");
+  if (endpoint.max_cost_usd > 0 && !price_for(endpoint, ""))
+    throw std::invalid_argument("--max-cost needs the price of " + endpoint.model +
+                                " (a [prices.\"" + endpoint.model + "\"] table in --config)");
+  if (!endpoint.reasoning_effort.empty() && endpoint.reasoning_effort != "low" &&
+      endpoint.reasoning_effort != "medium" && endpoint.reasoning_effort != "high")
+    throw std::invalid_argument("--reasoning-effort must be low, medium or high");
   if (endpoint.max_tokens_field != "max_tokens" &&
       endpoint.max_tokens_field != "max_completion_tokens")
     throw std::invalid_argument("--max-tokens-field must be max_tokens or max_completion_tokens");
@@ -678,7 +924,18 @@ VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesyst
       spdlog::warn("environment variable {} is not set: requests carry no API key",
                    endpoint.api_key_env);
   }
+  if (endpoint.adaptive &&
+      !(1 <= endpoint.concurrency_min && endpoint.concurrency_min <= endpoint.concurrency &&
+        endpoint.concurrency <= endpoint.concurrency_max))
+    throw std::invalid_argument("--concurrency auto:START:MIN:MAX needs 1 <= MIN <= START <= MAX");
   impl_->opt = std::move(endpoint);
+  impl_->window_limit = impl_->opt.concurrency;
+  RateReport& rep = impl_->report;
+  rep.adaptive = impl_->opt.adaptive;
+  rep.start = rep.lowest = rep.highest = impl_->opt.concurrency;
+  rep.min = impl_->opt.adaptive ? impl_->opt.concurrency_min : impl_->opt.concurrency;
+  rep.max = impl_->opt.adaptive ? impl_->opt.concurrency_max : impl_->opt.concurrency;
+  rep.history.push_back({0, impl_->opt.concurrency, "start"});
   impl_->cache_opt = cache;
   impl_->image_dir = work_dir / "vlm-images";
   if (cache.mode != CacheMode::kOff && !cache.path.empty())
@@ -686,6 +943,138 @@ VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesyst
 }
 
 VlmClient::~VlmClient() = default;
+
+RequestEstimate& RequestEstimate::operator+=(const RequestEstimate& o) {
+  requests += o.requests;
+  images += o.images;
+  text_tokens += o.text_tokens;
+  image_tokens += o.image_tokens;
+  completion_tokens += o.completion_tokens;
+  return *this;
+}
+
+long image_tokens(int width, int height, const std::string& detail) {
+  if (detail == "low") return 85;
+  if (width <= 0 || height <= 0) return 85;
+  double w = width, h = height;
+  if (std::max(w, h) > 2048) {  // fit in 2048 x 2048
+    const double f = 2048 / std::max(w, h);
+    w *= f;
+    h *= f;
+  }
+  if (std::min(w, h) > 768) {  // the shorter side to 768
+    const double f = 768 / std::min(w, h);
+    w *= f;
+    h *= f;
+  }
+  const long tiles = static_cast<long>(std::ceil(w / 512)) * static_cast<long>(std::ceil(h / 512));
+  return 170 * tiles + 85;
+}
+
+std::pair<int, int> image_dimensions(const std::string& b) {
+  auto u = [&](std::size_t i) { return static_cast<unsigned>(static_cast<unsigned char>(b[i])); };
+  if (b.size() >= 24 && b.compare(0, 8, "\x89PNG\r\n\x1a\n") == 0)
+    return {static_cast<int>(u(16) << 24 | u(17) << 16 | u(18) << 8 | u(19)),
+            static_cast<int>(u(20) << 24 | u(21) << 16 | u(22) << 8 | u(23))};
+  if (b.size() < 4 || u(0) != 0xFF || u(1) != 0xD8) return {0, 0};
+  for (std::size_t i = 2; i + 9 < b.size();) {
+    if (u(i) != 0xFF) return {0, 0};
+    const unsigned marker = u(i + 1);
+    if (marker == 0xFF) {  // fill byte
+      ++i;
+      continue;
+    }
+    const std::size_t len = u(i + 2) << 8 | u(i + 3);
+    // SOF0..SOF15 but DHT (C4), JPG (C8) and DAC (CC): height, then width.
+    if (marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC)
+      return {static_cast<int>(u(i + 7) << 8 | u(i + 8)),
+              static_cast<int>(u(i + 5) << 8 | u(i + 6))};
+    i += 2 + len;
+  }
+  return {0, 0};
+}
+
+RequestEstimate VlmClient::estimate(const ChatRequest& request) {
+  std::vector<ImagePtr> imgs;
+  for (const Message& m : request.messages)
+    for (const ContentPart& p : m.content)
+      if (p.is_image()) imgs.push_back(impl_->image(p.image));
+  return impl_->estimate(request, imgs);
+}
+
+std::optional<double> VlmClient::cost(const Usage& usage, bool batch) const {
+  auto p = price_for(impl_->opt, "");
+  if (!p) return std::nullopt;
+  if (batch && p->batch_input_per_mtok >= 0 && p->batch_output_per_mtok >= 0)
+    return cost_of(Price{p->batch_input_per_mtok, p->batch_output_per_mtok}, usage);
+  return cost_of(*p, usage);
+}
+
+double VlmClient::billed_usd() const {
+  std::lock_guard lock(impl_->mu);
+  return impl_->billed_usd;
+}
+
+RateReport VlmClient::rate_report() const {
+  std::lock_guard lock(impl_->mu);
+  RateReport r = impl_->report;
+  r.final = impl_->limit();
+  double longest = 0.05;  // seconds; less than that is no limit at all
+  for (const auto& [limit, seconds] : r.wait_s)
+    if (seconds > longest) longest = seconds, r.bound = limit;
+  return r;
+}
+
+nlohmann::json RateReport::to_json() const {
+  json history_json = json::array();
+  for (const RateChange& c : history)
+    history_json.push_back(
+        {{"t_s", std::round(c.t_s * 1000) / 1000}, {"concurrency", c.concurrency}, {"why", c.why}});
+  json waits = json::object();
+  for (const auto& [limit, seconds] : wait_s) waits[limit] = std::round(seconds * 1000) / 1000;
+  return {{"adaptive", adaptive},
+          {"start", start},
+          {"min", min},
+          {"max", max},
+          {"final", final},
+          {"lowest", lowest},
+          {"highest", highest},
+          {"answers", answers},
+          {"status_429", status_429},
+          {"retry_afters", retry_afters},
+          {"cuts", cuts},
+          {"history", std::move(history_json)},
+          {"history_truncated", history_truncated},
+          {"wait_s", std::move(waits)},
+          {"bound", bound}};
+}
+
+std::string RateReport::text() const {
+  std::string s =
+      adaptive ? fmt::format(
+                     "rate: adaptive concurrency {} -> {} (lowest {}, highest {}, range {}..{}); ",
+                     start, final, lowest, highest, min, max)
+               : fmt::format("rate: concurrency {}; ", start);
+  s += fmt::format("{} answers, {} HTTP 429 ({} with Retry-After){}; ", answers, status_429,
+                   retry_afters, adaptive ? fmt::format(", {} cuts", cuts) : "");
+  if (bound == "none")
+    return s + "no request waited for a limit: the server's latency bound the run";
+  std::string waits;
+  for (const auto& [limit, seconds] : wait_s)
+    waits += fmt::format("{}{} {:.1f} s", waits.empty() ? "" : ", ", limit, seconds);
+  return s +
+         fmt::format("the limit that bound the run: {} (request-seconds waited: {})", bound, waits);
+}
+
+void VlmClient::add_billed(double usd) {
+  std::lock_guard lock(impl_->mu);
+  impl_->billed_usd += usd;
+}
+
+bool VlmClient::cost_capped() const {
+  std::lock_guard lock(impl_->mu);
+  return impl_->capped;
+}
 
 const EndpointOptions& VlmClient::options() const { return impl_->opt; }
 
@@ -703,7 +1092,7 @@ std::string VlmClient::request_hash(const ChatRequest& request) {
   for (const Message& m : request.messages)
     for (const ContentPart& p : m.content)
       if (p.is_image()) imgs.push_back(impl_->image(p.image));
-  return sha256_hex(impl_->canonical(request, imgs, false).dump());
+  return sha256_hex(impl_->canonical(request, imgs, Impl::kKey).dump());
 }
 
 void VlmClient::set_batch_answers(
@@ -852,7 +1241,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
   for (const Message& m : request.messages)
     for (const ContentPart& p : m.content)
       if (p.is_image()) imgs.push_back(im.image(p.image));
-  result.request_hash = sha256_hex(im.canonical(request, imgs, false).dump());
+  result.request_hash = sha256_hex(im.canonical(request, imgs, Impl::kKey).dump());
 
   auto price = [&] {
     if (auto p = price_for(im.opt, result.served_model)) {
@@ -888,6 +1277,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
                  {"prompt_tokens", result.usage.prompt_tokens},
                  {"completion_tokens", result.usage.completion_tokens},
                  {"cached_prompt_tokens", result.usage.cached_prompt_tokens},
+                 {"reasoning_tokens", result.usage.reasoning_tokens},
                  {"served_model", result.served_model},
                  {"system_fingerprint", result.system_fingerprint}};
       try {
@@ -936,6 +1326,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
         result.usage.prompt_tokens = num("prompt_tokens");
         result.usage.completion_tokens = num("completion_tokens");
         result.usage.cached_prompt_tokens = num("cached_prompt_tokens");
+        result.usage.reasoning_tokens = num("reasoning_tokens");
         result.served_model = str("served_model");
         result.system_fingerprint = str("system_fingerprint");
         result.http_status = 200;
@@ -956,7 +1347,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
   if (answers) {
     auto it = answers->find(result.request_hash);
     if (it == answers->end()) {  // for the next batch: nothing is sent now
-      json wire = im.canonical(request, imgs, true);
+      json wire = im.canonical(request, imgs, Impl::kInline);
       if (!dialect_of(im.opt).model_in_body) wire["model"] = deployment_of(im.opt);
       wire.erase("stream");  // a batch answer is never streamed
       wire.erase("stream_options");
@@ -992,8 +1383,18 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     return done();
   }
 
-  const std::string body = im.canonical(request, imgs, true).dump();
+  // The body's text only: its images are read from their files as it is sent.
+  const vlm_detail::HttpRequest post = im.wire_request(request, imgs);
   const long estimate = im.estimate_tokens(request);
+  // The cap reserves this request's estimated cost while it is in flight: its prompt and a
+  // quarter of --max-tokens (what the TPM limit assumes too).
+  double reserve_usd = 0;
+  if (im.opt.max_cost_usd > 0) {
+    Usage expected;
+    expected.prompt_tokens = im.estimate(request, imgs).prompt_tokens();
+    expected.completion_tokens = im.opt.max_tokens / 4;
+    if (auto p = price_for(im.opt, "")) reserve_usd = cost_of(*p, expected);
+  }
   std::string last_error;
   for (int retry = 0; retry <= im.opt.max_retries; ++retry) {
     long id = 0;
@@ -1001,15 +1402,29 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
       last_error = "cancelled";
       break;
     }
-    HttpResponse r = vlm_detail::http_post(im.http_request(body), im.cancel);
+    if (const int verdict = im.reserve(reserve_usd); verdict == Impl::kCancelled) {
+      im.release(id, 0);
+      last_error = "cancelled";
+      break;
+    } else if (verdict == Impl::kCapped) {
+      im.release(id, 0);
+      result.cost_capped = true;
+      result.error = fmt::format("not sent: the cost cap --max-cost {} is reached (billed ${:.4f})",
+                                 im.opt.max_cost_usd, billed_usd());
+      return done();
+    }
+    HttpResponse r = vlm_detail::http_post(post, im.cancel);
     Attempt a = classify(r, im.opt.stream, im.opt);
     im.release(id, a.kind == Attempt::kOk ? a.usage.prompt_tokens + a.usage.completion_tokens : 0);
+    im.feedback(r, a.kind == Attempt::kOk);
     ++result.attempts;
     result.http_status = static_cast<int>(r.status);
     if (a.kind == Attempt::kOk) {
       accept(a, r.seconds);
+      im.unreserve(reserve_usd, result.cost_usd);
       return done();
     }
+    im.unreserve(reserve_usd, 0);
     last_error = im.redact(a.error);
     if (a.kind != Attempt::kRetryable) break;
     if (retry == im.opt.max_retries) {

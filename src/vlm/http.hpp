@@ -3,6 +3,7 @@
 #pragma once
 
 #include <atomic>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -19,13 +20,25 @@ struct HttpResponse {
   std::string body;
   std::string error;          // curl's description when !transport_ok
   double retry_after_s = -1;  // from a Retry-After header; -1 when absent
-  double seconds = 0;         // request start to last byte
+  // OpenAI's x-ratelimit-remaining-requests/-tokens and x-ratelimit-reset-requests/-tokens
+  // ("6m0s", "20ms", "1s"); -1 when absent.
+  long ratelimit_remaining_requests = -1, ratelimit_remaining_tokens = -1;
+  double ratelimit_reset_requests_s = -1, ratelimit_reset_tokens_s = -1;
+  double seconds = 0;  // request start to last byte
 };
 
 struct HttpRequest {
   std::string url;
   std::vector<std::string> headers;  // "Name: value"
   std::string body;                  // POST only
+  // When not empty, the POST body instead of `body`: pieces sent one after the other, each
+  // text or the base64 of a file's bytes, encoded as the file is read, so that a request in
+  // flight does not hold its images (the file is read once per attempt).
+  struct Piece {
+    std::string text;
+    std::string base64_of_file;  // a path; the text is not used when set
+  };
+  std::vector<Piece> pieces;
   // With idle_timeout false, timeout_s bounds the whole request. With idle_timeout true
   // there is no total limit: the transfer is aborted when no byte is sent or received for
   // timeout_s (a streamed answer that keeps coming is never cut).

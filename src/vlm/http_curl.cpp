@@ -2,13 +2,18 @@
 // libcurl). http.cpp forwards http_post and http_get here through HttpPluginTable.
 #include <curl/curl.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <ctime>
 #include <memory>
 #include <mutex>
+#include <string>
+#include <vector>
 
 #include "vlm/http_plugin.hpp"
 
@@ -73,10 +78,60 @@ double parse_retry_after(std::string value) {
   return delta > 0 ? delta : 0;
 }
 
+// OpenAI's reset durations: "1s", "6m0s", "20ms", "1h2m3.5s"; a plain number is seconds.
+// -1 when unreadable.
+double parse_duration(const std::string& v) {
+  double total = 0;
+  bool any = false;
+  const char* p = v.c_str();
+  while (*p == ' ') ++p;
+  while (*p && *p != '\r' && *p != '\n' && *p != ' ') {
+    char* end = nullptr;
+    const double x = std::strtod(p, &end);
+    if (end == p) return -1;
+    p = end;
+    any = true;
+    if (p[0] == 'm' && p[1] == 's') {
+      total += x / 1000;
+      p += 2;
+    } else if (*p == 'h') {
+      total += x * 3600, ++p;
+    } else if (*p == 'm') {
+      total += x * 60, ++p;
+    } else if (*p == 's') {
+      total += x, ++p;
+    } else if (*p == '\0' || *p == '\r' || *p == '\n' || *p == ' ') {
+      total += x;
+    } else {
+      return -1;
+    }
+  }
+  return any ? total : -1;
+}
+
+// The value of header `line` when its name is `name` (lower case, with the colon).
+bool header_value(const std::string& line, const std::string& name, std::string* value) {
+  if (line.size() <= name.size()) return false;
+  for (size_t i = 0; i < name.size(); ++i)
+    if (std::tolower(static_cast<unsigned char>(line[i])) != name[i]) return false;
+  *value = line.substr(name.size());
+  return true;
+}
+
 size_t on_header(char* data, size_t size, size_t n, void* user) {
   auto* t = static_cast<Transfer*>(user);
   t->last_activity = Clock::now();
   std::string line(data, size * n);
+  std::string v;
+  HttpResponse& r = *t->response;
+  if (header_value(line, "x-ratelimit-remaining-requests:", &v))
+    r.ratelimit_remaining_requests = std::strtol(v.c_str(), nullptr, 10);
+  else if (header_value(line, "x-ratelimit-remaining-tokens:", &v))
+    r.ratelimit_remaining_tokens = std::strtol(v.c_str(), nullptr, 10);
+  else if (header_value(line, "x-ratelimit-reset-requests:", &v))
+    r.ratelimit_reset_requests_s = parse_duration(v);
+  else if (header_value(line, "x-ratelimit-reset-tokens:", &v))
+    r.ratelimit_reset_tokens_s = parse_duration(v);
   static const std::string kName = "retry-after:";
   if (line.size() > kName.size()) {
     bool match = true;
@@ -85,6 +140,105 @@ size_t on_header(char* data, size_t size, size_t n, void* user) {
     if (match) t->response->retry_after_s = parse_retry_after(line.substr(kName.size()));
   }
   return size * n;
+}
+
+// A body sent in pieces (HttpRequest::pieces): text as it is, files as the base64 of their
+// bytes, encoded a block at a time as libcurl asks for more.
+struct PieceReader {
+  const std::vector<HttpRequest::Piece>* pieces = nullptr;
+  std::size_t index = 0, offset = 0;  // into pieces[index]'s text, or its encoded buffer
+  std::FILE* file = nullptr;
+  std::string buffer;  // the base64 of the last block read from `file`
+  bool file_done = false;
+  ~PieceReader() { close(); }
+  void close() {
+    if (file) std::fclose(file);
+    file = nullptr;
+  }
+  void rewind() {
+    close();
+    index = offset = 0;
+    buffer.clear();
+    file_done = false;
+  }
+};
+
+void base64_block(const unsigned char* in, std::size_t n, std::string& out) {
+  static const char* kTable = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  for (std::size_t i = 0; i < n; i += 3) {
+    const unsigned v = in[i] << 16 | (i + 1 < n ? in[i + 1] << 8 : 0) | (i + 2 < n ? in[i + 2] : 0);
+    out += kTable[v >> 18 & 63];
+    out += kTable[v >> 12 & 63];
+    out += i + 1 < n ? kTable[v >> 6 & 63] : '=';
+    out += i + 2 < n ? kTable[v & 63] : '=';
+  }
+}
+
+std::uint64_t pieces_size(const std::vector<HttpRequest::Piece>& pieces, std::string* error) {
+  std::uint64_t total = 0;
+  for (const HttpRequest::Piece& p : pieces) {
+    if (p.base64_of_file.empty()) {
+      total += p.text.size();
+      continue;
+    }
+    std::FILE* f = std::fopen(p.base64_of_file.c_str(), "rb");
+    if (!f || std::fseek(f, 0, SEEK_END) != 0) {
+      if (f) std::fclose(f);
+      *error = "cannot read " + p.base64_of_file;
+      return 0;
+    }
+    const long n = std::ftell(f);
+    std::fclose(f);
+    total += 4 * ((static_cast<std::uint64_t>(n) + 2) / 3);
+  }
+  return total;
+}
+
+size_t on_read(char* out, size_t size, size_t n, void* user) {
+  auto* r = static_cast<PieceReader*>(user);
+  const size_t want = size * n;
+  size_t written = 0;
+  while (written < want && r->index < r->pieces->size()) {
+    const HttpRequest::Piece& p = (*r->pieces)[r->index];
+    if (p.base64_of_file.empty()) {
+      const size_t k = std::min(want - written, p.text.size() - r->offset);
+      std::memcpy(out + written, p.text.data() + r->offset, k);
+      written += k;
+      r->offset += k;
+      if (r->offset == p.text.size()) ++r->index, r->offset = 0;
+      continue;
+    }
+    if (r->offset < r->buffer.size()) {
+      const size_t k = std::min(want - written, r->buffer.size() - r->offset);
+      std::memcpy(out + written, r->buffer.data() + r->offset, k);
+      written += k;
+      r->offset += k;
+      continue;
+    }
+    r->buffer.clear();
+    r->offset = 0;
+    if (r->file_done) {  // its last block is sent: the next piece
+      r->file_done = false;
+      ++r->index;
+      continue;
+    }
+    if (!r->file) r->file = std::fopen(p.base64_of_file.c_str(), "rb");
+    if (!r->file) return CURL_READFUNC_ABORT;
+    unsigned char block[48 * 1024];  // a multiple of 3: padding only after the last block
+    const size_t got = std::fread(block, 1, sizeof block, r->file);
+    if (got < sizeof block) {
+      r->close();
+      r->file_done = true;
+    }
+    base64_block(block, got, r->buffer);
+  }
+  return written;
+}
+
+int on_seek(void* user, curl_off_t offset, int origin) {
+  if (offset != 0 || origin != SEEK_SET) return CURL_SEEKFUNC_CANTSEEK;
+  static_cast<PieceReader*>(user)->rewind();
+  return CURL_SEEKFUNC_OK;
 }
 
 // Polled by libcurl while the transfer runs (at least about once a second, and whenever
@@ -135,7 +289,22 @@ HttpResponse perform(const HttpRequest& request, const std::atomic<bool>& cancel
   char errbuf[CURL_ERROR_SIZE] = {0};
   curl_easy_setopt(curl, CURLOPT_URL, request.url.c_str());
   curl_easy_setopt(curl, CURLOPT_HTTPHEADER, headers.get());
-  if (post) {
+  PieceReader reader;
+  reader.pieces = &request.pieces;
+  if (post && !request.pieces.empty()) {
+    std::string error;
+    const std::uint64_t size = pieces_size(request.pieces, &error);
+    if (!error.empty()) {
+      response.error = error;
+      return response;
+    }
+    curl_easy_setopt(curl, CURLOPT_POST, 1L);
+    curl_easy_setopt(curl, CURLOPT_READFUNCTION, on_read);
+    curl_easy_setopt(curl, CURLOPT_READDATA, &reader);
+    curl_easy_setopt(curl, CURLOPT_SEEKFUNCTION, on_seek);
+    curl_easy_setopt(curl, CURLOPT_SEEKDATA, &reader);
+    curl_easy_setopt(curl, CURLOPT_POSTFIELDSIZE_LARGE, static_cast<curl_off_t>(size));
+  } else if (post) {
     curl_easy_setopt(curl, CURLOPT_POST, 1L);
     curl_easy_setopt(curl, CURLOPT_POSTFIELDS, request.body.data());
     curl_easy_setopt(curl, CURLOPT_POSTFIELDSIZE_LARGE,

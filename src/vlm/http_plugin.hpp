@@ -11,7 +11,7 @@
 namespace rar::vlm_detail {
 
 struct HttpPluginTable {
-  static constexpr int kAbi = 1;  // bump when this struct or HttpRequest/HttpResponse change
+  static constexpr int kAbi = 2;  // bump when this struct or HttpRequest/HttpResponse change
   rar::plugin::PluginHeader header;
   // The transfers themselves, as http.hpp documents http_post and http_get. They never
   // throw; the callbacks libcurl runs during a transfer stay inside the plugin.

@@ -70,6 +70,7 @@ TEST_P(OpenApiBodies, EveryMethodsBodyIsValidAgainstTheDocument) {
     EXPECT_EQ(b.contains("max_completion_tokens"),
               f.find("max_completion_tokens") != std::string::npos);
     EXPECT_EQ(b.contains("seed"), f.find("--seed") != std::string::npos);
+    EXPECT_EQ(b.contains("reasoning_effort"), f.find("--reasoning-effort") != std::string::npos);
     for (const json& m : b["messages"])
       if (m["content"].is_array())
         for (const json& p : m["content"])
@@ -84,7 +85,10 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(Variant{"default", ""}, Variant{"stream", "--stream"},
                       Variant{"other-fields",
                               "--no-json-schema --max-tokens-field max_completion_tokens "
-                              "--seed 7 --detail high"}),
+                              "--seed 7 --detail high"},
+                      Variant{"reasoning",
+                              "--reasoning-effort high --max-tokens-field max_completion_tokens "
+                              "--seed 3"}),
     [](const auto& info) {
       std::string n = info.param.name;
       for (char& c : n)
@@ -103,13 +107,14 @@ TEST(OpenApiValidator, ABrokenBodyFails) {
        {"type": "image_url", "image_url": {"url": "data:image/png;base64,AAAA", "detail": "low"}}]}]})");
   auto ok = rar::test::validate_openapi("CreateChatCompletionRequest", {good}, tmp.path(), "good");
   EXPECT_EQ(ok.exit_code, 0) << ok.out;
-  json role = good, temperature = good, image = good, detail = good, messages = good;
+  json role = good, temperature = good, image = good, detail = good, messages = good, effort = good;
+  effort["reasoning_effort"] = "extreme";
   role["messages"][0]["role"] = "robot";
   temperature["temperature"] = "cold";
   image["messages"][0]["content"][1]["image_url"].erase("url");
   detail["messages"][0]["content"][1]["image_url"]["detail"] = "medium";
   messages.erase("messages");
-  for (const json& bad : {role, temperature, image, detail, messages}) {
+  for (const json& bad : {role, temperature, image, detail, messages, effort}) {
     auto r = rar::test::validate_openapi("CreateChatCompletionRequest", {bad}, tmp.path(), "bad");
     EXPECT_EQ(r.exit_code, 1) << bad.dump() << "\n" << r.out;
     EXPECT_NE(r.out.find("0 of 1 valid"), std::string::npos) << r.out;

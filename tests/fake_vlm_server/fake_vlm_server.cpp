@@ -67,15 +67,19 @@ struct Meta {
   std::optional<std::string> model;  // nullopt: no "model" field
   std::string fingerprint;
   long cached_tokens = -1;
+  long reasoning_tokens = -1;
 };
 
 long completion_tokens(const std::string& text) { return static_cast<long>(text.size() / 4 + 1); }
 
 json usage_json(long prompt_tokens, long completion, const Meta& meta) {
+  if (meta.reasoning_tokens >= 0) completion += meta.reasoning_tokens;
   json u{{"prompt_tokens", prompt_tokens},
          {"completion_tokens", completion},
          {"total_tokens", prompt_tokens + completion}};
   if (meta.cached_tokens >= 0) u["prompt_tokens_details"] = {{"cached_tokens", meta.cached_tokens}};
+  if (meta.reasoning_tokens >= 0)
+    u["completion_tokens_details"] = {{"reasoning_tokens", meta.reasoning_tokens}};
   return u;
 }
 
@@ -200,7 +204,8 @@ std::string FakeVlmServer::default_answer(const std::string& user_text) {
   return json{{"connections", conns}}.dump();
 }
 
-FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive, const FakeTls& tls)
+FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive, const FakeTls& tls,
+                             int threads)
     : expect_(std::move(expect)) {
   tls_ = !tls.cert_file.empty();
   if (tls_) {
@@ -217,7 +222,9 @@ FakeVlmServer::FakeVlmServer(FakeExpectations expect, bool keep_alive, const Fak
   // Real servers (uvicorn, llama-server) send small answers with Nagle off; without it the
   // answer's header and body segments wait on the client's delayed ACK, ~40 ms a request.
   server_->set_tcp_nodelay(true);
-  server_->new_task_queue = [] { return new httplib::ThreadPool(64); };
+  server_->new_task_queue = [threads] {
+    return new httplib::ThreadPool(static_cast<size_t>(std::max(1, threads)));
+  };
   server_->set_payload_max_length(512u << 20);
   auto handler = [this](const httplib::Request& req, httplib::Response& res) {
     std::string auth = req.has_header("Authorization") ? req.get_header_value("Authorization")
@@ -327,8 +334,23 @@ std::string FakeVlmServer::kind_name(FakeReply::Kind kind) {
       return "400";
     case FakeReply::kStreamError:
       return "stream-error";
+    case FakeReply::kReasoningLength:
+      return "reasoning-length";
   }
   return "?";
+}
+
+void FakeVlmServer::set_rate_limit(FakeRateLimit limit) {
+  std::lock_guard lock(mu_);
+  rate_ = limit;
+  window_start_ = -1;
+  window_used_requests_ = 0;
+  window_used_tokens_ = 0;
+}
+
+int FakeVlmServer::status_429_count() const {
+  std::lock_guard lock(mu_);
+  return rate_429_;
 }
 
 void FakeVlmServer::set_delay(double seconds) {
@@ -414,6 +436,11 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
                                                               : body.value("max_tokens", json());
     if (!near(limit, expect.max_tokens) && !near(limit, 1))  // a one-token probe
       problem = "max_tokens is not " + std::to_string(expect.max_tokens);
+    if (body.contains("reasoning_effort")) {
+      const json& e = body["reasoning_effort"];
+      if (!e.is_string() || (e != "low" && e != "medium" && e != "high"))
+        problem = "reasoning_effort must be low, medium or high";
+    }
     json& messages = body["messages"];
     if (!messages.is_array() || messages.empty()) {
       problem = "no messages";
@@ -459,10 +486,61 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
 
   FakeReply reply;
   double delay = 0;
+  bool rate_limited = false;
+  std::vector<std::pair<std::string, std::string>> rate_headers;
   {
     std::lock_guard lock(mu_);
     seen_.push_back(seen);
-    if (problem.empty() && !script_.empty()) {
+    // The rate limits (FakeRateLimit): concurrency, then the window's budget.
+    if (problem.empty() && rate_.max_in_flight > 0 && in_flight_ > rate_.max_in_flight)
+      rate_limited = true;
+    if (problem.empty() && (rate_.window_requests > 0 || rate_.window_tokens > 0)) {
+      const double now =
+          std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
+              .count();
+      if (window_start_ < 0 || now - window_start_ >= rate_.window_s) {
+        window_start_ = window_start_ < 0
+                            ? now
+                            : window_start_ + rate_.window_s * std::floor((now - window_start_) /
+                                                                          rate_.window_s);
+        window_used_requests_ = 0;
+        window_used_tokens_ = 0;
+      }
+      const json limit_field = body.contains("max_completion_tokens")
+                                   ? body["max_completion_tokens"]
+                                   : body.value("max_tokens", json(0));
+      const long tokens = static_cast<long>(seen.user_text.size() / 4) + 85L * seen.images +
+                          (limit_field.is_number_integer() ? limit_field.get<long>() : 0);
+      const bool over_requests =
+          rate_.window_requests > 0 && window_used_requests_ + 1 > rate_.window_requests;
+      const bool over_tokens =
+          rate_.window_tokens > 0 && window_used_tokens_ + tokens > rate_.window_tokens;
+      if (over_requests || over_tokens) {
+        rate_limited = true;
+      } else if (!rate_limited) {
+        ++window_used_requests_;
+        window_used_tokens_ += tokens;
+      }
+      const std::string reset =
+          std::to_string(std::max(0.0, window_start_ + rate_.window_s - now)) + "s";
+      if (rate_.window_requests > 0) {
+        rate_headers.emplace_back("x-ratelimit-limit-requests",
+                                  std::to_string(rate_.window_requests));
+        rate_headers.emplace_back("x-ratelimit-remaining-requests",
+                                  std::to_string(rate_.window_requests - window_used_requests_));
+        rate_headers.emplace_back("x-ratelimit-reset-requests", reset);
+      }
+      if (rate_.window_tokens > 0) {
+        rate_headers.emplace_back("x-ratelimit-limit-tokens", std::to_string(rate_.window_tokens));
+        rate_headers.emplace_back("x-ratelimit-remaining-tokens",
+                                  std::to_string(rate_.window_tokens - window_used_tokens_));
+        rate_headers.emplace_back("x-ratelimit-reset-tokens", reset);
+      }
+    }
+    if (rate_limited) ++rate_429_;
+    if (rate_limited) {
+      // answered 429 below; the script and the faults wait for the next request
+    } else if (problem.empty() && !script_.empty()) {
       reply = script_.front();
       script_.pop_front();
     } else if (problem.empty() && fault_rate_ > 0 &&
@@ -474,6 +552,19 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
       ++fault_counts_[kind_name(reply.kind)];
     }
     delay = delay_s_;
+  }
+  for (const auto& [name, value] : rate_headers) res.set_header(name, value);
+  if (rate_limited) {  // at once, as a hosted API refuses
+    res.status = 429;
+    if (rate_.retry_after) {
+      std::ostringstream ra;
+      ra << rate_.retry_after_s;
+      res.set_header("Retry-After", ra.str());
+    }
+    res.set_content(
+        R"({"error": {"message": "Rate limit reached for requests", "type": "requests", "code": "rate_limit_exceeded"}})",
+        "application/json");
+    return;
   }
   if (!problem.empty()) {
     res.status = unauthorized ? 401 : 400;
@@ -503,6 +594,7 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
   if (meta.model->empty()) meta.model.reset();
   meta.fingerprint = reply.system_fingerprint;
   meta.cached_tokens = reply.cached_tokens;
+  meta.reasoning_tokens = reply.reasoning_tokens;
   const bool stream = body.is_object() && body.value("stream", json(false)) == json(true);
   const bool include_usage =
       stream && body.contains("stream_options") && body["stream_options"].is_object() &&
@@ -540,6 +632,27 @@ void FakeVlmServer::handle(const std::string& path, const std::string& auth,
         return;
       }
       res.set_content(completion(cut, "length", prompt_tokens, meta).dump(), "application/json");
+      return;
+    }
+    case FakeReply::kReasoningLength: {
+      const json limit = body.contains("max_completion_tokens") ? body["max_completion_tokens"]
+                                                                : body.value("max_tokens", json(0));
+      // Every token of the budget spent thinking: completion_tokens = reasoning_tokens.
+      meta.reasoning_tokens = limit.is_number_integer() ? limit.get<long>() : 0;
+      json answer = completion("", "length", prompt_tokens, meta);
+      answer["usage"]["completion_tokens"] = meta.reasoning_tokens;
+      answer["usage"]["total_tokens"] = prompt_tokens + meta.reasoning_tokens;
+      if (stream) {
+        std::vector<std::string> events = stream_events("", "length", prompt_tokens, meta, false);
+        if (include_usage) {
+          json last = chunk_json(json::array(), meta);
+          last["usage"] = answer["usage"];
+          events.insert(events.end() - 1, sse(last));
+        }
+        send_stream(std::move(events));
+        return;
+      }
+      res.set_content(answer.dump(), "application/json");
       return;
     }
     case FakeReply::kStatus429:

@@ -52,6 +52,10 @@ struct FakeReply {
     kLength,        // 200, text cut short, finish_reason "length"
     kStatus400,     // 400, a request the server refuses (not retryable); `text`: as for 500
     kStreamError,   // streamed: one chunk, then data: {"error": ...} (code 500); else as 500
+    // A reasoning model that spent the whole budget thinking: 200, empty content,
+    // finish_reason "length", completion_tokens = the request's limit, all of them
+    // completion_tokens_details.reasoning_tokens.
+    kReasoningLength,
   };
   Kind kind = kAnswer;
   std::string text;
@@ -61,6 +65,9 @@ struct FakeReply {
   std::optional<std::string> served_model;
   std::string system_fingerprint;  // sent when not empty
   long cached_tokens = -1;         // >= 0: usage.prompt_tokens_details.cached_tokens
+  // >= 0: usage.completion_tokens_details.reasoning_tokens, counted in completion_tokens
+  // as OpenAI counts them (the text's tokens plus these).
+  long reasoning_tokens = -1;
   // Streamed answers: the pause before each chunk after the first, and a longer pause of
   // stall_s after stall_after_chunks chunks (< 0: none).
   double chunk_interval_s = 0;
@@ -111,6 +118,22 @@ struct FakeBatchFaults {
   std::string fail_code;        // fails validation with this error code
 };
 
+// Rate limits, as a hosted API enforces them (429 storms). A request beyond a limit is
+// answered 429 (with Retry-After: retry_after_s unless retry_after is false).
+//   max_in_flight > 0: more than this many requests at once.
+//   window_requests / window_tokens > 0: a budget per window of window_s seconds (fixed
+//   windows from the first request); every answer then carries x-ratelimit-limit-,
+//   x-ratelimit-remaining- and x-ratelimit-reset-requests (and -tokens), OpenAI style
+//   ("1.5s"); a request's tokens are its prompt tokens plus its max_tokens.
+struct FakeRateLimit {
+  int max_in_flight = 0;
+  bool retry_after = true;
+  double retry_after_s = 1;
+  int window_requests = 0;
+  long window_tokens = 0;
+  double window_s = 10;
+};
+
 // Holding a request (to kill the client at a known step): the next POST to `path` waits
 // until release_hold(); kBefore then answers 503 without doing anything (the client never
 // got past the step), kAfter does the work first (the client never heard of it).
@@ -125,8 +148,9 @@ class FakeVlmServer {
  public:
   // Without keep_alive every answer closes its connection, so that the server stops at
   // once when a test ends (cpp-httplib waits out idle keep-alive connections).
+  // `threads`: requests handled at once (more wait for a thread).
   explicit FakeVlmServer(FakeExpectations expect = {}, bool keep_alive = false,
-                         const FakeTls& tls = {});
+                         const FakeTls& tls = {}, int threads = 64);
   ~FakeVlmServer();
   FakeVlmServer(const FakeVlmServer&) = delete;
   FakeVlmServer& operator=(const FakeVlmServer&) = delete;
@@ -145,6 +169,8 @@ class FakeVlmServer {
   std::map<std::string, int> fault_counts() const;  // by kind name, injected so far
   static std::string kind_name(FakeReply::Kind kind);
   void set_delay(double seconds);  // added before every answer
+  void set_rate_limit(FakeRateLimit limit);
+  int status_429_count() const;  // 429s answered by the rate limit
   void set_expectations(FakeExpectations expect);
 
   std::vector<SeenRequest> requests() const;
@@ -195,6 +221,11 @@ class FakeVlmServer {
   std::map<std::string, int> fault_counts_;
   int in_flight_ = 0, max_in_flight_ = 0;
   int models_requests_ = 0;
+  FakeRateLimit rate_;
+  int rate_429_ = 0;
+  double window_start_ = -1;  // seconds on the steady clock
+  int window_used_requests_ = 0;
+  long window_used_tokens_ = 0;
 
   struct Batch {
     nlohmann::json object;

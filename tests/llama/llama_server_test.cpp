@@ -22,6 +22,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <map>
 #include <memory>
@@ -492,6 +493,42 @@ TEST_F(LlamaRun, LatencyTokensAndCostOnOneBasis) {
       << c.out;
   EXPECT_NEAR(std::stod(hits[1]), billed, 1.01e-4) << c.out << "\nthe first run:\n" << r.out;
   EXPECT_EQ(read_file(second / "tables.md"), read_file(first / "tables.md"));
+}
+
+// The cost estimate before the first request against a real server: it counts the
+// requests the run sends, and its prompt tokens are compared with what llama-server reports
+// (printed: the tiny model's byte-level tokenizer makes about one token per character, not
+// four, and its projector 16 tokens per image, not OpenAI's 85 or more).
+TEST_F(LlamaRun, TheEstimateAgainstTheTokensTheServerReports) {
+  LlamaServer server(tmp.path() / "srv");
+  RAR_REQUIRE_LLAMA_SERVER(server);
+  fs::path out = tmp.path() / "estimate";
+  for (const char* detail : {"low", "high"}) {
+    const fs::path o = out / detail;
+    auto r = run(server.url(), o,
+                 std::string("--method zero-shot,oracle --no-cache --detail ") + detail);
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+    std::smatch m;
+    ASSERT_TRUE(std::regex_search(
+        r.out, m,
+        std::regex(
+            R"(estimate: (\d+) requests, (\d+) prompt tokens \((\d+) text, (\d+) in (\d+) images\))")))
+        << r.out;
+    const std::vector<json> lines = item_lines(o / "results.jsonl");
+    EXPECT_EQ(std::stol(m[1]), static_cast<long>(lines.size()));
+    long reported = 0, images = 0;
+    for (const json& l : lines) {
+      reported += l["usage"]["prompt_tokens"].get<long>();
+      images += l["images"].get<long>();
+    }
+    EXPECT_EQ(std::stol(m[5]), images);
+    ASSERT_GT(reported, 0);
+    std::printf(
+        "detail %s: estimate %ld prompt tokens (%ld text, %ld images), llama-server %ld: ratio "
+        "%.3f\n",
+        detail, std::stol(m[2]), std::stol(m[3]), std::stol(m[4]), reported,
+        std::stod(m[2]) / static_cast<double>(reported));
+  }
 }
 
 // Defect 8: streamed answers carry usage from the final chunk and score like the others;

@@ -141,6 +141,7 @@ TEST(RunSettingsTable, EveryEntryReachesTheCliTheConfigFileTheRunLineAndTheFinge
   const PromptSet prompts = PromptSet::load(fs::path(RAR_SOURCE_DIR) / "prompts");
   EndpointOptions endpoint = run_endpoint(defaults);
   endpoint.seed = 7;
+  endpoint.reasoning_effort = "low";  // fingerprinted only when set
   const auto fingerprints = config_fingerprints(endpoint, mo, configs, prompts);
 
   std::set<std::string> fingerprinted;

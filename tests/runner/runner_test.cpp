@@ -10,12 +10,14 @@
 // endpoint is a test::DeadPort, held for the test's life.
 #include "rar/runner.hpp"
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <functional>
 #include <thread>
@@ -217,6 +219,171 @@ TEST_F(RunnerTest, TextThatIsNotUtf8IsWrittenNotLost) {
   }
   EXPECT_EQ(status["api_error"], 1);
   EXPECT_EQ(status["ok"], 3);
+}
+
+// A reasoning model that spends the whole budget thinking answers nothing: the line is
+// truncated (not a parse error) and says so; reasoning_effort is recorded and fingerprinted
+// (resuming without it is refused), the reasoning tokens are in the line's usage.
+TEST_F(RunnerTest, ABudgetSpentOnReasoningIsTruncatedAndSaysSo) {
+  server.script(
+      {{FakeReply::kReasoningLength}, {.kind = FakeReply::kAnswer, .reasoning_tokens = 50}});
+  fs::path out = tmp.path() / "reasoning";
+  auto r = test::rar_eval(
+      args(out, "--method oracle --concurrency 1 --no-cache --reasoning-effort high"));
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  for (const auto& s : server.requests()) {
+    if (s.body.value("max_tokens", json(0)) == json(1)) continue;  // the pre-flight probe
+    EXPECT_TRUE(s.valid) << s.problem;
+    EXPECT_EQ(s.body.value("reasoning_effort", ""), "high") << s.body.dump();
+  }
+  std::vector<json> lines = item_lines(out / "results.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  int truncated = 0, with_reasoning = 0;
+  for (const json& l : lines) {
+    EXPECT_EQ(l["params"].value("reasoning_effort", ""), "high") << l.dump();
+    const long reasoning = l["usage"].value("reasoning_tokens", 0L);
+    with_reasoning += reasoning > 0;
+    if (l["status"] == "truncated") {
+      ++truncated;
+      EXPECT_EQ(reasoning, 4096);
+      EXPECT_NE(l["reason"].get<std::string>().find(
+                    "the budget went to reasoning (4096 reasoning tokens of 4096)"),
+                std::string::npos)
+          << l["reason"];
+    } else {
+      EXPECT_EQ(l["status"], "ok") << l.dump();
+    }
+  }
+  EXPECT_EQ(truncated, 1);
+  EXPECT_EQ(with_reasoning, 2);
+  EXPECT_NE(r.out.find("were reasoning tokens"), std::string::npos) << r.out;
+  const ResultsFile res = read_results(out / "results.jsonl");
+  ASSERT_EQ(res.runs.size(), 1u);
+  EXPECT_EQ(res.runs[0].fingerprints.at("oracle").settings.value("reasoning_effort", ""), "high");
+  // Another effort is another question: resuming without it is refused.
+  auto other = test::rar_eval(args(out, "--method oracle --no-cache"));
+  EXPECT_NE(other.exit_code, 0) << other.out;
+  EXPECT_NE(other.out.find("reasoning_effort"), std::string::npos) << other.out;
+}
+
+// The figures of the line "estimate: N requests, P prompt tokens (...)" the run prints.
+std::pair<long, long> printed_estimate(const std::string& out) {
+  const std::size_t at = out.find("estimate: ");
+  if (at == std::string::npos) return {-1, -1};
+  long requests = -1, prompt = -1;
+  std::sscanf(out.c_str() + at, "estimate: %ld requests, %ld prompt tokens", &requests, &prompt);
+  return {requests, prompt};
+}
+
+// Before the first request the run says how many requests it will send and how many
+// prompt tokens they hold; with --detail low (85 tokens an image, which the fake server
+// counts too) the estimate is compared with what the server reports.
+TEST_F(RunnerTest, TheEstimateCountsTheRequestsAndTheirPromptTokens) {
+  fs::path out = tmp.path() / "estimate";
+  auto r = test::rar_eval(args(out, "--method zero-shot,rag-images --k 2 --no-cache --detail low"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const auto [requests, prompt] = printed_estimate(r.out);
+  long sent = 0;
+  for (const auto& s : server.requests()) sent += s.body.value("max_tokens", json(0)) != json(1);
+  EXPECT_EQ(requests, sent) << r.out;
+  long reported = 0;
+  for (const json& l : item_lines(out / "results.jsonl"))
+    reported += l["usage"]["prompt_tokens"].get<long>();
+  // The fake counts the user text at 4 characters a token and 85 an image; the estimate
+  // counts the same and the system message, the schema and the per-message overhead.
+  ASSERT_GT(reported, 0);
+  const double ratio = static_cast<double>(prompt) / static_cast<double>(reported);
+  std::printf("estimate/fake-server prompt tokens: %ld / %ld = %.3f\n", prompt, reported, ratio);
+  EXPECT_GE(ratio, 1.0) << r.out;
+  EXPECT_LE(ratio, 3.0) << r.out;
+  // A resume asks nothing: nothing to estimate.
+  auto again =
+      test::rar_eval(args(out, "--method zero-shot,rag-images --k 2 --no-cache --detail low"));
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  EXPECT_EQ(printed_estimate(again.out).first, 0) << again.out;
+}
+
+// --max-cost: over the estimate the run does not start (unless --yes); started, it stops
+// when the answers billed reach the cap (within one request's cost), exit 1, the run_end
+// line says so, and a resume with a higher cap asks only the rest. The cap is on the whole
+// run: what earlier invocations were billed counts.
+TEST_F(RunnerTest, TheCostCapRefusesStopsAndResumes) {
+  const fs::path cfg = tmp.path() / "prices.toml";
+  std::ofstream(cfg) << "[prices.\"fake-vlm\"]\ninput_per_mtok = 1000\noutput_per_mtok = 4000\n";
+  const std::string flags =
+      "--config '" + cfg.string() + "' --method zero-shot,oracle --concurrency 1 --no-cache ";
+  // What each pair costs, uncapped, in task order (config by config, items in order).
+  auto full = test::rar_eval(args(tmp.path() / "full", flags));
+  ASSERT_EQ(full.exit_code, 0) << full.out;
+  const ResultsFile whole = read_results(tmp.path() / "full" / "results.jsonl");
+  std::vector<double> costs;
+  for (const char* config : {"zero-shot", "oracle"})
+    for (const char* item : {"Chair/tiny", "Chair/small", "Table/mini", "Table/low"})
+      costs.push_back(whole.find(config, item)->answer->cost_usd.value());
+  const double cap = costs[0] + costs[1] + costs[2] - 1e-9;
+
+  fs::path out = tmp.path() / "capped";
+  const int before = server.request_count();
+  auto refused = test::rar_eval(args(out, flags + fmt::format("--max-cost {}", cap)));
+  EXPECT_EQ(refused.exit_code, 2) << refused.out;
+  EXPECT_NE(refused.out.find("is above --max-cost"), std::string::npos) << refused.out;
+  EXPECT_EQ(server.request_count(), before);  // no completion was asked
+
+  auto capped = test::rar_eval(args(out, flags + fmt::format("--max-cost {} --yes", cap)));
+  EXPECT_EQ(capped.exit_code, 1) << capped.out;
+  EXPECT_NE(capped.out.find("stopped at the cost cap"), std::string::npos) << capped.out;
+  ResultsFile res = read_results(out / "results.jsonl");
+  ASSERT_EQ(res.lines.size(), 3u);  // the third reached the cap; the fourth was not sent
+  double billed = 0;
+  for (const auto& [key, line] : res.lines) billed += line.answer->cost_usd.value();
+  EXPECT_GE(billed, cap);
+  EXPECT_LT(billed - cap, costs[2]);  // within one request's cost
+  ASSERT_EQ(res.run_ends.size(), 1u);
+  EXPECT_DOUBLE_EQ(res.run_ends[0].stopped_at_cost_cap.value_or(0), cap);
+  EXPECT_TRUE(res.run_ends[0].interrupted);
+
+  // The same cap again: billed already counts, so it is refused.
+  auto same = test::rar_eval(args(out, flags + fmt::format("--max-cost {}", cap)));
+  EXPECT_EQ(same.exit_code, 2) << same.out;
+  const int asked = server.request_count();
+  auto resumed = test::rar_eval(args(out, flags + "--max-cost 1000"));
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.out;
+  EXPECT_EQ(server.request_count(), asked + 5);  // the 5 pairs left
+  res = read_results(out / "results.jsonl");
+  EXPECT_EQ(res.lines.size(), 8u);
+  for (const auto& [key, line] : res.lines) EXPECT_EQ(line.status, Status::kOk);
+}
+
+// --concurrency auto through a 429 storm (at most 2 requests at once at the server): the
+// run finishes, its run_end line keeps the limiter's history and the summary names the
+// limit that bound the run. A malformed --concurrency is a usage error.
+TEST_F(RunnerTest, AdaptiveConcurrencyRidesOutA429Storm) {
+  server.set_rate_limit({.max_in_flight = 2, .retry_after = true, .retry_after_s = 0.05});
+  server.set_delay(0.1);
+  fs::path out = tmp.path() / "storm";
+  auto r = test::rar_eval(args(out,
+                               "--method zero-shot,oracle --no-cache --concurrency auto:6:1:8 "
+                               "--max-retries 20"));
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_GT(server.status_429_count(), 0);
+  EXPECT_NE(r.out.find("rate: adaptive concurrency 6 -> "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("the limit that bound the run"), std::string::npos) << r.out;
+  const ResultsFile res = read_results(out / "results.jsonl");
+  EXPECT_EQ(res.lines.size(), 8u);
+  ASSERT_EQ(res.run_ends.size(), 1u);
+  const json& rate = res.run_ends[0].rate;
+  ASSERT_TRUE(rate.is_object()) << r.out;
+  EXPECT_EQ(rate["start"], 6);
+  EXPECT_EQ(rate["status_429"], server.status_429_count());
+  EXPECT_GE(rate["cuts"].get<int>(), 1);
+  EXPECT_GE(rate["history"].size(), 2u);
+  EXPECT_EQ(res.runs[0].config["concurrency"], "auto:6:1:8");
+  for (const char* bad : {"auto:0:1:2", "auto:9:1:8", "many", "2000", "auto:4"}) {
+    auto b = test::rar_eval(
+        args(tmp.path() / "bad", std::string("--method oracle --concurrency ") + bad));
+    EXPECT_EQ(b.exit_code, 2) << bad << "\n" << b.out;
+    EXPECT_NE(b.out.find("--concurrency"), std::string::npos) << b.out;
+  }
 }
 
 // A cut answer never enters the response cache: a fresh --out with the same cache asks

@@ -529,6 +529,76 @@ TEST_F(ClientTest, ConcurrencyIsBounded) {
   EXPECT_EQ(server.max_in_flight(), 2);
 }
 
+// --concurrency auto under the fake server's 429 storms: every request ends answered, and
+// the limiter's report says what happened (cuts on 429 or Retry-After, waits on the
+// server's x-ratelimit budget).
+struct StormCase {
+  const char* name;
+  test::FakeRateLimit limit;
+  const char* cut_reason;  // the history's reason for a cut; "" when none is expected
+  const char* waited_for;  // a limit requests must have waited for
+};
+void PrintTo(const StormCase& c, std::ostream* os) { *os << c.name; }
+
+class StormTest : public ClientTest, public ::testing::WithParamInterface<StormCase> {};
+
+TEST_P(StormTest, AdaptiveConcurrencyFinishesAndReportsIt) {
+  const StormCase& c = GetParam();
+  EndpointOptions e = endpoint();
+  e.adaptive = true;
+  e.concurrency = 8, e.concurrency_min = 1, e.concurrency_max = 16;
+  e.max_retries = 30;
+  e.backoff_max_s = 0.2;
+  server.set_rate_limit(c.limit);
+  server.set_delay(0.2);
+  VlmClient client(e, {}, dir.path() / "work");
+  client.request_hash(request("q"));  // the images encoded once, before the threads
+  std::vector<std::thread> threads;
+  std::atomic<int> ok{0};
+  for (int i = 0; i < 16; ++i)
+    threads.emplace_back([&, i] {
+      for (int j = 0; j < 2; ++j)
+        ok += client.complete(request("q" + std::to_string(i) + "-" + std::to_string(j))).ok;
+    });
+  for (auto& t : threads) t.join();
+  EXPECT_EQ(ok, 32);
+  const RateReport r = client.rate_report();
+  EXPECT_TRUE(r.adaptive);
+  EXPECT_EQ(r.answers, 32);
+  EXPECT_EQ(r.status_429, server.status_429_count());
+  EXPECT_EQ(r.retry_afters, c.limit.retry_after ? r.status_429 : 0);
+  ASSERT_FALSE(r.history.empty());
+  EXPECT_EQ(r.history.front().why, "start");
+  EXPECT_EQ(r.history.front().concurrency, 8);
+  if (*c.cut_reason) {
+    ASSERT_GT(r.status_429, 0);
+    EXPECT_GE(r.cuts, 1);
+    EXPECT_LT(r.lowest, 8);
+    bool cut = false;
+    for (const RateChange& h : r.history) cut |= h.why == c.cut_reason;
+    EXPECT_TRUE(cut) << r.to_json().dump();
+  }
+  EXPECT_GT(r.wait_s.count(c.waited_for) ? r.wait_s.at(c.waited_for) : 0.0, 0.0)
+      << r.to_json().dump();
+  EXPECT_NE(r.text().find("the limit that bound the run"), std::string::npos) << r.text();
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Storms, StormTest,
+    ::testing::Values(StormCase{"concurrency_with_retry_after",
+                                {.max_in_flight = 3, .retry_after = true, .retry_after_s = 0.1},
+                                "retry-after",
+                                "retry-after"},
+                      StormCase{"concurrency_without_retry_after",
+                                {.max_in_flight = 3, .retry_after = false},
+                                "429",
+                                "concurrency"},
+                      StormCase{"ratelimit_headers",
+                                {.retry_after = false, .window_requests = 6, .window_s = 0.5},
+                                "",
+                                "x-ratelimit-requests"}),
+    [](const auto& info) { return std::string(info.param.name); });
+
 TEST_F(ClientTest, CancelStopsInFlightAndWaitingCalls) {
   server.set_delay(60);  // the server's wait ends when it stops, at the end of the test
   VlmClient client(endpoint(), {}, dir.path() / "work");
@@ -766,6 +836,56 @@ TEST_F(ClientTest, CachedPromptTokensArePricedAtTheCachedRate) {
   EXPECT_EQ(p.usage.cached_prompt_tokens, 128);
   EXPECT_DOUBLE_EQ(p.cost_usd,
                    (p.usage.prompt_tokens * 2.5 + p.usage.completion_tokens * 10.0) / 1e6);
+}
+
+// --reasoning-effort: sent, part of the cache key only when set; reasoning tokens recorded
+// (from the answer and from the cache) and billed once, inside completion_tokens.
+TEST_F(ClientTest, ReasoningEffortIsSentAndReasoningTokensAreRecordedAndBilledOnce) {
+  EndpointOptions plain = endpoint();
+  VlmClient without(plain, {}, dir.path() / "work");
+  const std::string plain_hash = without.request_hash(request());
+  EndpointOptions e = endpoint();
+  e.reasoning_effort = "high";
+  e.prices["fake-vlm"] = {2.5, 10.0};
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(e, cache, dir.path() / "work");
+  EXPECT_NE(client.request_hash(request()), plain_hash);
+  server.script({{.kind = FakeReply::kAnswer, .reasoning_tokens = 300}});
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << r.error;
+  ASSERT_EQ(server.request_count(), 1);
+  EXPECT_TRUE(server.requests()[0].valid) << server.requests()[0].problem;
+  EXPECT_EQ(server.requests()[0].body.value("reasoning_effort", ""), "high");
+  ASSERT_TRUE(without.complete(request()).ok);
+  EXPECT_FALSE(server.requests()[1].body.contains("reasoning_effort"));
+  EXPECT_EQ(r.usage.reasoning_tokens, 300);
+  ASSERT_GT(r.usage.completion_tokens, 300);  // the text's tokens and the 300
+  EXPECT_DOUBLE_EQ(r.cost_usd,
+                   (r.usage.prompt_tokens * 2.5 + r.usage.completion_tokens * 10.0) / 1e6);
+  ChatResult hit = client.complete(request());
+  ASSERT_TRUE(hit.cached);
+  EXPECT_EQ(hit.usage.reasoning_tokens, 300);
+  EXPECT_DOUBLE_EQ(hit.cost_usd, r.cost_usd);
+
+  EndpointOptions bad = endpoint();
+  bad.reasoning_effort = "extreme";
+  EXPECT_THROW(VlmClient(bad, {}, dir.path() / "work"), std::invalid_argument);
+}
+
+TEST_F(ClientTest, ABudgetSpentOnReasoningIsACutEmptyAnswer) {
+  EndpointOptions e = endpoint();
+  e.reasoning_effort = "medium";
+  e.max_tokens_field = "max_completion_tokens";
+  CacheOptions cache{dir.path() / "c.sqlite", CacheMode::kUse};
+  VlmClient client(e, cache, dir.path() / "work");
+  server.script({{FakeReply::kReasoningLength}});
+  ChatResult r = client.complete(request());
+  ASSERT_TRUE(r.ok) << r.error;
+  EXPECT_TRUE(r.truncated());
+  EXPECT_EQ(r.text, "");
+  EXPECT_EQ(r.usage.reasoning_tokens, e.max_tokens);
+  EXPECT_EQ(r.usage.completion_tokens, e.max_tokens);
+  EXPECT_FALSE(client.complete(request()).cached);  // not kept: asked again
 }
 
 TEST_F(ClientTest, LengthCutAnswerIsReturnedButNotCached) {
