@@ -838,6 +838,31 @@ TEST_F(ClientTest, CachedPromptTokensArePricedAtTheCachedRate) {
                    (p.usage.prompt_tokens * 2.5 + p.usage.completion_tokens * 10.0) / 1e6);
 }
 
+// OpenAI's documented examples of its per-tile rule, and the sizes read from the images as
+// they are sent (the estimate's input).
+TEST_F(ClientTest, ImageTokensFollowTheTileRuleForTheSizesSent) {
+  EXPECT_EQ(image_tokens(1024, 1024, "high"), 765);   // 768 x 768: 4 tiles
+  EXPECT_EQ(image_tokens(2048, 4096, "high"), 1105);  // 1024 x 2048, then 768 x 1536: 6 tiles
+  EXPECT_EQ(image_tokens(4096, 8192, "low"), 85);
+  EXPECT_EQ(image_tokens(300, 200, "auto"), 255);  // never scaled up: 1 tile
+  const auto [w, h] = image_dimensions(encode_image(image_b, {}).second);  // JPEG
+  EXPECT_EQ(w, 300);
+  EXPECT_EQ(h, 900);
+  ImageOptions png;
+  png.format = "png";
+  png.max_side = 450;
+  EXPECT_EQ(image_dimensions(encode_image(image_b, png).second), std::make_pair(150, 450));
+  EXPECT_EQ(image_dimensions("not an image"), std::make_pair(0, 0));
+  VlmClient client(endpoint(), {}, dir.path() / "work");
+  const RequestEstimate e = client.estimate(request());
+  EXPECT_EQ(e.requests, 1);
+  EXPECT_EQ(e.images, 2);
+  // a.png 640 x 480 (2 x 1 tiles at 640 x 480) and b.png 300 x 900 (1 x 2 tiles).
+  EXPECT_EQ(e.image_tokens, (170 * 2 + 85) + (170 * 2 + 85));
+  EXPECT_GT(e.text_tokens, 0);
+  EXPECT_EQ(server.request_count(), 0);  // nothing sent
+}
+
 // --reasoning-effort: sent, part of the cache key only when set; reasoning tokens recorded
 // (from the answer and from the cache) and billed once, inside completion_tokens.
 TEST_F(ClientTest, ReasoningEffortIsSentAndReasoningTokensAreRecordedAndBilledOnce) {
