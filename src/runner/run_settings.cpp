@@ -439,7 +439,13 @@ void check_run_setting(const RunSetting& e, RunSettings& s) {
           [&](int* v) { check_number(e, *v, std::to_string(*v)); },
           [&](long* v) { check_number(e, static_cast<double>(*v), std::to_string(*v)); },
           [&](double* v) { check_number(e, *v, number_text(*v)); },
-          [&](std::string* v) { check_choice(e, *v); },
+          [&](std::string* v) {
+            check_choice(e, *v);
+            if (v == &s.concurrency) {  // N or auto[:START:MIN:MAX]
+              EndpointOptions parsed;
+              parse_concurrency(*v, parsed);
+            }
+          },
           [&](fs::path*) {},
           [&](std::vector<int>* v) {
             if (e.non_empty && v->empty())
@@ -513,8 +519,6 @@ void set_run_setting(const RunSetting& e, const std::string& text, RunSettings& 
 void check_run_settings(RunSettings& s) {
   for (const RunSetting& e : run_settings_table()) check_run_setting(e, s);
   if (s.no_cache && s.refresh) throw SettingError("--no-cache and --refresh exclude each other");
-  EndpointOptions check = s.endpoint;
-  parse_concurrency(s.concurrency, check);
   if (s.batch_mode() && s.endpoint.stream)
     throw SettingError(
         "--stream and the --batch flags exclude each other (a batch answer is "
