@@ -199,7 +199,8 @@ struct RunTotals {
 // cap"): every VLM pair not final in `existing`, its request built as it will be sent and
 // estimated by VlmClient::estimate; the answer expected as long as the item's true
 // connections written as the prompt asks (expected_answer_tokens). Priced by the client's
-// price table at list and batch price.
+// price table at list and batch price. With --samples N (`samples`) each pair counts once
+// for each of its samples not yet finished.
 struct RunEstimate {
   RequestEstimate tokens;
   int unbuilt = 0;  // requests that could not be built (missing material): not counted
@@ -211,7 +212,7 @@ long expected_answer_tokens(const Item& item);
 RunEstimate estimate_run(VlmClient& client, MaterialSource& materials, const PromptSet& prompts,
                          const std::vector<RunConfig>& configs,
                          const std::vector<const Item*>& items, const ResultsFile& existing,
-                         unsigned workers = 1);
+                         unsigned workers = 1, int samples = 1);
 
 // The q-quantile (0..1) of `values` by linear interpolation; 0 when empty.
 double quantile(std::vector<double> values, double q);

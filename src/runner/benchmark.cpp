@@ -183,11 +183,13 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
     const RunEstimate estimate =
         estimate_run(*client, *materials, *plan.prompts,
                      s.batch_cancel ? std::vector<RunConfig>{} : plan.configs, plan.items, existing,
-                     std::max(1u, std::thread::hardware_concurrency()));
+                     std::max(1u, std::thread::hardware_concurrency()), s.samples);
     if (!s.batch_cancel && (!ctx.quiet || s.max_cost > 0)) spdlog::info("{}", estimate.text());
     // The cap is on the whole run: what earlier invocations were billed counts.
     double billed_before = 0;
     for (const auto& [key, line] : existing.lines)
+      if (line.answer && !line.answer->cached) billed_before += line.answer->cost_usd.value_or(0);
+    for (const auto& [key, line] : existing.sample_lines)  // --samples: samples 1..N-1
       if (line.answer && !line.answer->cached) billed_before += line.answer->cost_usd.value_or(0);
     client->add_billed(billed_before);
     if (billed_before > 0 && s.max_cost > 0)

@@ -25,27 +25,38 @@ long expected_answer_tokens(const Item& item) {
 RunEstimate estimate_run(VlmClient& client, MaterialSource& materials, const PromptSet& prompts,
                          const std::vector<RunConfig>& configs,
                          const std::vector<const Item*>& items, const ResultsFile& existing,
-                         unsigned workers) {
+                         unsigned workers, int samples) {
   RunEstimate out;
   const RequestBuilder builder(prompts, materials);
-  std::vector<std::pair<const RunConfig*, const Item*>> pairs;
+  // Each pair with the number of its samples still to ask (--samples: the samples of one
+  // pair differ only in their seed, so one request is built and counted that many times).
+  struct Pair {
+    const RunConfig* config;
+    const Item* item;
+    int asks;
+  };
+  std::vector<Pair> pairs;
   for (const RunConfig& c : configs) {
     if (!c.needs_endpoint()) continue;
     for (const Item* item : items) {
-      const ResultLine* done = existing.find(c.id(), item->id());
-      if (!done || !done->is_final()) pairs.emplace_back(&c, item);
+      int asks = 0;
+      for (int sample = 0; sample < std::max(1, samples); ++sample) {
+        const ResultLine* done = existing.find(c.id(), item->id(), sample);
+        if (!done || !done->is_final()) ++asks;
+      }
+      if (asks > 0) pairs.push_back({&c, item, asks});
     }
   }
   // Built as the run builds them (pages rendered, examples retrieved, images encoded: work
   // the run then finds done), on as many threads as the run asks at once.
   std::mutex mu;
   parallel_for(pairs.size(), workers, [&](std::size_t i) {
-    const auto& [c, item] = pairs[i];
+    const auto& [c, item, asks] = pairs[i];
     try {
       RequestEstimate e = client.estimate(builder.build(c->method, *item).request);
       e.completion_tokens = expected_answer_tokens(*item);
       std::lock_guard lock(mu);
-      out.tokens += e;
+      for (int k = 0; k < asks; ++k) out.tokens += e;
     } catch (const std::exception& e) {  // the run reports it on the pair's line
       std::lock_guard lock(mu);
       ++out.unbuilt;
