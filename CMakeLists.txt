@@ -12,6 +12,11 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 option(RAR_BUILD_TESTS "Build the GoogleTest suites" ON)
+# CLIP (rag-images' default retriever) runs in the plugin librar_clip_torch.so, which needs
+# libtorch (libtorch-dev: most of the Debian packages, and the slowest file to compile).
+# The main job's offline predictors never use it, so tools/setup.sh builds without it;
+# tools/setup.sh --with-clip (and the test command) installs libtorch and turns this on.
+option(RAR_WITH_CLIP "Build the CLIP plugin librar_clip_torch.so (needs libtorch-dev)" OFF)
 set(RAR_SANITIZE "" CACHE STRING "Sanitizers for every stage and test, e.g. address,undefined")
 if(RAR_SANITIZE)
   add_compile_options(-fsanitize=${RAR_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
@@ -53,6 +58,33 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(BULLET REQUIRED IMPORTED_TARGET GLOBAL bullet)
 pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET GLOBAL osmesa)
 
+# Compile time (docs/PERFORMANCE.md, "Build"). nlohmann/json, spdlog and fmt are parsed by
+# most files of most stages; they are parsed once, into the precompiled header of
+# rar_pch, which every stage reuses (REUSE_FROM: one .gch for all, so every stage is
+# compiled with rar_pch's flags and definitions: rar_pch_usage gives them to each).
+# RAR_PCH=OFF compiles without it (a check that every file includes what it uses).
+option(RAR_PCH "Precompile the third-party headers most files include" ON)
+add_library(rar_pch_usage INTERFACE)
+target_link_libraries(rar_pch_usage INTERFACE nlohmann_json::nlohmann_json spdlog::spdlog fmt::fmt)
+set(RAR_PCH_HEADERS <nlohmann/json.hpp> <spdlog/spdlog.h> <fmt/format.h> <algorithm>
+                    <filesystem> <functional> <map> <memory> <mutex> <optional> <string>
+                    <vector>)
+if(RAR_PCH)
+  add_library(rar_pch OBJECT ${PROJECT_SOURCE_DIR}/src/common/pch.cpp)
+  target_link_libraries(rar_pch PRIVATE rar_pch_usage)
+  target_compile_options(rar_pch PRIVATE -Wall -Wextra -Wno-missing-field-initializers)
+  target_precompile_headers(rar_pch PRIVATE ${RAR_PCH_HEADERS})
+endif()
+# ccache caches a file compiled with a precompiled header only with this sloppiness
+# (man ccache, "PRECOMPILED HEADERS"); without it every such file is compiled every time.
+foreach(lang C CXX)
+  if(CMAKE_${lang}_COMPILER_LAUNCHER MATCHES "ccache" AND
+     NOT CMAKE_${lang}_COMPILER_LAUNCHER MATCHES "CCACHE_SLOPPINESS")
+    set(CMAKE_${lang}_COMPILER_LAUNCHER ${CMAKE_COMMAND} -E env
+        CCACHE_SLOPPINESS=pch_defines,time_macros ${CMAKE_${lang}_COMPILER_LAUNCHER})
+  endif()
+endforeach()
+
 # Every stage is one static library: rar_<stage>, sources in src/<stage>, public header in
 # include/rar/<stage>.hpp. rar_stage(NAME SOURCES ... PUBLIC ... PRIVATE ...): a dependency
 # is PUBLIC only when include/rar/<stage>.hpp includes its headers (nlohmann/json, another
@@ -67,8 +99,11 @@ function(rar_stage name)
   add_library(rar_${name} STATIC ${S_SOURCES})
   target_include_directories(rar_${name} PUBLIC ${PROJECT_SOURCE_DIR}/include
                                          PRIVATE ${PROJECT_SOURCE_DIR}/src)
-  target_link_libraries(rar_${name} PUBLIC ${S_PUBLIC} PRIVATE ${S_PRIVATE})
+  target_link_libraries(rar_${name} PUBLIC ${S_PUBLIC} PRIVATE ${S_PRIVATE} rar_pch_usage)
   target_compile_options(rar_${name} PRIVATE -Wall -Wextra -Wno-missing-field-initializers)
+  if(RAR_PCH)
+    target_precompile_headers(rar_${name} REUSE_FROM rar_pch)
+  endif()
 endfunction()
 
 # rar_plugin(NAME SOURCES ... PRIVATE ...): the shared module librar_NAME.so, built beside
@@ -100,13 +135,18 @@ foreach(stage IN LISTS RAR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()
 add_subdirectory(src/cli)
-add_custom_target(rar-main ALL DEPENDS rar-eval rar_plugins rar_clip_torch)
+add_custom_target(rar-main ALL DEPENDS rar-eval rar_plugins)
+if(RAR_WITH_CLIP)
+  add_dependencies(rar-main rar_clip_torch)
+endif()
 
 # cmake --install build --prefix DIR: DIR/bin/rar-eval, the CLIP plugin where the binary
 # looks for it (DIR/lib/rar-eval, src/retrieval/torch_plugin_loader.cpp) and the prompt
 # templates where default_prompts_dir() (src/common/util.cpp) looks: DIR/share/rar-eval.
 install(TARGETS rar-eval RUNTIME DESTINATION bin)
-install(TARGETS rar_clip_torch LIBRARY DESTINATION lib/rar-eval)
+if(RAR_WITH_CLIP)
+  install(TARGETS rar_clip_torch LIBRARY DESTINATION lib/rar-eval)
+endif()
 install(DIRECTORY prompts/ DESTINATION share/rar-eval/prompts)
 install(DIRECTORY templates/view/ DESTINATION share/rar-eval/view)
 

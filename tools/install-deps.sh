@@ -1,20 +1,26 @@
 #!/usr/bin/env bash
-# Installs the Debian packages rar-eval needs, in two sets:
-#   tools/install-deps.sh          the main job's: what tools/setup.sh needs to lay out the
-#                                  data and build the binary and its plugins (target rar-main)
-#   tools/install-deps.sh --test   those, and the test command's extras (tools/test.sh):
-#                                  GoogleTest, the sanitizer/fuzzer runtimes, the reference
-#                                  tools and servers the suites compare against
+# Installs the Debian packages rar-eval needs, in three sets:
+#   tools/install-deps.sh              the main job's: what tools/setup.sh needs to lay out
+#                                      the data and build the binary and its plugins
+#                                      (target rar-main), without CLIP
+#   tools/install-deps.sh --with-clip  those, and libtorch for the CLIP plugin
+#                                      (tools/setup.sh --with-clip)
+#   tools/install-deps.sh --test       all of those, and the test command's extras
+#                                      (tools/test.sh): GoogleTest, the sanitizer/fuzzer
+#                                      runtimes, the reference tools and servers the suites
+#                                      compare against
 # Idempotent: when everything is present it only checks (dpkg-query) and exits. Packages
 # are installed without their Recommends (--no-install-recommends).
 set -euo pipefail
 
-want_test=0
-case "${1:-}" in
-  "") ;;
-  --test) want_test=1 ;;
-  *) echo "usage: tools/install-deps.sh [--test]" >&2; exit 2 ;;
-esac
+want_clip=0 want_test=0
+for arg in "$@"; do
+  case "$arg" in
+    --with-clip) want_clip=1 ;;
+    --test) want_test=1 want_clip=1 ;;
+    *) echo "usage: tools/install-deps.sh [--with-clip] [--test]" >&2; exit 2 ;;
+  esac
+done
 
 MAIN_PACKAGES=(
   # toolchain; ccache makes rebuilds cheap (tools/setup.sh uses it when present)
@@ -29,10 +35,10 @@ MAIN_PACKAGES=(
   libpng-dev libjpeg-dev
   libpoppler-cpp-dev libassimp-dev libosmesa6-dev
   libopencv-core-dev libopencv-imgproc-dev
-  # retrieval: CLIP through libtorch (the plugin librar_clip_torch.so), FAISS, the CLIP
-  # tokenizer (Unicode classes, gzip merges file); OpenBLAS, which libtorch then takes as
-  # libblas.so.3 (CLIP 17-21x faster than on the reference BLAS, docs/PERFORMANCE.md "## CLIP")
-  libtorch-dev libfaiss-dev libicu-dev zlib1g-dev libopenblas0-pthread
+  # retrieval: FAISS, the CLIP tokenizer (Unicode classes, gzip merges file); OpenBLAS,
+  # which FAISS, and libtorch when installed, take as libblas.so.3 (CLIP 17-21x faster than
+  # on the reference BLAS, docs/PERFORMANCE.md "## CLIP")
+  libfaiss-dev libicu-dev zlib1g-dev libopenblas0-pthread
   # vlm: HTTP client, response cache
   libcurl4-openssl-dev libsqlite3-dev
   # sim: Bullet physics
@@ -40,6 +46,10 @@ MAIN_PACKAGES=(
   # reports: plots
   libcairo2-dev
 )
+
+# CLIP through libtorch: the plugin librar_clip_torch.so (cmake -DRAR_WITH_CLIP=ON). The
+# largest share of the packages; the main job's offline predictors never use it.
+CLIP_PACKAGES=(libtorch-dev)
 
 TEST_PACKAGES=(
   # the suites (GoogleTest), formatting checks
@@ -69,9 +79,9 @@ TEST_PACKAGES=(
 command -v npm >/dev/null 2>&1 || TEST_PACKAGES+=(npm)
 
 PACKAGES=("${MAIN_PACKAGES[@]}")
-[ "$want_test" = 0 ] || PACKAGES+=("${TEST_PACKAGES[@]}")
 what="main job"
-[ "$want_test" = 0 ] || what="main job and tests"
+[ "$want_clip" = 0 ] || { PACKAGES+=("${CLIP_PACKAGES[@]}"); what="main job with CLIP"; }
+[ "$want_test" = 0 ] || { PACKAGES+=("${TEST_PACKAGES[@]}"); what="main job, CLIP and tests"; }
 
 missing=()
 for p in "${PACKAGES[@]}"; do

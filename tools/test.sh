@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
 # The test command of the README: installs the test command's packages on top of the main
-# job's (tools/install-deps.sh --test), sets up the main job (tools/setup.sh: data, the
-# binary and its plugins), turns the suites on in build/ and builds them, runs the suites
-# of the stages that parse untrusted input under AddressSanitizer +
+# job's (tools/install-deps.sh --test), sets up the main job with CLIP (tools/setup.sh
+# --with-clip: data, the binary and its plugins), turns the suites on in build/ and builds
+# them, checks the compile time of each file of rar-main (tools/check-tu-times), runs the
+# suites of the stages that parse untrusted input under AddressSanitizer +
 # UndefinedBehaviorSanitizer, then the whole ctest suite. CI runs it with CI=true (.ci/run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/install-deps.sh --test
-./tools/setup.sh
+./tools/setup.sh --with-clip  # the suites cover CLIP (tiny random-weight models)
 # setup configures build/ without the suites; turning them on adds targets and changes no
 # flag of the stages, so what setup built is not rebuilt.
 cmake -S . -B build -DRAR_BUILD_TESTS=ON >/dev/null
 cmake --build build -j"$(nproc)"
+# No file of rar-main over its compile budget (docs/PERFORMANCE.md, "Build").
+tools/check-tu-times build
 # The real OpenAI-compatible server of tests/llama (built once per machine into a cache).
 RAR_LLAMA_SERVER=$(./tools/build-llama-server.sh)
 export RAR_LLAMA_SERVER

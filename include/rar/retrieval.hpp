@@ -169,6 +169,12 @@ const RetrieverSpec* find_retriever(const std::string& name);
 // The names of the registry, in order; only example retrievers when `examples_only`.
 std::vector<std::string> retriever_names(bool examples_only = false);
 
+// Loads librar_clip_torch.so (libtorch), which the retrievers with needs_weights run in,
+// or throws rar::plugin::LoadError naming the paths tried and the command that builds it
+// (tools/setup.sh --with-clip). Cheap after the first call; a run calls it in its
+// pre-flight, before any page is rendered or any request is sent.
+void require_clip_runtime();
+
 // Builds the retriever named by options.method over a copy of `corpus`. For "clip" and
 // "thumbnail" this embeds every cover image (or loads the saved index from
 // options.work_dir when the embedder and every cover file are unchanged). Throws

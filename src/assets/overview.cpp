@@ -1,8 +1,6 @@
 // Parts overview, the stage's side: the layout, the content-hash cache, reading the meshes
 // (rar::load_mesh) and the batch over items. The drawing (OSMesa, OpenCV) is in the plugin
 // librar_render.so (overview_draw.cpp), loaded only when an overview is not in the cache.
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -16,6 +14,7 @@
 #include "rar/assets.hpp"
 #include "rar/file_hashes.hpp"
 #include "rar/image.hpp"
+#include "rar/log.hpp"
 #include "rar/mesh.hpp"
 #include "rar/util.hpp"
 
@@ -153,7 +152,7 @@ PartsOverview render_parts_overview(const Item& item, const fs::path& work_dir,
   try {
     cache_thumbnail(work_dir, drawing.png, out.image.string());
   } catch (const std::exception& e) {
-    spdlog::debug("{}: no thumbnail: {}", out.image.string(), e.what());
+    rar::log::debug("{}: no thumbnail: {}", out.image.string(), e.what());
   }
   return out;
 }

@@ -6,8 +6,6 @@
 // workers. Jobs are ordered manual by manual, so a worker usually renders consecutive pages
 // of the same PDF and opens each document about once per worker (poppler documents are not
 // shared between threads).
-#include <spdlog/spdlog.h>
-
 #include <atomic>
 #include <fstream>
 #include <map>
@@ -21,6 +19,7 @@
 #include "rar/assets.hpp"
 #include "rar/file_hashes.hpp"
 #include "rar/image.hpp"
+#include "rar/log.hpp"
 #include "rar/util.hpp"
 
 namespace fs = std::filesystem;
@@ -132,7 +131,7 @@ bool load_manifest(ManualJob& job) {
     job.rendered = std::move(pages);
     return true;
   } catch (const std::exception& e) {
-    spdlog::debug("ignoring unusable page cache {}: {}", manifest.string(), e.what());
+    rar::log::debug("ignoring unusable page cache {}: {}", manifest.string(), e.what());
     return false;
   }
 }
@@ -174,7 +173,7 @@ ManualPage render_page(const PdfDocument& doc, const ManualJob& job, int page_no
   try {
     cache_thumbnail(job.work_dir, page.image, out.image.string());
   } catch (const std::exception& e) {
-    spdlog::debug("{}: no thumbnail: {}", out.image.string(), e.what());
+    rar::log::debug("{}: no thumbnail: {}", out.image.string(), e.what());
   }
   return out;
 }

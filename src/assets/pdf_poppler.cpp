@@ -5,7 +5,6 @@
 #include <poppler/cpp/poppler-image.h>
 #include <poppler/cpp/poppler-page-renderer.h>
 #include <poppler/cpp/poppler-page.h>
-#include <spdlog/spdlog.h>
 
 #include <memory>
 #include <mutex>
@@ -16,6 +15,7 @@
 
 #include "assets/mat_image.hpp"
 #include "assets/pdf_plugin.hpp"
+#include "rar/log.hpp"
 
 namespace rar {
 namespace {
@@ -30,7 +30,7 @@ void on_poppler_message(const std::string& msg, void*) {
     *t_poppler_messages += msg;
     *t_poppler_messages += "; ";
   }
-  spdlog::debug("poppler: {}", msg);
+  rar::log::debug("poppler: {}", msg);
 }
 
 void install_poppler_sink() {

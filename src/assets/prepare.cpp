@@ -1,10 +1,10 @@
 // prepare_assets: the pages and overviews steps with their progress and step times.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <chrono>
 
 #include "rar/assets.hpp"
+#include "rar/log.hpp"
 #include "rar/progress.hpp"
 
 namespace rar {
@@ -35,7 +35,7 @@ int prepare_pages(const std::vector<const Item*>& items, const std::filesystem::
   for (const auto& r : pages) {
     rendered += r.rendered;
     cached += r.cached;
-    for (const auto& e : r.errors) spdlog::error("{}", e);
+    for (const auto& e : r.errors) rar::log::error("{}", e);
     if (!r.ok()) ++failed;
     for (const auto& p : r.pages) made[r.item].pages.push_back(p.image);
   }
@@ -64,11 +64,11 @@ int prepare_overviews(const std::vector<const Item*>& items, const std::filesyst
   for (std::size_t i = 0; i < items.size(); ++i) {
     const OverviewResult& r = overviews[i];
     if (!r.ok()) {
-      spdlog::error("{}", r.error);
+      rar::log::error("{}", r.error);
       ++failed;
       continue;
     }
-    for (const auto& w : r.overview.warnings) spdlog::warn("{}", w);
+    for (const auto& w : r.overview.warnings) rar::log::warn("{}", w);
     (r.overview.cached ? cached : rendered) += 1;
     if (!r.overview.image.empty()) made[items[i]->id()].overview = r.overview.image;
     placeholders += static_cast<int>(r.overview.placeholder_parts.size());

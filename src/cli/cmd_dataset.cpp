@@ -1,6 +1,5 @@
 // rar-eval dataset stats | validate | equivalence
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <atomic>
 #include <fstream>

@@ -2,7 +2,6 @@
 // geometric threshold curve, the pairs where geometry and annotation disagree, and the
 // offline predictors' scores with the work-dir cache.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <iostream>
 

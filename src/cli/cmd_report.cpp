@@ -1,12 +1,11 @@
 // rar-eval report: turn runs into the report a researcher reads (tables beside the paper,
 // intervals, paired tests, plots) and, for CI, gate them against a committed baseline.
-#include <spdlog/spdlog.h>
-
 #include <iostream>
 
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
 #include "rar/util.hpp"
@@ -49,13 +48,14 @@ void write_report_site(const Dataset& ds, const GlobalOptions& g, const ReportCl
     if (is_results_file(p))
       shown.push_back(p);
     else
-      spdlog::warn("--html: {} is a predictions file, not results of rar-eval run; not in the site",
-                   p.string());
+      rar::log::warn(
+          "--html: {} is a predictions file, not results of rar-eval run; not in the site",
+          p.string());
   }
   if (shown.empty()) throw DataError("--html: none of --results is a results file of rar-eval run");
   const view::SiteStats st = view::write_site(shown, ds, o.out / "site", so);
-  spdlog::info("wrote {}/site/index.html ({} runs, {} item pages)", o.out.string(), st.runs,
-               st.item_pages);
+  rar::log::info("wrote {}/site/index.html ({} runs, {} item pages)", o.out.string(), st.runs,
+                 st.item_pages);
 }
 
 void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
@@ -76,13 +76,13 @@ void run_report(const GlobalOptions& g, const ReportCliOptions& o) {
   ro.title = o.title;
   const Report report = build_report(in.runs, in.floors, in.items, ro);
   write_report(report, o.out);
-  spdlog::info("wrote {}/report.md (+ report.csv, numbers.csv, report.json, plots)",
-               o.out.string());
+  rar::log::info("wrote {}/report.md (+ report.csv, numbers.csv, report.json, plots)",
+                 o.out.string());
   if (!g.quiet) std::cout << render_tables(report.tables, TableFormat::kMarkdown);
   if (o.html) write_report_site(ds, g, o, ro.paper);
   if (!o.write_baseline.empty()) {
     write_file_atomic(o.write_baseline, baseline_json(baseline_of(report)).dump(2) + "\n");
-    spdlog::info("wrote baseline {}", o.write_baseline.string());
+    rar::log::info("wrote baseline {}", o.write_baseline.string());
   }
   if (!o.baseline.empty() && !gate_passes(report, o.baseline, o.max_drop))
     throw CLI::RuntimeError(kRuntime);

@@ -1,7 +1,6 @@
 // rar-eval retrieve: what a retrieval method would hand a prediction method for each item
 // (items, pages, scores), as text or JSON.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -9,6 +8,7 @@
 #include "cli/commands.hpp"
 #include "rar/assets.hpp"
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/util.hpp"
 
@@ -115,7 +115,7 @@ int run_retrieve(const RetrieveFlags& f, const GlobalOptions& g) {
       if (options.query == RagQuery::overview && f.method != "bm25") {
         const PartsOverview ov = render_parts_overview(*item, g.work);
         for (const std::string& w : ov.warnings)  // cached: warned about when drawn
-          spdlog::log(ov.cached ? spdlog::level::debug : spdlog::level::warn, "{}", w);
+          rar::log::at(ov.cached ? rar::log::Level::kDebug : rar::log::Level::kWarn, "{}", w);
         target.overview_image = ov.image;
       }
       const auto hits = retriever->retrieve(target, k);
@@ -126,7 +126,7 @@ int run_retrieve(const RetrieveFlags& f, const GlobalOptions& g) {
         print_text(target.id, retriever->describe(), query, hits, corpus);
     } catch (const DataError& e) {  // this item only; the others still run
       ++failed;
-      spdlog::error("{}", e.what());
+      rar::log::error("{}", e.what());
       if (f.json) results.push_back({{"item", target.id}, {"error", e.what()}});
     }
   }

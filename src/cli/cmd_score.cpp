@@ -1,6 +1,5 @@
 // rar-eval score: score prediction files (and the trivial floors) against the ground truth.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <iostream>
 #include <set>
@@ -8,6 +7,7 @@
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/metrics.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
@@ -46,21 +46,21 @@ std::vector<Scoreboard> score_file(const std::string& spec, const Dataset& ds,
                                                             : name + ":" + config;
     Scoreboard b = score_method(label, items, config_predictions(results, config, items));
     if (!b.missing_items.empty())
-      spdlog::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(),
-                   label, b.missing_items.size());
+      rar::log::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(),
+                     label, b.missing_items.size());
     out.push_back(std::move(b));
   }
   if (out.empty() && results.plain_predictions) {  // an empty predictions file: all missing
     out.push_back(score_method(name, items, {}));
-    spdlog::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(), name,
-                 out.back().missing_items.size());
+    rar::log::warn("{}: {}: {} items have no prediction and are scored as empty", file.string(),
+                   name, out.back().missing_items.size());
   } else if (out.empty()) {
-    spdlog::warn("{}: a results file with no item lines", file.string());
+    rar::log::warn("{}: a results file with no item lines", file.string());
   }
   std::set<std::string> unknown;
   for (const auto& [key, line] : results.lines)
     if (!ds.find(line.item) && unknown.insert(line.item).second)
-      spdlog::warn("{}: item '{}' is not in the dataset; ignored", line.where, line.item);
+      rar::log::warn("{}: item '{}' is not in the dataset; ignored", line.where, line.item);
   return out;
 }
 
@@ -86,7 +86,7 @@ void run_score(const GlobalOptions& g, const ScoreOptions& o) {
     write_file_atomic(o.out / "tables.md", render_tables(tables, TableFormat::kMarkdown));
     write_file_atomic(o.out / "tables.csv", render_tables(tables, TableFormat::kCsv));
     write_file_atomic(o.out / "scores.json", scoreboards_json(all).dump(2) + "\n");
-    spdlog::info("wrote {}/tables.md, tables.csv, scores.json", o.out.string());
+    rar::log::info("wrote {}/tables.md, tables.csv, scores.json", o.out.string());
   }
   if (format == TableFormat::kJson)
     std::cout << scoreboards_json(all).dump(2) << "\n";

@@ -1,7 +1,6 @@
 // rar-eval sim: replays assembly plans on the simulated Jetbot (Bullet) and tabulates the
 // episodes like the paper's Table 7.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -9,6 +8,7 @@
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
@@ -48,7 +48,7 @@ sim::Episode run_closed_loop(const GlobalOptions& g, const SimOptions& o, const 
                              sim::FrameSink* frames) {
   const sim::ClosedLoopMaterial m = sim::closed_loop_material(
       item, g.work, o.prompts, o.max_pages, out / (sim::episode_stem(item.id()) + ".screenshots"),
-      [](const std::string& w) { spdlog::warn("{}", w); });
+      [](const std::string& w) { rar::log::warn("{}", w); });
   CacheOptions cache;
   cache.path = o.cache;
   std::unique_ptr<VlmClient> client;
@@ -61,7 +61,7 @@ sim::Episode run_closed_loop(const GlobalOptions& g, const SimOptions& o, const 
   sim::Episode ep = sim::run_episode(item, chooser, item.connections,
                                      "closed_loop:" + o.endpoint.model, cfg, frames);
   const auto& st = chooser.stats();
-  spdlog::info(
+  rar::log::info(
       "sim {}: closed loop: {} requests ({} failed, {} from the cache), {} + {} tokens, "
       "${:.4f}",
       item.id(), st.requests, st.failed, st.cached, st.prompt_tokens, st.completion_tokens,
@@ -143,24 +143,24 @@ void run_sim(const GlobalOptions& g, const SimOptions& o) {
       ep = run_closed_loop(g, o, *item, cfg, out, recorder.get());
     } else {
       const sim::Plan plan = plan_for(o, *item);
-      spdlog::info("sim {}: {} parts, plan {} ({})", item->id(), item->parts_ct,
-                   fmt::join(plan.order, " "), plan.source);
+      rar::log::info("sim {}: {} parts, plan {} ({})", item->id(), item->parts_ct,
+                     fmt::join(plan.order, " "), plan.source);
       ep = sim::run_plan(*item, plan, cfg, recorder.get());
     }
     if (recorder) {
       const auto sheet = out / (stem + ".contact.png");
       recorder->write_contact_sheet(sheet);
-      spdlog::info("sim {}: {} frames written, contact sheet {}", item->id(),
-                   recorder->frames_written(), sheet.string());
+      rar::log::info("sim {}: {} frames written, contact sheet {}", item->id(),
+                     recorder->frames_written(), sheet.string());
     }
     const auto log = out / (stem + ".episode.json");
     write_file_atomic(log, sim::episode_log_json(ep));
-    spdlog::info(
+    rar::log::info(
         "sim {}: {} ({} of {} validly placed), {} actions, {:.1f} s simulated in {:.2f} s "
         "({:.0f}x real time; CPU {:.2f} s, {:.0f}x); log {}",
         item->id(), ep.outcome, ep.valid_placed, ep.parts, ep.action_count(), ep.sim_time,
         ep.wall_time, ep.real_time_factor(), ep.cpu_time, ep.cpu_real_time_factor(), log.string());
-    if (!ep.stop_reason.empty()) spdlog::info("sim {}: stopped: {}", item->id(), ep.stop_reason);
+    if (!ep.stop_reason.empty()) rar::log::info("sim {}: stopped: {}", item->id(), ep.stop_reason);
     episodes.push_back(std::move(ep));
   }
   const std::string table = sim::episode_table_markdown(episodes);

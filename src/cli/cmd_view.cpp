@@ -1,11 +1,10 @@
 // rar-eval view: the static sample viewer, a site of HTML pages over results dirs.
-#include <spdlog/spdlog.h>
-
 #include <chrono>
 
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/report.hpp"
 #include "rar/view.hpp"
 
@@ -32,7 +31,7 @@ void run_view(const GlobalOptions& g, ViewCliOptions& o) {
   o.site.paper = load_paper_figures(o.paper);
   const view::SiteStats s = view::write_site(o.results, ds, o.out, o.site);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  spdlog::info(
+  rar::log::info(
       "wrote {}/index.html: {} runs, {} item pages, {} comparison pages, {} thumbnails ({} made, "
       "the rest cached), {} images missing; {:.2f} s",
       o.out.string(), s.runs, s.item_pages, s.compare_pages, s.thumbnails, s.thumbnails_made,

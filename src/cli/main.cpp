@@ -11,6 +11,7 @@
 
 #include "cli/commands.hpp"
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/plugin.hpp"
 
 namespace rar::cli {
@@ -87,10 +88,10 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? kOk : kUsage;
   } catch (const rar::DataError& e) {
-    spdlog::error("{}", e.what());
+    rar::log::error("{}", e.what());
     return kData;
   } catch (const std::exception& e) {
-    spdlog::error("{}", e.what());
+    rar::log::error("{}", e.what());
     return kRuntime;
   }
   return kOk;

@@ -1,6 +1,7 @@
 find_package(OpenSSL REQUIRED)
 rar_stage(common SOURCES util.cpp template.cpp plugin.cpp file_hashes.cpp dir_lock.cpp progress.cpp
-          PUBLIC nlohmann_json::nlohmann_json
+                 log.cpp
+          PUBLIC nlohmann_json::nlohmann_json fmt::fmt
           PRIVATE Threads::Threads fmt::fmt spdlog::spdlog ${CMAKE_DL_LIBS})
 # OpenSSL's libcrypto, loaded by the first hash (src/common/crypto_plugin.hpp).
 rar_plugin(crypto SOURCES crypto_openssl.cpp PRIVATE OpenSSL::Crypto)

@@ -2,7 +2,6 @@
 
 #include <fcntl.h>
 #include <signal.h>
-#include <spdlog/spdlog.h>
 #include <sys/file.h>
 #include <unistd.h>
 
@@ -12,6 +11,8 @@
 #include <fstream>
 #include <sstream>
 #include <thread>
+
+#include "rar/log.hpp"
 
 namespace rar {
 namespace {
@@ -61,7 +62,7 @@ DirLock::DirLock(const std::filesystem::path& dir, const std::string& what) {
     if (error != EWOULDBLOCK) {
       // A file system without flock (some network mounts: ENOLCK): the lock is a guard,
       // not a reason to refuse the work, so say so and go on without it.
-      spdlog::warn(
+      rar::log::warn(
           "cannot lock {}: {}; going on without the lock (two commands writing {} at "
           "once would not be stopped)",
           file.string(), std::strerror(error), dir.string());

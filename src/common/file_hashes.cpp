@@ -1,11 +1,11 @@
 #include "rar/file_hashes.hpp"
 
-#include <spdlog/spdlog.h>
 #include <sys/stat.h>
 
 #include <memory>
 #include <nlohmann/json.hpp>
 
+#include "rar/log.hpp"
 #include "rar/util.hpp"
 
 namespace fs = std::filesystem;
@@ -37,7 +37,7 @@ std::map<std::string, FileHashCache::Entry> read_entries(const fs::path& cache_f
           f.at("size").get<long long>(), f.at("mtime_ns").get<long long>(),
           f.at("inode").get<unsigned long long>(), f.at("sha256").get<std::string>()};
   } catch (const std::exception& e) {  // a damaged cache only costs the hashing
-    spdlog::debug("ignoring unusable file-hash cache {}: {}", cache_file.string(), e.what());
+    rar::log::debug("ignoring unusable file-hash cache {}: {}", cache_file.string(), e.what());
     entries.clear();
   }
   return entries;
@@ -108,7 +108,7 @@ void FileHashCache::save() {
                       nlohmann::json{{"version", kHashCacheVersion}, {"files", files}}.dump(1));
     added_.clear();
   } catch (const std::exception& e) {
-    spdlog::warn("cannot save the file-hash cache {}: {}", cache_file_.string(), e.what());
+    rar::log::warn("cannot save the file-hash cache {}: {}", cache_file_.string(), e.what());
   }
 }
 

@@ -1,11 +1,12 @@
 #include "rar/progress.hpp"
 
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 #include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
+
+#include "rar/log.hpp"
 
 namespace rar {
 
@@ -42,9 +43,9 @@ void ProgressBar::update(int done, const std::string& status, const std::string&
       return;
     case ProgressStyle::kLines:
       if (!line.empty())
-        spdlog::info("{}", line);
+        rar::log::info("{}", line);
       else if (total_ > 0 && (done == total_ || done * 10 / total_ != (done - 1) * 10 / total_))
-        spdlog::info("{}: {}/{}{}", what_, done, total_, status.empty() ? "" : " " + status);
+        rar::log::info("{}: {}/{}{}", what_, done, total_, status.empty() ? "" : " " + status);
       return;
     case ProgressStyle::kBar: {
       const auto now = Clock::now();

@@ -1,7 +1,6 @@
 #include "rar/metrics.hpp"
 
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>
@@ -9,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "rar/log.hpp"
 #include "rar/util.hpp"
 
 namespace rar {
@@ -218,12 +218,12 @@ void for_each_jsonl_line(std::string_view text, const std::string& source, Malfo
       // The parser quotes the bytes it stopped at, which may be anything (\xff, ESC).
       why = printable(why);
       if (last_unterminated) {
-        spdlog::warn("{}: torn last line (no newline, not JSON; a crash mid-write?) ignored",
-                     where);
+        rar::log::warn("{}: torn last line (no newline, not JSON; a crash mid-write?) ignored",
+                       where);
         break;
       }
       if (policy == MalformedLines::kSkip) {
-        spdlog::warn("{}: not JSON (a line torn by an earlier crash?); ignored: {}", where, why);
+        rar::log::warn("{}: not JSON (a line torn by an earlier crash?); ignored: {}", where, why);
         continue;
       }
       throw DataError(where + ": malformed JSON line: " + why);
@@ -241,8 +241,8 @@ std::vector<RawPrediction> parse_predictions(const std::string& text, const std:
                         RawPrediction r = parse_line(j, where);
                         const auto key = std::make_pair(r.config, r.item);
                         if (auto it = slot.find(key); it != slot.end()) {
-                          spdlog::warn("{}: {} was already predicted at {}; the later line wins",
-                                       where, r.item, it->second.second);
+                          rar::log::warn("{}: {} was already predicted at {}; the later line wins",
+                                         where, r.item, it->second.second);
                           out[it->second.first] = std::move(r);
                           it->second.second = where;
                         } else {

@@ -1,7 +1,6 @@
 #include "rar/results.hpp"
 
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <fstream>
@@ -9,6 +8,8 @@
 #include <limits>
 #include <mutex>
 #include <set>
+
+#include "rar/log.hpp"
 
 namespace rar {
 namespace {
@@ -444,7 +445,7 @@ Prediction scored_prediction(const ResultLine& line, const Item& item) {
     static std::set<std::string> warned;
     std::lock_guard lock(mu);
     if (warned.insert(line.where + "\n" + line.config).second)
-      spdlog::warn(
+      rar::log::warn(
           "{} ({} {}): {} out-of-range, {} self-loop and {} duplicate pairs dropped before "
           "scoring (parts 0..{})",
           line.where, line.config, line.item, p.out_of_range, p.self_loops, p.duplicates,
@@ -585,7 +586,7 @@ ResultsFile read_results(const fs::path& path, const std::string& label) {
   for_each_jsonl_line(slurp(file), file.string(), MalformedLines::kSkip,
                       [&](json& line, const std::string& where) {
                         if (!line.is_object()) {
-                          spdlog::warn("{}: not a JSON object; ignored", where);
+                          rar::log::warn("{}: not a JSON object; ignored", where);
                           return;
                         }
                         const std::string type = line.value("type", "");
@@ -596,7 +597,7 @@ ResultsFile read_results(const fs::path& path, const std::string& label) {
                         else if (type == "item")
                           out.add(ResultLine::from_json(line, where));
                         else
-                          spdlog::warn("{}: unknown line type '{}'; ignored", where, type);
+                          rar::log::warn("{}: unknown line type '{}'; ignored", where, type);
                       });
   return out;
 }

@@ -1,8 +1,6 @@
 // The geometric contact predictor: pairs of parts whose surfaces, in the assembled pose the
 // meshes are stored in, come within a fraction of the item's size. The geometry itself is in
 // surface_distance.cpp (Bullet); this file loads meshes, caches and thresholds.
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -13,6 +11,7 @@
 #include <stdexcept>
 
 #include "predictors/surface_distance.hpp"
+#include "rar/log.hpp"
 #include "rar/mesh.hpp"
 #include "rar/plugin.hpp"
 #include "rar/predictors.hpp"
@@ -146,7 +145,7 @@ PairDistances measure(const Item& item, const ContactOptions& options) {
   const auto ms = [](auto a, auto b) {
     return std::chrono::duration<double, std::milli>(b - a).count();
   };
-  spdlog::debug(
+  rar::log::debug(
       "{}: {} part pairs, {} triangle pairs measured, {} GJK non-convergences; load {:.0f} ms, "
       "trees {:.0f} ms, distances {:.0f} ms",
       item.id(), pairs.size(), triangle_pairs.load(), gjk_failures.load(), ms(t0, t1), ms(t1, t2),
@@ -169,8 +168,8 @@ PairDistances compute_pair_distances(const Item& item, const ContactOptions& opt
         return d;
       }
     } catch (const std::exception& e) {
-      spdlog::warn("{}: ignoring unreadable contact cache {}: {}", item.id(), file.string(),
-                   e.what());
+      rar::log::warn("{}: ignoring unreadable contact cache {}: {}", item.id(), file.string(),
+                     e.what());
     }
   }
   PairDistances d = measure(item, options);
@@ -188,8 +187,8 @@ DistanceRun measure_items(const std::vector<const Item*>& items, const ContactOp
     } catch (const plugin::LoadError&) {
       throw;  // no mesh reader: every item would fail alike
     } catch (const std::exception& e) {
-      spdlog::warn("{} skipped (in no contact: scored as an empty prediction): {}", item.id(),
-                   e.what());
+      rar::log::warn("{} skipped (in no contact: scored as an empty prediction): {}", item.id(),
+                     e.what());
       out.skipped[item.id()] = e.what();
       PairDistances none;
       none.item = item.id();
@@ -198,13 +197,13 @@ DistanceRun measure_items(const std::vector<const Item*>& items, const ContactOp
                            PairDistances::kFar);
       out.distances.push_back(std::move(none));
     }
-    spdlog::debug("[{}/{}] {}", k + 1, items.size(), item.id());
+    rar::log::debug("[{}/{}] {}", k + 1, items.size(), item.id());
   }
   const double secs =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  spdlog::info("pair distances of {} items in {:.1f} s ({}){}", items.size(), secs,
-               options.cache_dir.empty() ? "no cache" : "cache " + options.cache_dir.string(),
-               out.skipped.empty() ? "" : ", " + std::to_string(out.skipped.size()) + " skipped");
+  rar::log::info("pair distances of {} items in {:.1f} s ({}){}", items.size(), secs,
+                 options.cache_dir.empty() ? "no cache" : "cache " + options.cache_dir.string(),
+                 out.skipped.empty() ? "" : ", " + std::to_string(out.skipped.size()) + " skipped");
   return out;
 }
 

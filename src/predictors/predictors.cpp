@@ -1,7 +1,6 @@
 #include "rar/predictors.hpp"
 
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <chrono>
@@ -9,6 +8,7 @@
 #include <map>
 #include <stdexcept>
 
+#include "rar/log.hpp"
 #include "rar/plugin.hpp"
 
 namespace rar {
@@ -126,8 +126,8 @@ PredictorRun predict_items(const std::string& name, const std::vector<const Item
   for (const Item* item : items) {
     ItemPrediction p = predict_item(*predictor, *item, dataset);
     if (!p.ok()) {
-      spdlog::warn("{}: {} skipped (scored as an empty prediction): {}", name, item->id(),
-                   p.skipped);
+      rar::log::warn("{}: {} skipped (scored as an empty prediction): {}", name, item->id(),
+                     p.skipped);
       out.skipped[item->id()] = p.skipped;
     }
     out.predictions[item->id()] = Prediction{item->id(), std::move(p.edges)};
@@ -144,9 +144,9 @@ std::vector<Scoreboard> score_predictors(const std::vector<std::string>& names,
   for (const auto& name : names) {
     const auto start = std::chrono::steady_clock::now();
     const PredictorRun run = predict_items(name, items, dataset, options);
-    spdlog::info("{}: {} items in {:.1f} s{}", name, items.size(),
-                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(),
-                 run.skipped.empty() ? "" : fmt::format(", {} skipped", run.skipped.size()));
+    rar::log::info("{}: {} items in {:.1f} s{}", name, items.size(),
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(),
+                   run.skipped.empty() ? "" : fmt::format(", {} skipped", run.skipped.size()));
     boards.push_back(score_method(name, items, run.predictions));
   }
   return boards;

@@ -2,8 +2,6 @@
 // leave-one-item-out. See docs/METRICS.md, "Shape-prior predictor".
 #include "predictors/shape_prior.hpp"
 
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -12,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "rar/log.hpp"
 #include "rar/metrics.hpp"
 #include "rar/plugin.hpp"
 #include "rar/predictors.hpp"
@@ -198,8 +197,8 @@ std::vector<PartShape> cached_shapes(const Item& item, const ShapePriorOptions& 
         return parts;
       }
     } catch (const std::exception& e) {
-      spdlog::warn("{}: ignoring unreadable shape cache {}: {}", item.id(), file.string(),
-                   e.what());
+      rar::log::warn("{}: ignoring unreadable shape cache {}: {}", item.id(), file.string(),
+                     e.what());
     }
   }
   std::vector<PartShape> parts = describe_item(item, options.workers);
@@ -236,8 +235,8 @@ class ShapePriorPredictor : public Predictor {
     if (training.empty())
       throw std::runtime_error("shape-prior: no training item besides " + target.id());
     const TrainedPrior prior = train(training, options_.l2);
-    spdlog::debug("shape-prior {}: threshold {:.2f}, training macro F1 {:.3f}", target.id(),
-                  prior.threshold, prior.training_f1);
+    rar::log::debug("shape-prior {}: threshold {:.2f}, training macro F1 {:.3f}", target.id(),
+                    prior.threshold, prior.training_f1);
     return predict_pairs(prior, *pairs_of(target, /*is_target=*/true));
   }
 
@@ -261,7 +260,7 @@ class ShapePriorPredictor : public Predictor {
       throw;  // no mesh reader: no item can be described
     } catch (const std::exception& ex) {
       if (is_target) throw;
-      spdlog::warn("shape-prior: leaving {} out of training: {}", item.id(), ex.what());
+      rar::log::warn("shape-prior: leaving {} out of training: {}", item.id(), ex.what());
     }
     std::lock_guard<std::mutex> lock(mutex_);
     return memo_.insert_or_assign(key, pairs).first->second;

@@ -2,13 +2,13 @@
 // report fell more than an allowed drop below it, nor, for a deterministic predictor, rose
 // more than as much above it.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <set>
 
+#include "rar/log.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 
@@ -157,14 +157,14 @@ std::vector<GateFailure> check_baseline(const Report& r, const Baseline& baselin
 bool gate_passes(const Report& r, const std::filesystem::path& baseline_file, double max_drop) {
   const Baseline base = read_baseline(baseline_file);
   const auto failures = check_baseline(r, base, max_drop);
-  for (const auto& f : failures) spdlog::error("gate: {}", f.message());
+  for (const auto& f : failures) rar::log::error("gate: {}", f.message());
   if (!failures.empty()) {
-    spdlog::error("gate: FAILED, {} of {} baseline cells ({})", failures.size(), base.cells.size(),
-                  baseline_file.string());
+    rar::log::error("gate: FAILED, {} of {} baseline cells ({})", failures.size(),
+                    base.cells.size(), baseline_file.string());
     return false;
   }
-  spdlog::info("gate: passed, {} baseline cells within {} of {}", base.cells.size(), max_drop,
-               baseline_file.string());
+  rar::log::info("gate: passed, {} baseline cells within {} of {}", base.cells.size(), max_drop,
+                 baseline_file.string());
   return true;
 }
 

@@ -1,12 +1,12 @@
 // gather_report_inputs and load_paper_figures: what `rar-eval report` (and the viewer)
 // score, from the flags that name it.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <set>
 #include <stdexcept>
 
+#include "rar/log.hpp"
 #include "rar/report.hpp"
 #include "rar/util.hpp"
 
@@ -25,8 +25,8 @@ std::vector<Run> runs_with_items(const Dataset& ds,
     if (!items_flag.empty() &&
         std::none_of(run.predictions.begin(), run.predictions.end(),
                      [&](const auto& p) { return selected.count(p.first) > 0; })) {
-      spdlog::warn("{}: no line for any of --items {}; left out of the report", run.config,
-                   items_flag);
+      rar::log::warn("{}: no line for any of --items {}; left out of the report", run.config,
+                     items_flag);
       continue;
     }
     runs.push_back(std::move(run));
@@ -73,14 +73,14 @@ void warn_coverage(const std::vector<Run>& runs, const std::vector<const Item*>&
     for (const Item* it : items) own += run.predictions.count(it->id());
     for (const auto& f : run.failed_items) failed += in_report.count(f);
     if (failed > 0)
-      spdlog::warn(
+      rar::log::warn(
           "{}: {} items did not end ok (truncated answers scored on their complete "
           "entries, the others as empty; docs/FORMATS.md, \"Statuses\")",
           run.config, failed);
     if (own < items.size())
-      spdlog::info("{}: {} of the report's {} items{}", run.config, own, items.size(),
-                   set == ItemSet::kUnion ? "; the others are scored as empty (missing)"
-                                          : "; scored on those");
+      rar::log::info("{}: {} of the report's {} items{}", run.config, own, items.size(),
+                     set == ItemSet::kUnion ? "; the others are scored as empty (missing)"
+                                            : "; scored on those");
   }
 }
 
@@ -103,7 +103,7 @@ ReportInputs gather_report_inputs(const Dataset& ds,
     if (name == "none") continue;
     if (std::any_of(in.runs.begin(), in.runs.end(),
                     [&](const Run& r) { return r.config == name; })) {
-      spdlog::info("floor '{}' is already a run; not repeated", name);
+      rar::log::info("floor '{}' is already a run; not repeated", name);
       continue;
     }
     PredictorOptions po;
@@ -132,7 +132,7 @@ nlohmann::json load_paper_figures(const std::string& flag) {
     return j;
   }
   if (!flag.empty()) throw DataError(flag + ": no such file (--paper)");
-  spdlog::warn("data/paper_results.json not found; the report leaves the paper out");
+  rar::log::warn("data/paper_results.json not found; the report leaves the paper out");
   return nullptr;
 }
 

@@ -2,10 +2,10 @@
 // read_results, grouped by config. It never trusts stored metrics (the report rescores the
 // entries by scored_prediction).
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <set>
 
+#include "rar/log.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
@@ -36,8 +36,8 @@ std::vector<Run> read_runs_file(const std::filesystem::path& file, const Dataset
       if (line.status != Status::kOk) run.failed_items.push_back(line.item);
     }
     if (!run.unknown_items.empty())
-      spdlog::warn("{}: {}: {} items not in the dataset ignored (first: {})", file.string(),
-                   run.config, run.unknown_items.size(), run.unknown_items.front());
+      rar::log::warn("{}: {}: {} items not in the dataset ignored (first: {})", file.string(),
+                     run.config, run.unknown_items.size(), run.unknown_items.front());
     runs.push_back(std::move(run));
   }
   return runs;

@@ -6,18 +6,22 @@ find_package(ICU REQUIRED COMPONENTS uc)
 find_package(ZLIB REQUIRED)
 find_package(OpenMP REQUIRED)  # faiss-config names OpenMP::OpenMP_CXX but does not find it
 find_package(faiss REQUIRED)
-find_package(Torch REQUIRED)
 
 # libtorch lives in a plugin, librar_clip_torch.so next to rar-eval, opened with dlopen when
 # CLIP runs (torch_plugin_abi.h): linked into the executable, libtorch's ~280 shared
 # libraries cost about 0.45 s at every start of every command. torch_plugin.cpp is the only
 # file that includes torch headers.
-add_library(rar_clip_torch MODULE torch_plugin.cpp)
-target_include_directories(rar_clip_torch PRIVATE ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(rar_clip_torch PRIVATE ${TORCH_LIBRARIES})
-target_compile_options(rar_clip_torch PRIVATE -Wall -Wextra -fvisibility=hidden)
-set_target_properties(rar_clip_torch PROPERTIES OUTPUT_NAME rar_clip_torch
-                      LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+# Built only with -DRAR_WITH_CLIP=ON (tools/setup.sh --with-clip); without it a run that
+# needs CLIP stops in its pre-flight naming that command (torch_plugin_loader.cpp).
+if(RAR_WITH_CLIP)
+  find_package(Torch REQUIRED)
+  add_library(rar_clip_torch MODULE torch_plugin.cpp)
+  target_include_directories(rar_clip_torch PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(rar_clip_torch PRIVATE ${TORCH_LIBRARIES})
+  target_compile_options(rar_clip_torch PRIVATE -Wall -Wextra -fvisibility=hidden)
+  set_target_properties(rar_clip_torch PROPERTIES OUTPUT_NAME rar_clip_torch
+                        LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+endif()
 
 # Heavy dependencies stay private.
 rar_stage(retrieval
@@ -29,4 +33,6 @@ rar_stage(retrieval
 rar_plugin(faiss SOURCES faiss_index.cpp PRIVATE faiss)
 # The CLIP plugin is found where rar::plugin looks (torch_plugin_loader.cpp): it is built
 # into the build directory, as every plugin is.
-add_dependencies(rar_retrieval rar_clip_torch)
+if(RAR_WITH_CLIP)
+  add_dependencies(rar_retrieval rar_clip_torch)
+endif()

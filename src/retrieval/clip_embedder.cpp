@@ -1,7 +1,5 @@
 // CLIP ViT-B/32 as an Embedder: tokenizer, image decoding and error messages here; the
 // TorchScript module runs in librar_clip_torch.so (torch_plugin.hpp).
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <atomic>
 #include <map>
@@ -11,6 +9,7 @@
 
 #include "rar/dataset.hpp"
 #include "rar/image.hpp"
+#include "rar/log.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/util.hpp"
 #include "retrieval/internal.hpp"
@@ -151,8 +150,8 @@ class ClipEmbedder final : public Embedder {
       for (const auto& e : j.at("texts"))
         text_cache_[e.at("text").get<std::string>()] = e.at("vector").get<std::vector<float>>();
     } catch (const std::exception& e) {  // a damaged cache only costs the encoding
-      spdlog::debug("ignoring unusable text-embedding cache {}: {}", text_cache_file_.string(),
-                    e.what());
+      rar::log::debug("ignoring unusable text-embedding cache {}: {}", text_cache_file_.string(),
+                      e.what());
       text_cache_.clear();
     }
   }
@@ -165,8 +164,8 @@ class ClipEmbedder final : public Embedder {
           text_cache_file_,
           nlohmann::json{{"version", 1}, {"embedder", fingerprint_}, {"texts", texts}}.dump());
     } catch (const std::exception& e) {
-      spdlog::warn("cannot save the text-embedding cache {}: {}", text_cache_file_.string(),
-                   e.what());
+      rar::log::warn("cannot save the text-embedding cache {}: {}", text_cache_file_.string(),
+                     e.what());
     }
   }
 

@@ -1,6 +1,5 @@
 // Item documents from the dataset and the assets stage's outputs, page counts from the
 // page manifests, and the file-hash cache both of those and the CLIP checkpoint use.
-#include <spdlog/spdlog.h>
 #include <sys/stat.h>
 
 #include <nlohmann/json.hpp>
@@ -9,6 +8,7 @@
 
 #include "rar/assets.hpp"
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/util.hpp"
 #include "retrieval/internal.hpp"
 
@@ -75,7 +75,7 @@ class PageManifests {
         if (dir) *dir = it->second;
         return j;
       } catch (const std::exception& e) {
-        spdlog::debug("ignoring unusable page manifest {}: {}", manifest.string(), e.what());
+        rar::log::debug("ignoring unusable page manifest {}: {}", manifest.string(), e.what());
       }
     }
     return nullptr;
@@ -91,7 +91,7 @@ std::string manual_sha(FileHashCache& hashes, const Item& item, const fs::path& 
   try {
     return hashes.sha256(pdf);
   } catch (const std::exception& e) {
-    spdlog::debug("item {}: {}", item.id(), e.what());
+    rar::log::debug("item {}: {}", item.id(), e.what());
     return "";
   }
 }
@@ -162,7 +162,7 @@ std::vector<std::optional<ManualPages>> prepared_manual_pages(const std::vector<
           pages.pages.push_back(std::move(page));
         }
       } catch (const std::exception& e) {  // a damaged entry: the assets stage redoes it
-        spdlog::debug("item {}: page manifest in {}: {}", item.id(), dir.string(), e.what());
+        rar::log::debug("item {}: page manifest in {}: {}", item.id(), dir.string(), e.what());
         complete = false;
       }
     }
@@ -194,13 +194,13 @@ Corpus prepared_corpus(const std::vector<const Item*>& items, const fs::path& wo
     PageRenderOptions po;
     po.dpi = dpi;
     po.workers = workers;
-    spdlog::info("preparing manual pages of {} items in {}", missing.size(), work_dir.string());
+    rar::log::info("preparing manual pages of {} items in {}", missing.size(), work_dir.string());
     std::vector<ManualPages> rendered = render_manual_pages(missing, work_dir, po);
     for (std::size_t i = 0, r = 0; i < items.size(); ++i)
       if (!pages[i]) pages[i] = std::move(rendered[r++]);
   }
   for (std::size_t i = 0; i < items.size(); ++i) {
-    for (const std::string& e : pages[i]->errors) spdlog::warn("{}", e);
+    for (const std::string& e : pages[i]->errors) rar::log::warn("{}", e);
     corpus.push_back(item_document(*items[i], &*pages[i]));
   }
   return corpus;

@@ -4,7 +4,6 @@
 // an input changes. FAISS itself is in the plugin librar_faiss.so (flat_index.hpp), loaded
 // when the first index is built or read.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -15,6 +14,7 @@
 #include <thread>
 
 #include "rar/dataset.hpp"
+#include "rar/log.hpp"
 #include "rar/util.hpp"
 #include "retrieval/flat_index.hpp"
 #include "retrieval/internal.hpp"
@@ -118,9 +118,9 @@ class FaissRetriever final : public Retriever {
     for (std::size_t i = 0; i < corpus_.size(); ++i) {
       const ItemDocument& d = corpus_[i];
       if (d.cover_image.empty() || !std::filesystem::is_regular_file(d.cover_image)) {
-        spdlog::warn("item {}: no cover-page image{}; it cannot be retrieved by {}", d.id,
-                     d.cover_image.empty() ? "" : " at " + d.cover_image.string(),
-                     embedder_->name());
+        rar::log::warn("item {}: no cover-page image{}; it cannot be retrieved by {}", d.id,
+                       d.cover_image.empty() ? "" : " at " + d.cover_image.string(),
+                       embedder_->name());
         continue;
       }
       rows_.push_back(i);
@@ -135,10 +135,10 @@ class FaissRetriever final : public Retriever {
         try {
           index_ = faiss.read_flat_l2(file);
         } catch (const std::exception& e) {
-          spdlog::warn("{}: unreadable saved index ({}); rebuilding", file.string(), e.what());
+          rar::log::warn("{}: unreadable saved index ({}); rebuilding", file.string(), e.what());
         }
         if (index_ && index_->size() == static_cast<std::int64_t>(rows_.size())) {
-          spdlog::debug("loaded {} ({} vectors)", file.string(), index_->size());
+          rar::log::debug("loaded {} ({} vectors)", file.string(), index_->size());
           return;
         }
         index_.reset();
@@ -171,7 +171,7 @@ class FaissRetriever final : public Retriever {
       manifest["items"].push_back(
           {{"row", r}, {"id", corpus_[rows_[r]].id}, {"cover", covers[r].string()}});
     write_file_atomic(file.string() + ".json", manifest.dump(2) + "\n");
-    spdlog::debug("built {} ({} vectors)", file.string(), index_->size());
+    rar::log::debug("built {} ({} vectors)", file.string(), index_->size());
   }
 
   Corpus corpus_;

@@ -74,8 +74,9 @@ const RarTorchPlugin& get() {
     throw rar::plugin::LoadError(
         (command.empty() ? std::string("rar-eval") : "rar-eval " + command) +
         ": CLIP embeddings (libtorch) need the plugin " + kFileName +
-        ", which is built and installed with rar-eval (set $RAR_TORCH_PLUGIN to its path, or "
-        "$RAR_PLUGIN_DIR to the directory holding it); tried:" +
+        ", which tools/setup.sh builds only when asked: run tools/setup.sh --with-clip (it "
+        "installs libtorch-dev and configures -DRAR_WITH_CLIP=ON), or set $RAR_TORCH_PLUGIN to "
+        "the plugin's path or $RAR_PLUGIN_DIR to the directory holding it; tried:" +
         why);
   }
   return *plugin;
@@ -120,3 +121,7 @@ std::vector<float> clip_preprocess(const std::uint8_t* rgb, int width, int heigh
 }
 
 }  // namespace rar::torch_plugin
+
+namespace rar {
+void require_clip_runtime() { torch_plugin::get(); }
+}  // namespace rar

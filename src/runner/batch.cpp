@@ -1,7 +1,6 @@
 // Batch API runs: the two passes, the input files, the journal, upload, submission,
 // polling, and the join of output and error files on custom_id (docs/VLM.md "Batch runs").
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <chrono>
@@ -12,6 +11,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "rar/log.hpp"
 #include "rar/run_settings.hpp"
 #include "rar/runner.hpp"
 #include "rar/util.hpp"
@@ -351,8 +351,8 @@ class BatchDriver {
       upload(j, content);
       create(j);
       if (!quiet_)
-        spdlog::info("batch {}: {} requests ({} bytes) submitted", j.batch_id, hashes.size(),
-                     content.size());
+        rar::log::info("batch {}: {} requests ({} bytes) submitted", j.batch_id, hashes.size(),
+                       content.size());
     }
   }
 
@@ -378,7 +378,8 @@ class BatchDriver {
         if (!b.is_object() || !b.contains("metadata") || !b["metadata"].is_object()) continue;
         if (str_field(b["metadata"], "rar_eval_chunk") == c.id &&
             str_field(b, "input_file_id") == c.file_id) {
-          if (!quiet_) spdlog::info("re-attached to batch {} (chunk {})", str_field(b, "id"), c.id);
+          if (!quiet_)
+            rar::log::info("re-attached to batch {} (chunk {})", str_field(b, "id"), c.id);
           record_status(c, b);
           return true;
         }
@@ -429,7 +430,7 @@ class BatchDriver {
         const std::string before = c.status;
         if (str_field(b, "status") != before || terminal(str_field(b, "status"))) {
           record_status(c, b);
-          if (!quiet_) spdlog::info("batch {}: {}", c.batch_id, c.status);
+          if (!quiet_) rar::log::info("batch {}: {}", c.batch_id, c.status);
         }
         any_live |= !terminal(c.status);
         if (stop_) return false;
@@ -442,7 +443,7 @@ class BatchDriver {
   void read_files(const Chunk& c, const std::map<std::string, std::string>& deferred,
                   std::map<std::string, BatchAnswer>& answers) {
     if (c.status == "completed" && c.output_file_id.empty() && c.error_file_id.empty())
-      spdlog::warn(
+      rar::log::warn(
           "batch {} is completed with no output_file_id nor error_file_id: its {} "
           "requests are submitted again",
           c.batch_id, c.hashes.size());
@@ -466,11 +467,11 @@ class BatchDriver {
       }
     }
     if (unknown > 0)
-      spdlog::warn("batch {}: {} answers with a custom_id this run does not ask for; ignored",
-                   c.batch_id, unknown);
+      rar::log::warn("batch {}: {} answers with a custom_id this run does not ask for; ignored",
+                     c.batch_id, unknown);
     if (!quiet_)
-      spdlog::info("batch {} ({}): {} of its {} requests answered", c.batch_id, c.status, read,
-                   c.hashes.size());
+      rar::log::info("batch {} ({}): {} of its {} requests answered", c.batch_id, c.status, read,
+                     c.hashes.size());
   }
 
   VlmClient& client_;
@@ -580,7 +581,7 @@ RunTotals run_batch(const Dataset& dataset, const RunnerOptions& options, VlmCli
     std::size_t missing = 0;
     for (const auto& [hash, body] : deferred) missing += answers->count(hash) ? 0 : 1;
     if (missing > 0)
-      spdlog::warn(
+      rar::log::warn(
           "{}: {} of the {} requests asked have no answer in it (another run's file?); they "
           "stay unanswered",
           batch.import_file.string(), missing, deferred.size());

@@ -2,7 +2,6 @@
 // lock, the main job's assets, the pre-flight, the run under a stop signal, the tables.
 #include <fmt/format.h>
 #include <signal.h>
-#include <spdlog/spdlog.h>
 
 #include <atomic>
 #include <chrono>
@@ -12,6 +11,7 @@
 
 #include "rar/assets.hpp"
 #include "rar/dir_lock.hpp"
+#include "rar/log.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/run_settings.hpp"
 #include "rar/runner.hpp"
@@ -44,7 +44,7 @@ class StopOnSignal {
       std::unique_lock lock(mu_);
       while (!cv_.wait_for(lock, std::chrono::milliseconds(50), [&] { return finished_; })) {
         if (g_stop_requested && !stop) {
-          spdlog::warn("stopping: finishing nothing new, keeping every result written so far");
+          rar::log::warn("stopping: finishing nothing new, keeping every result written so far");
           stop = true;
           if (client) client->cancel();
         }
@@ -96,7 +96,7 @@ RunPlan plan_run(const RunSettings& s, const Dataset& ds, const BenchmarkContext
   p.items =
       run_items(ds, s.items, s.limit, s.shard ? s.shard->index : 0, s.shard ? s.shard->count : 0);
   if (s.shard)
-    spdlog::info("shard {}/{}: {} items", s.shard->index, s.shard->count, p.items.size());
+    rar::log::info("shard {}/{}: {} items", s.shard->index, s.shard->count, p.items.size());
   p.have_endpoint = !p.endpoint.base_url.empty();
   const std::vector<std::string> names = s.methods.empty() ? predictor_names() : s.methods;
   try {
@@ -139,9 +139,9 @@ void prepare_main_job(const RunSettings& s, const RunPlan& p, const Dataset& ds,
     std::string ids;  // empty: all items, as --items gives them
     for (const std::string& id : s.items) ids += (ids.empty() ? "" : ",") + id;
     const PrepareSummary summary = prepare_assets(ds.select(ids), ctx.work_dir, po);
-    for (const auto& line : summary.lines) spdlog::info("prepare: {}", line);
+    for (const auto& line : summary.lines) rar::log::info("prepare: {}", line);
   }
-  spdlog::info(
+  rar::log::info(
       "No VLM endpoint configured: running the offline predictors only. The methods {} need "
       "one: --base-url URL --model NAME [--api-key-env VAR] (or base-url/model in a --config "
       "TOML file), e.g. --base-url https://api.openai.com/v1 --model gpt-4o",

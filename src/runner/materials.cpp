@@ -1,7 +1,6 @@
 // MaterialSource over the assets stage (pages, overviews) and the retrieval stage (BM25
 // document retrieval, FAISS example retrieval).
 #include <fcntl.h>
-#include <spdlog/spdlog.h>
 #include <sys/file.h>
 #include <unistd.h>
 
@@ -12,6 +11,8 @@
 #include <utility>
 
 #include "rar/assets.hpp"
+#include "rar/log.hpp"
+#include "rar/plugin.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/runner.hpp"
 #include "rar/util.hpp"
@@ -68,7 +69,7 @@ class StageMaterials : public MaterialSource {
     try {
       update_work_index(options_.work_dir, made_);
     } catch (const std::exception& e) {
-      spdlog::warn("work-dir index not updated: {}", e.what());
+      rar::log::warn("work-dir index not updated: {}", e.what());
     }
   }
 
@@ -80,7 +81,7 @@ class StageMaterials : public MaterialSource {
       // Placeholder tiles were warned about when the overview was drawn (`prepare` lists
       // them again, `dataset validate` names the files); a cached one does not repeat them.
       for (const std::string& w : o.warnings)
-        spdlog::log(o.cached ? spdlog::level::debug : spdlog::level::warn, "{}", w);
+        rar::log::at(o.cached ? rar::log::Level::kDebug : rar::log::Level::kWarn, "{}", w);
       e.overview = o.image;
       e.overview_done = true;
       if (!o.image.empty()) remember(item, [&](WorkIndexEntry& w) { w.overview = o.image; });
@@ -150,7 +151,7 @@ class StageMaterials : public MaterialSource {
       RenderBudget::Lease threads(render_budget_);
       o.workers = threads.threads();
       e.pages = render_manual_pages(item, options_.work_dir, o);
-      for (const std::string& err : e.pages.errors) spdlog::warn("{}", err);
+      for (const std::string& err : e.pages.errors) rar::log::warn("{}", err);
       e.pages_done = true;
       if (!e.pages.pages.empty())
         remember(item, [&](WorkIndexEntry& w) {
@@ -204,6 +205,14 @@ class StageMaterials : public MaterialSource {
       std::error_code ec;
       // Checked before the corpus is rendered, so that a wrong path fails in a moment.
       const RetrieverSpec* spec = find_retriever(o.method);
+      if (spec && spec->needs_weights) {
+        try {
+          require_clip_runtime();  // a build without -DRAR_WITH_CLIP: names the command
+        } catch (const plugin::LoadError& e) {
+          throw SetupError(std::string("rag-images (--rag-retriever ") + o.method +
+                           "; --rag-retriever thumbnail needs no libtorch): " + e.what());
+        }
+      }
       if (spec && spec->needs_weights && !std::filesystem::is_regular_file(o.clip_model, ec))
         throw SetupError("rag-images uses --rag-retriever clip, whose checkpoint " +
                          o.clip_model.string() + " does not exist (" +

@@ -1,10 +1,10 @@
 // Before and after a run: its fingerprint, the pre-flight checks, and the summary of what
 // an invocation did.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 
+#include "rar/log.hpp"
 #include "rar/retrieval.hpp"
 #include "rar/runner.hpp"
 #include "rar/util.hpp"
@@ -141,9 +141,9 @@ void preflight(VlmClient& client, MaterialSource& materials, const std::vector<R
       throw std::runtime_error("pre-flight (" + check.how + " at " + client.options().base_url +
                                "): " + check.error + "; nothing was run");
     if (!quiet)
-      spdlog::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url,
-                   check.seconds,
-                   check.models.empty() ? "" : " (serves " + check.models.front() + ")");
+      rar::log::info("pre-flight: {} answered in {:.2f} s{}", client.options().base_url,
+                     check.seconds,
+                     check.models.empty() ? "" : " (serves " + check.models.front() + ")");
   }
   for (const RunConfig& c : configs) {
     if (!c.needs_endpoint()) continue;

@@ -1,7 +1,6 @@
 #include "rar/runner.hpp"
 
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <chrono>
@@ -11,6 +10,7 @@
 #include <set>
 #include <stdexcept>
 
+#include "rar/log.hpp"
 #include "rar/metrics.hpp"
 #include "rar/predictors.hpp"
 #include "rar/util.hpp"
@@ -201,8 +201,8 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
         tasks.emplace_back(solver.get(), item);
     }
   if (totals.resumed > 0 && !options_.quiet)
-    spdlog::info("resuming: {} of {} (config, item) pairs already finished in {}", totals.resumed,
-                 totals.planned, results.string());
+    rar::log::info("resuming: {} of {} (config, item) pairs already finished in {}", totals.resumed,
+                   totals.planned, results.string());
 
   std::mutex mu;
   Progress progress(static_cast<int>(tasks.size()), options_.progress);
@@ -243,7 +243,7 @@ RunTotals Runner::run(const std::vector<RunConfig>& configs, const std::vector<c
       const std::string& served = line->answer->served_model;
       if (!same_model(client_->options().model, served)) {
         warned_model = true;
-        spdlog::warn(
+        rar::log::warn(
             "the server answers as model '{}', not the requested '{}'; results record both, "
             "and prices apply to the served model only",
             served, client_->options().model);

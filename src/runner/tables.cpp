@@ -1,12 +1,12 @@
 // The run's tables (tables.md, tables.csv, summary.json) from its results file alone, and
 // the merge of shard results.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <set>
 
 #include "rar/dir_lock.hpp"
+#include "rar/log.hpp"
 #include "rar/predictors.hpp"
 #include "rar/report.hpp"
 #include "rar/runner.hpp"
@@ -230,8 +230,9 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
           "merge: shard{} {} {} missing; merge every shard, or give --allow-partial to write "
           "the tables with their items counted as missing",
           missing_shards.size() > 1 ? "s" : "", list, missing_shards.size() > 1 ? "are" : "is"));
-    spdlog::warn("merge: shard{} {} missing (--allow-partial): their items are counted as missing",
-                 missing_shards.size() > 1 ? "s" : "", list);
+    rar::log::warn(
+        "merge: shard{} {} missing (--allow-partial): their items are counted as missing",
+        missing_shards.size() > 1 ? "s" : "", list);
   }
   for (const auto& [file, r] : read) {
     for (const RunRecord& run : r.runs) {
@@ -260,7 +261,7 @@ int merge_results(const std::vector<fs::path>& inputs, const fs::path& out_dir,
   for (const Item& item : dataset.items())
     if (wanted.count(item.id())) items.push_back(&item);
   for (const std::string& id : present)
-    if (!dataset.find(id)) spdlog::warn("merge: item '{}' is not in the dataset; not scored", id);
+    if (!dataset.find(id)) rar::log::warn("merge: item '{}' is not in the dataset; not scored", id);
 
   std::string text;
   for (const RunRecord& run : merged.runs)

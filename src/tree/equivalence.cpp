@@ -5,7 +5,6 @@
 // symmetric Hausdorff distance of area-sampled points to the other surface is under the
 // tolerance. A pair equal only as mirror images is a mirror twin: listed, never merged.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <array>
@@ -16,6 +15,7 @@
 #include <nlohmann/json.hpp>
 #include <numeric>
 
+#include "rar/log.hpp"
 #include "rar/mesh.hpp"
 #include "rar/plugin.hpp"
 #include "rar/tree.hpp"
@@ -642,8 +642,8 @@ ItemEquivalence derive_equivalence(const Item& item, const EquivalenceOptions& o
       try {
         return from_json(json::parse(read_file(file)), item);
       } catch (const std::exception& e) {
-        spdlog::warn("{}: ignoring unreadable equivalence cache {}: {}", item.id(), file.string(),
-                     e.what());
+        rar::log::warn("{}: ignoring unreadable equivalence cache {}: {}", item.id(), file.string(),
+                       e.what());
       }
     }
   }

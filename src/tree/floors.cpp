@@ -1,11 +1,11 @@
 // Trees made without a model (floors and references) and trees read from a directory.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "rar/log.hpp"
 #include "rar/tree.hpp"
 
 namespace rar {
@@ -117,7 +117,7 @@ TreeDir read_tree_dir(const std::filesystem::path& dir, const std::vector<const 
       out.unreadable[item->id()] = e.what();
     }
   }
-  for (const auto& [id, why] : out.unreadable) spdlog::warn("{}: scored as missing: {}", id, why);
+  for (const auto& [id, why] : out.unreadable) rar::log::warn("{}: scored as missing: {}", id, why);
   return out;
 }
 

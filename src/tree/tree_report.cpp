@@ -1,10 +1,10 @@
 // The tree report (`rar-eval trees`) and the equivalence listing (`rar-eval dataset equivalence`).
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "rar/log.hpp"
 #include "rar/predictors.hpp"
 #include "rar/tree.hpp"
 #include "rar/util.hpp"
@@ -100,7 +100,7 @@ TreeReport build_tree_report(const Dataset& dataset, const std::vector<const Ite
     TreeRow row{label + " (published)", "published", {}, {}};
     row.trees = read_tree_dir(dir, items).trees;
     if (row.trees.empty())
-      spdlog::warn("{}: no tree file for any of the {} items", dir.string(), items.size());
+      rar::log::warn("{}: no tree file for any of the {} items", dir.string(), items.size());
     r.rows.push_back(std::move(row));
   }
   for (const auto& f : o.floors) {

@@ -1,6 +1,5 @@
 // The comparison page of two configs (of one run, or the same config of two runs).
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>

@@ -1,7 +1,6 @@
 // The item page: one (config, item) line, with the overview, the retrieved images, the
 // prompt as sent, the raw answer, the graph, the facts and its sim episode.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>
@@ -10,6 +9,7 @@
 #include <set>
 #include <system_error>
 
+#include "rar/log.hpp"
 #include "rar/sim.hpp"
 #include "rar/util.hpp"
 #include "view/site_context.hpp"
@@ -26,7 +26,7 @@ json sim_model(const SiteContext& c, const fs::path& page_dir, const fs::path& e
   try {
     ep = sim::read_episode_log(episode);
   } catch (const std::exception& e) {
-    spdlog::warn("{}", e.what());
+    rar::log::warn("{}", e.what());
     return nullptr;
   }
   json steps = json::array();

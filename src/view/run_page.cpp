@@ -1,6 +1,5 @@
 // The run page: the report's tables, the plots, the paired tests and the item table.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>

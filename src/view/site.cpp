@@ -2,7 +2,6 @@
 // work-dir index, rendered through templates/view/. Models hold raw values only; the
 // template engine escapes each exactly once.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <chrono>
@@ -17,6 +16,7 @@
 
 #include "rar/dir_lock.hpp"
 #include "rar/image.hpp"
+#include "rar/log.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
 #include "rar/runner.hpp"
@@ -64,8 +64,8 @@ class SiteFiles {
           if (!fs::is_empty(d, ec) || ec || !fs::remove(d, ec)) break;
       }
       if (removed > 0)
-        spdlog::info("{}: removed {} files of the previous site that this one does not have",
-                     out_.string(), removed);
+        rar::log::info("{}: removed {} files of the previous site that this one does not have",
+                       out_.string(), removed);
     }
     std::string text;
     for (const std::string& f : files_) text += f + "\n";
@@ -284,7 +284,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     r.report = build_report(r.runs, r.floors, items, ro);
   }
 
-  spdlog::debug("view: {} runs read and reported at {:.2f} s", inputs.size(), since());
+  rar::log::debug("view: {} runs read and reported at {:.2f} s", inputs.size(), since());
   // Thumbnails of every image any page shows, made (or found) in parallel.
   std::set<fs::path> sources;
   for (const RunInput& r : inputs)
@@ -295,7 +295,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
         if (from_this_run(c, resolved))
           sources.insert(resolved);
         else if (c.foreign.insert(resolved).second)
-          spdlog::warn(
+          rar::log::warn(
               "{}: {} {}: the prompt names the image {}, which is outside the work dir and the "
               "dataset; not read, shown as not from this run",
               r.source, line.config, line.item, p.string());
@@ -326,7 +326,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
   fs::create_directories(out / "thumbs");
   for (Thumbnail& t : thumbs) {
     if (t.thumb.empty()) {
-      spdlog::warn("{}: no thumbnail: {}", t.source.string(), t.error);
+      rar::log::warn("{}: no thumbnail: {}", t.source.string(), t.error);
       ++stats.missing_images;
       continue;
     }
@@ -345,7 +345,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
     c.thumbs.emplace(t.source, t);
   }
 
-  spdlog::debug("view: {} thumbnails ready at {:.2f} s", thumbs.size(), since());
+  rar::log::debug("view: {} thumbnails ready at {:.2f} s", thumbs.size(), since());
   // The pages of each run.
   json index_runs = json::array();
   for (const RunInput& r : inputs) {
@@ -358,7 +358,7 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
         plots = write_plots(r.report, run_dir / "plots");
         for (const auto& [file, caption] : plots) files.add(run_dir / "plots" / file);
       } catch (const std::exception& e) {
-        spdlog::warn("{}: no plots on the run page: {}", r.id, e.what());
+        rar::log::warn("{}: no plots on the run page: {}", r.id, e.what());
       }
     }
 
@@ -431,15 +431,15 @@ SiteStats write_site(const std::vector<fs::path>& results, const Dataset& datase
       else
         ++unknown;
     if (unknown > 0)
-      spdlog::warn("{}: {} lines name items that are not in the dataset; no page for them",
-                   r.source, unknown);
+      rar::log::warn("{}: {} lines name items that are not in the dataset; no page for them",
+                     r.source, unknown);
     parallel_for(lines.size(), options.workers, [&](std::size_t i) {
       const ResultLine& line = *lines[i];
       const fs::path page = run_dir / "items" / item_page_name(line.config, line.item);
       put_page(page, item_page(c, r, line, *dataset.find(line.item), page.parent_path()));
     });
     stats.item_pages += static_cast<int>(lines.size());
-    spdlog::debug("view: {}: {} item pages written at {:.2f} s", r.id, lines.size(), since());
+    rar::log::debug("view: {}: {} item pages written at {:.2f} s", r.id, lines.size(), since());
 
     // The index row.
     json configs_json = json::array();

@@ -1,6 +1,5 @@
 // The helpers every page of the viewer uses: files, links, images, edges, page names.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>

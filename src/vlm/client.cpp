@@ -1,5 +1,3 @@
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -16,6 +14,7 @@
 
 #include "cache.hpp"
 #include "http.hpp"
+#include "rar/log.hpp"
 #include "rar/util.hpp"
 #include "rar/vlm.hpp"
 
@@ -666,7 +665,7 @@ VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesyst
   if (!endpoint.ca_bundle.empty() && !std::filesystem::is_regular_file(endpoint.ca_bundle))
     throw std::invalid_argument("--ca-bundle " + endpoint.ca_bundle + ": no such file");
   if (endpoint.insecure)
-    spdlog::warn(
+    rar::log::warn(
         "--insecure: TLS certificates and host names of {} are NOT verified; anyone on "
         "the path can read the API key and the answers",
         endpoint.base_url);
@@ -675,8 +674,8 @@ VlmClient::VlmClient(EndpointOptions endpoint, CacheOptions cache, std::filesyst
     if (key && *key)
       impl_->api_key = key;
     else
-      spdlog::warn("environment variable {} is not set: requests carry no API key",
-                   endpoint.api_key_env);
+      rar::log::warn("environment variable {} is not set: requests carry no API key",
+                     endpoint.api_key_env);
   }
   impl_->opt = std::move(endpoint);
   impl_->cache_opt = cache;
@@ -863,7 +862,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
         return;
       }
       if (result.batch && !im.batch_price_warned.exchange(true))
-        spdlog::warn(
+        rar::log::warn(
             "the price table has no batch prices for {} (batch_input_per_mtok, "
             "batch_output_per_mtok): batch answers are priced at list",
             im.opt.model);
@@ -894,12 +893,12 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
         im.cache->put(result.request_hash, im.opt.model, entry.dump());
       } catch (const std::exception& e) {
         if (!im.cache_write_warned.exchange(true))
-          spdlog::warn(
+          rar::log::warn(
               "{}; the answers are kept in the results, but not in the cache (this warning "
               "is shown once)",
               e.what());
         else
-          spdlog::debug("{}", e.what());
+          rar::log::debug("{}", e.what());
       }
     }
   };
@@ -910,7 +909,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
       stored = im.cache->get(result.request_hash);
     } catch (const std::exception& e) {
       if (!im.cache_read_warned.exchange(true))
-        spdlog::warn("{}; asking the model instead (warned once)", e.what());
+        rar::log::warn("{}; asking the model instead (warned once)", e.what());
     }
   }
   if (stored) {
@@ -924,7 +923,7 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
     if (a.is_object() && a.contains("text") && a["text"].is_string()) {
       if (str("finish_reason") == "length") {
         // Written by a version that cached cut answers: ask again.
-        spdlog::debug(
+        rar::log::debug(
             "response cache entry {} is a cut answer (finish_reason length); asking "
             "the model again",
             result.request_hash.substr(0, 12));
@@ -943,8 +942,8 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
         return done();
       }
     } else {
-      spdlog::warn("response cache entry {} is unreadable; asking the model again",
-                   result.request_hash.substr(0, 12));
+      rar::log::warn("response cache entry {} is unreadable; asking the model again",
+                     result.request_hash.substr(0, 12));
     }
   }
 
@@ -1017,8 +1016,8 @@ ChatResult VlmClient::complete(const ChatRequest& request) {
       break;
     }
     double delay = im.backoff(retry, r.retry_after_s);
-    spdlog::debug("request {}: attempt {} failed ({}); retrying in {:.2f} s",
-                  result.request_hash.substr(0, 12), result.attempts, last_error, delay);
+    rar::log::debug("request {}: attempt {} failed ({}); retrying in {:.2f} s",
+                    result.request_hash.substr(0, 12), result.attempts, last_error, delay);
     if (!im.sleep_for(delay)) {
       last_error = "cancelled";
       break;

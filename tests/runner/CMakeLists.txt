@@ -2,7 +2,7 @@ find_package(SQLite3 REQUIRED)  # tests/sqlite_fault.hpp injects cache write fai
 rar_test(runner_test SOURCES runner_test.cpp
          DEPS rar_runner rar_assets rar_dataset fake_vlm SQLite::SQLite3)
 # The commands' plugins (librar_http, _plot, _faiss, _clip_torch) missing: runs the CLI.
-rar_test(runner_plugins_test SOURCES plugins_missing_test.cpp DEPS rar_dataset)
+rar_test(runner_plugins_test SOURCES plugins_missing_test.cpp DEPS rar_dataset fake_vlm)
 # The typed results record: one verdict per file in every command, versions, per-config
 # fingerprints.
 rar_test(results_record_test SOURCES results_record_test.cpp DEPS rar_runner rar_dataset fake_vlm)

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <string>
 
+#include "fake_vlm_server.hpp"
 #include "fixture_dataset.hpp"
 #include "retrieval/retrieval_support.hpp"
 #include "support.hpp"
@@ -93,11 +94,39 @@ INSTANTIATE_TEST_SUITE_P(
                     "retrieve --items Chair/tiny --method clip --clip-vocab VOCAB --clip-model "
                     "OUT/not-a-checkpoint.pt -k 2",
                     "rar-eval retrieve: CLIP embeddings (libtorch) need the plugin "
-                    "librar_clip_torch.so"}),
+                    "librar_clip_torch.so, which tools/setup.sh builds only when asked: run "
+                    "tools/setup.sh --with-clip"}),
     [](const ::testing::TestParamInfo<MissingCase>& info) {
       const std::string file = info.param.plugin;
       return file.substr(7, file.size() - 7 - 3);  // librar_<name>.so
     });
+
+// tools/setup.sh builds without the CLIP plugin (-DRAR_WITH_CLIP=OFF): a run whose
+// rag-images retrieves with CLIP stops in its pre-flight, before any page is rendered or any
+// chat request is sent, naming the command that adds the plugin.
+TEST(CommandPlugins, RunNeedingClipWithoutItsPluginStopsInThePreflightNamingSetupWithClip) {
+  test::FixtureDataset data;
+  TempDir work, plugins, out;
+  for (const auto& entry : fs::directory_iterator(build_dir())) {
+    const std::string file = entry.path().filename().string();
+    if (file.starts_with("librar_") && entry.path().extension() == ".so" &&
+        file != "librar_clip_torch.so")
+      fs::create_symlink(entry.path(), plugins.path() / file);
+  }
+  test::FakeVlmServer server;
+  const test::CommandResult r = test::run_command(
+      "env -u RAR_TORCH_PLUGIN RAR_PLUGIN_DIR=" + shell_quote(plugins.path()) +
+      " RAR_PLUGIN_DIR_ONLY=1 '" + RAR_EVAL_BIN + "' -q --data " + shell_quote(data.root()) +
+      " --work " + shell_quote(work.path()) +
+      " run --items Chair/tiny --method rag-images --rag-retriever clip --base-url " +
+      server.base_url() + " --model m --out " + shell_quote(out.path() / "run"));
+  EXPECT_EQ(r.exit_code, 2) << r.out;  // a setting to change
+  EXPECT_NE(r.out.find("tools/setup.sh --with-clip"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("librar_clip_torch.so: no such file"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("--rag-retriever thumbnail"), std::string::npos) << r.out;
+  EXPECT_EQ(server.request_count(), 0) << r.out;  // no chat request: nothing billed
+  EXPECT_FALSE(fs::exists(work.path() / "pages")) << "pages were rendered first";
+}
 
 }  // namespace
 }  // namespace rar
