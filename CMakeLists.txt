@@ -63,13 +63,19 @@ pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET GLOBAL osmesa)
 # rar_pch, which every stage reuses (REUSE_FROM: one .gch for all, so every stage is
 # compiled with rar_pch's flags and definitions: rar_pch_usage gives them to each).
 # RAR_PCH=OFF compiles without it (a check that every file includes what it uses).
+# The header also declares nlohmann/json's parser and serializer instantiated once, in
+# rar_json_instances (src/common/json_instances.hpp says why), which every stage links.
 option(RAR_PCH "Precompile the third-party headers most files include" ON)
 add_library(rar_pch_usage INTERFACE)
 target_link_libraries(rar_pch_usage INTERFACE nlohmann_json::nlohmann_json spdlog::spdlog fmt::fmt)
-set(RAR_PCH_HEADERS <nlohmann/json.hpp> <spdlog/spdlog.h> <fmt/format.h> <algorithm>
-                    <filesystem> <functional> <map> <memory> <mutex> <optional> <string>
-                    <vector>)
+set(RAR_PCH_HEADERS "${PROJECT_SOURCE_DIR}/src/common/json_instances.hpp" <spdlog/spdlog.h>
+                    <fmt/format.h> <algorithm> <filesystem> <functional> <map> <memory>
+                    <mutex> <optional> <string> <vector>)
 if(RAR_PCH)
+  add_library(rar_json_instances STATIC ${PROJECT_SOURCE_DIR}/src/common/json_instances.cpp)
+  target_include_directories(rar_json_instances PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(rar_json_instances PUBLIC nlohmann_json::nlohmann_json)
+  target_link_libraries(rar_pch_usage INTERFACE rar_json_instances)
   add_library(rar_pch OBJECT ${PROJECT_SOURCE_DIR}/src/common/pch.cpp)
   target_link_libraries(rar_pch PRIVATE rar_pch_usage)
   target_compile_options(rar_pch PRIVATE -Wall -Wextra -Wno-missing-field-initializers)
