@@ -2,11 +2,11 @@
 // every pair the run will ask, its request built as it will be sent, its tokens estimated
 // by the client (VlmClient::estimate) and priced by the client's one price table.
 #include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <mutex>
 #include <nlohmann/json.hpp>
 
+#include "rar/log.hpp"
 #include "rar/methods.hpp"
 #include "rar/run_settings.hpp"
 #include "rar/runner.hpp"
@@ -60,7 +60,7 @@ RunEstimate estimate_run(VlmClient& client, MaterialSource& materials, const Pro
     } catch (const std::exception& e) {  // the run reports it on the pair's line
       std::lock_guard lock(mu);
       ++out.unbuilt;
-      spdlog::debug("estimate: {} {}: {}", c->id(), item->id(), e.what());
+      rar::log::debug("estimate: {} {}: {}", c->id(), item->id(), e.what());
     }
   });
   Usage u;

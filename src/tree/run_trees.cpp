@@ -1,11 +1,10 @@
 // Tree lines of a results file: what a tree line is scored on, and a run's tree rows (the
 // run's tables, `report`, `score`).
-#include <spdlog/spdlog.h>
-
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "rar/log.hpp"
 #include "rar/report.hpp"
 #include "rar/results.hpp"
 #include "rar/tree.hpp"
@@ -28,7 +27,7 @@ std::optional<TreeNode> scored_tree(const ResultLine& line) {
     static std::mutex mu;
     static std::set<std::string> warned;
     std::lock_guard lock(mu);
-    if (warned.insert(where).second) spdlog::warn("{}; scored as a missing tree", e.what());
+    if (warned.insert(where).second) rar::log::warn("{}; scored as a missing tree", e.what());
     return std::nullopt;
   }
 }
