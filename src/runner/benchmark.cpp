@@ -1,11 +1,13 @@
 // run_benchmark: `rar-eval run` from its checked settings to its tables — the plan, the
 // lock, the main job's assets, the pre-flight, the run under a stop signal, the tables.
 #include <fmt/format.h>
+#include <malloc.h>
 #include <signal.h>
 
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
+#include <cstdlib>
 #include <mutex>
 #include <thread>
 
@@ -148,6 +150,15 @@ void prepare_main_job(const RunSettings& s, const RunPlan& p, const Dataset& ds,
       all_method_names());
 }
 
+// glibc gives threads that allocate at the same time arenas of their own (up to 8 per
+// core), each keeping what its threads freed: with 256 requests in flight that was about
+// 50 MB of the run's peak RSS (docs/PERFORMANCE.md, "Rate limits and memory"). With many
+// workers, two arenas, unless the user set MALLOC_ARENA_MAX. Before the workers start.
+void limit_malloc_arenas(unsigned workers) {
+  if (workers < 64 || std::getenv("MALLOC_ARENA_MAX")) return;
+  mallopt(M_ARENA_MAX, 2);
+}
+
 }  // namespace
 
 RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const BenchmarkContext& ctx) {
@@ -221,6 +232,7 @@ RunTotals run_benchmark(const RunSettings& s, const Dataset& ds, const Benchmark
   // Adaptive: as many workers as the limit may reach; the client holds the rest waiting.
   ro.workers = static_cast<unsigned>(std::max(
       1, plan.endpoint.adaptive ? plan.endpoint.concurrency_max : plan.endpoint.concurrency));
+  limit_malloc_arenas(ro.workers);
   RunSettings recorded = s;
   ro.effective_config = run_settings_json(recorded);
   ro.effective_config["data"] = ctx.data_dir.string();
