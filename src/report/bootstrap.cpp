@@ -45,6 +45,17 @@ double quantile(const std::vector<double>& sorted, double q) {
 // The permutation test draws from a stream independent of the bootstrap's.
 constexpr std::uint64_t kPermutationStream = 0x5851f42d4c957f2dULL;
 
+// `r` with low and high at the percentiles of the resampled means that options.level
+// leaves on either side.
+Interval with_percentile_bounds(Interval r, std::vector<double> means,
+                                const BootstrapOptions& options) {
+  std::sort(means.begin(), means.end());
+  const double alpha = 1.0 - options.level;
+  r.low = quantile(means, alpha / 2);
+  r.high = quantile(means, 1 - alpha / 2);
+  return r;
+}
+
 }  // namespace
 
 Interval bootstrap_mean(const std::vector<double>& values, const BootstrapOptions& options) {
@@ -59,11 +70,7 @@ Interval bootstrap_mean(const std::vector<double>& values, const BootstrapOption
     for (std::size_t i = 0; i < n; ++i) sum += values[rng.below(n)];
     m = sum / n;
   }
-  std::sort(means.begin(), means.end());
-  const double alpha = 1.0 - options.level;
-  r.low = quantile(means, alpha / 2);
-  r.high = quantile(means, 1 - alpha / 2);
-  return r;
+  return with_percentile_bounds(r, std::move(means), options);
 }
 
 Interval bootstrap_two_level(const std::vector<std::vector<double>>& values,
@@ -91,11 +98,7 @@ Interval bootstrap_two_level(const std::vector<std::vector<double>>& values,
     }
     m = sum / n;
   }
-  std::sort(means.begin(), means.end());
-  const double alpha = 1.0 - options.level;
-  r.low = quantile(means, alpha / 2);
-  r.high = quantile(means, 1 - alpha / 2);
-  return r;
+  return with_percentile_bounds(r, std::move(means), options);
 }
 
 const MetricSpec& Metric::spec() const {
